@@ -1,0 +1,61 @@
+"""The ``artraj`` command: one subcommand per stage.
+
+Each subcommand lives in its own module exposing ``HELP`` (one line),
+``add_arguments(parser)`` and ``run(args) -> int``; the modules are imported
+only when their subcommand runs, so ``artraj --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+
+from .errors import InputError
+
+#: subcommand -> module (in pipeline order, then tools).
+COMMANDS: dict[str, tuple[str, str]] = {
+    "synth": ("pipeline.synth", "write a synthetic run folder (with ground truth) from motion capture"),
+    "limbs": ("pipeline.limbs", "reconstruct the articulated joints (Park & Sheikh 2011)"),
+    "demo": ("pipeline.demo", "run the most complete pipeline on the embedded sample"),
+    "bench": ("pipeline.bench", "benchmarks that print the project's measured figures"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="artraj",
+        description="3D articulated motion from a monocular video, by geometry.",
+    )
+    parser.add_argument("-v", "--verbose", action="store_true", help="more log output")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (module, help_) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_, description=help_)
+        p.set_defaults(_module=module)
+        importlib.import_module(module).add_arguments(p)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO,
+        format="%(levelname)s %(name)s: %(message)s" if args.verbose else "%(message)s",
+    )
+    if args.command is None:
+        parser.print_help()
+        return 2
+    try:
+        return int(importlib.import_module(args._module).run(args) or 0)
+    except InputError as e:
+        print(f"artraj {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"artraj {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
