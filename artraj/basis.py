@@ -1,0 +1,48 @@
+"""The DCT trajectory basis (Park & Sheikh 2011, eq. 2).
+
+A trajectory of F frames in one coordinate is approximated as ``Theta a`` with
+``Theta`` the first K columns of the orthonormal DCT-II basis (F x K). These
+vectors are the eigenvectors of the path-graph Laplacian (Neumann ends) with
+eigenvalues ``4 sin^2(pi k / 2F)``, the fact the branch solver's Viterbi
+surrogate leans on.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def dct_basis(n_frames: int, k: int) -> np.ndarray:
+    """(F, K) orthonormal DCT-II basis, column k = c_k cos(pi (2t + 1) k / 2F).
+
+    Written from the closed form rather than through ``scipy.fft.dct`` of an
+    identity, which would build an F x F matrix only to keep K columns.
+    """
+    if not 1 <= k <= n_frames:
+        raise ValueError(f"{k=} basis vectors for {n_frames=}: expected 1 <= K <= F")
+    t = np.arange(n_frames)[:, None]
+    kk = np.arange(k)[None, :]
+    theta = np.cos(np.pi * (2 * t + 1) * kk / (2 * n_frames))
+    theta *= np.sqrt(2.0 / n_frames)
+    theta[:, 0] = np.sqrt(1.0 / n_frames)
+    return theta
+
+
+def laplacian_eigenvalues(n_frames: int, k: int) -> np.ndarray:
+    """(K,) path-Laplacian eigenvalues of the first K DCT-II vectors."""
+    return 4.0 * np.sin(np.pi * np.arange(k) / (2 * n_frames)) ** 2
+
+
+def residual_outside_basis(x: np.ndarray, theta: np.ndarray, observed: np.ndarray | None = None) -> float:
+    """Squared norm of the part of trajectory x (F, D) that the basis cannot fit.
+
+    With ``observed`` (F,) bool, the fit uses only those frames (least squares
+    on the rows of Theta): the cost of eq. 10 when keypoints are missing.
+    """
+    if observed is None:
+        observed = np.ones(len(x), bool)
+    A = theta[observed]
+    b = x[observed]
+    coef, *_ = np.linalg.lstsq(A, b, rcond=None)
+    r = b - A @ coef
+    return float(np.sum(r * r))
