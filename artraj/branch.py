@@ -99,6 +99,23 @@ def _kron_rows(theta: np.ndarray) -> np.ndarray:
     return G
 
 
+def _inv_psd(N: np.ndarray) -> np.ndarray:
+    """Inverse of a PSD matrix through Cholesky; the eigen pseudo-inverse when near singular.
+
+    (Threaded LAPACK ``eigh`` on a 30 x 30 matrix can cost milliseconds under
+    load, so the common well-conditioned case avoids it.)
+    """
+    try:
+        L = np.linalg.cholesky(N)
+    except np.linalg.LinAlgError:
+        return _pinv_psd(N)
+    d = np.diag(L)
+    if d.min() ** 2 <= d.max() ** 2 * 1e-10:
+        return _pinv_psd(N)
+    Li = np.linalg.inv(L)
+    return Li.T @ Li
+
+
 def _pinv_psd(N: np.ndarray) -> np.ndarray:
     w, V = np.linalg.eigh(N)
     keep = w > max(w.max(), 1e-300) * 1e-12
@@ -220,11 +237,15 @@ def _branch_and_bound(q: _Quadratic, max_nodes: int, rel_tol: float) -> tuple[np
         return rel_tol * max(abs(best_e), 1e-12) + 1e-14 * max(q.c, 1.0)
 
     order = branch_order(q)
+    # tangent frames (l_t = 0) do not branch; their along-ray term is convex, so fix them first
+    order = np.concatenate([order[q.half[order] == 0], order[q.half[order] > 0]])
     A = np.einsum("nci,nc->ni", q.G, q.ray)
     N_level = q.N - np.einsum("ni,nj->ij", A, A)
     c_level = float(np.sum(q.mid * q.mid))
     prior_min = np.minimum(q.prior_plus, q.prior_minus)
     free_prior = float(prior_min.sum())
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tau = np.where(q.half > 0, (q.prior_plus - q.prior_minus) / (4 * q.half), 0.0)
     R = q.r0[None].copy()  # (nodes, 3K)
     S = np.zeros((1, n), np.int8)
     fixed_prior = np.zeros(1)
@@ -245,7 +266,7 @@ def _branch_and_bound(q: _Quadratic, max_nodes: int, rel_tol: float) -> tuple[np
             S[:, t] = 1 if q.prior_plus[t] <= q.prior_minus[t] else -1
             fixed_prior = fixed_prior + prior_min[t]
         last = level == n - 1
-        Ninv_level = q.Ninv if last else _pinv_psd(N_level)
+        Ninv_level = q.Ninv if last else _inv_psd(N_level)
         lb = c_level - np.einsum("bi,ij,bj->b", R, Ninv_level, R) + fixed_prior + free_prior
         nodes += len(lb)
         if last:
@@ -253,14 +274,25 @@ def _branch_and_bound(q: _Quadratic, max_nodes: int, rel_tol: float) -> tuple[np
             if lb[i] < best_e:
                 best_e, best_s = float(lb[i]), S[i].astype(float)
             break
+        if q.half[t] > 0:
+            # dominance cut: s_t must be the best response to beta
+            na = Ninv_level @ A[t]
+            ana = float(A[t] @ na)
+            if ana > 0:
+                viol = np.maximum(0.0, -S[:, t] * (R @ na - tau[t]))
+                lb = lb + viol**2 / ana
         # round the best node: free frames take the sign of their predicted along-ray coordinate
         i = int(np.argmin(lb))
         u = A @ (Ninv_level @ R[i])
         s_try = np.where(S[i] != 0, S[i], np.where(u >= 0, 1, -1)).astype(float)
         e_try = float(q.energy(s_try[None])[0])
+        if e_try < best_e * (1 + 0.05):  # close to the incumbent: polish it
+            s_try = flip_descent(q, s_try)
+            e_try = float(q.energy(s_try[None])[0])
         if e_try < best_e:
             best_e, best_s = e_try, s_try
         keep = lb < best_e - tol()
+
         if np.any(~keep):
             lb_dropped = min(lb_dropped, float(lb[~keep].min()))
         if keep.sum() > max_nodes:
