@@ -1,8 +1,8 @@
 """The ``artraj`` command: one subcommand per stage.
 
-Each subcommand lives in its own module exposing ``HELP`` (one line),
-``add_arguments(parser)`` and ``run(args) -> int``; the modules are imported
-only when their subcommand runs, so ``artraj --help`` stays fast.
+Each subcommand lives in its own module exposing ``add_arguments(parser)``
+and ``run(args) -> int``; those modules keep their heavy imports inside
+``run`` so that ``artraj --help`` stays fast.
 """
 
 from __future__ import annotations

@@ -1,0 +1,286 @@
+"""Articulated trajectories, limb by limb from the root (Park & Sheikh 2011).
+
+For each limb (parent -> child) in recursion order: ray-sphere candidates
+(eq. 9), the branch program (eq. 10-12, exact, plus optional anatomical
+priors), the spherical parameterisation (sec. 3.2) and, level by level, the
+refinement by reprojection error (eq. 5-7). Limbs whose parent was itself
+reconstructed use that reconstruction (eq. 6): head, elbows and knees first,
+then wrists and ankles.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .basis import dct_basis
+from .branch import build_quadratic, flip_descent, solve_branches, viterbi_incumbent
+from .camera import CameraTrack
+from .candidates import Candidates, MissPolicy, ray_sphere_candidates
+from .priors import PriorKind, body_frames, candidate_costs
+from .refine import LimbTerm, project_points, refine_level
+from .skeleton import LIMB_JOINTS, PARENTS, TORSO, Skeleton
+from .spherical import fit_spherical
+from .tracks import Keypoints2D, Motion
+
+
+@dataclass(frozen=True, kw_only=True)
+class LimbOptions:
+    """Options of the limb stage.
+
+    Attributes:
+        prior: "anatomical" (default) or "none" (the paper's pure method).
+        prior_weight: scale of the anatomical costs.
+        k: basis size for every limb; None chooses it per limb by cross-validation.
+        k_min, k_max_fraction: range searched by cross-validation (K <= F * fraction).
+        cv_folds: held-out folds for the cross-validation.
+        miss_policy: how a ray that misses the sphere is handled.
+        refine: run the reprojection refinement.
+        f_scale_px: robust loss scale (Huber) in pixels.
+        max_nodes: branch-and-bound node cap (fast mode beyond it).
+    """
+
+    prior: PriorKind = PriorKind.ANATOMICAL
+    prior_weight: float = 1.0
+    k: int | None = None
+    k_min: int = 3
+    k_max_fraction: float = 0.15
+    cv_folds: int = 5
+    miss_policy: MissPolicy = MissPolicy.TANGENT
+    refine: bool = True
+    f_scale_px: float = 3.0
+    max_nodes: int = 1 << 14
+
+
+@dataclass
+class LimbResult:
+    """Per-limb outcome; ``diagnostics()`` is what motion.json records."""
+
+    joint: str
+    parent: str
+    k: int
+    radius_m: float
+    radius_refined: bool
+    positions_world: np.ndarray
+    sign: np.ndarray
+    bqp_value: float
+    bqp_lower_bound: float
+    bqp_nodes: int
+    bqp_seconds: float
+    bqp_capped: bool
+    n_observed: int
+    n_missed_rays: int
+    miss_policy: str
+    prior: str
+    cv_errors_px: dict[int, float] = field(default_factory=dict)
+    reprojection_rms_px: float = float("nan")
+    reconstructibility: float = float("nan")
+
+    def diagnostics(self) -> dict:
+        signs = self.sign[self.sign != 0]
+        gap = max(self.bqp_value - self.bqp_lower_bound, 0.0)
+        return {
+            "parent": self.parent,
+            "basis_size": self.k,
+            "length_m": round(self.radius_m, 6),
+            "length_refined": self.radius_refined,
+            "reconstructibility": _round(self.reconstructibility),
+            "program_value": _round(self.bqp_value),
+            "program_lower_bound": _round(self.bqp_lower_bound),
+            "optimality_gap": _round(gap),
+            "relative_gap": _round(gap / max(abs(self.bqp_value), 1e-300)),
+            "certified": bool(gap <= 1e-6 * max(abs(self.bqp_value), 1e-12) + 1e-12),
+            "fast_mode_capped": self.bqp_capped,
+            "program_nodes": self.bqp_nodes,
+            "program_seconds": round(self.bqp_seconds, 4),
+            "branch_switches": int(np.sum(signs[1:] != signs[:-1])),
+            "observed_frames": self.n_observed,
+            "missed_rays": self.n_missed_rays,
+            "miss_policy": self.miss_policy,
+            "prior": self.prior,
+            "cv_reprojection_px": {str(k): _round(v) for k, v in self.cv_errors_px.items()},
+            "reprojection_rms_px": _round(self.reprojection_rms_px),
+        }
+
+
+def _round(x: float, digits: int = 6) -> float | None:
+    return None if not np.isfinite(x) else float(f"{x:.{digits}g}")
+
+
+def reconstructibility(
+    centers_world: np.ndarray, parent_world: np.ndarray, child_world: np.ndarray, theta: np.ndarray, observed: np.ndarray
+) -> float:
+    """eta_a (eq. 13, as we read it): camera motion relative to the parent outside the basis,
+    over the limb's relative motion outside the basis.
+
+    ``eta_a = |P_perp (C - P)| / |P_perp (X - P)|`` over the observed frames; large
+    values mean the camera's motion relative to the parent is not explained by
+    the basis, so the limb can be separated from it.
+    """
+    A = theta[observed]
+    proj = A @ np.linalg.pinv(A)
+
+    def outside(x: np.ndarray) -> float:
+        y = x[observed]
+        return float(np.linalg.norm(y - proj @ y))
+
+    num = outside(centers_world - parent_world)
+    den = outside(child_world - parent_world)
+    return num / max(den, 1e-12)
+
+
+def _priors(
+    joint: str, cand: Candidates, body: np.ndarray | None, grand_bone: np.ndarray | None, radius: float, opts: LimbOptions
+) -> tuple[np.ndarray | None, np.ndarray | None]:
+    if opts.prior is PriorKind.NONE or body is None:
+        return None, None
+    dp = cand.points(np.ones(cand.n_frames))
+    dm = cand.points(-np.ones(cand.n_frames))
+    pp, pm = candidate_costs(joint, (dp, dm), body, grand_bone, radius, opts.prior_weight)
+    pp[~cand.observed] = 0
+    pm[~cand.observed] = 0
+    return pp, pm
+
+
+def _cv_basis_size(
+    cand: Candidates,
+    cams: CameraTrack,
+    parent: np.ndarray,
+    kp: np.ndarray,
+    radius: float,
+    priors: tuple[np.ndarray | None, np.ndarray | None],
+    opts: LimbOptions,
+) -> tuple[int, dict[int, float]]:
+    """Basis size by cross-validation: held-out frames' reprojection error.
+
+    Each fold hides every ``cv_folds``-th observed frame, picks branches on the
+    rest with the (fast) incumbent of the branch program, fits the basis and
+    measures how well the held-out keypoints are predicted.
+    """
+    F = cand.n_frames
+    obs = np.flatnonzero(cand.observed)
+    k_max = max(opts.k_min, int(opts.k_max_fraction * F))
+    ks = sorted(set(np.unique(np.geomspace(opts.k_min, k_max, num=6).round().astype(int))))
+    errors: dict[int, float] = {}
+    pp, pm = priors
+    for k in ks:
+        theta = dct_basis(F, k)
+        errs = []
+        for fold in range(opts.cv_folds):
+            held = obs[fold :: opts.cv_folds]
+            train = Candidates(
+                cand.mid, cand.ray, cand.half, cand.observed.copy(), cand.missed, cand.radius_needed
+            )
+            train.observed[held] = False
+            if train.observed.sum() < k + 2:
+                continue
+            q, tr_idx = build_quadratic(train, theta, pp, pm)
+            s = flip_descent(q, viterbi_incumbent(q))
+            rel = np.full((F, 3), np.nan)
+            rel[tr_idx] = q.mid + (s * q.half)[:, None] * q.ray
+            coef, *_ = np.linalg.lstsq(theta[tr_idx], rel[tr_idx], rcond=None)
+            pred = theta[held] @ coef
+            pred *= radius / np.maximum(np.linalg.norm(pred, axis=1, keepdims=True), 1e-9)
+            X = np.full((F, 3), np.nan)
+            X[held] = parent[held] + pred
+            uv = project_points(cams, X)[held]
+            errs.append(np.nanmean(np.linalg.norm(uv - kp[held], axis=1)))
+        errors[k] = float(np.mean(errs)) if errs else np.inf
+    best = min(errors, key=lambda k: (errors[k], k))
+    return best, errors
+
+
+def reconstruct_limbs(
+    cams: CameraTrack,
+    keypoints: Keypoints2D,
+    root: Motion,
+    skeleton: Skeleton,
+    options: LimbOptions = LimbOptions(),
+    *,
+    height_m: float = 1.70,
+) -> tuple[Motion, list[LimbResult]]:
+    """All artraj15 joints over the sequence, from the root part.
+
+    Args:
+        cams: camera track (F frames, every frame posed).
+        keypoints: 2D keypoints (F frames).
+        root: the torso joints in world coordinates (F frames).
+        skeleton: bone lengths; unknown ones come from ``height_m`` and are refined.
+    Returns:
+        motion with all joints (world frame, root units) and per-limb results.
+    """
+    F = keypoints.n_frames
+    if cams.n_frames != F or root.n_frames != F:
+        raise ValueError(f"frames disagree: keypoints {F}, cameras {cams.n_frames}, root {root.n_frames}")
+    known = np.isfinite(skeleton.lengths_m)
+    lengths = skeleton.filled(height_m)
+    pos: dict[str, np.ndarray] = {j: root.joint(j) for j in TORSO if j in root.joints}
+    missing_root = [j for j in TORSO if j not in pos]
+    if missing_root:
+        raise ValueError(f"the root part lacks {missing_root}")
+    body = body_frames(pos) if options.prior is PriorKind.ANATOMICAL else None
+    centers = cams.centers_world()
+    results: dict[str, LimbResult] = {}
+    levels = [[j for j in LIMB_JOINTS if PARENTS[j] in TORSO], [j for j in LIMB_JOINTS if PARENTS[j] not in TORSO]]
+    for level in levels:
+        terms, level_results = [], []
+        for joint in level:
+            parent = PARENTS[joint]
+            kp = keypoints.joint(joint)
+            _, rays = cams.rays_world(kp[:, None, :])
+            radius = float(lengths.length(joint))
+            cand = ray_sphere_candidates(centers, rays[:, 0], pos[parent], radius)
+            grand = PARENTS[parent]
+            grand_bone = None if grand is None else pos[parent] - pos[grand]
+            pp, pm = _priors(joint, cand, body, grand_bone, radius, options)
+            if options.k is not None:
+                k, cv = min(options.k, F), {}
+            else:
+                k, cv = _cv_basis_size(cand, cams, pos[parent], kp, radius, (pp, pm), options)
+            theta = dct_basis(F, k)
+            sol = solve_branches(cand, theta, pp, pm, max_nodes=options.max_nodes)
+            rel = cand.points(sol.sign.astype(float))
+            sph = fit_spherical(rel, theta, radius)
+            refine_r = not bool(known[skeleton.joints.index(joint)])
+            terms.append(LimbTerm(pos[parent], kp, theta, sph, refine_r, radius))
+            level_results.append(
+                LimbResult(
+                    joint, parent, k, radius, refine_r, np.full((F, 3), np.nan), sol.sign, sol.value,
+                    sol.lower_bound, sol.nodes, sol.seconds, sol.capped, int(cand.observed.sum()),
+                    int(cand.missed.sum()), options.miss_policy.value, options.prior.value, cv,
+                )
+            )
+        if options.refine:
+            trajs, rms = refine_level(cams, terms, f_scale_px=options.f_scale_px)
+        else:
+            trajs = [t.init for t in terms]
+            rms = [float("nan")] * len(terms)
+        for term, traj, res, rms_px in zip(terms, trajs, level_results, rms):
+            X = term.parent_world + traj.relative(term.basis)
+            pos[res.joint] = X
+            res.positions_world = X
+            res.radius_m = traj.radius_m
+            if not np.isfinite(rms_px):
+                uv = project_points(cams, X)
+                m = np.all(np.isfinite(term.keypoints_px), axis=1)
+                rms_px = float(np.sqrt(np.mean(np.sum((uv[m] - term.keypoints_px[m]) ** 2, axis=1))))
+            res.reprojection_rms_px = rms_px
+            obs = np.all(np.isfinite(term.keypoints_px), axis=1)
+            res.reconstructibility = reconstructibility(centers, term.parent_world, X, term.basis, obs)
+            results[res.joint] = res
+    joints = skeleton.joints
+    X = np.stack([pos[j] for j in joints], axis=1)
+    diag = {"limbs": {j: results[j].diagnostics() for j in LIMB_JOINTS}, "options": _options_dict(options)}
+    return Motion(X, keypoints.fps, joints, root.units, diag), [results[j] for j in LIMB_JOINTS]
+
+
+def _options_dict(o: LimbOptions) -> dict:
+    return {
+        "prior": o.prior.value,
+        "prior_weight": o.prior_weight,
+        "basis_size": o.k if o.k is not None else "cross-validation",
+        "miss_policy": o.miss_policy.value,
+        "refine": o.refine,
+        "f_scale_px": o.f_scale_px,
+    }

@@ -1,0 +1,111 @@
+"""Activity-independent anatomical priors on the branch choice.
+
+The smoothness program alone cannot tell a limb from its mirror image about
+the camera ray (both are smooth). Joint-angle limits can: each candidate of a
+frame gets a cost ``weight * r^2 * violation^2`` (violation in radians beyond
+a limit, r the bone length, so the cost is in m^2 like eq. 10). Costs are per
+frame and per candidate, hence linear in the binary variables: the program
+stays exact.
+
+Angles are measured in the body frame built from the root part: x to the
+subject's left (hips and shoulders), y up (pelvis to neck), z forward.
+Limits follow common clinical ranges of motion (e.g. AAOS/Kendall tables):
+hip extension about 30 degrees, knee and elbow hyperextension about 10,
+shoulder extension about 60; margins are added so that normal motion pays
+nothing.
+"""
+
+from __future__ import annotations
+
+from enum import StrEnum
+
+import numpy as np
+
+HIP_EXTENSION_DEG = 35.0
+HIP_ADDUCTION_DEG = 35.0
+KNEE_HYPEREXTENSION_DEG = 10.0
+SHOULDER_EXTENSION_DEG = 65.0
+ELBOW_HYPEREXTENSION_DEG = 15.0
+HEAD_BACKWARD_DEG = 25.0
+
+
+class PriorKind(StrEnum):
+    NONE = "none"  # the paper's pure method
+    ANATOMICAL = "anatomical"  # joint-angle limits (default)
+
+
+def body_frames(root_world: dict[str, np.ndarray]) -> np.ndarray:
+    """(F, 3, 3) rows x_left, y_up, z_forward of the torso in world axes.
+
+    Args:
+        root_world: torso joint name -> (F, 3) positions.
+    """
+    left = (root_world["l_hip"] - root_world["r_hip"]) + (root_world["l_shoulder"] - root_world["r_shoulder"])
+    up = root_world["neck"] - root_world["pelvis"]
+    x = left / np.linalg.norm(left, axis=1, keepdims=True)
+    y = up - np.einsum("fi,fi->f", up, x)[:, None] * x
+    y /= np.linalg.norm(y, axis=1, keepdims=True)
+    z = np.cross(x, y)
+    return np.stack([x, y, z], axis=1)
+
+
+def _over(angle_rad: np.ndarray, limit_deg: float) -> np.ndarray:
+    return np.clip(angle_rad - np.radians(limit_deg), 0.0, None)
+
+
+def violation(joint: str, rel_body: np.ndarray, parent_bone_body: np.ndarray | None) -> np.ndarray:
+    """(F,) joint-limit violation in radians of the bone ``rel_body`` (F, 3), body axes.
+
+    Args:
+        joint: the child joint (the endpoint being placed).
+        rel_body: unit vectors parent -> joint in body axes.
+        parent_bone_body: unit vectors grandparent -> parent (for hinges), or None.
+    """
+    u = rel_body
+    side = 1.0 if joint.startswith("l_") else -1.0
+    if joint.endswith("knee"):  # hip: a ball joint with limited extension and adduction
+        ext = np.arctan2(-u[:, 2], -u[:, 1])
+        add = np.arcsin(np.clip(-side * u[:, 0], -1, 1))
+        return np.hypot(_over(ext, HIP_EXTENSION_DEG), _over(add, HIP_ADDUCTION_DEG))
+    if joint.endswith("ankle"):  # knee hinge about the body's left axis; flexion takes the shank backwards
+        bend = np.einsum("fi,fi->f", np.cross(parent_bone_body, u), np.array([1.0, 0, 0])[None])
+        return _over(np.arcsin(np.clip(-bend, -1, 1)), KNEE_HYPEREXTENSION_DEG)
+    if joint.endswith("elbow"):  # shoulder: limited extension (arm behind the body)
+        ext = np.arctan2(-u[:, 2], -u[:, 1])
+        return _over(ext, SHOULDER_EXTENSION_DEG) * (u[:, 1] < 0.5)
+    if joint.endswith("wrist"):  # elbow: flexion brings the forearm forward while the arm hangs
+        bend = np.einsum("fi,fi->f", np.cross(parent_bone_body, u), np.array([1.0, 0, 0])[None])
+        hanging = np.clip(-parent_bone_body[:, 1], 0, 1)
+        return _over(np.arcsin(np.clip(bend, -1, 1)), ELBOW_HYPEREXTENSION_DEG) * hanging
+    if joint == "head":  # the head point (nose) sits above and in front of the neck
+        back = np.arctan2(-u[:, 2], u[:, 1])
+        return _over(back, HEAD_BACKWARD_DEG)
+    return np.zeros(len(u))
+
+
+def candidate_costs(
+    joint: str,
+    candidates_rel_world: tuple[np.ndarray, np.ndarray],
+    body_world: np.ndarray,
+    parent_bone_world: np.ndarray | None,
+    radius_m: float,
+    weight: float = 1.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(F,) prior costs of the + and - candidates of every frame, in m^2.
+
+    Args:
+        candidates_rel_world: (d_plus, d_minus), each (F, 3), relative to the parent.
+        body_world: (F, 3, 3) from :func:`body_frames`.
+        parent_bone_world: (F, 3) grandparent -> parent vectors, or None.
+    """
+
+    def to_body(v: np.ndarray) -> np.ndarray:
+        b = np.einsum("fij,fj->fi", body_world, v)
+        return b / np.linalg.norm(b, axis=1, keepdims=True)
+
+    parent_b = None if parent_bone_world is None else to_body(parent_bone_world)
+    out = []
+    for d in candidates_rel_world:
+        v = violation(joint, to_body(d), parent_b)
+        out.append(np.nan_to_num(weight * radius_m**2 * v**2))
+    return out[0], out[1]

@@ -1,0 +1,116 @@
+"""Refinement by reprojection error (Park & Sheikh 2011, eq. 5-7).
+
+The limbs of one recursion level are refined together: each limb's angle
+coefficients (and, when its length is unknown, its log length) are moved to
+minimise the robust reprojection error of its endpoint. Limbs of a level do
+not share parameters, so the Jacobian is block-diagonal and is passed to
+``scipy.optimize.least_squares`` as ``jac_sparsity``; frames without a
+keypoint add no residual and the basis fills them in.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.sparse import lil_matrix
+
+from .camera import CameraTrack, distort
+from .spherical import SphericalTrajectory
+
+
+@dataclass(frozen=True)
+class LimbTerm:
+    """One limb in the refinement.
+
+    Attributes:
+        parent_world: (F, 3) parent positions (fixed).
+        keypoints_px: (F, 2) observed endpoint, NaN where unseen.
+        basis: (F, K) angle basis.
+        init: initial spherical trajectory.
+        refine_radius: also refine the bone length.
+        radius_prior_m: length prior (used when refine_radius).
+    """
+
+    parent_world: np.ndarray
+    keypoints_px: np.ndarray
+    basis: np.ndarray
+    init: SphericalTrajectory
+    refine_radius: bool = False
+    radius_prior_m: float = np.nan
+
+
+def project_points(cams: CameraTrack, X_world: np.ndarray) -> np.ndarray:
+    """(F, 2) pixels of one point per frame (F, 3)."""
+    R = cams.T_cam_world[:, :3, :3]
+    t = cams.T_cam_world[:, :3, 3]
+    Xc = np.einsum("fij,fj->fi", R, X_world) + t
+    xn = distort(Xc[:, :2] / Xc[:, 2:3], cams.intrinsics.dist)
+    K = cams.K()
+    return np.einsum("fij,fj->fi", K[:, :2, :2], xn) + K[:, :2, 2]
+
+
+def _unpack(term: LimbTerm, p: np.ndarray) -> SphericalTrajectory:
+    k = term.basis.shape[1]
+    r = float(np.exp(p[2 * k])) if term.refine_radius else term.init.radius_m
+    return replace(term.init, a_theta=p[:k], a_phi=p[k : 2 * k], radius_m=r)
+
+
+def refine_level(
+    cams: CameraTrack,
+    terms: list[LimbTerm],
+    *,
+    loss: str = "huber",
+    f_scale_px: float = 3.0,
+    radius_sigma_log: float = 0.15,
+    max_nfev: int = 100,
+) -> tuple[list[SphericalTrajectory], list[float]]:
+    """Refine the limbs of one level; returns their trajectories and RMS reprojection error (px)."""
+    sizes, x0, rows = [], [], []
+    for term in terms:
+        k = term.basis.shape[1]
+        p = [term.init.a_theta, term.init.a_phi]
+        if term.refine_radius:
+            p.append([np.log(term.init.radius_m)])
+        x0.append(np.concatenate(p))
+        sizes.append(len(x0[-1]))
+        seen = np.all(np.isfinite(term.keypoints_px), axis=1)
+        rows.append(2 * int(seen.sum()) + (1 if term.refine_radius else 0))
+    offs = np.concatenate([[0], np.cumsum(sizes)])
+    roffs = np.concatenate([[0], np.cumsum(rows)])
+    seen_masks = [np.all(np.isfinite(t.keypoints_px), axis=1) for t in terms]
+
+    def residuals(x: np.ndarray) -> np.ndarray:
+        out = []
+        for i, term in enumerate(terms):
+            traj = _unpack(term, x[offs[i] : offs[i + 1]])
+            X = term.parent_world + traj.relative(term.basis)
+            uv = project_points(cams, X)
+            m = seen_masks[i]
+            out.append((uv[m] - term.keypoints_px[m]).ravel())
+            if term.refine_radius:
+                scale_px = f_scale_px / radius_sigma_log
+                out.append([scale_px * (np.log(traj.radius_m) - np.log(term.radius_prior_m))])
+        return np.concatenate(out)
+
+    sparsity = lil_matrix((int(roffs[-1]), int(offs[-1])), dtype=int)
+    for i in range(len(terms)):
+        sparsity[roffs[i] : roffs[i + 1], offs[i] : offs[i + 1]] = 1
+    x_init = np.concatenate(x0)
+    res0 = residuals(x_init)
+    if not np.all(np.isfinite(res0)):  # an endpoint behind a camera: keep the initial trajectory
+        x = x_init
+    else:
+        sol = least_squares(
+            residuals, x_init, jac_sparsity=sparsity, method="trf", loss=loss, f_scale=f_scale_px,
+            x_scale="jac", max_nfev=max_nfev,
+        )
+        x = sol.x if np.all(np.isfinite(residuals(sol.x))) else x_init
+    trajs = [_unpack(t, x[offs[i] : offs[i + 1]]) for i, t in enumerate(terms)]
+    res = residuals(x)
+    rms = []
+    for i, term in enumerate(terms):
+        r = res[roffs[i] : roffs[i] + 2 * int(seen_masks[i].sum())].reshape(-1, 2)
+        rms.append(float(np.sqrt(np.mean(np.sum(r * r, axis=1)))) if len(r) else float("nan"))
+    return trajs, rms

@@ -1,0 +1,82 @@
+"""Spherical parameterisation of a relative trajectory (Park & Sheikh 2011, sec. 3.2).
+
+A limb's relative vector is ``r (sin th cos ph, sin th sin ph, cos th)`` in a
+parent-centred frame whose pole is rotated away from the trajectory, so the
+angles stay well defined; both angle trajectories are unwrapped to stay
+continuous and then written in the DCT basis: ``th = Theta a_th``,
+``ph = Theta a_ph``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def pole_rotation(rel: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation R_pole_world whose z axis is farthest from the directions rel (F, 3).
+
+    The pole is the eigenvector of the directions' scatter with the smallest
+    eigenvalue: the trajectory then stays near the equator.
+    """
+    d = rel[np.all(np.isfinite(rel), axis=1)]
+    d = d / np.linalg.norm(d, axis=1, keepdims=True)
+    w, V = np.linalg.eigh(d.T @ d)
+    z = V[:, 0]
+    x = V[:, 2]  # main direction of the trajectory: longitude 0
+    y = np.cross(z, x)
+    return np.stack([x, y, z])
+
+
+def to_angles(rel: np.ndarray, R_pole_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(F,) polar and azimuth angles of rel (F, 3) in the pole frame, azimuth unwrapped.
+
+    NaN rows stay NaN; unwrapping runs over the finite frames in order.
+    """
+    p = rel @ R_pole_world.T
+    r = np.linalg.norm(p, axis=1)
+    with np.errstate(invalid="ignore"):
+        theta = np.arccos(np.clip(p[:, 2] / r, -1.0, 1.0))
+    phi = np.arctan2(p[:, 1], p[:, 0])
+    ok = np.isfinite(phi)
+    phi[ok] = np.unwrap(phi[ok])
+    return theta, phi
+
+
+def from_angles(theta: np.ndarray, phi: np.ndarray, radius: np.ndarray | float, R_pole_world: np.ndarray) -> np.ndarray:
+    """(F, 3) relative vectors in world axes from angles (F,) and radius."""
+    st = np.sin(theta)
+    p = np.stack([st * np.cos(phi), st * np.sin(phi), np.cos(theta)], axis=-1)
+    return (np.asarray(radius, float)[..., None] * p) @ R_pole_world
+
+
+@dataclass(frozen=True)
+class SphericalTrajectory:
+    """Angles of one limb in the DCT basis.
+
+    Attributes:
+        R_pole_world: (3, 3) rotation of the parameterisation frame.
+        a_theta, a_phi: (K,) basis coefficients of the two angles.
+        radius_m: bone length.
+    """
+
+    R_pole_world: np.ndarray
+    a_theta: np.ndarray
+    a_phi: np.ndarray
+    radius_m: float
+
+    def relative(self, theta_basis: np.ndarray) -> np.ndarray:
+        """(F, 3) relative trajectory for the basis (F, K)."""
+        return from_angles(theta_basis @ self.a_theta, theta_basis @ self.a_phi, self.radius_m, self.R_pole_world)
+
+
+def fit_spherical(rel: np.ndarray, theta_basis: np.ndarray, radius_m: float) -> SphericalTrajectory:
+    """Project a relative trajectory (F, 3; NaN allowed) onto angle coefficients by least squares."""
+    R = pole_rotation(rel)
+    th, ph = to_angles(rel, R)
+    ok = np.isfinite(th) & np.isfinite(ph)
+    A = theta_basis[ok]
+    a_th, *_ = np.linalg.lstsq(A, th[ok], rcond=None)
+    a_ph, *_ = np.linalg.lstsq(A, ph[ok], rcond=None)
+    return SphericalTrajectory(R, a_th, a_ph, float(radius_m))

@@ -1,0 +1,101 @@
+"""The limb benchmark: synthetic scenes from the shipped CMU clips.
+
+Every camera kind, 150 frames at 30 fps, 2 px noise, 5% missing, true cameras,
+true torso and true bone lengths. Prints, per camera kind, the mean 3D error of
+the reconstructed joints (mm) and the paper's relative error
+||X - X_hat|| / ||X|| of each relative trajectory, for ``--prior none`` and the
+default, next to the per-frame oracle (the candidate nearest the truth).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from artraj.candidates import ray_sphere_candidates
+from artraj.limbs import LimbOptions, reconstruct_limbs
+from artraj.priors import PriorKind
+from artraj.skeleton import JOINTS, LIMB_JOINTS, PARENTS, TORSO, Skeleton, bone_lengths_from_positions
+from artraj.synthetic import CameraKind, SceneOptions, make_scene
+
+from .mocap import load_mocap
+
+CLIPS = Path(__file__).resolve().parent.parent / "data_samples" / "mocap"
+DEFAULT_CLIPS = (("cmu131_01_walk_bvh11.bvh", 60), ("cmu131_03_hop_bvh11.bvh", 90))
+
+
+def oracle(scene, lengths: np.ndarray) -> np.ndarray:
+    """(F, J) error of the per-frame candidate nearest the truth (NaN for torso and unseen)."""
+    X = scene.motion.positions_world
+    err = np.full(X.shape[:2], np.nan)
+    C, rays = scene.cameras.rays_world(scene.keypoints.points_px)
+    for j in LIMB_JOINTS:
+        i, p = JOINTS.index(j), JOINTS.index(PARENTS[j])
+        cand = ray_sphere_candidates(C, rays[:, i], X[:, p], lengths[i])
+        d = X[:, i] - X[:, p]
+        e = np.minimum(np.linalg.norm(cand.points(np.ones(len(d))) - d, axis=1),
+                       np.linalg.norm(cand.points(-np.ones(len(d))) - d, axis=1))
+        err[:, i] = e
+    return err
+
+
+def relative_error(est: np.ndarray, truth: np.ndarray) -> float:
+    """Mean over limbs of ||X - X_hat|| / ||X|| of the relative trajectories."""
+    out = []
+    for j in LIMB_JOINTS:
+        i, p = JOINTS.index(j), JOINTS.index(PARENTS[j])
+        x = truth[:, i] - truth[:, p]
+        xh = est[:, i] - est[:, p]
+        out.append(np.linalg.norm(x - xh) / np.linalg.norm(x))
+    return float(np.mean(out))
+
+
+def run(quick: bool = False, seed: int = 0) -> str:
+    clips = DEFAULT_CLIPS[:1] if quick else DEFAULT_CLIPS
+    kinds = [CameraKind.STATIONARY_FAR, CameraKind.ORBIT90] if quick else list(CameraKind)
+    frames = 60 if quick else 150
+    lines = [
+        f"# Limb benchmark (artraj bench limbs{' --quick' if quick else ''}, seed {seed})",
+        "",
+        f"{frames} frames at 30 fps, 2 px noise, 5% missing, true cameras, torso and bone lengths.",
+        "",
+        "| clip | camera | prior none mm | default mm | oracle mm | rel. err none | rel. err default | certified | s |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    li = [JOINTS.index(j) for j in LIMB_JOINTS]
+    totals = {"none": [], "anatomical": [], "oracle": []}
+    for clip, start in clips:
+        motion = load_mocap(CLIPS / clip)
+        for kind in kinds:
+            rng = np.random.default_rng(seed)
+            scene = make_scene(motion, rng, SceneOptions(camera=kind, n_frames=frames, start_frame=start))
+            truth = scene.motion.positions_world
+            lengths = bone_lengths_from_positions(truth)
+            skel = Skeleton(lengths_m=lengths)
+            root = scene.motion.subset(TORSO)
+            row, rel, cert = {}, {}, 0
+            t0 = time.perf_counter()
+            for prior in (PriorKind.NONE, PriorKind.ANATOMICAL):
+                est, results = reconstruct_limbs(scene.cameras, scene.keypoints, root, skel, LimbOptions(prior=prior))
+                err = np.linalg.norm(est.positions_world[:, li] - truth[:, li], axis=-1)
+                row[prior.value] = 1000 * float(np.mean(err))
+                rel[prior.value] = relative_error(est.positions_world, truth)
+                if prior is PriorKind.ANATOMICAL:
+                    cert = sum(r.diagnostics()["certified"] for r in results)
+            seconds = (time.perf_counter() - t0) / 2
+            orc = 1000 * float(np.nanmean(oracle(scene, lengths)[:, li]))
+            for k in ("none", "anatomical"):
+                totals[k].append(row[k])
+            totals["oracle"].append(orc)
+            lines.append(
+                f"| {clip} | {kind.value} | {row['none']:.1f} | {row['anatomical']:.1f} | {orc:.1f} | "
+                f"{rel['none']:.3f} | {rel['anatomical']:.3f} | {cert}/{len(LIMB_JOINTS)} | {seconds:.1f} |"
+            )
+    lines += [
+        "",
+        f"Mean over scenes: prior none {np.mean(totals['none']):.1f} mm, default {np.mean(totals['anatomical']):.1f} mm, "
+        f"oracle {np.mean(totals['oracle']):.1f} mm.",
+    ]
+    return "\n".join(lines)
