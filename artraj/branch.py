@@ -22,7 +22,15 @@ speed; SCIP is the reference it is checked against):
   perpendicular to their ray (m_t is perpendicular to v_t, so this drops
   exactly the one non-convex term), giving a linear least-squares lower bound.
   All nodes of a level share the matrix N_L, so a level costs one small
-  eigendecomposition plus one matrix product for all nodes.
+  Cholesky inverse plus one matrix product for all nodes. Tangent frames
+  (l_t = 0) are fixed first: their along-ray term is sign-free and convex.
+* Dominance cuts: some optimal pair (s, beta) has every s_t a best response to
+  beta (flipping a non-best s_t at fixed beta cannot raise the energy), i.e.
+  ``s_t (a_t^T beta - tau_t) >= 0`` with ``a_t = G_t^T v_t`` and
+  ``tau_t = (p_t(+) - p_t(-)) / 4 l_t``. A node may therefore add that half
+  space for each fixed frame; one half space at a time has a closed form
+  (``lb + viol^2 / a^T N_L^-1 a``), applied for the newest few fixed frames,
+  and children inherit their parent's bound (their region is a subset).
 * Certificate: the returned value and the smallest bound of any pruned node;
   they agree within ``tol`` unless the node cap was hit (fast mode), in which
   case the gap is reported.
@@ -249,7 +257,10 @@ def _branch_and_bound(q: _Quadratic, max_nodes: int, rel_tol: float) -> tuple[np
     R = q.r0[None].copy()  # (nodes, 3K)
     S = np.zeros((1, n), np.int8)
     fixed_prior = np.zeros(1)
+    lb_node = np.full(1, -np.inf)  # best bound known for each live node (children inherit it)
     lb_dropped = np.inf
+    branched: list[int] = []
+    n_cuts = 8
     nodes, capped = 1, False
     for level, t in enumerate(order):
         N_level = N_level + np.outer(A[t], A[t])
@@ -262,6 +273,7 @@ def _branch_and_bound(q: _Quadratic, max_nodes: int, rel_tol: float) -> tuple[np
             S[: len(S) // 2, t] = 1
             S[len(S) // 2 :, t] = -1
             fixed_prior = np.concatenate([fixed_prior + q.prior_plus[t], fixed_prior + q.prior_minus[t]])
+            lb_node = np.concatenate([lb_node, lb_node])
         else:  # the ray touches the sphere: both signs give the same point
             S[:, t] = 1 if q.prior_plus[t] <= q.prior_minus[t] else -1
             fixed_prior = fixed_prior + prior_min[t]
@@ -275,12 +287,18 @@ def _branch_and_bound(q: _Quadratic, max_nodes: int, rel_tol: float) -> tuple[np
                 best_e, best_s = float(lb[i]), S[i].astype(float)
             break
         if q.half[t] > 0:
-            # dominance cut: s_t must be the best response to beta
-            na = Ninv_level @ A[t]
-            ana = float(A[t] @ na)
-            if ana > 0:
-                viol = np.maximum(0.0, -S[:, t] * (R @ na - tau[t]))
-                lb = lb + viol**2 / ana
+            branched.append(t)
+        # dominance cuts: each fixed s_j must be the best response to beta (one cut at a time,
+        # closed form; the newest frame and a few recent ones)
+        recent = np.array(branched[-n_cuts:], int)
+        if len(recent):
+            NA = Ninv_level @ A[recent].T  # (3K, m)
+            ana = np.einsum("im,mi->m", NA, A[recent])
+            U = R @ NA - tau[recent]
+            viol = np.maximum(0.0, -S[:, recent] * U)
+            cut = np.where(ana > 0, viol**2 / np.where(ana > 0, ana, 1.0), 0.0)
+            lb = lb + cut.max(axis=1)
+        lb = np.maximum(lb, lb_node)  # a child's region lies inside its parent's
         # round the best node: free frames take the sign of their predicted along-ray coordinate
         i = int(np.argmin(lb))
         u = A @ (Ninv_level @ R[i])
@@ -302,7 +320,7 @@ def _branch_and_bound(q: _Quadratic, max_nodes: int, rel_tol: float) -> tuple[np
             lb_dropped = min(lb_dropped, float(lb[idx[part[max_nodes:]]].min()))
             keep = np.zeros_like(keep)
             keep[idx[part[:max_nodes]]] = True
-        R, S, fixed_prior = R[keep], S[keep], fixed_prior[keep]
+        R, S, fixed_prior, lb_node = R[keep], S[keep], fixed_prior[keep], lb[keep]
         if len(R) == 0:
             break
     return best_s, best_e, min(best_e, lb_dropped), nodes, capped

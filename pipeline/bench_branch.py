@@ -80,10 +80,10 @@ def _row_vs_scip(n_frames: int, moving: bool, rng: np.random.Generator) -> str:
     )
 
 
-def _row_ours(n_frames: int, k: int, moving: bool, rng: np.random.Generator) -> str:
+def _row_ours(n_frames: int, k: int, moving: bool, rng: np.random.Generator, max_nodes: int) -> str:
     cand, rel = limb_scene(n_frames, rng, moving=moving)
     theta = dct_basis(n_frames, k)
-    sol = solve_branches(cand, theta)
+    sol = solve_branches(cand, theta, max_nodes=max_nodes)
     truth = np.where(np.einsum("fi,fi->f", rel - cand.mid, cand.ray) >= 0, 1, -1)
     agree = float(np.mean(sol.sign[cand.observed] == truth[cand.observed]))
     return (
@@ -103,14 +103,15 @@ def run(quick: bool) -> str:
         f"Seed {seed} (numpy default_rng, instances drawn in table order); {FPS:.0f} fps, limb 0.3 m, "
         f"parent walking 0.5 m/s, limb swing 0.1-0.5 Hz, camera 4 m away (fixed, or orbiting 90 deg), "
         f"ray noise 2 px at f = {FOCAL_PX:.0f} px, no priors. Default solver settings "
-        "(max_nodes = 16384 live nodes per level, rel_tol = 1e-7).",
+        "(rel_tol = 1e-7; max_nodes = 16384 live nodes per level, 4096 in the long-sequence table "
+        f"of the quick report){' [quick report]' if quick else ''}.",
         "",
         "## Against SCIP (K = max(4, F/20))",
         "",
         "| F | K | camera | ours E | SCIP E | SCIP dual bound | equal | ours certified | ours s | SCIP s | ratio |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for n_frames in (20, 30) if quick else (20, 30, 40, 50, 60):
+    for n_frames in (20,) if quick else (20, 30, 40, 50, 60):
         for moving in (True, False):
             lines.append(_row_vs_scip(n_frames, moving, rng))
     lines += [
@@ -123,12 +124,13 @@ def run(quick: bool) -> str:
         "| F | K | camera | s | gap | nodes | certified | agree | E(truth)/E* |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    sizes = [(100, 5), (150, 7), (300, 10), (300, 15)] if quick else [
+    max_nodes = 1 << 12 if quick else 1 << 14
+    sizes = [(100, 5), (150, 7), (300, 10)] if quick else [
         (100, 5), (150, 7), (300, 5), (300, 10), (300, 15), (600, 20), (600, 30), (1000, 33), (1000, 50)
     ]
     for n_frames, k in sizes:
         for moving in (True, False):
-            lines.append(_row_ours(n_frames, k, moving, rng))
+            lines.append(_row_ours(n_frames, k, moving, rng, max_nodes))
     lines += ["", f"Total wall time {time.perf_counter() - t0:.1f} s."]
     return "\n".join(lines)
 
