@@ -1,0 +1,90 @@
+"""The limb method on constructed scenes: exact recovery without noise."""
+
+import numpy as np
+import pytest
+
+from artraj.basis import dct_basis
+from artraj.camera import CameraTrack, Intrinsics, look_at
+from artraj.limbs import LimbOptions, reconstruct_limbs
+from artraj.priors import PriorKind
+from artraj.skeleton import JOINTS, LIMB_JOINTS, PARENTS, TORSO, Skeleton, anthropometric_lengths
+from artraj.spherical import SphericalTrajectory, fit_spherical, from_angles, pole_rotation, to_angles
+from artraj.synthetic import UP_WORLD
+from artraj.tracks import Keypoints2D, Motion
+
+
+def smooth_body(F: int, k: int, rng: np.random.Generator) -> np.ndarray:
+    """(F, 15, 3) a body whose limb angles lie exactly in a K-term DCT basis."""
+    L = anthropometric_lengths(1.7)
+    theta = dct_basis(F, k)
+    X = np.zeros((F, len(JOINTS), 3))
+    t = np.linspace(0, 1, F)
+    X[:, 0] = np.stack([1.2 * t - 0.6, 0.95 + 0.02 * np.sin(3 * t), 0.3 * t], 1)
+    torso = {"l_hip": [L[1], 0, 0], "r_hip": [-L[2], 0, 0], "neck": [0, L[3], 0]}
+    for j, off in torso.items():
+        X[:, JOINTS.index(j)] = X[:, 0] + off
+    X[:, JOINTS.index("l_shoulder")] = X[:, JOINTS.index("neck")] + [L[4], 0, 0]
+    X[:, JOINTS.index("r_shoulder")] = X[:, JOINTS.index("neck")] - [L[5], 0, 0]
+    rest = {"head": [0, 1, 0.3], "l_elbow": [0.1, -1, 0.1], "r_elbow": [-0.1, -1, 0.1], "l_wrist": [0, -1, 0.6],
+            "r_wrist": [0, -1, 0.6], "l_knee": [0.05, -1, 0.15], "r_knee": [-0.05, -1, 0.15],
+            "l_ankle": [0, -1, -0.3], "r_ankle": [0, -1, -0.3]}
+    for j in LIMB_JOINTS:
+        i, p = JOINTS.index(j), JOINTS.index(PARENTS[j])
+        d0 = np.asarray(rest[j], float)
+        R = pole_rotation(np.array([d0, d0 + [0.3, 0, 0], d0 + [0, 0, 0.3]]))
+        th0, ph0 = to_angles(d0[None] / np.linalg.norm(d0), R)
+        a_th = np.zeros(k)
+        a_ph = np.zeros(k)
+        a_th[0], a_ph[0] = th0[0] * np.sqrt(F), ph0[0] * np.sqrt(F)
+        a_th[1:] = rng.normal(scale=0.25, size=k - 1) / np.arange(1, k)
+        a_ph[1:] = rng.normal(scale=0.25, size=k - 1) / np.arange(1, k)
+        X[:, i] = X[:, p] + SphericalTrajectory(R, a_th, a_ph, L[i]).relative(theta)
+    return X
+
+
+def orbit_cameras(X: np.ndarray, dist: float = 4.0) -> CameraTrack:
+    F = len(X)
+    target = X[:, 0].mean(0)
+    ang = np.linspace(-np.pi / 4, np.pi / 4, F)
+    T = np.stack([look_at(target + dist * np.array([np.sin(a), 0.5 / dist, np.cos(a)]), target, UP_WORLD) for a in ang])
+    return CameraTrack(Intrinsics.from_fov(960, 540, 60), T, units="m")
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_noise_free_moving_camera_recovered_under_1mm(seed):
+    F, k = 90, 6
+    rng = np.random.default_rng(seed)
+    X = smooth_body(F, k, rng)
+    cams = orbit_cameras(X)
+    uv = cams.project(X)
+    kp = Keypoints2D(uv, np.ones(uv.shape[:2]), (960, 540), 30.0)
+    L = anthropometric_lengths(1.7)
+    root = Motion(X[:, [JOINTS.index(j) for j in TORSO]], 30.0, TORSO)
+    est, results = reconstruct_limbs(cams, kp, root, Skeleton(lengths_m=L), LimbOptions(k=k, prior=PriorKind.NONE))
+    err = np.linalg.norm(est.positions_world - X, axis=-1)
+    assert err.max() < 1e-3, {j: float(err[:, JOINTS.index(j)].max()) for j in LIMB_JOINTS}
+    assert all(r.reprojection_rms_px < 0.01 for r in results)
+
+
+def test_unwrap_across_the_seam():
+    # a trajectory circling the pole crosses phi = +-pi; unwrapped it stays continuous
+    F = 200
+    phi = np.linspace(0, 4 * np.pi, F)
+    theta = np.full(F, 1.2)
+    R = np.eye(3)
+    rel = from_angles(theta, phi, 0.3, R)
+    th, ph = to_angles(rel, R)
+    assert np.max(np.abs(np.diff(ph))) < 0.1
+    np.testing.assert_allclose(ph - ph[0], phi - phi[0], atol=1e-9)
+    np.testing.assert_allclose(th, theta, atol=1e-9)
+
+
+def test_pole_is_away_from_the_trajectory():
+    F = 120
+    t = np.linspace(0, 2 * np.pi, F)
+    rel = np.stack([np.cos(t), 0.2 * np.sin(3 * t), np.sin(t)], 1)  # near the x-z plane
+    R = pole_rotation(rel)
+    assert abs(abs(R[2] @ [0, 1, 0]) - 1) < 0.05  # pole along y, far from every direction
+    sph = fit_spherical(rel * 0.3 / np.linalg.norm(rel, axis=1, keepdims=True), dct_basis(F, 20), 0.3)
+    back = sph.relative(dct_basis(F, 20))
+    assert np.abs(np.linalg.norm(back, axis=1) - 0.3).max() < 1e-12
