@@ -18,7 +18,7 @@ from .basis import dct_basis
 from .branch import build_quadratic, flip_descent, solve_branches, viterbi_incumbent
 from .camera import CameraTrack
 from .candidates import Candidates, MissPolicy, ray_sphere_candidates
-from .priors import PriorKind, body_frames, candidate_costs
+from .priors import PriorKind, body_frames, candidate_costs, child_costs
 from .refine import LimbTerm, project_points, refine_level
 from .skeleton import LIMB_JOINTS, PARENTS, TORSO, Skeleton
 from .spherical import fit_spherical
@@ -42,15 +42,15 @@ class LimbOptions:
     """
 
     prior: PriorKind = PriorKind.ANATOMICAL
-    prior_weight: float = 1.0
+    prior_weight: float = 20.0
     k: int | None = None
     k_min: int = 3
-    k_max_fraction: float = 0.15
+    k_max_fraction: float = 0.1
     cv_folds: int = 5
     miss_policy: MissPolicy = MissPolicy.TANGENT
     refine: bool = True
     f_scale_px: float = 3.0
-    max_nodes: int = 1 << 14
+    max_nodes: int = 1 << 11
 
 
 @dataclass
@@ -130,14 +130,26 @@ def reconstructibility(
     return num / max(den, 1e-12)
 
 
+#: limbs whose choice also pays for their child's fit: the knee hinge is a reliable cue for the
+#: thigh; the elbow's hinge axis turns with the upper arm, and measured as a cue for the upper
+#: arm it was wrong more often than right, so the elbows are left out.
+CHILD = {"l_knee": "l_ankle", "r_knee": "r_ankle"}
+
+
 def _priors(
-    joint: str, cand: Candidates, body: np.ndarray | None, grand_bone: np.ndarray | None, radius: float, opts: LimbOptions
+    joint: str, cand: Candidates, body: np.ndarray | None, grand_bone: np.ndarray | None, radius: float,
+    opts: LimbOptions, child: tuple[np.ndarray, np.ndarray, np.ndarray, float] | None = None,
 ) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Prior costs of both candidates; ``child`` = (parent, centres, child rays, child length)."""
     if opts.prior is PriorKind.NONE or body is None:
         return None, None
     dp = cand.points(np.ones(cand.n_frames))
     dm = cand.points(-np.ones(cand.n_frames))
     pp, pm = candidate_costs(joint, (dp, dm), body, grand_bone, radius, opts.prior_weight)
+    if child is not None:
+        parent, centers, rays, r_child = child
+        cp, cm = child_costs(joint, CHILD[joint], (dp, dm), parent, centers, rays, r_child, body, opts.prior_weight)
+        pp, pm = pp + cp, pm + cm
     pp[~cand.observed] = 0
     pm[~cand.observed] = 0
     return pp, pm
@@ -233,7 +245,11 @@ def reconstruct_limbs(
             cand = ray_sphere_candidates(centers, rays[:, 0], pos[parent], radius)
             grand = PARENTS[parent]
             grand_bone = None if grand is None else pos[parent] - pos[grand]
-            pp, pm = _priors(joint, cand, body, grand_bone, radius, options)
+            child = None
+            if joint in CHILD:
+                _, child_rays = cams.rays_world(keypoints.joint(CHILD[joint])[:, None, :])
+                child = (pos[parent], centers, child_rays[:, 0], float(lengths.length(CHILD[joint])))
+            pp, pm = _priors(joint, cand, body, grand_bone, radius, options, child)
             if options.k is not None:
                 k, cv = min(options.k, F), {}
             else:

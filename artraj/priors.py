@@ -109,3 +109,39 @@ def candidate_costs(
         v = violation(joint, to_body(d), parent_b)
         out.append(np.nan_to_num(weight * radius_m**2 * v**2))
     return out[0], out[1]
+
+
+def child_costs(
+    joint: str,
+    child: str,
+    candidates_rel_world: tuple[np.ndarray, np.ndarray],
+    parent_world: np.ndarray,
+    centers_world: np.ndarray,
+    child_rays_world: np.ndarray,
+    child_radius_m: float,
+    body_world: np.ndarray,
+    weight: float = 1.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(F,) costs of the + and - candidates of ``joint`` from its child's keypoint.
+
+    A knee (or elbow) candidate must let the ankle's (wrist's) ray meet the
+    sphere of the shank's (forearm's) length around it, and the resulting
+    hinge must bend the right way. Each candidate pays the squared distance by
+    which the child's ray misses that sphere plus the smaller hinge cost of
+    the child's two candidates. Still one cost per frame and candidate.
+    """
+    from .candidates import ray_sphere_candidates
+
+    out = []
+    for d in candidates_rel_world:
+        X = parent_world + d
+        cand = ray_sphere_candidates(centers_world, child_rays_world, X, child_radius_m)
+        miss = np.clip(cand.radius_needed - child_radius_m, 0.0, None)
+        hinge = []
+        for sgn in (1.0, -1.0):
+            c = cand.points(np.full(len(d), sgn))
+            cp, _ = candidate_costs(child, (c, c), body_world, d, child_radius_m, weight)
+            hinge.append(cp)
+        cost = weight * miss**2 + np.minimum(hinge[0], hinge[1])
+        out.append(np.nan_to_num(cost))
+    return out[0], out[1]
