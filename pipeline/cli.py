@@ -10,7 +10,14 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import os
 import sys
+
+# The math core works on many small matrices (30 x 30 and the like), where a
+# threaded BLAS spends more time waking threads than computing (measured: the
+# demo's limb stage 33 s threaded, 26 s single-threaded on 2 cores). Set before
+# numpy loads; a user's own setting wins.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from .errors import InputError
 
