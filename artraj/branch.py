@@ -153,7 +153,7 @@ def build_quadratic(
     return q, obs
 
 
-def viterbi_incumbent(q: _Quadratic, weight_gap: bool = True) -> np.ndarray:
+def viterbi_incumbent(q: _Quadratic) -> np.ndarray:
     """(n,) signs minimising the first-difference surrogate plus the priors.
 
     The surrogate ``sum |d_t(s_t) - d_t'(s_t')|^2 / gap`` over consecutive

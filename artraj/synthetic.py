@@ -131,7 +131,6 @@ def camera_centers(kind: CameraKind, pelvis: np.ndarray, height_m: float) -> tup
     mid = pelvis.mean(axis=0)
     mid[1] = target[0, 1]
     s = np.linspace(-0.5, 0.5, F)[:, None]
-    up = np.array([0, height_m, 0])
     if kind in (CameraKind.STATIONARY_NEAR, CameraKind.STATIONARY_FAR):
         # 30 degrees off the perpendicular, so that depth changes along the walk
         a = np.radians(30)
@@ -147,7 +146,7 @@ def camera_centers(kind: CameraKind, pelvis: np.ndarray, height_m: float) -> tup
     if kind is CameraKind.WALKBY:
         c = mid + dist * side + 3.0 * s * along
         c[:, 1] = height_m
-        return c, target + 0 * up
+        return c, target
     raise ValueError(f"unknown camera kind {kind!r}")
 
 

@@ -15,6 +15,8 @@ from pathlib import Path
 HELP = "run the most complete pipeline on the embedded sample"
 log = logging.getLogger(__name__)
 SAMPLE = Path(__file__).resolve().parent.parent / "data_samples" / "walk_orbit90_synth"
+#: written into every demo folder, so a re-run may replace it but never another folder
+MARKER = ".artraj-demo"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -33,9 +35,12 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"{args.sample}: sample run folder not found")
     if args.out.resolve() == args.sample.resolve():
         raise InputError(f"--out {args.out}: must differ from the sample folder, which is never modified")
-    if args.out.exists():
+    if args.out.exists() and any(args.out.iterdir()):
+        if not (args.out / MARKER).exists():
+            raise InputError(f"--out {args.out}: exists and is not an earlier demo folder; choose a new path")
         shutil.rmtree(args.out)
-    shutil.copytree(args.sample, args.out, ignore=shutil.ignore_patterns("README.md"))
+    shutil.copytree(args.sample, args.out, ignore=shutil.ignore_patterns("README.md"), dirs_exist_ok=True)
+    (args.out / MARKER).write_text("created by `artraj demo`; the next demo run may replace this folder\n")
     log.info("sample %s copied to %s", args.sample, args.out)
     motion_path = limbs.main(args.out)
     run_ = RunFolder(args.out)

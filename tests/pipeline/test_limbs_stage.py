@@ -104,3 +104,12 @@ def test_every_subcommand_has_help(capsys):
             main([name, "--help"])
         assert e.value.code == 0
         assert "usage: artraj " + name in capsys.readouterr().out
+
+
+def test_demo_refuses_to_replace_a_folder_it_did_not_make(tmp_path, capsys):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "precious.txt").write_text("keep me")
+    assert main(["demo", "--out", str(out)]) == 2
+    assert "not an earlier demo folder" in capsys.readouterr().err
+    assert (out / "precious.txt").read_text() == "keep me"
