@@ -232,7 +232,9 @@ def reconstruct_limbs(
     if missing_root:
         raise ValueError(f"the root part lacks {missing_root}")
     body = body_frames(pos) if options.prior is PriorKind.ANATOMICAL else None
-    centers = cams.centers_world()
+    # every joint's rays once: a limb's own and, for a knee, its child's
+    centers, rays_all = cams.rays_world(keypoints.points_px)
+    rays_of = {j: rays_all[:, keypoints.joints.index(j)] for j in LIMB_JOINTS}
     results: dict[str, LimbResult] = {}
     levels = [[j for j in LIMB_JOINTS if PARENTS[j] in TORSO], [j for j in LIMB_JOINTS if PARENTS[j] not in TORSO]]
     for level in levels:
@@ -240,15 +242,13 @@ def reconstruct_limbs(
         for joint in level:
             parent = PARENTS[joint]
             kp = keypoints.joint(joint)
-            _, rays = cams.rays_world(kp[:, None, :])
             radius = float(lengths.length(joint))
-            cand = ray_sphere_candidates(centers, rays[:, 0], pos[parent], radius)
+            cand = ray_sphere_candidates(centers, rays_of[joint], pos[parent], radius)
             grand = PARENTS[parent]
             grand_bone = None if grand is None else pos[parent] - pos[grand]
             child = None
             if joint in CHILD:
-                _, child_rays = cams.rays_world(keypoints.joint(CHILD[joint])[:, None, :])
-                child = (pos[parent], centers, child_rays[:, 0], float(lengths.length(CHILD[joint])))
+                child = (pos[parent], centers, rays_of[CHILD[joint]], float(lengths.length(CHILD[joint])))
             pp, pm = _priors(joint, cand, body, grand_bone, radius, options, child)
             if options.k is not None:
                 k, cv = min(options.k, F), {}
