@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
 import logging
 import os
 import sys
@@ -21,13 +22,34 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from .errors import InputError
 
-#: subcommand -> module (in pipeline order, then tools).
+#: subcommand -> module (in pipeline order, then tools). Commands whose
+#: module is not in this checkout yet (work in progress on another issue) are
+#: left out of the parser; ``tests/pipeline/test_cli.py`` checks that every
+#: listed module that exists has working ``--help``.
 COMMANDS: dict[str, tuple[str, str]] = {
-    "synth": ("pipeline.synth", "write a synthetic run folder (with ground truth) from motion capture"),
+    "run": ("pipeline.run", "the whole pipeline: from a video folder to exported motion"),
+    "frames": ("pipeline.frames", "extract video frames into RUN/frames"),
+    "keypoints": ("pipeline.keypoints", "import 2D keypoints (OpenPose, COCO, MediaPipe, CSV) as keypoints2d.json"),
+    "cameras": ("pipeline.cameras", "estimate camera poses by structure from motion (pycolmap)"),
+    "root": ("pipeline.root", "reconstruct the torso and align it to the world, in metres"),
     "limbs": ("pipeline.limbs", "reconstruct the articulated joints (Park & Sheikh 2011)"),
+    "smooth": ("pipeline.smooth", "smooth the 3D joints with a GTSAM factor graph"),
+    "export": ("pipeline.export", "write BVH and glTF (GLB) files"),
+    "report": ("pipeline.report", "write an HTML report of a run"),
+    "config": ("pipeline.config", "show the resolved configuration"),
+    "render": ("pipeline.render", "render a synthetic video with ground truth from motion capture"),
+    "synth": ("pipeline.synth", "write a synthetic run folder (with ground truth) from motion capture"),
     "demo": ("pipeline.demo", "run the most complete pipeline on the embedded sample"),
     "bench": ("pipeline.bench", "benchmarks that print the project's measured figures"),
 }
+
+
+def available_commands() -> dict[str, tuple[str, str]]:
+    """The entries of ``COMMANDS`` whose module exists in this checkout."""
+    return {
+        name: entry for name, entry in COMMANDS.items()
+        if importlib.util.find_spec(entry[0]) is not None
+    }
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -37,7 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="more log output")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name, (module, help_) in COMMANDS.items():
+    for name, (module, help_) in available_commands().items():
         p = sub.add_parser(name, help=help_, description=help_)
         p.set_defaults(_module=module)
         importlib.import_module(module).add_arguments(p)

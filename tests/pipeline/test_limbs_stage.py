@@ -97,9 +97,11 @@ def test_root_lacking_a_parent_joint(run_dir, capsys):
 
 
 def test_every_subcommand_has_help(capsys):
-    from pipeline.cli import COMMANDS
+    from pipeline.cli import available_commands
 
-    for name in COMMANDS:
+    names = available_commands()
+    assert {"limbs", "synth", "demo", "bench"} <= set(names)
+    for name in names:
         with pytest.raises(SystemExit) as e:
             main([name, "--help"])
         assert e.value.code == 0
