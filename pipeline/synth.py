@@ -50,18 +50,33 @@ def write_scene(out: Path, scene) -> None:
     """Write a :class:`artraj.synthetic.Scene` as a run folder."""
     from artraj.skeleton import Skeleton, bone_lengths_from_positions
     from artraj.synthetic import root_motion
-    from .formats import (RunFolder, write_cameras, write_intrinsics, write_keypoints2d, write_motion,
-                          write_root, write_skeleton)
+    from .formats import RunFolder, write_cameras, write_root, write_skeleton
 
     run = RunFolder(out)
     truth = scene.motion
-    write_keypoints2d(run.keypoints2d, scene.keypoints)
-    write_intrinsics(run.intrinsics, scene.cameras.intrinsics)
+    write_detections(out, scene)
     write_cameras(run.cameras, scene.cameras)
     write_root(run.root_json, root_motion(truth))
     write_skeleton(run.skeleton, Skeleton(lengths_m=bone_lengths_from_positions(truth.positions_world)))
+    write_truth(out, scene)
+
+
+def write_detections(out: Path, scene) -> None:
+    """What a run starts from: keypoints2d.json and intrinsics.json of a scene (also used by ``artraj render``)."""
+    from .formats import RunFolder, write_intrinsics, write_keypoints2d
+
+    run = RunFolder(out)
+    write_keypoints2d(run.keypoints2d, scene.keypoints)
+    write_intrinsics(run.intrinsics, scene.cameras.intrinsics)
+
+
+def write_truth(out: Path, scene) -> None:
+    """truth/cameras.json and truth/motion.json (all 15 joints) of a scene (also used by ``artraj render``)."""
+    from .formats import RunFolder, write_cameras, write_motion
+
+    run = RunFolder(out)
     write_cameras(run.truth_cameras, scene.cameras)
-    write_motion(run.truth_motion, truth)
+    write_motion(run.truth_motion, scene.motion)
 
 
 def run(args: argparse.Namespace) -> int:
