@@ -1,0 +1,119 @@
+"""Following one person across frames when a detector reports several.
+
+Every person detected in a frame is summarised by the box around their seen
+keypoints. Boxes are linked frame to frame into tracks by the Hungarian
+assignment (``scipy.optimize.linear_sum_assignment``) on 1 - IoU between each
+track's *predicted* box (its last box moved on at its last velocity, so two
+people who cross are told apart by where they were heading) and the new
+boxes; a pair overlapping less than ``min_iou`` is not linked. A track not
+matched for more than ``max_gap`` frames ends.
+
+The person followed is the track that starts with the ``person``-th largest
+box (0: the largest; ties broken by the mean keypoint score) in the first
+frame where anyone is detected.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import InputError
+
+
+def keypoint_box(raw_xy: np.ndarray, seen: np.ndarray) -> np.ndarray | None:
+    """(4,) ``[x0, y0, x1, y1]`` around the seen keypoints, or None with fewer than two."""
+    pts = raw_xy[seen]
+    if len(pts) < 2:
+        return None
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    return np.concatenate([lo, hi])
+
+
+def iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(A, B) intersection over union of boxes a (A, 4) and b (B, 4)."""
+    a, b = a[:, None, :], b[None, :, :]
+    w = np.clip(np.minimum(a[..., 2], b[..., 2]) - np.maximum(a[..., 0], b[..., 0]), 0, None)
+    h = np.clip(np.minimum(a[..., 3], b[..., 3]) - np.maximum(a[..., 1], b[..., 1]), 0, None)
+    inter = w * h
+    area_a = (a[..., 2] - a[..., 0]) * (a[..., 3] - a[..., 1])
+    area_b = (b[..., 2] - b[..., 0]) * (b[..., 3] - b[..., 1])
+    union = area_a + area_b - inter
+    return np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
+
+
+@dataclass
+class _Track:
+    box: np.ndarray
+    frame: int
+    velocity: np.ndarray = field(default_factory=lambda: np.zeros(4))
+    members: dict[int, int] = field(default_factory=dict)  # frame -> person index in that frame
+
+    def predicted(self, frame: int) -> np.ndarray:
+        return self.box + self.velocity * (frame - self.frame)
+
+    def add(self, frame: int, box: np.ndarray, person: int) -> None:
+        if self.members:
+            self.velocity = (box - self.box) / (frame - self.frame)
+        self.box, self.frame = box, frame
+        self.members[frame] = person
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One detected person in one frame: index in the frame's list, box, mean score."""
+
+    person: int
+    box: np.ndarray
+    score: float
+
+
+def follow(candidates: list[list[Candidate]], person: int = 0, min_iou: float = 0.1,
+           max_gap: int = 30) -> tuple[list[int | None], str]:
+    """The chosen person's index in each frame's detections (None where absent).
+
+    Args:
+        candidates: per frame 0..N-1, the people detected there (with a box).
+        person: rank by box size, in the first frame with anyone, of the person to follow.
+    Returns:
+        (per-frame index or None, a one-line summary for the log).
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    first = next((f for f, c in enumerate(candidates) if c), None)
+    if first is None:
+        return [None] * len(candidates), "no person detected in any frame"
+    ranked = sorted(candidates[first], key=lambda c: (-_area(c.box), -c.score))
+    if not 0 <= person < len(ranked):
+        raise InputError(f"--person {person}: the first frame with people (frame {first}) has "
+                         f"{len(ranked)} of them, expected 0 <= --person < {len(ranked)}")
+    tracks: list[_Track] = []
+    chosen: _Track | None = None
+    for f in range(first, len(candidates)):
+        dets = candidates[f]
+        live = [t for t in tracks if f - t.frame <= max_gap]
+        matched: set[int] = set()
+        if live and dets:
+            overlap = iou(np.stack([t.predicted(f) for t in live]), np.stack([d.box for d in dets]))
+            for ti, di in zip(*linear_sum_assignment(-overlap)):
+                if overlap[ti, di] >= min_iou:
+                    live[ti].add(f, dets[di].box, dets[di].person)
+                    matched.add(int(di))
+        for di, d in enumerate(dets):
+            if di not in matched:
+                t = _Track(d.box, f)
+                t.add(f, d.box, d.person)
+                tracks.append(t)
+                if f == first and d is ranked[person]:
+                    chosen = t
+    assert chosen is not None  # ranked[person] is one of the first frame's detections
+    out: list[int | None] = [chosen.members.get(f) for f in range(len(candidates))]
+    others = len(tracks) - 1
+    summary = (f"followed person {person} of {len(ranked)} in frame {first} (by box size) through "
+               f"{len(chosen.members)} frames; {others} other track(s)")
+    return out, summary
+
+
+def _area(box: np.ndarray) -> float:
+    return float((box[2] - box[0]) * (box[3] - box[1]))
