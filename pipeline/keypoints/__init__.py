@@ -3,8 +3,8 @@
 Formats (``docs/keypoints.md``): OpenPose JSON (BODY_25 or COCO-18, one file
 per frame), COCO keypoint results (17 keypoints, several people per image),
 MediaPipe Pose (33 landmarks, normalised), artraj's plain CSV, and
-keypoints2d.json itself. For code, :func:`detect_format` and
-:func:`import_keypoints` (in :mod:`.convert`) are what ``artraj run`` calls;
+keypoints2d.json itself. For code, :func:`find_keypoints`, :func:`detect_format`
+and :func:`import_keypoints` (in :mod:`.convert`) are what ``artraj run`` calls;
 they are importable from here without loading numpy for ``artraj --help``.
 """
 
@@ -18,7 +18,7 @@ from typing import Any
 HELP = "import 2D keypoints (OpenPose, COCO, MediaPipe, CSV) as keypoints2d.json"
 log = logging.getLogger(__name__)
 
-_LAZY = ("detect_format", "import_keypoints", "FORMATS")
+_LAZY = ("detect_format", "import_keypoints", "find_keypoints", "FORMATS")
 
 
 def __getattr__(name: str) -> Any:

@@ -74,6 +74,43 @@ def detect_format(path: PathLike) -> str:
                      "pass --format")
 
 
+def find_keypoints(folder: PathLike) -> tuple[Path, str] | None:
+    """The one keypoint input in a folder (for ``artraj run INPUT``), with its format; None if there is none.
+
+    Looked at: ``keypoints2d.json``; the folder itself and its subfolders
+    when they hold OpenPose ``*_keypoints.json`` files; ``*.csv`` files with
+    the CSV header; other ``*.json`` files that :func:`detect_format` recognises.
+    Raises InputError listing the candidates when there is more than one.
+    """
+    from .csvfile import looks_like_csv
+    from .openpose import SUFFIX
+
+    root = Path(folder)
+    if not root.is_dir():
+        raise InputError(f"{root}: not a folder")
+    if (root / "keypoints2d.json").is_file():
+        return root / "keypoints2d.json", "artraj"
+    found: list[tuple[Path, str]] = []
+    for d in [root, *sorted(p for p in root.iterdir() if p.is_dir())]:
+        if any(q.name.endswith(SUFFIX) for q in d.iterdir()):
+            found.append((d, "openpose"))
+    for p in sorted(root.iterdir()):
+        if not p.is_file() or p.name.endswith(SUFFIX):
+            continue
+        if p.suffix.lower() == ".csv" and looks_like_csv(p):
+            found.append((p, "csv"))
+        elif p.suffix.lower() == ".json":
+            try:
+                fmt = detect_format(p)
+            except InputError:
+                continue  # another run-folder file (intrinsics.json, ...) or not keypoints
+            found.append((p, fmt))
+    if len(found) > 1:
+        raise InputError(f"{root}: several keypoint inputs ({', '.join(f'{p.name} ({f})' for p, f in found)}); "
+                         "expected one, or convert one with `artraj keypoints`")
+    return found[0] if found else None
+
+
 def context_folders(path: PathLike, run_dir: PathLike | None) -> list[Path]:
     """Folders searched for intrinsics.json, frames/ and a video: the run, the input's folder, the input."""
     p = Path(path)
@@ -126,7 +163,7 @@ def import_keypoints(
         raise InputError(f"--threshold {threshold}: expected a score in [0, 1]")
     folders = context_folders(path, run_dir)
     if format == "artraj":
-        return _read_artraj(Path(path), image_size, fps)
+        return _read_artraj(Path(path), image_size, fps, n_frames)
     det = _read(Path(path), format, folders, first_id, coco_images)
     n, n_from = context.frame_count(n_frames, folders, det.frames_listed)
     if det.frames_listed > n:
@@ -168,10 +205,14 @@ def _read(path: Path, format: str, folders: list[Path], first_id: int | None,
     return read_csv(path)
 
 
-def _read_artraj(path: Path, image_size: tuple[int, int] | None, fps: float | None) -> Keypoints2D:
+def _read_artraj(path: Path, image_size: tuple[int, int] | None, fps: float | None,
+                 n_frames: int | None) -> Keypoints2D:
     from ..formats import read_keypoints2d
 
-    kp = read_keypoints2d(path / "keypoints2d.json" if path.is_dir() else path)
+    path = path / "keypoints2d.json" if path.is_dir() else path
+    kp = read_keypoints2d(path)
+    if n_frames is not None and n_frames != kp.n_frames:
+        raise InputError(f"{path}: {kp.n_frames} frames, but --frames {n_frames}")
     if image_size is None and fps is None:
         return kp
     return Keypoints2D(kp.points_px, kp.scores, image_size or kp.image_size, fps or kp.fps, kp.joints)
@@ -211,6 +252,9 @@ def _report(kp: Keypoints2D, det: Detections, n_from: str, size_from: str, fps_f
     log.info("%s: %d frames (from %s), %dx%d px (from %s), %g fps (from %s); %d frames with keypoints, "
              "%.0f%% of joints seen", det.source, kp.n_frames, n_from, w, h, size_from, kp.fps, fps_from,
              int(seen.any(axis=1).sum()), 100 * seen.mean() if seen.size else 0)
-    if outside:
+    if len(pts) and np.abs(pts).max() <= 1.0 and min(w, h) > 10:
+        log.warning("every keypoint lies within 1 px of the image corner: were the coordinates normalised "
+                    "(OpenPose --keypoint_scale)? artraj expects pixels")
+    elif outside:
         log.warning("%d of %d keypoints lie outside the %dx%d image: is the image size right "
                     "(or were the coordinates normalised)?", outside, len(pts), w, h)

@@ -1,6 +1,7 @@
 """OpenPose ``--write_json`` output: one ``<image>_keypoints.json`` per frame.
 
 Each file is ``{"version": ..., "people": [{"pose_keypoints_2d": [x1, y1, c1, ...]}, ...]}``
+(``pose_keypoints`` in OpenPose before 1.2)
 with 25 keypoints per person (BODY_25) or 18 (COCO-18), in pixels of the
 input image (OpenPose's default ``--keypoint_scale 0``). The frame of a file:
 its ``<image>`` name's position among the run's frame images when every
@@ -69,7 +70,9 @@ def read_openpose(path: str | os.PathLike[str], frame_stems: list[str] | None = 
         for p, person in enumerate(people):
             field = f"people[{p}].pose_keypoints_2d"
             J.json_object(where, person, f"people[{p}]")
-            flat = J.member(where, person, "pose_keypoints_2d", field, "a list x1, y1, c1, ...")
+            if "pose_keypoints_2d" not in person and "pose_keypoints" in person:
+                field = f"people[{p}].pose_keypoints"  # OpenPose before 1.2 wrote this name
+            flat = J.member(where, person, field.split(".")[-1], field, "a list x1, y1, c1, ...")
             if flat == []:
                 continue  # OpenPose writes an empty list for a person without body keypoints
             raw = triples(where, flat, field, _SIZES)
@@ -89,5 +92,5 @@ def read_openpose(path: str | os.PathLike[str], frame_stems: list[str] | None = 
 
 
 def looks_like_openpose(doc: object) -> bool:
-    return isinstance(doc, dict) and isinstance(doc.get("people"), list)
+    return isinstance(doc, dict) and isinstance(doc.get("people"), list) and "format" not in doc
 

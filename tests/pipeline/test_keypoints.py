@@ -20,6 +20,7 @@ import pytest
 from artraj.skeleton import JOINTS
 from artraj.tracks import Keypoints2D
 from pipeline.cli import main
+from pipeline.errors import InputError
 from pipeline.formats import read_keypoints2d, write_keypoints2d
 from pipeline.keypoints import detect_format, import_keypoints
 
@@ -190,7 +191,10 @@ def write_mediapipe(kp: Keypoints2D, path: Path) -> None:
             landmarks.append({"x": round((x + 0.5) / W, 9), "y": round((y + 0.5) / H, 9), "z": -0.1,
                               "visibility": round(v, 4), "presence": 0.99})
         frames.append(landmarks)
-    path.write_text(json.dumps(frames, indent=1))
+    # one landmark per line, as a person would read it
+    text = ",\n".join("null" if lms is None else
+                       "[\n" + ",\n".join("  " + json.dumps(lm) for lm in lms) + "\n]" for lms in frames)
+    path.write_text("[\n" + text + "\n]\n")
 
 
 def write_csv(kp: Keypoints2D, path: Path, drop_midpoints: bool = True) -> None:
@@ -433,6 +437,40 @@ def test_artraj_keypoints2d_passes_through(tmp_path):
     assert detect_format(SAMPLE) == "artraj"
     kp = import_keypoints(SAMPLE)
     np.testing.assert_array_equal(kp.points_px, read_keypoints2d(SAMPLE).points_px)
+
+
+def test_find_keypoints_in_an_input_folder(tmp_path):
+    import shutil
+
+    from artraj.camera import Intrinsics
+    from pipeline.formats import write_intrinsics
+    from pipeline.keypoints import find_keypoints
+
+    folder = tmp_path / "input"
+    folder.mkdir()
+    assert find_keypoints(folder) is None
+    write_intrinsics(folder / "intrinsics.json", Intrinsics(640, 480, np.array([[500, 0, 320], [0, 500, 240],
+                                                                                [0, 0, 1.0]]), np.zeros(5)))
+    shutil.copytree(FIXTURES / "openpose_coco18", folder / "openpose")
+    assert find_keypoints(folder) == (folder / "openpose", "openpose")
+    kp = import_keypoints(*find_keypoints(folder))  # the size comes from intrinsics.json beside it
+    assert kp.image_size == SIZE
+    assert_matches(kp, expected(known()))
+    shutil.copy(FIXTURES / "coco_results.json", folder / "detections.json")
+    with pytest.raises(InputError, match=r"several keypoint inputs \(openpose \(openpose\), detections.json \(coco\)"):
+        find_keypoints(folder)
+    write_keypoints2d(folder / "keypoints2d.json", kp)  # this project's own file wins
+    assert find_keypoints(folder) == (folder / "keypoints2d.json", "artraj")
+
+
+def test_openpose_before_1_2_wrote_pose_keypoints(tmp_path):
+    src = tmp_path / "op"
+    src.mkdir()
+    for p in (FIXTURES / "openpose_body25").iterdir():
+        doc = json.loads(p.read_text())
+        doc["people"] = [{"pose_keypoints": q["pose_keypoints_2d"]} for q in doc["people"]]
+        (src / p.name).write_text(json.dumps(doc))
+    assert_matches(import_keypoints(src, image_size=SIZE, n_frames=6), expected(known()))
 
 
 # --- bad input: exit 2, a message naming the file and field, nothing written -----------
