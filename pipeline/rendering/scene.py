@@ -99,7 +99,7 @@ def _textured_face(rng, origin, u, v, texels_per_m: float, *, max_texels: int = 
                 _shade(tex, n / np.linalg.norm(n)))
 
 
-def box_faces(rng: np.random.Generator, box: Box, texels_per_m: float = 200.0) -> tuple[Face, ...]:
+def box_faces(rng: np.random.Generator, box: Box, texels_per_m: float = 300.0) -> tuple[Face, ...]:
     """The five visible faces of a box (sides and top), normals pointing out."""
     w, h, d = box.size_m
     c, s = np.cos(box.yaw), np.sin(box.yaw)
@@ -118,20 +118,23 @@ def box_faces(rng: np.random.Generator, box: Box, texels_per_m: float = 200.0) -
     return tuple(out)
 
 
-def _dist_to_polyline(p: np.ndarray, line: np.ndarray) -> float:
-    """Distance (2D) from point p to the polyline (N, 2)."""
-    a, b = line[:-1], line[1:]
+def _dist_to_segments(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(N,) distances (2D) from point p (2,) to the segments a-b, each (N, 2)."""
     ab = b - a
     t = np.clip(np.einsum("ij,ij->i", p - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12), 0, 1)
-    return float(np.min(np.linalg.norm(a + t[:, None] * ab - p, axis=1)))
+    return np.linalg.norm(a + t[:, None] * ab - p, axis=1)
+
+
+def _dist_to_polyline(p: np.ndarray, line: np.ndarray) -> float:
+    """Distance (2D) from point p to the polyline (N, 2)."""
+    if len(line) == 1:
+        return float(np.linalg.norm(line[0] - p))
+    return float(_dist_to_segments(p, line[:-1], line[1:]).min())
 
 
 def _sight_lines_blocked(p: np.ndarray, radius: float, cams_xz: np.ndarray, subj_xz: np.ndarray) -> bool:
-    """Whether a disc at p crosses any camera-to-subject line of sight (2D, every 5th frame)."""
-    for c, s in zip(cams_xz[::5], subj_xz[::5]):
-        if _dist_to_polyline(p, np.stack([c, s])) < radius:
-            return True
-    return False
+    """Whether a disc at p crosses a camera-to-subject line of sight (2D) in any frame."""
+    return bool(_dist_to_segments(p, cams_xz, subj_xz).min() < radius)
 
 
 def build_scene(
@@ -179,7 +182,7 @@ def build_scene(
         wd = rng.uniform(0.4, 1.3, 2)
         radius = 0.5 * float(np.hypot(*wd))
         p = rng.uniform(lo + radius + 0.2, hi - radius - 0.2)
-        if _dist_to_polyline(p, subject_xz) < radius + 0.7 or _dist_to_polyline(p, camera_xz) < radius + 0.6:
+        if _dist_to_polyline(p, subject_xz) < radius + 0.7 or _dist_to_polyline(p, camera_xz) < radius + 1.0:
             continue
         if any(np.linalg.norm(p - b.center_xz) < radius + 0.5 * np.hypot(b.size_m[0], b.size_m[2]) + 0.2
                for b in boxes):

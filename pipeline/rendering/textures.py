@@ -32,7 +32,7 @@ def procedural_texture(
     palette_rgb: np.ndarray | None = None,
     min_feature_px: float = 3.0,
     max_feature_px: float | None = None,
-    shapes_per_kpx: float = 1.2,
+    shapes_per_kpx: float = 3.0,
 ) -> np.ndarray:
     """A (H, W, 3) uint8 BGR texture, different for every draw of ``rng``.
 
@@ -49,7 +49,7 @@ def procedural_texture(
     img = np.empty((h, w, 3), np.float32)
     img[:] = base[::-1]
     scale = max(w, h)
-    for cell, amp in ((scale / 3, 45), (scale / 12, 30), (24.0, 18)):
+    for cell, amp in ((scale / 3, 45), (scale / 12, 30), (24.0, 18), (6.0, 14)):
         img += amp * _noise(rng, (h, w), cell)
     img = np.clip(img, 0, 255).astype(np.uint8)
     # Shapes: log-uniform sizes, so the texture has structure at every scale.
