@@ -8,10 +8,19 @@ D. A. Winter, *Biomechanics and Motor Control of Human Movement*, 4th ed.
 ===================  ==============================  ===========
 bone                 Winter's landmark               fraction H
 ===================  ==============================  ===========
-pelvis -> hip        hip width 0.191 H, halved       0.0955
+pelvis -> hip        hip joint centres 0.10 H apart
+                     (not Winter's hip width 0.191 H,
+                     which is the outer breadth; Bell
+                     et al. 1990 place the centres 14%
+                     of the ASIS width inside each
+                     ASIS), halved                   0.050
 pelvis -> neck       shoulder height 0.818 H minus
                      hip height 0.530 H              0.288
-neck -> shoulder     shoulder width 0.259 H, halved  0.1295
+neck -> shoulder     shoulder joint centres: Winter's
+                     shoulder width 0.259 H (outer,
+                     acromion to acromion) less the
+                     joint's inset, about 0.047 H
+                     each side; halved               0.106
 neck -> head         shoulder height 0.818 H to eye
                      level 0.936 H (nose, head end)  0.118
 shoulder -> elbow    upper arm 0.186 H               0.186
@@ -73,11 +82,11 @@ LIMB_JOINTS: tuple[str, ...] = tuple(j for j in JOINTS if j not in TORSO)
 
 #: Bone length (joint to parent) as a fraction of body height (Winter, fig. 4.1).
 LENGTH_FRACTION_OF_HEIGHT: dict[str, float] = {
-    "l_hip": 0.0955,
-    "r_hip": 0.0955,
+    "l_hip": 0.050,
+    "r_hip": 0.050,
     "neck": 0.288,
-    "l_shoulder": 0.1295,
-    "r_shoulder": 0.1295,
+    "l_shoulder": 0.106,
+    "r_shoulder": 0.106,
     "head": 0.118,
     "l_elbow": 0.186,
     "r_elbow": 0.186,

@@ -60,9 +60,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="store_true", help="more log output")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module, help_) in available_commands().items():
+        mod = importlib.import_module(module)
+        if not hasattr(mod, "add_arguments"):  # a module still being written; the test suite catches it
+            continue
         p = sub.add_parser(name, help=help_, description=help_)
         p.set_defaults(_module=module)
-        importlib.import_module(module).add_arguments(p)
+        mod.add_arguments(p)
     return parser
 
 

@@ -99,9 +99,13 @@ def test_root_lacking_a_parent_joint(run_dir, capsys):
 def test_every_subcommand_has_help(capsys):
     from pipeline.cli import available_commands
 
+    import importlib
+
     names = available_commands()
-    assert {"limbs", "synth", "demo", "bench"} <= set(names)
-    for name in names:
+    assert {"limbs", "synth", "demo", "bench", "root"} <= set(names)
+    for name, (module, _) in names.items():
+        mod = importlib.import_module(module)
+        assert hasattr(mod, "add_arguments") and hasattr(mod, "run"), module
         with pytest.raises(SystemExit) as e:
             main([name, "--help"])
         assert e.value.code == 0

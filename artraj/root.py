@@ -1,0 +1,677 @@
+"""The root part: the torso as a rigid body, aligned to the world, in metres.
+
+Following Park & Sheikh (2011, section 4), the torso (pelvis, hips, neck,
+shoulders) is treated as one rigid object seen by the camera:
+
+1. a template of the torso in its own body frame, from the bone lengths or an
+   anthropometric table scaled to the subject's height;
+2. its pose in every frame by PnP (OpenCV's IPPE for the planar template, both
+   solutions kept, the sequence chosen by a Viterbi pass over the frames);
+3. a bundle adjustment of the shape and all poses together (scipy's
+   ``least_squares`` with a sparse Jacobian and a Huber loss), the shape kept
+   near the template by a weak prior, which also fixes the metric scale;
+4. the torso in the world: ``X_world(t) = R_c(t)^T X_cam(t) + lambda C(t)``
+   where ``R_c``, ``C`` are the camera's rotation and centre in the structure-
+   from-motion world and ``lambda`` converts its units to metres. The scale is
+   the one that makes the torso's world trajectory best explained by a DCT
+   trajectory basis (Park et al., ECCV 2010): a 1-D least-squares problem with
+   a closed form, solved for several basis sizes and taken where it is most
+   stable. When a floor plane is known, the pelvis height above it gives a
+   second, independent estimate;
+5. frames where the torso is not seen are filled from the trajectory basis.
+
+Units: lengths in metres, pixels in pixels; rotations as 3x3 matrices.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.sparse import lil_matrix
+from scipy.spatial.transform import Rotation
+
+from .basis import dct_basis
+from .camera import CameraTrack, undistort
+from .skeleton import JOINTS, TORSO, Skeleton, anthropometric_lengths
+from .tracks import Keypoints2D, Motion
+
+log = logging.getLogger(__name__)
+
+#: Torso joints in the order of this module (the rows of a template).
+TORSO_JOINTS: tuple[str, ...] = TORSO
+
+
+@dataclass(frozen=True, kw_only=True)
+class RootOptions:
+    """Options of the root stage.
+
+    Attributes:
+        height_m: subject height, for torso lengths not given.
+        huber_px: Huber threshold of the reprojection residuals, pixels.
+        shape_sigma_m: standard deviation of the weak prior keeping each
+            template point near its anthropometric place, metres.
+        min_points: torso keypoints a frame needs for PnP (4).
+        turn_sigma_rad: smoothness of the torso's turn, radians per frame.
+        accel_sigma_m: smoothness of its position, metres per frame squared;
+            off (inf) by default: it would also smooth away the camera's
+            fast motion in D, which is what the trajectory-basis scale search
+            reads (measured: median torso error 1.9% -> 2.3% of the camera
+            distance without it, and the exact static and moving-torso cases
+            fail with it).
+        scale_basis_sizes: basis sizes K tried in the scale search; None for
+            2..max(3, F // 15).
+        pelvis_height_fraction: pelvis height above the floor as a fraction of
+            the leg length (hip to knee to ankle plus the ankle height) when a
+            floor plane is used.
+    """
+
+    height_m: float = 1.70
+    huber_px: float = 3.0
+    shape_sigma_m: float = 0.03
+    min_points: int = 4
+    turn_sigma_rad: float = 0.05
+    accel_sigma_m: float = float("inf")
+    scale_basis_sizes: tuple[int, ...] | None = None
+    pelvis_height_fraction: float = 0.95
+
+
+def torso_template(skeleton: Skeleton | None, height_m: float = 1.70) -> np.ndarray:
+    """(6, 3) torso points in the body frame: x to the subject's left, y up, z forward.
+
+    The pelvis is the midpoint of the hips and the neck the midpoint of the
+    shoulders (FORMATS.md), so with the spine at right angles to the hip and
+    shoulder axes the lengths fix the template completely; it is planar. The
+    bundle adjustment then moves the points out of the plane where the images
+    say so.
+    """
+    lengths = anthropometric_lengths(height_m)
+    if skeleton is not None:
+        given = np.array([skeleton.length(j) if j in skeleton.joints else np.nan for j in JOINTS])
+        lengths = np.where(np.isfinite(given), given, lengths)
+    L = dict(zip(JOINTS, lengths))
+    h = 0.5 * (L["l_hip"] + L["r_hip"])
+    s = 0.5 * (L["l_shoulder"] + L["r_shoulder"])
+    spine = L["neck"]
+    pts = {
+        "pelvis": (0.0, 0.0, 0.0),
+        "l_hip": (h, 0.0, 0.0),
+        "r_hip": (-h, 0.0, 0.0),
+        "neck": (0.0, spine, 0.0),
+        "l_shoulder": (s, spine, 0.0),
+        "r_shoulder": (-s, spine, 0.0),
+    }
+    return np.array([pts[j] for j in TORSO_JOINTS])
+
+
+def normalized_keypoints(cams: CameraTrack, kp: Keypoints2D) -> tuple[np.ndarray, np.ndarray]:
+    """Torso keypoints as undistorted normalised image coordinates.
+
+    Returns (F, 6, 2) coordinates (NaN where unseen) and (F,) the mean focal
+    length in pixels, which turns normalised residuals back into pixels.
+    """
+    idx = [kp.joints.index(j) for j in TORSO_JOINTS]
+    uv = kp.points_px[:, idx]
+    K = cams.K()
+    Kinv = np.linalg.inv(K)
+    xn = np.einsum("fij,fnj->fni", Kinv[:, :2, :2], uv) + Kinv[:, None, :2, 2]
+    xn = undistort(xn, cams.intrinsics.dist)
+    focal = 0.5 * (K[:, 0, 0] + K[:, 1, 1])
+    return xn, focal
+
+
+def _project(X_cam: np.ndarray) -> np.ndarray:
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return X_cam[..., :2] / X_cam[..., 2:3]
+
+
+def pnp_poses(template: np.ndarray, xn: np.ndarray, R_cam_world: np.ndarray | None = None, *,
+              min_points: int = 4, turn_cost: float = 2.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-frame torso pose in camera coordinates from the 2D keypoints.
+
+    A planar object seen in perspective has two PnP solutions that can both
+    fit the points (the plane tilted towards or away from the camera). Both
+    are kept (OpenCV's IPPE) and a Viterbi pass picks the sequence that fits
+    best while the torso turns least in the world between frames (the
+    camera's own rotation ``R_cam_world`` is taken out when given):
+    ``turn_cost`` is the cost of one radian of turn per frame in units of
+    1e-4 squared normalised reprojection error (about one pixel squared at
+    f = 100 px). Seen edge-on (a side view) the torso's points are nearly
+    collinear and PnP has no solution in front of the camera; such frames are
+    left for :func:`bundle_adjust` to start from their neighbours.
+
+    Returns R (F, 3, 3), t (F, 3) and ok (F,) for frames with a solution;
+    frames without are NaN.
+    """
+    F = xn.shape[0]
+    seen = np.all(np.isfinite(xn), axis=-1)
+    Rc = np.broadcast_to(np.eye(3), (F, 3, 3)) if R_cam_world is None else R_cam_world
+    sols_R = np.full((F, 2, 3, 3), np.nan)
+    sols_t = np.full((F, 2, 3), np.nan)
+    cost = np.full((F, 2), np.inf)
+    for f in range(F):
+        m = seen[f]
+        if m.sum() < min_points:
+            continue
+        obj = template[m].astype(np.float64)
+        img = xn[f, m].astype(np.float64)
+        flags = cv2.SOLVEPNP_IPPE if np.ptp(obj[:, 2]) < 1e-9 else cv2.SOLVEPNP_SQPNP
+        try:
+            n, rvecs, tvecs, _ = cv2.solvePnPGeneric(obj, img, np.eye(3), None, flags=flags)
+        except cv2.error:
+            n = 0
+        for k in range(min(n, 2)):
+            R = cv2.Rodrigues(rvecs[k])[0]
+            t = tvecs[k].ravel()
+            Xc = obj @ R.T + t
+            if np.any(Xc[:, 2] <= 0):
+                continue
+            r = _project(Xc) - img
+            sols_R[f, k], sols_t[f, k] = R, t
+            cost[f, k] = 1e4 * float(np.sum(r**2))
+    ok = np.isfinite(cost).any(axis=1)
+    frames = np.flatnonzero(ok)
+    R_out = np.full((F, 3, 3), np.nan)
+    t_out = np.full((F, 3), np.nan)
+    if len(frames) == 0:
+        return R_out, t_out, ok
+    Rw = np.einsum("fji,fkjl->fkil", Rc, np.nan_to_num(sols_R))  # body-to-world rotation of each solution
+    acc = cost[frames[0]].copy()
+    back = np.zeros((len(frames), 2), dtype=int)
+    for i in range(1, len(frames)):
+        a, b = frames[i - 1], frames[i]
+        trans = np.full((2, 2), np.inf)
+        for p in range(2):
+            for q in range(2):
+                if np.isfinite(cost[a, p]) and np.isfinite(cost[b, q]):
+                    dR = Rw[a, p].T @ Rw[b, q]
+                    angle = np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1))
+                    trans[p, q] = turn_cost * 1e4 * angle / max(b - a, 1)
+        tot = acc[:, None] + trans
+        back[i] = np.argmin(tot, axis=0)
+        acc = tot[back[i], [0, 1]] + cost[b]
+    k = int(np.argmin(acc))
+    for i in range(len(frames) - 1, -1, -1):
+        f = frames[i]
+        R_out[f], t_out[f] = sols_R[f, k], sols_t[f, k]
+        k = back[i, k]
+    return R_out, t_out, ok
+
+
+@dataclass(frozen=True)
+class TorsoFit:
+    """The torso in camera coordinates after bundle adjustment.
+
+    Attributes:
+        shape: (6, 3) torso points in the body frame, metres.
+        R, t: (F, 3, 3), (F, 3) body-to-camera poses (NaN where not posed).
+        posed: (F,) frames with a pose.
+        rms_px: reprojection RMS in pixels over the seen points of posed frames.
+        inlier_rms_px: the same without residuals beyond 3 Huber thresholds.
+    """
+
+    shape: np.ndarray
+    R: np.ndarray
+    t: np.ndarray
+    posed: np.ndarray
+    rms_px: float
+    inlier_rms_px: float
+
+    def points_cam(self) -> np.ndarray:
+        """(F, 6, 3) torso points in camera coordinates."""
+        return np.einsum("fij,nj->fni", self.R, self.shape) + self.t[:, None]
+
+
+def _initial_poses(template: np.ndarray, xn: np.ndarray, Rc: np.ndarray, R0: np.ndarray, t0: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Start poses for the frames PnP could not place but that see 3 torso points or more.
+
+    The torso's world orientation is taken from the nearest placed frame; its
+    depth from the spine's image length (the spine is about perpendicular to
+    the viewing ray for a camera at human height), else from that frame.
+    """
+    seen = np.all(np.isfinite(xn), axis=-1)
+    posed = np.isfinite(R0).all(axis=(1, 2))
+    R0, t0 = R0.copy(), t0.copy()
+    idx = np.flatnonzero(posed)
+    if len(idx) == 0:
+        return R0, t0, posed
+    spine = float(np.linalg.norm(template[3] - template[0]))
+    for f in np.flatnonzero(~posed & (seen.sum(axis=1) >= 3)):
+        near = idx[np.argmin(np.abs(idx - f))]
+        Rw = Rc[near].T @ R0[near]
+        R0[f] = Rc[f] @ Rw
+        if seen[f, 0] and seen[f, 3]:
+            z = spine / max(float(np.linalg.norm(xn[f, 3] - xn[f, 0])), 1e-6)
+        else:
+            z = float(t0[near, 2])
+        centre = np.nanmean(xn[f, seen[f]], axis=0) if not seen[f, 0] else xn[f, 0]
+        offset = R0[f] @ (template[seen[f]].mean(axis=0) if not seen[f, 0] else template[0])
+        t0[f] = z * np.array([centre[0], centre[1], 1.0]) - offset
+        posed[f] = True
+    return R0, t0, posed
+
+
+def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0: np.ndarray, t0: np.ndarray,
+                  options: RootOptions = RootOptions(), R_cam_world: np.ndarray | None = None) -> TorsoFit:
+    """Refine the torso shape and every pose together by minimising reprojection error.
+
+    Residuals, all dimensionless or in pixels:
+
+    - for each posed frame and seen torso point, the reprojection error in
+      pixels (Huber loss);
+    - for each template coordinate, (shape - template) / shape_sigma_m, the
+      weak prior that also fixes the scale (which images alone cannot);
+    - between consecutive frames, the torso's turn in the world (camera
+      rotation taken out) over ``turn_sigma_rad`` per frame, and the second
+      difference of its world-oriented offset from the camera over
+      ``accel_sigma_m`` per frame squared: weak smoothness that carries the
+      pose through side views, where the torso is seen edge-on and a single
+      frame cannot fix its turn.
+
+    Frames PnP could not place start from :func:`_initial_poses`; frames
+    with fewer than 3 torso points stay unposed.
+    """
+    F = xn.shape[0]
+    Rc = np.broadcast_to(np.eye(3), (F, 3, 3)) if R_cam_world is None else R_cam_world
+    seen = np.all(np.isfinite(xn), axis=-1)
+    R0, t0, posed = _initial_poses(template, xn, Rc, R0, t0)
+    frames = np.flatnonzero(posed)
+    n = len(frames)
+    if n == 0:
+        nan = np.full((F, 3, 3), np.nan)
+        return TorsoFit(template.copy(), nan, np.full((F, 3), np.nan), posed, float("nan"), float("nan"))
+    obs_f, obs_j = np.nonzero(seen[frames])
+    target = xn[frames][obs_f, obs_j]
+    scale = focal_px[frames][obs_f][:, None]
+    n_obs = len(obs_f)
+    n_par = 6 * n + 18
+    Rcf = np.ascontiguousarray(Rc[frames])
+    gap = np.diff(frames).astype(float)
+    pair = np.flatnonzero(gap <= 3)  # consecutive frames (small gaps bridged)
+    trip = np.flatnonzero((gap[:-1] == 1) & (gap[1:] == 1)) if n > 2 else np.zeros(0, int)
+    turn_w = 1.0 / (options.turn_sigma_rad * gap[pair])[:, None]
+    acc_w = 1.0 / options.accel_sigma_m
+    if not np.isfinite(options.accel_sigma_m):
+        trip = trip[:0]
+
+    def unpack(x):
+        rv = x[: 3 * n].reshape(n, 3)
+        tt = x[3 * n: 6 * n].reshape(n, 3)
+        S = x[6 * n:].reshape(6, 3)
+        return rv, tt, S
+
+    def residuals(x):
+        rv, tt, S = unpack(x)
+        rot = Rotation.from_rotvec(rv)
+        R = rot.as_matrix()
+        Xc = np.einsum("fij,fj->fi", R[obs_f], S[obs_j]) + tt[obs_f]
+        r = (_project(Xc) - target) * scale
+        prior = (S - template).ravel() / options.shape_sigma_m
+        Rw = Rotation.from_matrix(np.einsum("fji,fjk->fik", Rcf, R))
+        turn = (Rw[pair].inv() * Rw[pair + 1]).as_rotvec() * turn_w
+        D = np.einsum("fji,fj->fi", Rcf, tt)
+        acc = (D[trip] - 2 * D[trip + 1] + D[trip + 2]) * acc_w
+        return np.concatenate([r.ravel(), prior, turn.ravel(), acc.ravel()])
+
+    n_rows = 2 * n_obs + 18 + 3 * len(pair) + 3 * len(trip)
+    sparsity = lil_matrix((n_rows, n_par), dtype=np.int8)
+    rows = np.arange(n_obs)
+    for c in range(3):
+        for k in range(2):
+            sparsity[2 * rows + k, 3 * obs_f + c] = 1
+            sparsity[2 * rows + k, 3 * n + 3 * obs_f + c] = 1
+            sparsity[2 * rows + k, 6 * n + 3 * obs_j + c] = 1
+    for i in range(18):
+        sparsity[2 * n_obs + i, 6 * n + i] = 1
+    base = 2 * n_obs + 18
+    for i, f in enumerate(pair):
+        for c in range(3):
+            sparsity[base + 3 * i + c, 3 * f: 3 * f + 6] = 1
+    base += 3 * len(pair)
+    for i, f in enumerate(trip):
+        for c in range(3):
+            sparsity[base + 3 * i + c, 3 * n + 3 * f: 3 * n + 3 * f + 9] = 1
+    x0 = np.concatenate([Rotation.from_matrix(R0[frames]).as_rotvec().ravel(), t0[frames].ravel(), template.ravel()])
+    # Huber (in pixels) acts on every row; the prior and smoothness rows are
+    # in units of their sigmas and stay well inside the threshold.
+    sol = least_squares(residuals, x0, jac_sparsity=sparsity.tocsr(), loss="huber", f_scale=options.huber_px,
+                        method="trf", x_scale="jac", max_nfev=100)
+    rv, tt, S = unpack(sol.x)
+    R = np.full((F, 3, 3), np.nan)
+    t = np.full((F, 3), np.nan)
+    R[frames] = Rotation.from_rotvec(rv).as_matrix()
+    t[frames] = tt
+    r = sol.fun[: 2 * n_obs].reshape(-1, 2)
+    e = np.linalg.norm(r, axis=1)
+    rms = float(np.sqrt(np.mean(e**2)))
+    inl = e < 3 * options.huber_px
+    inlier_rms = float(np.sqrt(np.mean(e[inl] ** 2))) if inl.any() else float("nan")
+    return TorsoFit(S, R, t, posed, rms, inlier_rms)
+
+
+def camera_offsets(fit: TorsoFit, cams: CameraTrack) -> tuple[np.ndarray, np.ndarray]:
+    """World-oriented metric offsets of the torso from the camera, and the camera centres.
+
+    Returns D (F, 6, 3) = R_c(t)^T X_cam(t) (metres, world axes) and C (F, 3)
+    the camera centres in the cameras' own units; the torso in a world scaled
+    by ``lam`` to metres is ``D + lam * C``.
+    """
+    Rc = cams.T_cam_world[:, :3, :3]
+    D = np.einsum("fji,fnj->fni", Rc, fit.points_cam())
+    return D, cams.centers_world()
+
+
+def _outside_projector(F: int, frames: np.ndarray, K: int) -> np.ndarray:
+    """Residual maker I - B (B^T B)^-1 B^T of a K-column DCT basis restricted to ``frames``."""
+    B = dct_basis(F, K)[frames]
+    Q, _ = np.linalg.qr(B)
+    return np.eye(len(frames)) - Q @ Q.T
+
+
+@dataclass(frozen=True)
+class ScaleEstimate:
+    """Metres per camera unit, with how it was found.
+
+    Attributes:
+        scale: metres per unit of the cameras.
+        sigma: its standard deviation (same units), NaN when not known.
+        method: "given" (cameras already in metres), "stationary" (the camera
+            does not move, so the scale is immaterial), "static-torso" (the
+            torso does not move: the paper's similarity between the two camera
+            tracks), "trajectory-basis" (the 1-D search) or "floor".
+        basis_size: K used by the trajectory-basis search (0 otherwise).
+        by_k: the estimate for every basis size tried {K: scale}.
+    """
+
+    scale: float
+    sigma: float
+    method: str
+    basis_size: int = 0
+    by_k: dict = field(default_factory=dict)
+
+
+def scale_by_trajectory_basis(D: np.ndarray, C: np.ndarray, frames: np.ndarray,
+                              basis_sizes: tuple[int, ...] | None = None) -> ScaleEstimate:
+    """The scale that makes the torso's world trajectory best spanned by a DCT basis.
+
+    For a basis size K and the residual maker P of the observed frames,
+    ``sum_j || P (D_j + lam C) ||^2`` is quadratic in ``lam``, so
+    ``lam_K = - sum_j <P C, P D_j> / (6 ||P C||^2)``, with standard deviation
+    ``s_K / ||P C||`` where ``s_K`` is the residual RMS. A wrong scale adds a
+    multiple of the camera's own path to the torso's; the estimate is good
+    where the camera path has much energy outside the basis (``||P C||``
+    large) and the torso little. Each K is scored by its standard deviation;
+    the K with the smallest wins (a search rather than a fixed K, since which
+    K separates the two depends on how the camera and the person move).
+    """
+    F = D.shape[0]
+    n = len(frames)
+    if basis_sizes is None:
+        basis_sizes = tuple(range(2, max(3, n // 15) + 1))
+    by_k: dict[int, float] = {}
+    best: tuple[float, int, float] | None = None
+    Cf = C[frames] - C[frames].mean(axis=0)
+    Df = D[frames]
+    for K in basis_sizes:
+        if not 1 <= K < n - 2:
+            continue
+        P = _outside_projector(F, frames, K)
+        PC = P @ Cf
+        pc2 = float(np.sum(PC**2))
+        if pc2 <= 1e-18:
+            continue
+        PD = np.einsum("ab,bnc->anc", P, Df)
+        lam = -float(np.einsum("ac,anc->", PC, PD)) / (Df.shape[1] * pc2)
+        res = PD + lam * PC[:, None, :]
+        dof = max(Df.shape[1] * 3 * (n - K) - 1, 1)
+        s = float(np.sqrt(np.sum(res**2) / dof))
+        sigma = s / np.sqrt(Df.shape[1] * pc2)
+        by_k[K] = lam
+        if lam > 0 and (best is None or sigma < best[0]):
+            best = (sigma, K, lam)
+    if best is None:
+        return ScaleEstimate(float("nan"), float("nan"), "trajectory-basis", 0, by_k)
+    sigma, K, lam = best
+    return ScaleEstimate(lam, sigma, "trajectory-basis", K, by_k)
+
+
+def scale_static_torso(D: np.ndarray, C: np.ndarray, frames: np.ndarray) -> ScaleEstimate:
+    """The paper's case: the torso does not move, so ``D + lam C`` is constant.
+
+    Equivalent to the similarity transform between the torso-relative camera
+    track and the structure-from-motion one (the rotations agree already, the
+    scale is the ratio of the two tracks' spreads); the basis of size 1.
+    """
+    est = scale_by_trajectory_basis(D, C, frames, basis_sizes=(1,))
+    return ScaleEstimate(est.scale, est.sigma, "static-torso", 1, est.by_k)
+
+
+def scale_by_floor(D: np.ndarray, C: np.ndarray, frames: np.ndarray, floor: tuple[np.ndarray, float],
+                   pelvis_height_m: float) -> ScaleEstimate:
+    """Scale from a floor plane ``n . X = d`` in camera units and the pelvis height in metres.
+
+    The pelvis height above the floor in the metric world is
+    ``n . (D_pelvis + lam C) - lam d``; setting its median over frames to
+    ``pelvis_height_m`` gives ``lam``. ``n`` must point up (towards the camera).
+    """
+    normal, d = floor
+    p = D[frames, TORSO_JOINTS.index("pelvis")]
+    a = p @ normal
+    b = C[frames] @ normal - d
+    good = np.abs(b) > 1e-9
+    lam_f = (pelvis_height_m - a[good]) / b[good]
+    if not len(lam_f):
+        return ScaleEstimate(float("nan"), float("nan"), "floor")
+    lam = float(np.median(lam_f))
+    mad = float(np.median(np.abs(lam_f - lam))) * 1.4826
+    return ScaleEstimate(lam, mad / np.sqrt(len(lam_f)), "floor")
+
+
+def fill_from_basis(X: np.ndarray, known: np.ndarray, K: int | None = None) -> np.ndarray:
+    """Fill the unknown frames of (F, N, 3) trajectories by a DCT basis fitted on the known ones.
+
+    K defaults to a tenth of the known frames (at least 2). Frames before the
+    first or after the last known frame are filled the same way (the basis
+    extrapolates smoothly); known frames are returned unchanged.
+    """
+    F = X.shape[0]
+    frames = np.flatnonzero(known)
+    if len(frames) == 0 or known.all():
+        return X.copy()
+    if K is None:
+        K = max(2, len(frames) // 10)
+    K = max(1, min(K, len(frames)))
+    B = dct_basis(F, K)
+    coef, *_ = np.linalg.lstsq(B[frames], X[frames].reshape(len(frames), -1), rcond=None)
+    out = X.copy()
+    missing = ~known
+    out[missing] = (B[missing] @ coef).reshape(-1, *X.shape[1:])
+    return out
+
+
+@dataclass(frozen=True)
+class RootResult:
+    """The root stage's result.
+
+    Attributes:
+        motion: the torso joints in world coordinates, metres, every frame.
+        cameras: the cameras in metres (translations times the scale).
+        scale: the scale used and how it was found.
+        fit: the torso fit in camera coordinates.
+        filled: (F,) frames filled from the trajectory basis.
+        lengths_m: {joint: length} of the torso bones from the fitted shape.
+        diagnostics: JSON-serialisable summary (documented in pipeline/root.py).
+    """
+
+    motion: Motion
+    cameras: CameraTrack
+    scale: ScaleEstimate
+    fit: TorsoFit
+    filled: np.ndarray
+    lengths_m: dict
+    diagnostics: dict
+
+
+def _stationary(cams: CameraTrack) -> bool:
+    T = cams.T_cam_world[cams.valid]
+    return len(T) > 0 and bool(np.allclose(T, T[0], atol=1e-9))
+
+
+def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | None = None,
+                     options: RootOptions = RootOptions(), *, floor: tuple[np.ndarray, float] | None = None,
+                     scene_points: np.ndarray | None = None) -> RootResult:
+    """Reconstruct the torso in the world in metres (see the module docstring).
+
+    ``floor``: optional floor plane (normal, d) in the cameras' world and
+    units, normal pointing up; or ``scene_points`` (N, 3), the structure-from-
+    motion points, in which :func:`find_floor` looks for one. With cameras in
+    unknown units, the scale comes from the floor and the pelvis height when a
+    floor is known (measured to be the more reliable of the two, see
+    BENCHMARKS.md), else from the trajectory-basis search; both are reported.
+    """
+    F = kp.n_frames
+    template = torso_template(skeleton, options.height_m)
+    xn, focal = normalized_keypoints(cams, kp)
+    xn[~cams.valid] = np.nan
+    Rc = np.where(cams.valid[:, None, None], cams.T_cam_world[:, :3, :3], np.eye(3))
+    R0, t0, _ = pnp_poses(template, xn, Rc, min_points=options.min_points)
+    fit = bundle_adjust(template, xn, focal, R0, t0, options, Rc)
+    posed = fit.posed & cams.valid
+    frames = np.flatnonzero(posed)
+    if len(frames) < 2:
+        raise ValueError(f"the torso could be posed in {len(frames)} of {F} frames; "
+                         f"it needs at least {options.min_points} torso keypoints in two frames or more")
+    D, C = camera_offsets(fit, cams)
+    torso_path = D[frames, 0] + C[frames] * (1.0 if cams.units == "m" else np.nan)
+    floor_est = None
+    if floor is None and scene_points is not None and len(scene_points):
+        floor = find_floor(scene_points, torso_up(fit, cams), C[frames])
+    if floor is not None:
+        leg = _leg_length(skeleton, options.height_m)
+        floor_est = scale_by_floor(D, C, frames, floor, options.pelvis_height_fraction * leg)
+    basis_est = None
+    if _stationary(cams):
+        scale = ScaleEstimate(1.0, 0.0, "stationary")
+    elif cams.units == "m":
+        scale = ScaleEstimate(1.0, 0.0, "given")
+    else:
+        static = scale_static_torso(D, C, frames)
+        moving = scale_by_trajectory_basis(D, C, frames, options.scale_basis_sizes)
+        basis_est = moving
+        torso_path = D[frames, 0] + static.scale * C[frames]
+        travel = float(np.percentile(np.linalg.norm(torso_path - np.median(torso_path, axis=0), axis=1), 90))
+        if np.isfinite(static.scale) and static.scale > 0 and travel < 0.05:
+            scale = static
+        elif floor_est is not None and np.isfinite(floor_est.scale) and floor_est.scale > 0:
+            scale = floor_est
+        elif np.isfinite(moving.scale):
+            scale = moving
+        else:
+            raise ValueError("the metric scale cannot be found: the camera path is explained by the trajectory "
+                             "basis as well as the torso's and no floor plane is known; give cameras in metres")
+    X = D + scale.scale * C[:, None, :]
+    X[~posed] = np.nan
+    filled = ~posed
+    X = fill_from_basis(X, posed)
+    T = cams.T_cam_world.copy()
+    T[:, :3, 3] *= scale.scale
+    up = cams.up_world
+    if up is None:
+        spine = X[frames, TORSO_JOINTS.index("neck")] - X[frames, TORSO_JOINTS.index("pelvis")]
+        up = np.mean(spine / np.linalg.norm(spine, axis=1, keepdims=True), axis=0)
+        up = up / np.linalg.norm(up)
+    metric = CameraTrack(cams.intrinsics, T, "m", cams.K_per_frame, up)
+    S = fit.shape
+    ji = {j: i for i, j in enumerate(TORSO_JOINTS)}
+    lengths = {
+        "l_hip": float(np.linalg.norm(S[ji["l_hip"]] - S[ji["pelvis"]])),
+        "r_hip": float(np.linalg.norm(S[ji["r_hip"]] - S[ji["pelvis"]])),
+        "neck": float(np.linalg.norm(S[ji["neck"]] - S[ji["pelvis"]])),
+        "l_shoulder": float(np.linalg.norm(S[ji["l_shoulder"]] - S[ji["neck"]])),
+        "r_shoulder": float(np.linalg.norm(S[ji["r_shoulder"]] - S[ji["neck"]])),
+    }
+    diag = {
+        "scale": {"value": _r(scale.scale), "sigma": _r(scale.sigma), "method": scale.method,
+                  "basis_size": scale.basis_size, "by_basis_size": {str(k): _r(v) for k, v in scale.by_k.items()}},
+        "trajectory_basis_scale": None if basis_est is None else {
+            "value": _r(basis_est.scale), "sigma": _r(basis_est.sigma), "basis_size": basis_est.basis_size},
+        "floor_scale": None if floor_est is None else {"value": _r(floor_est.scale), "sigma": _r(floor_est.sigma)},
+        "floor_world": None if floor is None else {"normal": [_r(v) for v in floor[0]],
+                                                   "d_m": _r(floor[1] * scale.scale)},
+        "reprojection_rms_px": _r(fit.rms_px),
+        "reprojection_inlier_rms_px": _r(fit.inlier_rms_px),
+        "posed_frames": int(posed.sum()),
+        "filled_frames": [int(f) for f in np.flatnonzero(filled)],
+        "shape_m": [[_r(v) for v in p] for p in S],
+        "torso_lengths_m": {k: _r(v) for k, v in lengths.items()},
+        "up_world": [_r(v) for v in up],
+    }
+    motion = Motion(X, kp.fps, TORSO_JOINTS, "m", diag)
+    return RootResult(motion, metric, scale, fit, filled, lengths, diag)
+
+
+def _leg_length(skeleton: Skeleton | None, height_m: float) -> float:
+    L = dict(zip(JOINTS, anthropometric_lengths(height_m)))
+    if skeleton is not None:
+        for j in ("l_knee", "l_ankle"):
+            if j in skeleton.joints and np.isfinite(skeleton.length(j)):
+                L[j] = skeleton.length(j)
+    # Winter: ankle height 0.039 H
+    return L["l_knee"] + L["l_ankle"] + 0.039 * height_m
+
+
+def _r(x: float, digits: int = 6) -> float | None:
+    return None if x is None or not np.isfinite(x) else round(float(x), digits)
+
+
+def torso_up(fit: TorsoFit, cams: CameraTrack) -> np.ndarray:
+    """Unit "up" in the cameras' world from the torso: the mean spine direction (scale-free)."""
+    D, _ = camera_offsets(fit, cams)
+    spine = D[:, TORSO_JOINTS.index("neck")] - D[:, TORSO_JOINTS.index("pelvis")]
+    spine = spine[np.isfinite(spine).all(axis=1)]
+    up = np.mean(spine / np.linalg.norm(spine, axis=1, keepdims=True), axis=0)
+    return up / np.linalg.norm(up)
+
+
+def find_floor(points: np.ndarray, up: np.ndarray, camera_centres: np.ndarray, *, max_tilt_deg: float = 15.0,
+               min_points: int = 50) -> tuple[np.ndarray, float] | None:
+    """The floor plane ``n . X = d`` among structure-from-motion points, or None.
+
+    The floor is taken as the most populated level of the points' heights
+    along ``up`` below the lowest camera (a hand-held or tripod camera is
+    above the floor), refined by a least-squares plane through the points
+    near that level, whose normal must stay within ``max_tilt_deg`` of ``up``.
+    Works in the points' own (unknown) units: the bin width is a fraction of
+    the camera height above the points.
+    """
+    P = np.asarray(points, dtype=float)
+    P = P[np.isfinite(P).all(axis=1)]
+    if len(P) < min_points:
+        return None
+    h = P @ up
+    top = float(np.nanmin(camera_centres[np.isfinite(camera_centres).all(axis=1)] @ up))
+    below = h < top
+    if below.sum() < min_points:
+        return None
+    span = top - np.percentile(h[below], 1)
+    if span <= 0:
+        return None
+    width = span / 60
+    bins = np.arange(top - span, top + width, width)
+    counts, edges = np.histogram(h[below], bins=bins)
+    k = int(np.argmax(counts))
+    level = 0.5 * (edges[k] + edges[k + 1])
+    near = below & (np.abs(h - level) < 1.5 * width)
+    if near.sum() < min_points:
+        return None
+    Q = P[near]
+    c = Q.mean(axis=0)
+    _, _, Vt = np.linalg.svd(Q - c, full_matrices=False)
+    n = Vt[2] if Vt[2] @ up > 0 else -Vt[2]
+    if np.degrees(np.arccos(np.clip(n @ up, -1, 1))) > max_tilt_deg:
+        return None
+    return n, float(n @ c)

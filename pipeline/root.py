@@ -1,0 +1,172 @@
+"""``artraj root RUN``: the torso as a rigid body, aligned to the world, in metres.
+
+Reads keypoints2d.json, cameras.json and skeleton.json (optional; lengths
+optional) and writes:
+
+- ``root.json``: the torso joints (pelvis, hips, neck, shoulders) in world
+  coordinates, metres, every frame;
+- ``cameras.json`` in metres (``units`` "m", translations times the scale,
+  ``up_world`` from the torso when it was not given). When the cameras came in
+  unknown units, the camera stage's file is kept as ``cameras_sfm.json`` and
+  re-running the root stage starts from it again;
+- ``skeleton.json`` with the torso lengths of the fitted shape where none
+  were given (the limb lengths are left to the limb stage).
+
+The method is in :mod:`artraj.root`. ``diagnostics`` of root.json:
+``scale`` (value in metres per camera unit, ``sigma``, ``method``: given,
+stationary, static-torso, floor or trajectory-basis; ``basis_size``,
+``by_basis_size``), ``trajectory_basis_scale`` (the 1-D search's estimate,
+always reported as the cross-check), ``floor_scale`` and ``floor_world`` (when
+a floor plane was found among the structure-from-motion points in
+``RUN/sfm/``), ``reprojection_rms_px`` and ``reprojection_inlier_rms_px``,
+``posed_frames``, ``filled_frames`` (frames filled from the trajectory basis),
+``shape_m`` (the fitted torso in its body frame), ``torso_lengths_m``,
+``up_world``, ``cameras_source``, ``seconds``, and the bookkeeping that makes
+re-running safe (``cameras_written_sha256``, ``skeleton_written_sha256``,
+``skeleton_given_m``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import logging
+import shutil
+import time
+from pathlib import Path
+
+HELP = "reconstruct the torso and align it to the world, in metres"
+log = logging.getLogger(__name__)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("run", type=Path, help="run folder")
+    p.add_argument("--height-m", type=float, default=1.70,
+                   help="subject height in metres, for lengths not in skeleton.json (default 1.70)")
+    p.add_argument("--floor", choices=["auto", "none"], default="auto",
+                   help="look for a floor plane among the SfM points in RUN/sfm (default) or not")
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _copy_atomic(src: Path, dst: Path) -> None:
+    from .atomic import atomic_path
+
+    with atomic_path(dst) as tmp:
+        shutil.copyfile(src, tmp)
+
+
+def scene_points(run_dir: Path):
+    """(N, 3) points of the largest COLMAP model under RUN/sfm, or None."""
+    import numpy as np
+
+    sfm = Path(run_dir) / "sfm"
+    if not sfm.is_dir():
+        return None
+    dirs = sorted({p.parent for p in sfm.rglob("points3D.*") if p.suffix in (".bin", ".txt")})
+    best = None
+    for d in dirs:
+        try:
+            import pycolmap
+
+            rec = pycolmap.Reconstruction(str(d))
+        except Exception as e:  # an unreadable model is skipped, not fatal: the floor is a cross-check
+            log.warning("%s: cannot read the COLMAP model (%s); no floor from it", d, e)
+            continue
+        pts = np.array([p.xyz for p in rec.points3D.values()], dtype=float).reshape(-1, 3)
+        if best is None or len(pts) > len(best):
+            best = pts
+    return best
+
+
+def main(run_dir: Path, *, height_m: float = 1.70, floor: str = "auto") -> Path:
+    """Run the root stage on a run folder; returns the root.json written."""
+    import numpy as np
+    from artraj.camera import CameraTrack
+    from artraj.root import RootOptions, reconstruct_root
+    from artraj.skeleton import JOINTS, Skeleton
+    from .errors import InputError
+    from .formats import (RunFolder, check_same_frames, read_cameras, read_keypoints2d, read_motion,
+                          read_skeleton, write_cameras, write_root, write_skeleton)
+
+    run = RunFolder(run_dir)
+    for path in (run.keypoints2d, run.cameras):
+        if not path.exists():
+            raise InputError(f"{path}: missing (the root stage needs keypoints2d.json and cameras.json)")
+    if not (np.isfinite(height_m) and 0.5 < height_m < 2.6):
+        raise InputError(f"--height-m {height_m}: expected a person's height in metres (0.5 to 2.6)")
+    kp = read_keypoints2d(run.keypoints2d)
+    missing = [j for j in ("pelvis", "l_hip", "r_hip", "neck", "l_shoulder", "r_shoulder") if j not in kp.joints]
+    if missing:
+        raise InputError(f"{run.keypoints2d}: joints: lacks the torso joints {missing}")
+
+    previous = read_motion(run.root_json).diagnostics if run.root_json.exists() else {}
+    cams_path = run.cameras
+    sfm_copy = run.root / "cameras_sfm.json"
+    if (sfm_copy.exists() and previous.get("cameras_written_sha256") == _sha256(run.cameras)):
+        cams_path = sfm_copy  # cameras.json is our own earlier output: start from the camera stage's again
+    cams = read_cameras(cams_path)
+    check_same_frames(str(run.keypoints2d), kp.n_frames, str(cams_path), cams.n_frames)
+    clash = np.flatnonzero(~cams.valid & kp.seen.any(axis=1))
+    if len(clash):
+        raise InputError(f"{cams_path}: frames[{clash[0]}].T_cam_world: null but keypoints2d.json has keypoints "
+                         f"there (frames the camera stage could not place must carry no keypoints)")
+
+    given = None
+    if run.skeleton.exists():
+        if previous.get("skeleton_written_sha256") == _sha256(run.skeleton):
+            g = previous.get("skeleton_given_m")
+            given = None if g is None else np.array([np.nan if v is None else v for v in g], dtype=float)
+        else:
+            skel_in = read_skeleton(run.skeleton)
+            if skel_in.joints != JOINTS:
+                raise InputError(f"{run.skeleton}: joints {list(skel_in.joints)}, expected the artraj15 tree")
+            given = skel_in.lengths_m
+    skeleton = Skeleton(lengths_m=given) if given is not None else None
+
+    points = scene_points(run.root) if floor == "auto" else None
+    t0 = time.perf_counter()
+    try:
+        result = reconstruct_root(cams, kp, skeleton, RootOptions(height_m=height_m), scene_points=points)
+    except ValueError as e:
+        raise InputError(f"{run.keypoints2d}: {e}") from None
+    seconds = time.perf_counter() - t0
+
+    diag = result.diagnostics
+    diag["cameras_source"] = cams_path.name
+    diag["seconds"] = round(seconds, 3)
+    diag["skeleton_given_m"] = None if given is None else [None if not np.isfinite(v) else float(v) for v in given]
+
+    # Outputs: cameras (when the units change), skeleton (when lengths are filled), then root.json last,
+    # which records the hashes that make a re-run start from the same inputs.
+    if cams.units != "m":
+        if cams_path == run.cameras:
+            _copy_atomic(run.cameras, sfm_copy)
+        write_cameras(run.cameras, result.cameras)
+    elif cams.up_world is None and cams_path == run.cameras:
+        write_cameras(run.cameras, CameraTrack(cams.intrinsics, cams.T_cam_world, "m", cams.K_per_frame,
+                                               result.cameras.up_world))
+    diag["cameras_written_sha256"] = _sha256(run.cameras)
+    lengths = np.full(len(JOINTS), np.nan) if given is None else given.copy()
+    for j, v in result.lengths_m.items():
+        i = JOINTS.index(j)
+        if not np.isfinite(lengths[i]):
+            lengths[i] = v
+    write_skeleton(run.skeleton, Skeleton(lengths_m=lengths))
+    diag["skeleton_written_sha256"] = _sha256(run.skeleton)
+    out = write_root(run.root_json, result.motion)
+
+    s = result.scale
+    log.info("root: %d/%d frames posed, %d filled; reprojection %.2f px (inliers %.2f px)",
+             diag["posed_frames"], kp.n_frames, len(diag["filled_frames"]), diag["reprojection_rms_px"] or 0,
+             diag["reprojection_inlier_rms_px"] or 0)
+    log.info("root: scale %.6g m per camera unit (+- %.2g, %s)", s.scale, s.sigma, s.method)
+    log.info("wrote %s in %.1f s", out, seconds)
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    main(args.run, height_m=args.height_m, floor=args.floor)
+    return 0
