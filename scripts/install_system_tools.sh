@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # System tools the test suite needs, installed by `make test` so that a fresh
 # machine needs nothing by hand:
-#   - Blender (Debian package) imports our BVH and glTF exports;
+#   - Blender (Debian package, with python3-numpy for its glTF importer)
+#     imports our BVH and glTF exports;
 #   - Chromium (Debian package) opens the HTML report headless;
 #   - tools/js: the Khronos glTF validator and three.js from npm (lockfile).
 # Each step is skipped when already done. Set ARTRAJ_SKIP_SYSTEM_TOOLS=1 to
@@ -17,6 +18,9 @@ fi
 need=()
 command -v blender >/dev/null 2>&1 || need+=(blender)
 command -v chromium >/dev/null 2>&1 || need+=(chromium)
+# Blender's glTF importer needs numpy in the system Python that Debian's
+# Blender runs on (a Recommends, so --no-install-recommends leaves it out).
+dpkg -s python3-numpy >/dev/null 2>&1 || need+=(python3-numpy)
 if ((${#need[@]})); then
     if [[ "$(id -u)" != "0" ]]; then
         SUDO=sudo

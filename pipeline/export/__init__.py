@@ -1,0 +1,191 @@
+"""``artraj export RUN --format bvh,glb``: animation files from motion.json.
+
+Reads ``RUN/motion.json`` (or ``--motion``) and ``RUN/skeleton.json`` (or
+``--skeleton``) and writes ``RUN/export/motion.bvh`` and
+``RUN/export/motion.glb`` (or into ``--out``). Joint names are the artraj15
+names. The rest pose, the rotation solver, missing joints and stretch are
+described in :mod:`artraj.retarget`; the file layouts in
+:mod:`pipeline.export.bvh` and :mod:`pipeline.export.gltf`; how to import
+them into Blender, Unity and Unreal in ``docs/export.md``.
+
+Axes: the motion's world "up" (``--world-up``; by default cameras.json's
+``up_world``, else +Y, as synthetic scenes are) is turned onto the file's up
+axis by the smallest rotation. BVH: ``--up y`` (default, what Blender's
+importer assumes) or ``z``, ``--units m`` (default, Blender's scale 1) or
+``cm``. GLB: always Y-up metres (the glTF standard).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from pathlib import Path
+
+HELP = "write BVH and glTF (GLB) files"
+log = logging.getLogger(__name__)
+
+FORMATS: tuple[str, ...] = ("bvh", "glb")
+UNIT_SCALE: dict[str, float] = {"m": 1.0, "cm": 100.0}
+AXES: dict[str, tuple[float, float, float]] = {
+    "x": (1, 0, 0), "y": (0, 1, 0), "z": (0, 0, 1), "-x": (-1, 0, 0), "-y": (0, -1, 0), "-z": (0, 0, -1),
+    "+x": (1, 0, 0), "+y": (0, 1, 0), "+z": (0, 0, 1),
+}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("run", type=Path, help="run folder")
+    p.add_argument("--format", default="bvh,glb", help="comma-separated list of bvh, glb (default: both)")
+    p.add_argument("--motion", type=Path, default=None, help="motion file to export (default: RUN/motion.json)")
+    p.add_argument("--skeleton", type=Path, default=None, help="skeleton file (default: RUN/skeleton.json)")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default: RUN/export)")
+    p.add_argument("--units", choices=list(UNIT_SCALE), default="m", help="BVH length unit (default m)")
+    p.add_argument("--up", choices=["y", "z"], default="y", help="BVH up axis (default y, Blender's importer default)")
+    p.add_argument("--world-up", default="auto",
+                   help="up in the motion's world: auto (cameras.json up_world, else +y), "
+                        "x, y, z, -x, -y, -z, or 'X,Y,Z'")
+    p.add_argument("--rigid", action="store_true",
+                   help="rotations only, never stretch translations (joints whose distance to their parent varies "
+                        "are then placed at the skeleton's bone length)")
+    p.add_argument("--stretch-tol-mm", type=float, default=0.5,
+                   help="a joint whose offset from its parent departs from the rest pose by more than this gets "
+                        "per-frame translations (default 0.5 mm)")
+    p.add_argument("--height-m", type=float, default=1.70,
+                   help="subject height for bone lengths known neither from skeleton.json nor from the motion")
+
+
+def _world_up(text: str, cameras_path: Path):
+    import numpy as np
+    from ..errors import InputError
+    from ..formats import read_cameras
+
+    if text == "auto":
+        if cameras_path.exists():
+            up = read_cameras(cameras_path).up_world
+            if up is not None:
+                return np.asarray(up, dtype=float), f"{cameras_path} up_world"
+        return np.array([0.0, 1.0, 0.0]), "+y (default)"
+    key = text.strip().lower()
+    if key in AXES:
+        return np.array(AXES[key], dtype=float), key
+    try:
+        v = np.array([float(s) for s in key.split(",")])
+    except ValueError:
+        v = np.zeros(0)
+    if v.shape != (3,) or not np.all(np.isfinite(v)) or np.linalg.norm(v) == 0:
+        raise InputError(f"--world-up {text!r}: expected auto, x, y, z, -x, -y, -z or three numbers 'X,Y,Z'")
+    return v / np.linalg.norm(v), key
+
+
+def rotation_onto(a, b):
+    """(3, 3) the smallest rotation taking unit vector a onto unit vector b."""
+    import numpy as np
+    from scipy.spatial.transform import Rotation
+
+    a = np.asarray(a, dtype=float) / np.linalg.norm(a)
+    b = np.asarray(b, dtype=float) / np.linalg.norm(b)
+    axis = np.cross(a, b)
+    s, c = np.linalg.norm(axis), float(np.dot(a, b))
+    if s < 1e-12:
+        if c > 0:
+            return np.eye(3)
+        # opposite: half a turn about any axis perpendicular to a
+        perp = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
+        return Rotation.from_rotvec(np.pi * perp / np.linalg.norm(perp)).as_matrix()
+    return Rotation.from_rotvec(axis / s * np.arctan2(s, c)).as_matrix()
+
+
+def _skeleton_lengths(skel, motion, height_m: float):
+    """(15,) bone lengths in metres: skeleton.json's, else the motion's median, else anthropometric."""
+    import numpy as np
+    from artraj.skeleton import JOINTS, anthropometric_lengths, bone_lengths_from_positions
+
+    X = np.full((motion.n_frames, len(JOINTS), 3), np.nan)
+    for k, j in enumerate(motion.joints):
+        X[:, JOINTS.index(j)] = motion.positions_world[:, k]
+    lengths = np.array(skel.lengths_m, dtype=float)
+    from_motion = bone_lengths_from_positions(X, JOINTS)
+    lengths = np.where(np.isfinite(lengths), lengths, from_motion)
+    lengths = np.where(np.isfinite(lengths), lengths, anthropometric_lengths(height_m, JOINTS))
+    lengths[0] = np.nan
+    return lengths, X
+
+
+def main(run_dir: Path, *, formats: tuple[str, ...] = FORMATS, motion_path: Path | None = None,
+         skeleton_path: Path | None = None, out_dir: Path | None = None, units: str = "m", up: str = "y",
+         world_up: str = "auto", rigid: bool = False, stretch_tol_mm: float = 0.5,
+         height_m: float = 1.70) -> dict[str, Path]:
+    """Export a run's motion; returns {format: path written}."""
+    import numpy as np
+    from artraj.retarget import rest_pose, solve_animation
+    from artraj.skeleton import JOINTS, PARENTS
+    from ..errors import InputError
+    from ..formats import RunFolder, read_motion, read_skeleton
+    from .bvh import write_bvh
+    from .gltf import write_glb
+
+    run = RunFolder(run_dir)
+    motion_path = Path(motion_path) if motion_path is not None else run.motion
+    skeleton_path = Path(skeleton_path) if skeleton_path is not None else run.skeleton
+    out_dir = Path(out_dir) if out_dir is not None else run.export_dir
+    bad = [f for f in formats if f not in FORMATS]
+    if bad or not formats:
+        raise InputError(f"--format {','.join(formats)!r}: expected a comma-separated list of {', '.join(FORMATS)}")
+    if units not in UNIT_SCALE:
+        raise InputError(f"--units {units!r}: expected one of {', '.join(UNIT_SCALE)}")
+    if not stretch_tol_mm > 0:
+        raise InputError(f"--stretch-tol-mm {stretch_tol_mm}: expected a positive number of millimetres")
+    for path, what in ((motion_path, "motion"), (skeleton_path, "skeleton")):
+        if not path.exists():
+            raise InputError(f"{path}: file not found (the export needs the {what})")
+    motion = read_motion(motion_path)
+    skel = read_skeleton(skeleton_path)
+    if skel.joints != JOINTS or any(PARENTS[j] != p for j, p in zip(skel.joints, skel.parents)):
+        raise InputError(f"{skeleton_path}: joints {list(skel.joints)} with parents {list(skel.parents)}: "
+                         "expected the artraj15 tree (FORMATS.md)")
+    if motion.n_frames == 0:
+        raise InputError(f"{motion_path}: frames: empty, expected at least one frame")
+    if motion.units != "m":
+        log.warning("%s: units %r: exporting the numbers as metres", motion_path, motion.units)
+    lengths_m, X_world = _skeleton_lengths(skel, motion, height_m)
+    known = np.all(np.isfinite(X_world), axis=-1)
+    if not known[:, 0].any():
+        raise InputError(f"{motion_path}: positions_world: pelvis is null in every frame; the export needs the root "
+                         "in at least one frame")
+    up_world, up_source = _world_up(world_up, run.cameras)
+    n_missing = int((~known).sum())
+    log.info("export: %d frames at %g fps, %d of %d joint positions missing (interpolated); world up %s from %s",
+             motion.n_frames, motion.fps, n_missing, known.size, np.round(up_world, 6).tolist(), up_source)
+
+    tol = None if rigid else stretch_tol_mm * 1e-3
+    out: dict[str, Path] = {}
+    for fmt in formats:
+        file_up, scale = (up, UNIT_SCALE[units]) if fmt == "bvh" else ("y", 1.0)
+        R = rotation_onto(up_world, AXES[file_up])
+        X = scale * np.einsum("ij,fkj->fki", R, X_world)
+        rest = rest_pose(JOINTS, skel.parents, scale * lengths_m, up=file_up, unit_scale=scale)
+        anim = solve_animation(X, rest, None if tol is None else tol * scale)
+        err = np.linalg.norm(anim.positions() - X, axis=-1) / scale
+        ok = known & anim.solved
+        stretched = [j for j, s in zip(JOINTS, anim.stretch) if s]
+        if stretched:
+            log.info("%s: stretch translations for %s (their offset from the parent varies by up to %s mm)",
+                     fmt, ", ".join(stretched),
+                     ", ".join(f"{1e3 * e / scale:.1f}" for e, s in zip(anim.max_rigid_error, anim.stretch) if s))
+        log.info("%s: joint positions reproduced to %.3f mm (max over the %d solved, known positions)",
+                 fmt, 1e3 * float(err[ok].max()) if ok.any() else float("nan"), int(ok.sum()))
+        path = out_dir / f"motion.{fmt}"
+        if fmt == "bvh":
+            write_bvh(path, anim, motion.fps)
+        else:
+            write_glb(path, anim, motion.fps)
+        log.info("wrote %s", path)
+        out[fmt] = path
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    formats = tuple(f.strip().lower() for f in args.format.split(",") if f.strip())
+    main(args.run, formats=formats, motion_path=args.motion, skeleton_path=args.skeleton, out_dir=args.out,
+         units=args.units, up=args.up, world_up=args.world_up, rigid=args.rigid,
+         stretch_tol_mm=args.stretch_tol_mm, height_m=args.height_m)
+    return 0
