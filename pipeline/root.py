@@ -163,6 +163,10 @@ def main(run_dir: Path, *, height_m: float = 1.70, floor: str = "auto") -> Path:
              diag["posed_frames"], kp.n_frames, len(diag["filled_frames"]), diag["reprojection_rms_px"] or 0,
              diag["reprojection_inlier_rms_px"] or 0)
     log.info("root: scale %.6g m per camera unit (+- %.2g, %s)", s.scale, s.sigma, s.method)
+    if s.method == "trajectory-basis":
+        log.warning("root: no floor plane was found, so the metric scale comes from the trajectory-basis search "
+                    "alone, which is unreliable (tens of per cent off on synthetic scenes, see BENCHMARKS.md); "
+                    "give cameras in metres or a skeleton.json with lengths if you can")
     log.info("wrote %s in %.1f s", out, seconds)
     return out
 

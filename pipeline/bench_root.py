@@ -1,0 +1,88 @@
+"""The root benchmark: the torso on synthetic scenes from the shipped CMU clips.
+
+Every camera kind, 150 frames at 30 fps, 2 px noise, 5% missing. Prints per
+scene the median torso-joint error as a fraction of the camera distance with
+the true cameras in metres, (a) with the true bone lengths and (b) from the
+subject's height alone (height = the head joint's 95th-percentile height /
+0.936, the eye-level fraction of ``artraj.skeleton``); and, with the cameras
+put in unknown units (1 unit = 0.37 m), the error of the recovered scale by
+the floor plane (the true floor given) and by the trajectory-basis search.
+
+    python -m pipeline.bench_root [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+from artraj.camera import CameraTrack
+from artraj.root import RootOptions, reconstruct_root
+from artraj.skeleton import JOINTS, TORSO, Skeleton, bone_lengths_from_positions
+from artraj.synthetic import UP_WORLD, CameraKind, SceneOptions, make_scene
+
+from .mocap import load_mocap
+
+CLIPS = Path(__file__).resolve().parent.parent / "data_samples" / "mocap"
+DEFAULT_CLIPS = (("cmu131_01_walk_bvh11.bvh", 60), ("cmu131_03_hop_bvh11.bvh", 90))
+UNIT_M = 0.37
+
+
+def run(quick: bool = False, seed: int = 0) -> str:
+    clips = DEFAULT_CLIPS[:1] if quick else DEFAULT_CLIPS
+    kinds = [CameraKind.STATIONARY_FAR, CameraKind.ORBIT90] if quick else list(CameraKind)
+    frames = 60 if quick else 150
+    lines = [f"# Root benchmark (python -m pipeline.bench_root{' --quick' if quick else ''}, seed {seed})", "",
+             f"{frames} frames at 30 fps, 2 px noise, 5% missing. Torso error: median over joints and frames, "
+             "% of the camera distance. Scale error: cameras in unknown units (1 unit = 0.37 m).", "",
+             "| clip | camera | lengths given | height only | scale err, floor | scale err, basis search | s |",
+             "|---|---|---|---|---|---|---|"]
+    given_all, height_all, floor_all, basis_all = [], [], [], []
+    for clip, start in clips:
+        motion = load_mocap(CLIPS / clip)
+        for kind in kinds:
+            scene = make_scene(motion, np.random.default_rng(seed),
+                               SceneOptions(camera=kind, n_frames=frames, start_frame=start))
+            X = scene.motion.positions_world
+            truth = scene.motion.subset(TORSO).positions_world
+            height = float(np.percentile(X[:, JOINTS.index("head"), 1], 95) / 0.936)
+            dist = np.median(np.linalg.norm(truth[:, 0] - scene.cameras.centers_world(), axis=1))
+            t0 = time.perf_counter()
+            rel = []
+            for skel in (Skeleton(lengths_m=bone_lengths_from_positions(X)), None):
+                r = reconstruct_root(scene.cameras, scene.keypoints, skel, RootOptions(height_m=height))
+                rel.append(np.linalg.norm(r.motion.positions_world - truth, axis=-1).ravel() / dist)
+            given_all.append(rel[0])
+            height_all.append(rel[1])
+            T = scene.cameras.T_cam_world.copy()
+            T[:, :3, 3] /= UNIT_M
+            cams = CameraTrack(scene.cameras.intrinsics, T, "unknown")
+            r = reconstruct_root(cams, scene.keypoints, None, RootOptions(height_m=height), floor=(UP_WORLD, 0.0))
+            fl = r.diagnostics["floor_scale"]["value"] / UNIT_M - 1
+            bs = r.diagnostics["trajectory_basis_scale"]["value"]
+            bs = np.nan if bs is None else bs / UNIT_M - 1
+            floor_all.append(abs(fl))
+            basis_all.append(abs(bs))
+            lines.append(f"| {clip} | {kind.value} | {np.median(rel[0]) * 100:.2f}% | {np.median(rel[1]) * 100:.2f}% "
+                         f"| {fl * 100:+.1f}% | {bs * 100:+.1f}% | {time.perf_counter() - t0:.1f} |")
+    lines += ["", f"Median torso error over all scenes: {np.median(np.concatenate(given_all)) * 100:.2f}% with the "
+              f"lengths, {np.median(np.concatenate(height_all)) * 100:.2f}% from the height alone. "
+              f"Median |scale error|: floor {np.median(floor_all) * 100:.1f}%, "
+              f"trajectory-basis search {np.nanmedian(basis_all) * 100:.1f}%."]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m pipeline.bench_root", description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true")
+    p.add_argument("--seed", type=int, default=0)
+    a = p.parse_args(argv)
+    print(run(a.quick, a.seed))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
