@@ -211,6 +211,7 @@ def _read_artraj(path: Path, image_size: tuple[int, int] | None, fps: float | No
 
     path = path / "keypoints2d.json" if path.is_dir() else path
     kp = read_keypoints2d(path)
+    log.info("%s: %d frames, %dx%d px, %g fps", path, kp.n_frames, *kp.image_size, kp.fps)
     if n_frames is not None and n_frames != kp.n_frames:
         raise InputError(f"{path}: {kp.n_frames} frames, but --frames {n_frames}")
     if image_size is None and fps is None:

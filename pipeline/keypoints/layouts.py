@@ -15,8 +15,8 @@ alternative is a tuple of source keypoints, whose mean is the joint (one name:
 copied; two names: their midpoint). The first alternative whose source
 keypoints are all seen is used. Pelvis and neck are the midpoints of the hips
 and shoulders, as ``FORMATS.md`` defines them, even where a format has its
-own point (OpenPose's ``Neck`` and ``MidHip``, which OpenPose's training data
-also define as those midpoints): computing them keeps the torso one rigid
+own point (OpenPose's ``Neck`` and ``MidHip``, which approximate those
+midpoints anyway): computing them keeps the torso one rigid
 body of the hips and shoulders. The format's own point is the fallback when
 one side is not seen. ``head`` is the nose.
 """
@@ -75,7 +75,7 @@ _OPENPOSE_PARTS = dict(hip="Hip", shoulder="Shoulder", elbow="Elbow", wrist="Wri
 _SNAKE_PARTS = dict(hip="hip", shoulder="shoulder", elbow="elbow", wrist="wrist", knee="knee", ankle="ankle")
 
 BODY_25 = Layout(
-    "openpose BODY_25",
+    "OpenPose BODY_25",
     ("Nose", "Neck", "RShoulder", "RElbow", "RWrist", "LShoulder", "LElbow", "LWrist", "MidHip",
      "RHip", "RKnee", "RAnkle", "LHip", "LKnee", "LAnkle", "REye", "LEye", "REar", "LEar",
      "LBigToe", "LSmallToe", "LHeel", "RBigToe", "RSmallToe", "RHeel"),
@@ -83,14 +83,14 @@ BODY_25 = Layout(
 )
 
 COCO_18 = Layout(
-    "openpose COCO-18",
+    "OpenPose COCO-18",
     ("Nose", "Neck", "RShoulder", "RElbow", "RWrist", "LShoulder", "LElbow", "LWrist",
      "RHip", "RKnee", "RAnkle", "LHip", "LKnee", "LAnkle", "REye", "LEye", "REar", "LEar"),
     _mapping("Nose", "L", "R", neck="Neck", **_OPENPOSE_PARTS),
 )
 
 COCO_17 = Layout(
-    "coco-17",
+    "COCO-17",
     ("nose", "left_eye", "right_eye", "left_ear", "right_ear", "left_shoulder", "right_shoulder",
      "left_elbow", "right_elbow", "left_wrist", "right_wrist", "left_hip", "right_hip",
      "left_knee", "right_knee", "left_ankle", "right_ankle"),
@@ -98,7 +98,7 @@ COCO_17 = Layout(
 )
 
 MEDIAPIPE_33 = Layout(
-    "mediapipe pose 33",
+    "MediaPipe Pose 33",
     ("nose", "left_eye_inner", "left_eye", "left_eye_outer", "right_eye_inner", "right_eye",
      "right_eye_outer", "left_ear", "right_ear", "mouth_left", "mouth_right", "left_shoulder",
      "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist", "left_pinky",

@@ -79,13 +79,13 @@ def read_openpose(path: str | os.PathLike[str], frame_stems: list[str] | None = 
             this = OPENPOSE_BY_SIZE[len(raw)]
             if layout is None:
                 layout, first = this, f"{f.name} {field}"
-                det = Detections(layout, source=f"OpenPose {layout.name}")
+                det = Detections(layout, source=f"OpenPose JSON {path.name} ({layout.name})")
             elif this is not layout:
                 raise where.error(field, f"{len(raw)} keypoints ({this.name}), expected {layout.size} "
                                   f"({layout.name}) like {first}")
             det.add(i, raw)
     if det is None:  # no one detected anywhere: the layout does not matter
-        det = Detections(OPENPOSE_BY_SIZE[25], source="OpenPose (no people)")
+        det = Detections(OPENPOSE_BY_SIZE[25], source=f"OpenPose JSON {path.name} (no people)")
     det.source += f", {len(files)} files"
     det.frames_listed = max(by_frame) + 1
     return det

@@ -3,8 +3,9 @@
 Every person detected in a frame is summarised by the box around their seen
 keypoints. Boxes are linked frame to frame into tracks by the Hungarian
 assignment (``scipy.optimize.linear_sum_assignment``) on 1 - IoU between each
-track's *predicted* box (its last box moved on at its last velocity, so two
-people who cross are told apart by where they were heading) and the new
+track's *predicted* box (its last box moved on at its velocity, an average
+of its recent steps, so two people who cross are told apart by where they
+were heading) and the new
 boxes; a pair overlapping less than ``min_iou`` is not linked. A track not
 matched for more than ``max_gap`` frames ends.
 
@@ -43,21 +44,33 @@ def iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
 
 
+#: Weight of the newest step in the track's velocity (an exponential average:
+#: single steps are noisy, since a swinging arm moves a box's edge as much as walking does).
+VELOCITY_GAIN = 0.5
+
+
 @dataclass
 class _Track:
     box: np.ndarray
     frame: int
-    velocity: np.ndarray = field(default_factory=lambda: np.zeros(4))
+    velocity: np.ndarray = field(default_factory=lambda: np.zeros(2))  # of the box centre, px per frame
     members: dict[int, int] = field(default_factory=dict)  # frame -> person index in that frame
 
     def predicted(self, frame: int) -> np.ndarray:
-        return self.box + self.velocity * (frame - self.frame)
+        """The last box, its centre moved on at the track's velocity (its size kept)."""
+        return self.box + np.tile(self.velocity * (frame - self.frame), 2)
 
     def add(self, frame: int, box: np.ndarray, person: int) -> None:
         if self.members:
-            self.velocity = (box - self.box) / (frame - self.frame)
+            step = (_centre(box) - _centre(self.box)) / (frame - self.frame)
+            seen_once = len(self.members) == 1
+            self.velocity = step if seen_once else VELOCITY_GAIN * step + (1 - VELOCITY_GAIN) * self.velocity
         self.box, self.frame = box, frame
         self.members[frame] = person
+
+
+def _centre(box: np.ndarray) -> np.ndarray:
+    return (box[:2] + box[2:]) / 2
 
 
 @dataclass(frozen=True)
