@@ -14,10 +14,16 @@ BVH, so a joint's world rotation maps rest directions to posed directions.
 
 Rotation of joint j (``R_world_j``, all frames), as swing and twist:
 
-- torso joints (pelvis, neck): the left-right line of their side children
-  (hips, shoulders) is matched exactly, and the up axis is the direction to
-  the middle child (neck, head) made orthogonal to it; the twist about the
-  spine is therefore set by the hips and the shoulders;
+- torso joints (pelvis, neck): the rest up axis goes onto the spine
+  (pelvis -> neck) or the neck (neck -> head), with the twist about it set by
+  the hips or the shoulders. The shoulder line is matched exactly and the
+  neck -> head direction made orthogonal to it (the head is a leaf: any
+  rest of its direction goes into its stretch translation). The same for
+  the hip line and the spine when stretch is allowed (the default); with
+  rotations only (``stretch_tol=None``) the spine's direction is matched
+  exactly and the hip line made orthogonal to it instead, so that a spine
+  that bends sideways misplaces the hips by millimetres rather than the
+  whole upper body;
 - limb joints (hip, knee, shoulder, elbow): the swing takes the rest bone
   direction onto the bone; the twist puts the limb's rest hinge axis onto
   the normal of the limb's plane (hip-knee-ankle, shoulder-elbow-wrist), so
@@ -214,14 +220,21 @@ def _rotation_between_frames(a, b, a_rest, b_rest) -> np.ndarray:
     return _frame(a, b) @ np.swapaxes(_frame(a_rest, b_rest), -1, -2)
 
 
-def _torso_rotations(X: np.ndarray, rest: RestPose, name: str) -> np.ndarray:
-    """(F, 3, 3) world rotation of a torso joint, NaN where a needed joint is missing."""
+def _torso_rotations(X: np.ndarray, rest: RestPose, name: str, primary: str = "sides") -> np.ndarray:
+    """(F, 3, 3) world rotation of a torso joint, NaN where a needed joint is missing.
+
+    ``primary="sides"``: the left-right line is matched exactly, the middle
+    child's direction made orthogonal to it; ``"middle"``: the swing to the
+    middle child's direction is exact and the left-right line sets the twist.
+    """
     idx = rest.joints.index
     j = idx(name)
     left, right, mid = (idx(n) for n in TORSO_FRAMES[name])
-    a = X[:, left] - X[:, right]
-    b = X[:, mid] - X[:, j]
-    return _rotation_between_frames(a, b, rest.offsets[left] - rest.offsets[right], rest.offsets[mid])
+    a, a_rest = X[:, left] - X[:, right], rest.offsets[left] - rest.offsets[right]
+    b, b_rest = X[:, mid] - X[:, j], rest.offsets[mid]
+    if primary == "middle":
+        return _rotation_between_frames(b, a, b_rest, a_rest)
+    return _rotation_between_frames(a, b, a_rest, b_rest)
 
 
 def _limb_rotations(X: np.ndarray, rest: RestPose, limb: str, R_parent: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -295,13 +308,17 @@ def _fill_linear(v: np.ndarray) -> np.ndarray | None:
     return np.stack([np.interp(t, known, v[known, k]) for k in range(3)], axis=1)
 
 
-def world_rotations(X: np.ndarray, rest: RestPose) -> tuple[np.ndarray, np.ndarray]:
+def world_rotations(X: np.ndarray, rest: RestPose, spine_primary: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """World rotation of every joint per frame, solved where the positions allow.
 
     Args:
         X: (F, J, 3) joint positions in file axes and units, NaN where missing;
             joints in ``rest.joints`` order.
         rest: the rest pose (artraj15).
+        spine_primary: False: the hip line is matched exactly, True: the
+            spine's direction (see ``_torso_rotations``). The shoulder line
+            is always matched exactly (the arms hang off it; the head is a
+            leaf).
 
     Returns:
         R_world: (F, J, 3, 3), gaps filled (slerp, ends held; a joint never
@@ -313,7 +330,8 @@ def world_rotations(X: np.ndarray, rest: RestPose) -> tuple[np.ndarray, np.ndarr
     idx = rest.joints.index
     for name in TORSO_FRAMES:
         if name in rest.joints:
-            raw[:, idx(name)] = _torso_rotations(X, rest, name)
+            primary = "middle" if spine_primary and name == "pelvis" else "sides"
+            raw[:, idx(name)] = _torso_rotations(X, rest, name, primary)
     torso_filled = {n: _fill_rotations(raw[:, idx(n)]) for n in TORSO_FRAMES if n in rest.joints}
     for limb, (upper, lower, _, _) in LIMBS.items():
         parent = rest.joints[rest.parents[idx(upper)]]
@@ -355,7 +373,9 @@ def solve_animation(X: np.ndarray, rest: RestPose, stretch_tol: float | None = 5
     f, J = X.shape[0], len(rest.joints)
     if X.ndim != 3 or X.shape[1:] != (J, 3):
         raise ValueError(f"{X.shape=} but expected (F, {J}, 3)")
-    R_world, solved = world_rotations(X, rest)
+    # Rigid (no stretch): make the spine's direction exact so that a bending
+    # spine's error goes to the short hip offsets, not to the whole upper body.
+    R_world, solved = world_rotations(X, rest, spine_primary=stretch_tol is None)
     par = rest.parents
     local = np.empty_like(R_world)
     local[:, 0] = R_world[:, 0]

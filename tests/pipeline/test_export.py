@@ -129,9 +129,20 @@ def test_rigid_export_keeps_bone_lengths_of_the_skeleton(tmp_path):
     for j, p in zip(skel.joints[1:], skel.parents[1:]):
         d = _err(P[:, JOINTS.index(j)], P[:, JOINTS.index(p)])
         assert np.abs(d - skel.length(j)).max() < 2e-6, j
-    # the legs hang off the hips, which are rigid in the mocap too: exact there
+    # What rigid bones cannot follow is kept where it does least harm: the spine's
+    # direction is exact, so the upper body is off by no more than the spine's change
+    # of length, and the hips (and legs) by the hip offset turned by the spine's sideways bend
+    X = truth.positions_world
+    spine = _err(X[:, JOINTS.index("neck")], X[:, 0])
+    spine_error = np.abs(spine - skel.length("neck")).max()
+    hip_line = X[:, JOINTS.index("l_hip")] - X[:, JOINTS.index("r_hip")]
+    bend = np.abs(np.arcsin(np.sum(hip_line * (X[:, JOINTS.index("neck")] - X[:, 0]), axis=1)
+                            / (np.linalg.norm(hip_line, axis=1) * spine))).max()
+    err = _err(P, X).max(axis=0)
+    upper = [JOINTS.index(j) for j in ("neck", "l_shoulder", "r_shoulder", "l_elbow", "r_elbow", "l_wrist", "r_wrist")]
     legs = [JOINTS.index(j) for j in ("l_hip", "r_hip", "l_knee", "r_knee", "l_ankle", "r_ankle")]
-    assert _err(P[:, legs], truth.positions_world[:, legs]).max() < TOL_M
+    assert 0.03 < spine_error < 0.05 and err[upper].max() < spine_error + TOL_M
+    assert err[legs].max() < skel.length("l_hip") * np.sin(bend) + TOL_M
 
 
 def test_units_and_up_axis_options(tmp_path):
