@@ -5,7 +5,8 @@ Run by the tests as::
     blender -b --factory-startup --python tests/blender/import_check.py -- \
         --kind bvh|glb --file FILE --frames N --fps FPS --out OUT.json
 
-Each importer runs with its default options (that is what a user gets), so
+Each importer runs with its default options (that is what a user gets)
+unless ``--bvh-scale``, ``--axis-forward`` or ``--axis-up`` are given, so
 the positions are in Blender's world: Z up, in Blender units (metres at the
 default scale 1). OUT.json: ``{"bones": [names], "heads": [[[x, y, z] per
 bone] per frame], "rest_heads": ..., "frame_start": k}``.
@@ -42,6 +43,9 @@ def main(argv):
     p.add_argument("--frames", type=int, required=True)
     p.add_argument("--fps", type=float, required=True)
     p.add_argument("--out", required=True)
+    p.add_argument("--bvh-scale", type=float, default=None, help="the BVH importer's Scale (default: its own, 1)")
+    p.add_argument("--axis-forward", default=None, help="the BVH importer's Forward (default: its own, -Z)")
+    p.add_argument("--axis-up", default=None, help="the BVH importer's Up (default: its own, Y)")
     a = p.parse_args(argv)
 
     scene = bpy.context.scene
@@ -55,7 +59,9 @@ def main(argv):
         from io_anim_bvh import import_bvh
 
         import_bvh.open = _open_without_u
-        bpy.ops.import_anim.bvh(filepath=a.file)
+        options = {k: v for k, v in (("global_scale", a.bvh_scale), ("axis_forward", a.axis_forward),
+                                     ("axis_up", a.axis_up)) if v is not None}
+        bpy.ops.import_anim.bvh(filepath=a.file, **options)
         frame_start = 1  # the importer's default: BVH frame i is Blender frame 1 + i
     else:
         bpy.ops.import_scene.gltf(filepath=a.file)

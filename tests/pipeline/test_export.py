@@ -345,11 +345,12 @@ def test_khronos_validator_reports_no_errors_or_warnings(tmp_path):
 # --- Blender ---------------------------------------------------------------
 
 
-def _blender_heads(kind: str, path: Path, frames: int, fps: float, tmp_path: Path) -> tuple[np.ndarray, dict]:
+def _blender_heads(kind: str, path: Path, frames: int, fps: float, tmp_path: Path,
+                   options: tuple[str, ...] = ()) -> tuple[np.ndarray, dict]:
     out = tmp_path / f"blender_{kind}.json"
     proc = subprocess.run([BLENDER, "-b", "--factory-startup", "--python", str(BLENDER_SCRIPT), "--",
                            "--kind", kind, "--file", str(path), "--frames", str(frames), "--fps", str(fps),
-                           "--out", str(out)], capture_output=True, text=True, timeout=300)
+                           "--out", str(out), *options], capture_output=True, text=True, timeout=300)
     if "No module named 'numpy'" in proc.stderr + proc.stdout:
         pytest.skip("Blender's Python lacks numpy, which its glTF importer needs (apt-get install python3-numpy; "
                     "scripts/install_system_tools.sh does it)")
@@ -391,6 +392,17 @@ def test_blender_imports_with_defaults_at_the_right_size_and_way_up(kind, tmp_pa
     assert 0.3 < pelvis_z.min() and pelvis_z.max() < 1.1
     assert 0.3 < (head_z - pelvis_z).min() and (head_z - pelvis_z).max() < 0.8
     assert 0.0 < ankle_z < 0.2
+
+
+@needs_blender
+def test_blender_imports_a_centimetre_z_up_bvh_with_the_documented_settings(tmp_path):
+    """--units cm --up z, imported with Scale 0.01, Forward Y, Up Z (docs/export.md), lands where the default does."""
+    truth = _truth(30)
+    run = _run(tmp_path, truth)
+    assert main(["export", str(run), "--format", "bvh", "--units", "cm", "--up", "z"]) == 0
+    H, _ = _blender_heads("bvh", run / "export" / "motion.bvh", 30, truth.fps, tmp_path,
+                          ("--bvh-scale", "0.01", "--axis-forward", "Y", "--axis-up", "Z"))
+    assert _err(H, _in_blender_axes(truth.positions_world)).max() < TOL_M
 
 
 # --- bad input ---------------------------------------------------------------
