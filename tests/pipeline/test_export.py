@@ -342,6 +342,26 @@ def test_khronos_validator_reports_no_errors_or_warnings(tmp_path):
     assert report["info"]["animationCount"] == 1 and report["info"]["totalVertexCount"] > 0
 
 
+THREE = ROOT / "tools" / "js" / "node_modules" / "three"
+
+
+@pytest.mark.skipif(NODE is None or not THREE.exists(),
+                    reason="node or tools/js/node_modules/three missing (make test installs them: "
+                           "scripts/install_system_tools.sh)")
+def test_three_js_plays_both_files_as_the_motion(tmp_path):
+    """three.js's BVHLoader (which adds position channels to OFFSETs) and GLTFLoader, played by its mixer."""
+    truth = _truth(40)
+    run = _run(tmp_path, truth)
+    assert main(["export", str(run)]) == 0
+    for kind in ("bvh", "glb"):
+        out = subprocess.run([NODE, str(ROOT / "tests" / "js" / "three_positions.mjs"), kind,
+                              str(run / "export" / f"motion.{kind}"), "40", "30", str(THREE)],
+                             capture_output=True, text=True, timeout=120, check=True)
+        d = json.loads(out.stdout)
+        P = np.array(d["positions"])[:, [d["names"].index(j) for j in JOINTS]]
+        assert _err(P, truth.positions_world).max() < TOL_M, kind
+
+
 # --- Blender ---------------------------------------------------------------
 
 
