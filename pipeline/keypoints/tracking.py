@@ -6,8 +6,9 @@ assignment (``scipy.optimize.linear_sum_assignment``) on 1 - IoU between each
 track's *predicted* box (its last box moved on at its velocity, an average
 of its recent steps, so two people who cross are told apart by where they
 were heading) and the new
-boxes; a pair overlapping less than ``min_iou`` is not linked. A track not
-matched for more than ``max_gap`` frames ends.
+boxes; a pair overlapping less than ``min_iou``, or whose size (square root
+of the area) differs by more than a factor ``max_scale``, is not linked. A
+track not matched for more than ``max_gap`` frames ends.
 
 The person followed is the track that starts with the ``person``-th largest
 box (0: the largest; ties broken by the mean keypoint score) in the first
@@ -83,12 +84,15 @@ class Candidate:
 
 
 def follow(candidates: list[list[Candidate]], person: int = 0, min_iou: float = 0.1,
-           max_gap: int = 30) -> tuple[list[int | None], str]:
+           max_gap: int = 30, max_scale: float = 1.5) -> tuple[list[int | None], str]:
     """The chosen person's index in each frame's detections (None where absent).
 
     Args:
         candidates: per frame 0..N-1, the people detected there (with a box).
         person: rank by box size, in the first frame with anyone, of the person to follow.
+        min_iou: least overlap that links a box to a track.
+        max_gap: frames a track may go unmatched before it ends.
+        max_scale: most a box's size (square root of its area) may change from the track's last box.
     Returns:
         (per-frame index or None, a one-line summary for the log).
     """
@@ -108,7 +112,14 @@ def follow(candidates: list[list[Candidate]], person: int = 0, min_iou: float = 
         live = [t for t in tracks if f - t.frame <= max_gap]
         matched: set[int] = set()
         if live and dets:
-            overlap = iou(np.stack([t.predicted(f) for t in live]), np.stack([d.box for d in dets]))
+            predicted = np.stack([t.predicted(f) for t in live])
+            boxes = np.stack([d.box for d in dets])
+            overlap = iou(predicted, boxes)
+            # A small box inside a large one overlaps by their area ratio: without
+            # this gate a child walking past an adult (or a far person behind a
+            # near one) would take over the adult's track while the adult is missed.
+            ratio = np.sqrt(_areas(boxes)[None, :] / np.maximum(_areas(predicted)[:, None], 1e-9))
+            overlap[(ratio > max_scale) | (ratio < 1 / max_scale)] = 0.0
             for ti, di in zip(*linear_sum_assignment(-overlap)):
                 if overlap[ti, di] >= min_iou:
                     live[ti].add(f, dets[di].box, dets[di].person)
@@ -126,6 +137,10 @@ def follow(candidates: list[list[Candidate]], person: int = 0, min_iou: float = 
     summary = (f"followed person {person} of {len(ranked)} in frame {first} (by box size) through "
                f"{len(chosen.members)} frames; {others} other track(s)")
     return out, summary
+
+
+def _areas(boxes: np.ndarray) -> np.ndarray:
+    return (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
 
 
 def _area(box: np.ndarray) -> float:

@@ -335,6 +335,28 @@ def test_two_people_crossing_are_told_apart(tmp_path):
         assert not got.seen[missing].any()
 
 
+def test_a_small_person_is_not_taken_over_by_a_large_one(tmp_path):
+    """A child is followed; an adult walks in over the child while the child is missed for two frames."""
+    rng = np.random.default_rng(5)
+    F = 12
+    child = _walker(F, 300, 2, 300, 0.45, rng)
+    adult = _walker(F, 292, 2, 262, 1.0, rng)
+    ones = np.ones((F, len(JOINTS)))
+    kp_c, kp_a = (Keypoints2D(*with_midpoints(x, 0.9 * ones), SIZE, 30.0) for x in (child, adult))
+    folder = tmp_path / "op"
+    folder.mkdir()
+    for f in range(F):
+        people = [] if f in (5, 6) else [_people_flat(kp_c, f, BODY_25, OPENPOSE_TO_ARTRAJ)]
+        if f >= 5:
+            people.append(_people_flat(kp_a, f, BODY_25, OPENPOSE_TO_ARTRAJ))
+        doc = {"people": [{"pose_keypoints_2d": flat} for flat in people]}
+        (folder / f"v_{f:012d}_keypoints.json").write_text(json.dumps(doc))
+    got = import_keypoints(folder, image_size=SIZE)
+    frames = [0, 1, 2, 3, 4, 7, 8, 9, 10, 11]
+    np.testing.assert_allclose(got.points_px[frames], kp_c.points_px[frames], atol=2e-3)
+    assert not got.seen[[5, 6]].any()
+
+
 def test_person_out_of_range_is_an_input_error(tmp_path, capsys):
     run = tmp_path / "run"
     code = main(["keypoints", str(FIXTURES / "coco_results.json"), "--out", str(run), "--size", "640x480",
