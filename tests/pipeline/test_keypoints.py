@@ -427,6 +427,21 @@ def test_size_fps_and_frame_count_from_the_run_folder(tmp_path, caplog):
     np.testing.assert_allclose(kp2.points_px[:6], small / np.array(SIZE) * (64, 48) - 0.5, atol=1e-3)
 
 
+def test_size_and_fps_from_a_video_beside_the_input(tmp_path):
+    import cv2
+
+    folder = tmp_path / "input"
+    folder.mkdir()
+    writer = cv2.VideoWriter(str(folder / "video.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 12.5, (320, 240))
+    for _ in range(3):
+        writer.write(np.zeros((240, 320, 3), np.uint8))
+    writer.release()
+    (folder / "k.csv").write_text((FIXTURES / "keypoints.csv").read_text())
+    kp = import_keypoints(folder / "k.csv")
+    assert kp.image_size == (320, 240) and kp.fps == pytest.approx(12.5)
+    assert kp.n_frames == 6  # the video's frame count is not trusted; the keypoints say 6
+
+
 def test_openpose_files_matched_to_frame_images_by_name(tmp_path):
     """Names that match frames/ images give the frame by position, even without numbers."""
     import cv2
