@@ -158,12 +158,16 @@ def main(run_dir: Path, *, formats: tuple[str, ...] = FORMATS, motion_path: Path
 
     tol = None if rigid else stretch_tol_mm * 1e-3
     out: dict[str, Path] = {}
+    solved: dict[tuple[str, float], tuple] = {}  # BVH in m, Y up and GLB share one solution
     for fmt in formats:
         file_up, scale = (up, UNIT_SCALE[units]) if fmt == "bvh" else ("y", 1.0)
-        R = rotation_onto(up_world, AXES[file_up])
-        X = scale * np.einsum("ij,fkj->fki", R, X_world)
-        rest = rest_pose(JOINTS, skel.parents, scale * lengths_m, up=file_up, unit_scale=scale)
-        anim = solve_animation(X, rest, None if tol is None else tol * scale)
+        if (file_up, scale) not in solved:
+            R = rotation_onto(up_world, AXES[file_up])
+            X = scale * np.einsum("ij,fkj->fki", R, X_world)
+            rest = rest_pose(JOINTS, skel.parents, scale * lengths_m, up=file_up, unit_scale=scale)
+            anim = solve_animation(X, rest, None if tol is None else tol * scale)
+            solved[file_up, scale] = X, anim
+        X, anim = solved[file_up, scale]
         err = np.linalg.norm(anim.positions() - X, axis=-1) / scale
         ok = known & anim.solved
         stretched = [j for j, s in zip(JOINTS, anim.stretch) if s]
