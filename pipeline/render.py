@@ -58,6 +58,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-jitter", action="store_true", help="no hand-held jitter")
     p.add_argument("--no-frames", action="store_true", help="write video.mp4 only, not frames/ (`artraj frames` extracts them)")
     p.add_argument("--jpeg-quality", type=int, default=92)
+    p.add_argument("--video-bitrate", type=int, default=None, metavar="KBPS",
+                   help="video.mp4 bit rate in kbit/s (default: OpenCV's, about 9,000 at 960x540)")
     p.add_argument("--seed", type=int, default=0)
     add_mocap_arguments(p)
 
@@ -81,6 +83,8 @@ def _check_args(args: argparse.Namespace) -> tuple[int, int]:
         raise InputError(f"--hfov {args.hfov}: expected degrees in [10, 150]")
     if not 1 <= args.jpeg_quality <= 100:
         raise InputError(f"--jpeg-quality {args.jpeg_quality}: expected 1-100")
+    if args.video_bitrate is not None and args.video_bitrate < 100:
+        raise InputError(f"--video-bitrate {args.video_bitrate}: expected at least 100 kbit/s")
     if args.noise_px < 0 or args.hidden_noise_px < 0 or args.boxes < 0:
         raise InputError("--noise-px, --hidden-noise-px and --boxes must not be negative")
     if not args.mocap.is_file():
@@ -143,7 +147,7 @@ def run(args: argparse.Namespace) -> int:
             out, scene, room,
             frames_dir=None if args.no_frames else tmp / "frames",
             video_path=tmp / "video.mp4", masks_dir=tmp / "truth" / "masks",
-            jpeg_quality=args.jpeg_quality,
+            jpeg_quality=args.jpeg_quality, video_bitrate_kbps=args.video_bitrate,
             progress=lambda f: log.debug("frame %d", f),
         )
         kp = apply_occlusion(scene.keypoints, stats.hidden, rng_detector,
@@ -164,6 +168,6 @@ def run(args: argparse.Namespace) -> int:
     F = stats.n_frames
     log.info("rendered %s: %d frames %dx%d, %s camera, %.0f%% keypoints seen, %.1f%% joints occluded",
              out, F, w, h, opts.camera, 100 * kp.seen.mean(), 100 * stats.hidden.mean())
-    log.info("speed: %.1f frames/s drawing, %.1f frames/s with encoding (%.1f s)",
-             F / stats.render_s, F / stats.total_s, stats.total_s)
+    log.info("speed: %.1f frames/s drawing, %.1f frames/s with encoding (%.1f s; CPU time: %.1f and %.1f frames/s)",
+             F / stats.render_s, F / stats.total_s, stats.total_s, F / stats.render_cpu_s, F / stats.total_cpu_s)
     return 0

@@ -163,37 +163,38 @@ def draw_body(image: np.ndarray, scene_view, joints_cam: np.ndarray, K: np.ndarr
     x1, y1 = max(bx[2] for bx in present), max(bx[3] for bx in present)
     depth = np.full((y1 - y0, x1 - x0), np.inf, np.float32)
     part = np.full((y1 - y0, x1 - x0), -1, np.int16)
-    color = np.zeros((y1 - y0, x1 - x0, 3), np.float32)
     fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
-    for i, (p, bx) in enumerate(zip(PARTS, boxes)):
+    ends_a = np.array([joints_cam[idx[p.a]] for p in PARTS], np.float32)
+    ends_b = np.array([joints_cam[idx[p.b]] for p in PARTS], np.float32)
+    radii = np.array([p.radius_m for p in PARTS], np.float32)
+    for i, bx in enumerate(boxes):
         if bx is None:
             continue
         bx0, by0, bx1, by1 = bx
         rx = ((np.arange(bx0, bx1, dtype=np.float32) - cx) / fx)[None, :]
         ry = ((np.arange(by0, by1, dtype=np.float32) - cy) / fy)[:, None]
         rx, ry = np.broadcast_arrays(rx, ry)
-        a = joints_cam[idx[p.a]].astype(np.float32)
-        b = joints_cam[idx[p.b]].astype(np.float32)
-        z = _ray_capsule(rx, ry, a, b, np.float32(p.radius_m))
+        z = _ray_capsule(rx, ry, ends_a[i], ends_b[i], radii[i])
         sub = (slice(by0 - y0, by1 - y0), slice(bx0 - x0, bx1 - x0))
         win = z < depth[sub]
-        if not win.any():
-            continue
-        zw, rxw, ryw = z[win], rx[win], ry[win]
-        X = np.stack([zw * rxw, zw * ryw, zw], axis=-1)
-        ba = b - a
-        s = np.clip((X - a) @ ba / max(float(ba @ ba), 1e-12), 0, 1)[:, None]
-        n = (X - a - s * ba) / p.radius_m
-        view_dir = -X / np.linalg.norm(X, axis=-1, keepdims=True)
-        shade = (0.25 + 0.45 * np.clip(n @ light_cam, 0, None) + 0.35 * np.clip(np.sum(n * view_dir, -1), 0, None))
-        depth[sub][win] = zw
+        depth[sub][win] = z[win]
         part[sub][win] = i
-        color[sub][win] = shade[:, None] * np.asarray(p.color_bgr, np.float32)
-    vv, uu = np.nonzero(np.isfinite(depth))
+    # visibility against the scene and shading, once per covered pixel
+    vv, uu = np.nonzero(part >= 0)
+    zs = depth[vv, uu]
+    front = zs < scene_view.depth_at(uu + x0, vv + y0)
+    vv, uu, zs = vv[front], uu[front], zs[front]
     visible = np.zeros(depth.shape, bool)
-    visible[vv, uu] = depth[vv, uu] < scene_view.depth_at(uu + x0, vv + y0)
-    region = image[y0:y1, x0:x1]
-    region[visible] = np.clip(color[visible], 0, 255).astype(np.uint8)
+    visible[vv, uu] = True
+    pid = part[vv, uu]
+    X = np.stack([zs * ((uu + x0 - cx) / fx), zs * ((vv + y0 - cy) / fy), zs], axis=-1).astype(np.float32)
+    a, ba = ends_a[pid], ends_b[pid] - ends_a[pid]
+    s = np.clip(np.sum((X - a) * ba, -1) / np.maximum(np.sum(ba * ba, -1), 1e-12), 0, 1)[:, None]
+    n = (X - a - s * ba) / radii[pid, None]
+    view_dir = -X / np.linalg.norm(X, axis=-1, keepdims=True)
+    shade = 0.25 + 0.45 * np.clip(n @ light_cam.astype(np.float32), 0, None) + 0.35 * np.clip(np.sum(n * view_dir, -1), 0, None)
+    colors = np.array([p.color_bgr for p in PARTS], np.float32)
+    image[vv + y0, uu + x0] = np.clip(shade[:, None] * colors[pid], 0, 255).astype(np.uint8)
     return BodyView((x0, y0, x1, y1), depth, part, visible)
 
 

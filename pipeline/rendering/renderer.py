@@ -69,9 +69,13 @@ def render_frames(synthetic: SyntheticScene, room: Scene) -> Iterator[Frame]:
 
 @dataclass(frozen=True)
 class RenderStats:
+    """Counts and timings of a render; ``*_cpu_s`` is this process's CPU time (robust on a shared machine)."""
+
     n_frames: int
-    render_s: float  # drawing only
-    total_s: float  # drawing and encoding (JPEG, video, mask PNG)
+    render_s: float  # drawing only, wall clock
+    render_cpu_s: float
+    total_s: float  # drawing and encoding (JPEG, video, mask PNG), wall clock
+    total_cpu_s: float
     hidden: np.ndarray  # (F, 15) bool
 
 
@@ -84,11 +88,14 @@ def write_frames(
     video_path: Path | None,
     masks_dir: Path | None,
     jpeg_quality: int = 92,
+    video_bitrate_kbps: int | None = None,
     progress=None,
 ) -> RenderStats:
     """Render every frame and write it: JPEG frames, an mp4v video, PNG person masks (0/255).
 
     ``out`` is only used for messages; each destination may be None to skip it.
+    ``video_bitrate_kbps``: the mp4v bit rate (None: OpenCV's default, about
+    9 Mbit/s for these frames at 960x540).
     Files are written in place: the caller renders into a fresh folder and
     moves it into place when everything has succeeded.
     """
@@ -96,20 +103,23 @@ def write_frames(
     size = (intr.width, intr.height)
     writer = None
     if video_path is not None:
-        writer = cv2.VideoWriter(str(video_path), cv2.VideoWriter_fourcc(*"mp4v"), synthetic.motion.fps, size)
+        params = [] if video_bitrate_kbps is None else [cv2.VIDEOWRITER_PROP_BITRATE, int(video_bitrate_kbps) * 1000]
+        writer = cv2.VideoWriter(str(video_path), cv2.CAP_FFMPEG, cv2.VideoWriter_fourcc(*"mp4v"),
+                                 synthetic.motion.fps, size, params)
         if not writer.isOpened():
             raise RuntimeError(f"OpenCV cannot open a video writer for {video_path}")
     for d in (frames_dir, masks_dir):
         if d is not None:
             d.mkdir(parents=True, exist_ok=True)
     hidden = np.zeros((synthetic.cameras.n_frames, synthetic.motion.positions_world.shape[1]), bool)
-    t_render = 0.0
-    t0 = time.perf_counter()
+    t_render = c_render = 0.0
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         for f in range(synthetic.cameras.n_frames):
-            t1 = time.perf_counter()
+            t1, c1 = time.perf_counter(), time.process_time()
             fr = render_frame(synthetic, room, f)
             t_render += time.perf_counter() - t1
+            c_render += time.process_time() - c1
             hidden[f] = fr.hidden
             name = f"{f:06d}"
             if frames_dir is not None:
@@ -126,7 +136,8 @@ def write_frames(
     finally:
         if writer is not None:
             writer.release()
-    return RenderStats(synthetic.cameras.n_frames, t_render, time.perf_counter() - t0, hidden)
+    return RenderStats(synthetic.cameras.n_frames, t_render, c_render, time.perf_counter() - t0,
+                       time.process_time() - c0, hidden)
 
 
 def upright(cams):

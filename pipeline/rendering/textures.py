@@ -58,25 +58,33 @@ def procedural_texture(
     max_r = max(min_feature_px * 2, max_r)
     # largest first, so the small shapes that make most of the features stay on top
     log_r = np.sort(rng.uniform(np.log(min_feature_px), np.log(max_r), size=n_shapes))[::-1]
+    # every random parameter drawn at once (one generator call per kind of value, not per shape)
     kinds = rng.integers(0, 5, size=n_shapes)
-    for r, kind in zip(np.exp(log_r), kinds):
-        c = (int(rng.uniform(0, w)), int(rng.uniform(0, h)))
-        color = tuple(int(v) for v in rng.integers(0, 256, size=3))
-        ri = max(1, int(round(r)))
+    radii = np.maximum(1, np.round(np.exp(log_r))).astype(int)
+    centers = (rng.random((n_shapes, 2)) * [w, h]).astype(int)
+    colors = rng.integers(0, 256, size=(n_shapes, 3))
+    filled = rng.random(n_shapes) < 0.65
+    aspect = rng.uniform(0.2, 1.0, size=(n_shapes, 2))
+    angle = rng.uniform(0, 180, size=n_shapes)
+    n_vertices = rng.integers(2, 5, size=n_shapes)
+    offsets = rng.normal(size=(n_shapes, 4, 2))
+    glyphs = rng.integers(0, len(_GLYPHS), size=(n_shapes, 3))
+    for i in range(n_shapes):
+        c, ri, kind = (int(centers[i, 0]), int(centers[i, 1])), int(radii[i]), kinds[i]
+        color = tuple(int(v) for v in colors[i])
         if kind == 0:
-            cv2.circle(img, c, ri, color, -1 if rng.random() < 0.7 else max(1, ri // 4), cv2.LINE_AA)
+            cv2.circle(img, c, ri, color, -1 if filled[i] else max(1, ri // 4), cv2.LINE_AA)
         elif kind == 1:
-            d = rng.uniform(0.3, 1.0, size=2) * ri
-            p2 = (int(c[0] + d[0]), int(c[1] + d[1]))
-            cv2.rectangle(img, c, p2, color, -1 if rng.random() < 0.6 else max(1, ri // 5), cv2.LINE_AA)
+            p2 = (int(c[0] + aspect[i, 0] * ri), int(c[1] + aspect[i, 1] * ri))
+            cv2.rectangle(img, c, p2, color, -1 if filled[i] else max(1, ri // 5), cv2.LINE_AA)
         elif kind == 2:
-            pts = (np.asarray(c) + rng.normal(scale=ri, size=(int(rng.integers(2, 5)), 2))).astype(np.int32)
-            cv2.polylines(img, [pts], bool(rng.random() < 0.3), color, max(1, ri // 6), cv2.LINE_AA)
+            pts = (np.asarray(c) + ri * offsets[i, : n_vertices[i]]).astype(np.int32)
+            cv2.polylines(img, [pts], bool(filled[i]), color, max(1, ri // 6), cv2.LINE_AA)
         elif kind == 3:
-            axes = (ri, max(1, int(ri * rng.uniform(0.2, 1.0))))
-            cv2.ellipse(img, c, axes, float(rng.uniform(0, 180)), 0, 360, color, -1, cv2.LINE_AA)
+            axes = (ri, max(1, int(ri * aspect[i, 0])))
+            cv2.ellipse(img, c, axes, float(angle[i]), 0, 360, color, -1, cv2.LINE_AA)
         else:
-            text = "".join(rng.choice(list(_GLYPHS), size=int(rng.integers(1, 4))))
+            text = "".join(_GLYPHS[g] for g in glyphs[i, : 1 + n_vertices[i] % 3])
             font_scale = max(0.3, ri / 12)
             cv2.putText(img, text, c, cv2.FONT_HERSHEY_SIMPLEX, font_scale, color,
                         max(1, int(font_scale * 1.5)), cv2.LINE_AA)
