@@ -1,0 +1,127 @@
+"""``artraj smooth RUN``: the smoothing factor graph (GTSAM) on the limb stage's output.
+
+Reads ``motion_limbs.json`` (the limb stage's result; when only
+``motion.json`` exists and it is not already smoothed, it is first copied to
+``motion_limbs.json``), ``keypoints2d.json``, ``cameras.json`` and, when
+present, ``skeleton.json`` (bone lengths; unknown ones are taken as the
+median over frames of the limb result). Writes ``motion.json``: the smoothed
+joints with ``sigma_m`` (marginal standard deviation, metres) per joint and
+frame, the limb stage's diagnostics, and ``diagnostics.smoothing`` (factor
+counts, graph error before and after, iterations, reprojection RMS and
+jitter before and after, seconds, every option). Because
+``motion_limbs.json`` is never overwritten, smoothing can be re-run with
+other settings. Records its time in ``RUN/timings.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+from pathlib import Path
+
+HELP = "smooth the 3D joints with a GTSAM factor graph"
+log = logging.getLogger(__name__)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from artraj.smoothing import SmoothingOptions
+
+    d = SmoothingOptions()
+    p.add_argument("run", type=Path, help="run folder")
+    p.add_argument("--smoothing", type=float, default=d.smoothing,
+                   help=f"smoothing factor: divides the jerk sigma; 0 = no smoothness factors (default {d.smoothing:g})")
+    p.add_argument("--sigma-px", type=float, default=d.sigma_px, help=f"keypoint noise, pixels (default {d.sigma_px:g})")
+    p.add_argument("--sigma-jerk", type=float, default=d.sigma_jerk_mps3,
+                   help=f"joint jerk sigma at smoothing 1, m/s^3 (default {d.sigma_jerk_mps3:g})")
+    p.add_argument("--sigma-bone-m", type=float, default=d.sigma_bone_m,
+                   help=f"bone-length sigma, metres (default {d.sigma_bone_m:g})")
+    p.add_argument("--sigma-prior-m", type=float, default=d.sigma_prior_m,
+                   help=f"prior to the limb result where it has no sigma_m, metres (default {d.sigma_prior_m:g})")
+    p.add_argument("--no-marginals", action="store_true", help="skip the marginal standard deviations")
+
+
+def main(run_dir: Path, options=None) -> Path:
+    """Smooth a run folder's limb result; returns the motion.json written."""
+    import numpy as np
+    from artraj.skeleton import bone_lengths_from_positions
+    from artraj.smoothing import SmoothingOptions, smooth_motion
+    from artraj.tracks import Keypoints2D
+    from .atomic import write_bytes_atomic
+    from .errors import InputError
+    from .formats import RunFolder, check_same_frames, read_cameras, read_keypoints2d, read_motion, read_skeleton
+    from .formats import write_motion
+    from .timings import record_stage
+
+    t0 = time.perf_counter()
+    options = options or SmoothingOptions()
+    run = RunFolder(run_dir)
+    if not run.motion_limbs.exists():
+        if not run.motion.exists():
+            raise InputError(f"{run.motion_limbs}: missing, and so is {run.motion} (run `artraj limbs {run_dir}` first)")
+        if "smoothing" in read_motion(run.motion).diagnostics:
+            raise InputError(f"{run.motion}: already smoothed and {run.motion_limbs} is missing: "
+                             f"re-run `artraj limbs {run_dir}` to get the unsmoothed input back")
+        write_bytes_atomic(run.motion_limbs, run.motion.read_bytes())
+        log.info("kept the limb result as %s", run.motion_limbs)
+    for path in (run.keypoints2d, run.cameras):
+        if not path.exists():
+            raise InputError(f"{path}: missing (the smoothing stage needs keypoints2d and cameras)")
+    limbs = read_motion(run.motion_limbs)
+    kp = read_keypoints2d(run.keypoints2d)
+    cams = read_cameras(run.cameras)
+    check_same_frames(str(run.motion_limbs), limbs.n_frames, str(run.keypoints2d), kp.n_frames)
+    check_same_frames(str(run.motion_limbs), limbs.n_frames, str(run.cameras), cams.n_frames)
+    if limbs.units != "m" or cams.units != "m":
+        raise InputError(f"{run.motion_limbs}: units {limbs.units!r}, {run.cameras}: units {cams.units!r}; "
+                         "expected 'm' for both (the smoothing sigmas are in metres)")
+    X = limbs.positions_world
+    never = [j for i, j in enumerate(limbs.joints) if not np.isfinite(X[:, i]).all(axis=1).any()]
+    if never:
+        raise InputError(f"{run.motion_limbs}: joints {never} have no position in any frame, expected at least one")
+
+    # Keypoints in the motion's joint order; a joint without keypoints gets no reprojection factor.
+    pts = np.full((kp.n_frames, len(limbs.joints), 2), np.nan)
+    scores = np.full((kp.n_frames, len(limbs.joints)), np.nan)
+    for i, j in enumerate(limbs.joints):
+        if j in kp.joints:
+            pts[:, i] = kp.joint(j)
+            scores[:, i] = kp.scores[:, kp.joints.index(j)]
+    kp = Keypoints2D(pts, scores, kp.image_size, kp.fps, limbs.joints)
+    seen_unposed = np.flatnonzero(~cams.valid & kp.seen.any(axis=1))
+    if len(seen_unposed):
+        log.warning("%s: %d frames have keypoints but no camera (first: frame %d); they are bridged",
+                    run.cameras, len(seen_unposed), seen_unposed[0])
+
+    lengths = bone_lengths_from_positions(X, limbs.joints)
+    if run.skeleton.exists():
+        skel = read_skeleton(run.skeleton)
+        for i, j in enumerate(limbs.joints):
+            if j in skel.joints and np.isfinite(skel.length(j)):
+                lengths[i] = skel.length(j)
+
+    result = smooth_motion(limbs, cams, kp, lengths, options)
+    out = write_motion(run.motion, result.motion)
+    seconds = time.perf_counter() - t0
+    record_stage(run.root, "smooth", seconds)
+    d = result.diagnostics
+    log.info("smoothed %d frames x %d joints in %d iterations: reprojection %.2f -> %.2f px, "
+             "jitter %.0f -> %.0f m/s^3, %d bridged frames", limbs.n_frames, len(limbs.joints), d["iterations"],
+             d["reprojection_rms_px_before"], d["reprojection_rms_px_after"], d["jitter_mps3_before"],
+             d["jitter_mps3_after"], d["bridged_frames"])
+    log.info("wrote %s in %.1f s", out, seconds)
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    from artraj.smoothing import SmoothingOptions
+    from .errors import InputError
+
+    try:
+        options = SmoothingOptions(smoothing=args.smoothing, sigma_px=args.sigma_px, sigma_jerk_mps3=args.sigma_jerk,
+                                   sigma_bone_m=args.sigma_bone_m, sigma_prior_m=args.sigma_prior_m,
+                                   marginals=not args.no_marginals)
+    except ValueError as e:
+        raise InputError(f"option: {e}") from None
+    main(args.run, options)
+    return 0
