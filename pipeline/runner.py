@@ -1,0 +1,404 @@
+"""The pipeline runner behind ``artraj run``: stages in order, skipped when nothing changed.
+
+Every stage is run through the same command-line entry point as
+``artraj STAGE RUN ...`` (so nothing is implemented twice and a stage behaves
+the same alone or chained). The runner:
+
+- prepares RUN from INPUT (never modifying INPUT): copies the video or the
+  image frames, intrinsics.json, skeleton.json and cameras.json when given,
+  and converts the 2D keypoints found in INPUT to keypoints2d.json;
+- gives each stage a *stamp*: a hash of the stage's name, its resolved
+  options and the previous stage's stamp (the first stamp hashes the INPUT
+  files' contents). A stage whose stamp and outputs are recorded in
+  ``RUN/.artraj/state.json`` is skipped; ``--from``, ``--only`` and
+  ``--force`` override. The record is written only after the stage has
+  finished, so a run killed part-way resumes with the stage it was in;
+- stops at the first stage that fails, naming it; the stages' own atomic
+  writes leave earlier outputs as they were;
+- writes ``RUN/timings.json`` (per-stage seconds, skipped or run) and
+  ``RUN/config.toml`` (the configuration used).
+
+Configuration: each stage's options and their defaults are its command-line
+options (one definition, in the stage's ``add_arguments``); a TOML file has a
+table per stage with the long option names as keys, e.g.
+``[limbs] prior = "none"``; ``--set limbs.prior=none`` and the run's own flags
+override the file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import logging
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .atomic import write_text_atomic
+from .errors import InputError
+
+log = logging.getLogger(__name__)
+
+VIDEO_SUFFIXES = (".mp4", ".mov", ".avi", ".mkv", ".m4v", ".webm")
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp")
+STATE = Path(".artraj") / "state.json"
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One stage: its ``artraj`` subcommand and the files that show it has run."""
+
+    name: str
+    outputs: tuple[str, ...]
+    #: the stage's positional arguments given RUN (most stages take just RUN)
+    positional: str = "run"
+
+
+#: the stages in order; ``prepare`` is the runner's own (INPUT -> RUN).
+STAGES: tuple[Stage, ...] = (
+    Stage("prepare", ("keypoints2d.json",)),
+    Stage("frames", ("frames",)),
+    Stage("cameras", ("cameras.json",)),
+    Stage("root", ("root.json",)),
+    Stage("limbs", ("motion.json",)),
+    Stage("smooth", ("motion.json",)),
+    Stage("export", ("export",)),
+    Stage("report", ("export/report.html",)),
+)
+STAGE_NAMES = tuple(s.name for s in STAGES)
+
+
+# --- configuration ----------------------------------------------------------
+
+
+def stage_defaults() -> dict[str, dict[str, Any]]:
+    """{stage: {option: default}} from each available stage's own argument parser."""
+    from .cli import available_commands, build_parser
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))  # noqa: SLF001
+    out: dict[str, dict[str, Any]] = {}
+    names = available_commands()
+    for stage in STAGE_NAMES[1:]:
+        if stage not in names or stage not in sub.choices:
+            continue
+        opts: dict[str, Any] = {}
+        for a in sub.choices[stage]._actions:  # noqa: SLF001
+            if not a.option_strings or a.dest in ("help", "out"):
+                continue
+            long = max(a.option_strings, key=len).lstrip("-")
+            default = a.default
+            if isinstance(default, Path):
+                default = str(default)
+            opts[long] = default
+        out[stage] = opts
+    return out
+
+
+def resolve_config(toml_path: Path | None, overrides: list[str]) -> dict[str, dict[str, Any]]:
+    """Defaults, then the TOML file, then ``stage.option=value`` overrides; unknown keys are errors."""
+    import tomllib
+
+    cfg = stage_defaults()
+    layers: list[tuple[str, dict]] = []
+    if toml_path is not None:
+        try:
+            layers.append((str(toml_path), tomllib.loads(Path(toml_path).read_text())))
+        except FileNotFoundError:
+            raise InputError(f"{toml_path}: config file not found") from None
+        except tomllib.TOMLDecodeError as e:
+            raise InputError(f"{toml_path}: not valid TOML ({e})") from None
+    flat: dict[str, dict] = {}
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        stage, dot, opt = key.partition(".")
+        if not sep or not dot:
+            raise InputError(f"--set {item!r}: expected STAGE.OPTION=VALUE, e.g. limbs.prior=none")
+        flat.setdefault(stage, {})[opt] = _parse_value(value)
+    if flat:
+        layers.append(("--set", flat))
+    for where, doc in layers:
+        for stage, table in doc.items():
+            if stage not in cfg:
+                raise InputError(f"{where}: [{stage}]: unknown stage; expected one of {', '.join(cfg)}")
+            if not isinstance(table, dict):
+                raise InputError(f"{where}: {stage}: expected a table of options")
+            for opt, value in table.items():
+                name = opt.replace("_", "-")
+                if name not in cfg[stage]:
+                    raise InputError(f"{where}: {stage}.{opt}: unknown option; expected one of "
+                                     f"{', '.join(cfg[stage])}")
+                cfg[stage][name] = value
+    return cfg
+
+
+def _parse_value(text: str) -> Any:
+    import tomllib
+
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def to_toml(cfg: dict[str, dict[str, Any]]) -> str:
+    """The configuration as TOML (options left at None are written as comments)."""
+    lines = ["# artraj configuration (artraj config --print); one table per stage, long option names as keys"]
+    for stage, opts in cfg.items():
+        lines += ["", f"[{stage}]"]
+        for k, v in opts.items():
+            lines.append(f"# {k} = (unset)" if v is None else f"{k} = {json.dumps(v)}")
+    return "\n".join(lines) + "\n"
+
+
+def stage_argv(stage: str, run_dir: Path, opts: dict[str, Any]) -> list[str]:
+    """The ``artraj`` argument list of a stage from its resolved options."""
+    from .cli import build_parser
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))  # noqa: SLF001
+    actions = {max(a.option_strings, key=len).lstrip("-"): a
+               for a in sub.choices[stage]._actions if a.option_strings}  # noqa: SLF001
+    argv = [stage, str(run_dir)]
+    for k, v in opts.items():
+        a = actions[k]
+        if v is None or v == a.default:
+            continue
+        flag = f"--{k}"
+        if isinstance(a, argparse._StoreTrueAction):  # noqa: SLF001
+            if v:
+                argv.append(flag)
+        elif isinstance(a, argparse._StoreFalseAction):  # noqa: SLF001
+            if not v:
+                argv.append(flag)
+        elif isinstance(v, list):
+            argv += [flag, ",".join(map(str, v))]
+        else:
+            argv += [flag, str(v)]
+    return argv
+
+
+# --- preparing RUN from INPUT ----------------------------------------------
+
+
+def _digest(path: Path) -> str:
+    h = hashlib.sha256()
+    if path.is_dir():
+        for p in sorted(path.rglob("*")):
+            if p.is_file():
+                h.update(str(p.relative_to(path)).encode())
+                h.update(_digest(p).encode())
+        return h.hexdigest()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+@dataclass
+class InputFiles:
+    """What INPUT holds, found once."""
+
+    folder: Path
+    video: Path | None = None
+    frames: Path | None = None
+    keypoints: tuple[Path, str] | None = None
+    extras: dict[str, Path] = field(default_factory=dict)  # run-folder name -> file
+
+    def digest(self) -> str:
+        h = hashlib.sha256()
+        for p in [self.video, self.frames, self.keypoints[0] if self.keypoints else None, *self.extras.values()]:
+            if p is not None:
+                h.update(p.name.encode())
+                h.update(_digest(p).encode())
+        return h.hexdigest()
+
+
+def find_inputs(input_path: Path) -> InputFiles:
+    from .keypoints import find_keypoints
+
+    p = Path(input_path)
+    if not p.exists():
+        raise InputError(f"{p}: INPUT not found (expected a video file or a folder)")
+    if p.is_file():
+        if p.suffix.lower() not in VIDEO_SUFFIXES:
+            raise InputError(f"{p}: not a video ({', '.join(VIDEO_SUFFIXES)}) nor a folder")
+        found = InputFiles(p.parent, video=p)
+    else:
+        found = InputFiles(p)
+        videos = sorted(q for q in p.iterdir() if q.is_file() and q.suffix.lower() in VIDEO_SUFFIXES)
+        if len(videos) > 1:
+            raise InputError(f"{p}: several videos ({', '.join(v.name for v in videos)}); keep one")
+        found.video = videos[0] if videos else None
+        frames = p / "frames"
+        if frames.is_dir() and any(q.suffix.lower() in IMAGE_SUFFIXES for q in frames.iterdir()):
+            found.frames = frames
+    for name in ("intrinsics.json", "skeleton.json", "cameras.json"):
+        if (found.folder / name).is_file():
+            found.extras[name] = found.folder / name
+    found.keypoints = find_keypoints(found.folder)
+    if found.keypoints is None:
+        raise InputError(f"{found.folder}: no 2D keypoints found (keypoints2d.json, OpenPose, COCO, MediaPipe or "
+                         f"CSV; see docs/keypoints.md). artraj does not detect people itself: run a 2D detector "
+                         f"and put its output beside the video")
+    if found.video is None and found.frames is None:
+        raise InputError(f"{found.folder}: no video and no frames/ folder of images")
+    return found
+
+
+def prepare(found: InputFiles, run_dir: Path) -> None:
+    """Copy INPUT's files into RUN (INPUT is only read) and convert its keypoints."""
+    from .atomic import atomic_path
+    from .cli import main as cli_main
+
+    run_dir.mkdir(parents=True, exist_ok=True)
+    for name, src in found.extras.items():
+        with atomic_path(run_dir / name) as tmp:
+            shutil.copyfile(src, tmp)
+    if found.frames is not None and not (run_dir / "frames").exists():
+        tmp = run_dir / ".frames.tmp"
+        shutil.rmtree(tmp, ignore_errors=True)
+        shutil.copytree(found.frames, tmp)
+        tmp.rename(run_dir / "frames")
+    if found.video is not None and found.frames is None:
+        dst = run_dir / ("video" + found.video.suffix.lower())
+        with atomic_path(dst) as tmp:
+            shutil.copyfile(found.video, tmp)
+    path, fmt = found.keypoints
+    if fmt == "artraj":
+        with atomic_path(run_dir / "keypoints2d.json") as tmp:
+            shutil.copyfile(path, tmp)
+    else:
+        code = cli_main(["keypoints", str(path), "--format", fmt, "--out", str(run_dir)])
+        if code:
+            raise StageFailed("prepare", f"converting {path} ({fmt}) failed (exit {code})")
+
+
+# --- running ----------------------------------------------------------------
+
+
+class StageFailed(Exception):
+    def __init__(self, stage: str, why: str):
+        super().__init__(f"stage {stage} failed: {why}")
+        self.stage = stage
+
+
+def _stamp(*parts: Any) -> str:
+    return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def _load_state(run_dir: Path) -> dict:
+    p = run_dir / STATE
+    if p.exists():
+        try:
+            return json.loads(p.read_text())
+        except json.JSONDecodeError:
+            log.warning("%s: unreadable, every stage will run again", p)
+    return {}
+
+
+def _save_state(run_dir: Path, state: dict) -> None:
+    write_text_atomic(run_dir / STATE, json.dumps(state, indent=1) + "\n")
+
+
+def applicable(stage: str, run_dir: Path, found: InputFiles) -> str | None:
+    """None if the stage applies to this run, else why it is left out."""
+    from .cli import available_commands
+
+    if stage != "prepare" and stage not in available_commands():
+        return "not in this version"
+    if stage == "frames" and (found.video is None or found.frames is not None):
+        return "frames given"
+    if stage == "cameras" and "cameras.json" in found.extras:
+        return "cameras given"
+    return None
+
+
+def run_pipeline(input_path: Path, run_dir: Path, cfg: dict[str, dict[str, Any]], *, from_stage: str | None = None,
+                 only: str | None = None, force: bool = False) -> list[dict]:
+    """Run the stages; returns one row per stage {name, status, seconds}."""
+    from .cli import main as cli_main
+
+    run_dir = Path(run_dir)
+    if Path(input_path).resolve() == run_dir.resolve():
+        raise InputError(f"--out {run_dir}: must differ from INPUT, which is never modified")
+    found = find_inputs(input_path)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(run_dir / "config.toml", to_toml(cfg))
+    state = _load_state(run_dir)
+    rows: list[dict] = []
+    previous = _stamp("input", found.digest())
+    forced_from = STAGE_NAMES.index(from_stage) if from_stage else None
+    for i, stage in enumerate(STAGES):
+        why_not = applicable(stage.name, run_dir, found)
+        if why_not:
+            rows.append({"name": stage.name, "status": f"left out ({why_not})", "seconds": 0.0})
+            continue
+        opts = cfg.get(stage.name, {})
+        stamp = _stamp(stage.name, opts, previous)
+        previous = stamp
+        done = state.get(stage.name, {})
+        outputs_there = all((run_dir / o).exists() for o in stage.outputs)
+        wanted = (only is None or only == stage.name)
+        if not wanted:
+            rows.append({"name": stage.name, "status": "not asked", "seconds": 0.0})
+            continue
+        must = force or (forced_from is not None and i >= forced_from) or only == stage.name
+        if not must and done.get("stamp") == stamp and outputs_there:
+            rows.append({"name": stage.name, "status": "up to date", "seconds": 0.0})
+            continue
+        log.info("artraj run: stage %s", stage.name)
+        t0 = time.perf_counter()
+        state.pop(stage.name, None)
+        _save_state(run_dir, state)
+        if stage.name == "prepare":
+            prepare(found, run_dir)
+        else:
+            code = cli_main(stage_argv(stage.name, run_dir, opts))
+            if code:
+                raise StageFailed(stage.name, f"exit {code} (its message is above); outputs of earlier stages "
+                                              f"are kept in {run_dir}; fix it and run again to resume here")
+        seconds = time.perf_counter() - t0
+        state[stage.name] = {"stamp": stamp, "seconds": round(seconds, 3)}
+        _save_state(run_dir, state)
+        rows.append({"name": stage.name, "status": "ran", "seconds": seconds})
+    write_text_atomic(run_dir / "timings.json", json.dumps(
+        {"stages": [{"name": r["name"], "status": r["status"], "seconds": round(r["seconds"], 3)} for r in rows]},
+        indent=1) + "\n")
+    return rows
+
+
+def key_numbers(run_dir: Path) -> list[str]:
+    """Summary lines: registered frames, reprojection errors, reconstructibility range."""
+    import numpy as np
+
+    out = []
+    run_dir = Path(run_dir)
+    try:
+        cams = json.loads((run_dir / "cameras.json").read_text())
+        n = len(cams["frames"])
+        placed = sum(f["T_cam_world"] is not None for f in cams["frames"])
+        out.append(f"cameras: {placed}/{n} frames placed, units {cams['units']}")
+    except (OSError, KeyError, json.JSONDecodeError):
+        pass
+    try:
+        d = json.loads((run_dir / "root.json").read_text())["diagnostics"]
+        out.append(f"root: scale by {d['scale']['method']}, torso reprojection {d['reprojection_rms_px']:.2f} px")
+    except (OSError, KeyError, TypeError, json.JSONDecodeError):
+        pass
+    for name in ("motion_limbs.json", "motion.json"):
+        try:
+            d = json.loads((run_dir / name).read_text())["diagnostics"]
+            limbs = d["limbs"]
+            vals = limbs.values() if isinstance(limbs, dict) else limbs
+            eta = [v["reconstructibility"] for v in vals if v.get("reconstructibility") is not None]
+            rms = [v["reprojection_rms_px"] for v in vals if v.get("reprojection_rms_px") is not None]
+            out.append(f"limbs: reconstructibility {min(eta):.3g} to {max(eta):.3g}, "
+                       f"mean reprojection {np.mean(rms):.2f} px")
+            break
+        except (OSError, KeyError, TypeError, ValueError, json.JSONDecodeError):
+            continue
+    return out

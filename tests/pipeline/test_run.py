@@ -1,0 +1,114 @@
+"""``artraj run``: chaining, skipping unchanged stages, resuming, failing cleanly, configuration."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from pathlib import Path
+
+import pytest
+
+from pipeline.cli import main
+from pipeline.errors import InputError
+from pipeline.runner import resolve_config, run_pipeline
+
+CLIP = Path(__file__).resolve().parents[2] / "data_samples" / "mocap" / "cmu131_01_walk_bvh11.bvh"
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory):
+    """A small rendered input folder with the true cameras given (so no SfM in these tests)."""
+    d = tmp_path_factory.mktemp("render") / "input"
+    assert main(["render", str(CLIP), "--camera", "orbit90", "--frames", "24", "--start", "60",
+                 "--size", "320x180", "--out", str(d)]) == 0
+    shutil.copyfile(d / "truth" / "cameras.json", d / "cameras.json")
+    return d
+
+
+def _statuses(rows):
+    return {r["name"]: r["status"] for r in rows}
+
+
+def test_run_then_nothing_changed_skips_everything(rendered, tmp_path):
+    before = {p: p.stat().st_mtime_ns for p in rendered.rglob("*")}
+    out = tmp_path / "run"
+    cfg = resolve_config(None, [])
+    rows = run_pipeline(rendered, out, cfg)
+    st = _statuses(rows)
+    assert st["prepare"] == "ran" and st["root"] == "ran" and st["limbs"] == "ran"
+    assert st["cameras"].startswith("left out") and st["frames"].startswith("left out")
+    assert (out / "motion.json").exists() and (out / "timings.json").exists() and (out / "config.toml").exists()
+    t0 = time.perf_counter()
+    rows = run_pipeline(rendered, out, cfg)
+    assert time.perf_counter() - t0 < 5.0
+    assert all(s in ("up to date",) or s.startswith("left out") for s in _statuses(rows).values())
+    # a changed option re-runs that stage and the ones after it, not the ones before
+    rows = run_pipeline(rendered, out, resolve_config(None, ["limbs.prior=none"]))
+    st = _statuses(rows)
+    assert st["root"] == "up to date" and st["limbs"] == "ran"
+    assert {p: p.stat().st_mtime_ns for p in rendered.rglob("*")} == before  # INPUT never modified
+
+
+def test_killed_run_resumes_at_the_stage_it_was_in(rendered, tmp_path, monkeypatch):
+    import pipeline.limbs
+
+    out = tmp_path / "run"
+    cfg = resolve_config(None, [])
+    real = pipeline.limbs.run
+
+    def killed(args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(pipeline.limbs, "run", killed)
+    with pytest.raises(Exception):
+        run_pipeline(rendered, out, cfg)
+    assert (out / "root.json").exists() and not (out / "motion.json").exists()
+    monkeypatch.setattr(pipeline.limbs, "run", real)
+    st = _statuses(run_pipeline(rendered, out, cfg))
+    assert st["prepare"] == "up to date" and st["root"] == "up to date" and st["limbs"] == "ran"
+
+
+def test_failing_stage_names_itself_and_keeps_earlier_outputs(rendered, tmp_path, monkeypatch, capsys):
+    import pipeline.limbs
+
+    out = tmp_path / "run"
+    assert main(["run", str(rendered), "--out", str(out)]) == 0
+    root_before = (out / "root.json").read_bytes()
+    motion_before = (out / "motion.json").read_bytes()
+
+    def fails(args):
+        raise InputError("something is wrong with the limbs")
+
+    monkeypatch.setattr(pipeline.limbs, "run", fails)
+    capsys.readouterr()
+    assert main(["run", str(rendered), "--out", str(out), "--from", "limbs"]) == 1
+    err = capsys.readouterr().err
+    assert "stage limbs failed" in err and "something is wrong with the limbs" in err
+    assert (out / "root.json").read_bytes() == root_before
+    assert (out / "motion.json").read_bytes() == motion_before
+
+
+def test_config_file_and_overrides(tmp_path, capsys):
+    cfg_file = tmp_path / "artraj.toml"
+    cfg_file.write_text('[limbs]\nprior = "none"\n[root]\nheight_m = 1.8\n')
+    cfg = resolve_config(cfg_file, ["root.height-m=1.6"])
+    assert cfg["limbs"]["prior"] == "none"
+    assert cfg["root"]["height-m"] == 1.6
+    assert main(["config", "--print", "--config", str(cfg_file)]) == 0
+    printed = capsys.readouterr().out
+    assert 'prior = "none"' in printed and "height-m = 1.8" in printed
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[limbs]\npriors = 1\n")
+    assert main(["config", "--config", str(bad)]) == 2
+    assert "limbs.priors: unknown option" in capsys.readouterr().err
+    with pytest.raises(InputError, match="unknown stage"):
+        resolve_config(None, ["nosuch.x=1"])
+
+
+def test_input_without_keypoints_is_a_clear_error(tmp_path, capsys):
+    d = tmp_path / "in"
+    (d / "frames").mkdir(parents=True)
+    (d / "frames" / "000000.jpg").write_bytes(b"")
+    assert main(["run", str(d), "--out", str(tmp_path / "run")]) == 2
+    assert "no 2D keypoints found" in capsys.readouterr().err
