@@ -1,8 +1,10 @@
-"""``artraj demo``: the most complete pipeline on the embedded sample.
+"""``artraj demo``: the whole pipeline on the first embedded sample, compared with its truth.
 
-Until the video stages exist this copies the synthetic run folder in
-``data_samples/`` (made by ``artraj synth``; see its README) to ``--out`` and
-runs the limb stage on it, then compares with the folder's ground truth.
+Runs ``artraj run data_samples/walk_orbit90 --out RUN`` (a rendered video of a
+CMU walk seen by a hand-held camera, with its 2D keypoints; see the sample's
+README), then prints where the outputs are and the end-to-end error against
+the sample's ground truth after a similarity alignment (W-MPJPE over the
+whole sequence, PA-MPJPE per frame), and the recovered metric scale.
 """
 
 from __future__ import annotations
@@ -14,39 +16,79 @@ from pathlib import Path
 
 HELP = "run the most complete pipeline on the embedded sample"
 log = logging.getLogger(__name__)
-SAMPLE = Path(__file__).resolve().parent.parent / "data_samples" / "walk_orbit90_synth"
+SAMPLE = Path(__file__).resolve().parent.parent / "data_samples" / "walk_orbit90"
 #: written into every demo folder, so a re-run may replace it but never another folder
 MARKER = ".artraj-demo"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=Path("runs/demo"), help="run folder to create (default runs/demo)")
-    p.add_argument("--sample", type=Path, default=SAMPLE, help="sample run folder to start from")
+    p.add_argument("--sample", type=Path, default=SAMPLE, help="input folder (video + keypoints) to run on")
+    p.add_argument("--fresh", action="store_true", help="start from an empty run folder (default: resume)")
+
+
+def umeyama(A, B):
+    """Similarity (s, R, t) minimising |s R A + t - B|^2 (Umeyama 1991); A, B (N, 3)."""
+    import numpy as np
+
+    ma, mb = A.mean(0), B.mean(0)
+    A0, B0 = A - ma, B - mb
+    U, S, Vt = np.linalg.svd(B0.T @ A0 / len(A))
+    d = np.ones(3)
+    if np.linalg.det(U @ Vt) < 0:
+        d[-1] = -1
+    R = U @ np.diag(d) @ Vt
+    s = float((S * d).sum() / A0.var(0).sum())
+    return s, R, mb - s * R @ ma
+
+
+def compare_with_truth(run_dir: Path, truth_dir: Path) -> dict:
+    """W-MPJPE, PA-MPJPE (mm) and the scale of the camera path against the truth."""
+    import numpy as np
+    from .formats import read_cameras, read_motion
+
+    est = read_motion(run_dir / "motion.json")
+    truth = read_motion(truth_dir / "motion.json").subset(est.joints)
+    E, T = est.positions_world, truth.positions_world
+    ok = np.isfinite(E).all(-1) & np.isfinite(T).all(-1)
+    s, R, t = umeyama(E[ok], T[ok])
+    w = np.linalg.norm(s * E[ok] @ R.T + t - T[ok], axis=-1).mean()
+    pa = []
+    for f in range(est.n_frames):
+        m = ok[f]
+        if m.sum() >= 3:
+            s2, R2, t2 = umeyama(E[f, m], T[f, m])
+            pa.append(np.linalg.norm(s2 * E[f, m] @ R2.T + t2 - T[f, m], axis=-1).mean())
+    ce = read_cameras(run_dir / "cameras.json").centers_world()
+    ct = read_cameras(truth_dir / "cameras.json").centers_world()
+    good = np.isfinite(ce).all(1) & np.isfinite(ct).all(1)
+    spread = np.linalg.norm(ct[good] - ct[good].mean(0), axis=1).max()
+    cam_scale = umeyama(ce[good], ct[good])[0] if spread > 1e-6 else float("nan")
+    return {"w_mpjpe_mm": 1000 * w, "pa_mpjpe_mm": 1000 * float(np.mean(pa)), "camera_scale": cam_scale}
 
 
 def run(args: argparse.Namespace) -> int:
-    import numpy as np
-    from artraj.skeleton import JOINTS, LIMB_JOINTS
-    from . import limbs
+    from .cli import main as cli_main
     from .errors import InputError
-    from .formats import RunFolder, read_motion
 
     if not args.sample.is_dir():
-        raise InputError(f"{args.sample}: sample run folder not found")
+        raise InputError(f"{args.sample}: sample folder not found")
     if args.out.resolve() == args.sample.resolve():
         raise InputError(f"--out {args.out}: must differ from the sample folder, which is never modified")
     if args.out.exists() and any(args.out.iterdir()):
         if not (args.out / MARKER).exists():
             raise InputError(f"--out {args.out}: exists and is not an earlier demo folder; choose a new path")
-        shutil.rmtree(args.out)
-    shutil.copytree(args.sample, args.out, ignore=shutil.ignore_patterns("README.md"), dirs_exist_ok=True)
+        if args.fresh:
+            shutil.rmtree(args.out)
+    args.out.mkdir(parents=True, exist_ok=True)
     (args.out / MARKER).write_text("created by `artraj demo`; the next demo run may replace this folder\n")
-    log.info("sample %s copied to %s", args.sample, args.out)
-    motion_path = limbs.main(args.out)
-    run_ = RunFolder(args.out)
-    est, truth = read_motion(motion_path), read_motion(run_.truth_motion)
-    idx = [JOINTS.index(j) for j in LIMB_JOINTS]
-    err = np.linalg.norm(est.positions_world[:, idx] - truth.positions_world[:, idx], axis=-1)
-    print(f"motion: {motion_path}")
-    print(f"mean error of the reconstructed joints against the sample's ground truth: {1000 * np.nanmean(err):.1f} mm")
+    code = cli_main(["run", str(args.sample), "--out", str(args.out)])
+    if code:
+        return code
+    truth = args.sample / "truth"
+    if (truth / "motion.json").exists():
+        r = compare_with_truth(args.out, truth)
+        print(f"against the sample's ground truth: W-MPJPE {r['w_mpjpe_mm']:.0f} mm, "
+              f"PA-MPJPE {r['pa_mpjpe_mm']:.0f} mm, camera path scale {r['camera_scale']:.3f} (1 = metric right)")
+    print(f"motion: {args.out / 'motion.json'}; exports and report in {args.out / 'export'}")
     return 0

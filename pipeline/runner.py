@@ -15,7 +15,7 @@ the same alone or chained). The runner:
   finished, so a run killed part-way resumes with the stage it was in;
 - stops at the first stage that fails, naming it; the stages' own atomic
   writes leave earlier outputs as they were;
-- writes ``RUN/timings.json`` (per-stage seconds, skipped or run) and
+- records each stage's seconds in ``RUN/timings.json`` (:mod:`pipeline.timings`) and writes
   ``RUN/config.toml`` (the configuration used).
 
 Configuration: each stage's options and their defaults are its command-line
@@ -39,6 +39,7 @@ from typing import Any
 
 from .atomic import write_text_atomic
 from .errors import InputError
+from .timings import record_stage
 
 log = logging.getLogger(__name__)
 
@@ -364,10 +365,8 @@ def run_pipeline(input_path: Path, run_dir: Path, cfg: dict[str, dict[str, Any]]
         seconds = time.perf_counter() - t0
         state[stage.name] = {"stamp": stamp, "seconds": round(seconds, 3)}
         _save_state(run_dir, state)
+        record_stage(run_dir, stage.name, seconds)
         rows.append({"name": stage.name, "status": "ran", "seconds": seconds})
-    write_text_atomic(run_dir / "timings.json", json.dumps(
-        {"stages": [{"name": r["name"], "status": r["status"], "seconds": round(r["seconds"], 3)} for r in rows]},
-        indent=1) + "\n")
     return rows
 
 
