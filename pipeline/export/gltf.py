@@ -21,6 +21,7 @@ assembled with pygltflib.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -56,26 +57,53 @@ def _capsule(a: np.ndarray, b: np.ndarray, radius: float) -> trimesh.Trimesh:
     return mesh
 
 
-def body_mesh(anim: Animation, root_rest_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Capsules of the rest pose: vertices (V, 3), normals (V, 3), faces (T, 3), joint of each vertex (V,)."""
+@dataclass(frozen=True)
+class BodyMesh:
+    """The capsule body in the rest pose (metres, glTF axes).
+
+    Attributes:
+        vertices, normals: (V, 3).
+        faces: (T, 3) vertex indices, counter-clockwise from outside.
+        owner: (V,) the joint each vertex is bound to (weight 1).
+        child: (V,) the joint at the far end of the vertex's bone capsule, or
+            -1 for an end-site capsule (hand, foot, top of the head).
+        radius: (V,) the capsule's radius: each vertex lies at this distance
+            from the segment between its capsule's two sphere centres.
+    """
+
+    vertices: np.ndarray
+    normals: np.ndarray
+    faces: np.ndarray
+    owner: np.ndarray
+    child: np.ndarray
+    radius: np.ndarray
+
+
+def body_mesh(anim: Animation, root_rest_m: np.ndarray) -> BodyMesh:
+    """One capsule per bone (bound to the bone's parent joint) and per end site (bound to the leaf)."""
     rest = anim.rest
     world = rest.world_positions + root_rest_m
-    parts: list[tuple[trimesh.Trimesh, int]] = []
+    parts: list[tuple[trimesh.Trimesh, int, int, float]] = []
     for j, name in enumerate(rest.joints):
         p = rest.parents[j]
         if p >= 0:
-            parts.append((_capsule(world[p], world[j], _radius(BONE_RADIUS_M, name)), int(p)))
+            r = _radius(BONE_RADIUS_M, name)
+            parts.append((_capsule(world[p], world[j], r), int(p), j, r))
         if j in rest.end_offsets:
-            parts.append((_capsule(world[j], world[j] + rest.end_offsets[j], _radius(END_RADIUS_M, name)), j))
-    verts, norms, faces, owner = [], [], [], []
+            r = _radius(END_RADIUS_M, name)
+            parts.append((_capsule(world[j], world[j] + rest.end_offsets[j], r), j, -1, r))
+    verts, norms, faces, owner, child, radius = [], [], [], [], [], []
     base = 0
-    for mesh, joint in parts:
+    for mesh, joint, far, r in parts:
+        n = len(mesh.vertices)
         verts.append(mesh.vertices)
         norms.append(mesh.vertex_normals)
         faces.append(mesh.faces + base)
-        owner.append(np.full(len(mesh.vertices), joint))
-        base += len(mesh.vertices)
-    return np.concatenate(verts), np.concatenate(norms), np.concatenate(faces), np.concatenate(owner)
+        owner.append(np.full(n, joint))
+        child.append(np.full(n, far))
+        radius.append(np.full(n, r))
+        base += n
+    return BodyMesh(*(np.concatenate(a) for a in (verts, norms, faces, owner, child, radius)))
 
 
 def continuous_quaternions(R: np.ndarray) -> np.ndarray:
@@ -86,6 +114,14 @@ def continuous_quaternions(R: np.ndarray) -> np.ndarray:
     flip = np.sum(q[1:] * q[:-1], axis=-1) < 0
     sign = np.concatenate([np.ones((1, J)), np.cumprod(np.where(flip, -1.0, 1.0), axis=0)])
     return q * sign[..., None]
+
+
+def root_rest_position(anim: Animation) -> np.ndarray:
+    """(3,) the pelvis in the GLB's rest pose: up by the longer leg, so that the rest pose stands on y = 0."""
+    rest = anim.rest
+    legs = [sum(np.linalg.norm(rest.offsets[rest.joints.index(n)]) for n in (f"{s}_knee", f"{s}_ankle"))
+            for s in "lr" if f"{s}_ankle" in rest.joints]
+    return rest.axes[:, 1] * (max(legs) if legs else 1.0)
 
 
 class _Blob:
@@ -120,11 +156,7 @@ def glb_bytes(anim: Animation, fps: float) -> bytes:
     J = len(rest.joints)
     if J > 255:
         raise ValueError(f"{J} joints, expected at most 255 (JOINTS_0 is stored as bytes)")
-    up = rest.axes[:, 1]
-    # Rest pelvis height: the longer leg, so that the rest pose stands on y = 0.
-    legs = [sum(np.linalg.norm(rest.offsets[rest.joints.index(n)]) for n in (f"{s}_knee", f"{s}_ankle"))
-            for s in "lr" if f"{s}_ankle" in rest.joints]
-    root_rest = up * (max(legs) if legs else 1.0)
+    root_rest = root_rest_position(anim)
 
     gltf = G.GLTF2(asset=G.Asset(version="2.0", generator="artraj export"))
     gltf.scene = 0
@@ -145,7 +177,8 @@ def glb_bytes(anim: Animation, fps: float) -> bytes:
                        G.MAT4, G.FLOAT)
     gltf.skins.append(G.Skin(name="artraj15", joints=list(range(J)), inverseBindMatrices=ibm_acc, skeleton=0))
 
-    verts, norms, faces, owner = body_mesh(anim, root_rest)
+    body = body_mesh(anim, root_rest)
+    verts, norms, faces, owner = body.vertices, body.normals, body.faces, body.owner
     norms = norms / np.linalg.norm(norms, axis=1, keepdims=True)
     joints4 = np.zeros((len(verts), 4), dtype=np.uint8)
     joints4[:, 0] = owner

@@ -22,6 +22,7 @@ from artraj.skeleton import JOINTS
 from artraj.tracks import Motion
 from pipeline.cli import main
 from pipeline.export.bvh import continuous_euler_deg
+from pipeline.export.gltf import body_mesh, root_rest_position
 from pipeline.formats import read_motion, read_skeleton, write_motion
 from pipeline.mocap.bvh import read_bvh
 
@@ -355,11 +356,25 @@ def test_three_js_plays_both_files_as_the_motion(tmp_path):
     assert main(["export", str(run)]) == 0
     for kind in ("bvh", "glb"):
         out = subprocess.run([NODE, str(ROOT / "tests" / "js" / "three_positions.mjs"), kind,
-                              str(run / "export" / f"motion.{kind}"), "40", "30", str(THREE)],
+                              str(run / "export" / f"motion.{kind}"), "40", "30", str(THREE), "0,20,39"],
                              capture_output=True, text=True, timeout=120, check=True)
         d = json.loads(out.stdout)
         P = np.array(d["positions"])[:, [d["names"].index(j) for j in JOINTS]]
         assert _err(P, truth.positions_world).max() < TOL_M, kind
+    # the skin: as three.js deforms the mesh, every vertex of a bone's capsule stays at the
+    # capsule's radius from the posed bone (bones that stretch excepted: their capsule is rigid)
+    skel = read_skeleton(SAMPLE / "skeleton.json")
+    anim = solve_animation(truth.positions_world, rest_pose(skel.joints, skel.parents, skel.lengths_m))
+    body = body_mesh(anim, root_rest_position(anim))
+    rigid = (body.child >= 0) & ~np.isin(body.child, np.flatnonzero(anim.stretch))
+    assert rigid.sum() == 12 * np.count_nonzero(body.child == body.child[0])  # 12 of the 19 capsules
+    for f, verts in d["skinned"].items():
+        V = np.array(verts)[rigid]
+        a = truth.positions_world[int(f), body.owner[rigid]]
+        b = truth.positions_world[int(f), body.child[rigid]]
+        u = np.clip(np.sum((V - a) * (b - a), axis=1) / np.sum((b - a) ** 2, axis=1), 0, 1)
+        dist = np.linalg.norm(V - (a + u[:, None] * (b - a)), axis=1)
+        assert np.abs(dist - body.radius[rigid]).max() < TOL_M, f
 
 
 # --- Blender ---------------------------------------------------------------
