@@ -77,6 +77,8 @@ def _check_args(args: argparse.Namespace) -> tuple[int, int]:
             raise InputError(f"--{name.replace('_', '-')} {value}: expected a fraction in [0, 1]")
     if not args.fps > 0:
         raise InputError(f"--fps {args.fps}: expected a positive frame rate")
+    if args.start < 0:
+        raise InputError(f"--start {args.start}: expected a frame number >= 0")
     if args.frames < 2:
         raise InputError(f"--frames {args.frames}: expected at least 2")
     if args.hfov is not None and not 10 <= args.hfov <= 150:
@@ -99,15 +101,14 @@ def _move_into_place(tmp: Path, out: Path) -> None:
     if not out.exists():
         os.replace(tmp, out)
         return
-    for name in OUTPUTS:
+    for name in OUTPUTS:  # every earlier output goes, also one this render does not write (stale frames/)
         src, dst = tmp / name, out / name
-        if not src.exists():
-            continue
         if dst.is_dir() and not dst.is_symlink():
             shutil.rmtree(dst)
-        elif dst.exists():
+        elif dst.exists() or dst.is_symlink():
             dst.unlink()
-        os.replace(src, dst)
+        if src.exists():
+            os.replace(src, dst)
     shutil.rmtree(tmp)
 
 
@@ -142,14 +143,18 @@ def run(args: argparse.Namespace) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.parent / f".{out.name}.render-{os.getpid()}-{secrets.token_hex(4)}"
     tmp.mkdir()
+    from tqdm import tqdm
+
+    bar = tqdm(total=args.frames, desc="render", unit="frame", disable=None, leave=False)
     try:
         stats = write_frames(
             out, scene, room,
             frames_dir=None if args.no_frames else tmp / "frames",
             video_path=tmp / "video.mp4", masks_dir=tmp / "truth" / "masks",
             jpeg_quality=args.jpeg_quality, video_bitrate_kbps=args.video_bitrate,
-            progress=lambda f: log.debug("frame %d", f),
+            progress=lambda f: bar.update(1),
         )
+        bar.close()
         kp = apply_occlusion(scene.keypoints, stats.hidden, rng_detector,
                              drop_rate=args.hidden_drop, guess_noise_px=args.hidden_noise_px)
         observed = SyntheticScene(scene.motion, scene.cameras, kp, opts)
@@ -163,6 +168,7 @@ def run(args: argparse.Namespace) -> int:
         write_text_atomic(tmp / "truth" / "hidden.json", json.dumps(hidden_doc, separators=(",", ":")) + "\n")
         _move_into_place(tmp, out)
     except BaseException:
+        bar.close()
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     F = stats.n_frames

@@ -241,6 +241,7 @@ def test_the_body_hides_itself_and_the_mask_is_what_was_drawn():
     (["--size", "0x540"], "--size"),
     (["--hidden-drop", "1.5"], "--hidden-drop"),
     (["--frames", "5000"], "frames"),
+    (["--start", "-3"], "--start"),
 ])
 def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, extra, message):
     out = tmp_path / "run"
@@ -258,3 +259,16 @@ def test_missing_mocap_and_unknown_camera(tmp_path, capsys):
     assert e.value.code == 2
     assert "drone" in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_rerendering_replaces_only_its_own_files(tmp_path):
+    out = tmp_path / "run"
+    args = ["render", str(WALK), "--frames", "3", "--size", "320x180", "--out", str(out)]
+    assert main(args + ["--seed", "1"]) == 0
+    (out / "README.md").write_text("kept")
+    (out / "frames" / "000099.jpg").write_bytes(b"stale")
+    assert main(args + ["--seed", "2", "--no-frames"]) == 0
+    assert (out / "README.md").read_text() == "kept"
+    assert not (out / "frames").exists()  # replaced by this render's (none)
+    assert read_keypoints2d(out / "keypoints2d.json").n_frames == 3
+    assert [p.name for p in tmp_path.iterdir()] == ["run"]  # no temporary folder left
