@@ -8,7 +8,9 @@ folder holding the import and the import itself if it is a folder):
   .mp4/.mov/.avi/.mkv/.webm); otherwise an error.
 - frame rate: ``--fps``; a folder's video; otherwise 30 with a warning.
 - frame count: ``--frames N``; the number of images in a ``frames/`` folder;
-  otherwise the highest frame the keypoints mention, plus one.
+  a folder's video's frame count (as its container states it; never less
+  than the highest frame the keypoints mention, plus one); otherwise the
+  highest frame the keypoints mention, plus one.
 """
 
 from __future__ import annotations
@@ -54,6 +56,7 @@ class VideoInfo:
     width: int
     height: int
     fps: float
+    n_frames: int  # as the container states it; 0 when it does not
 
 
 def video_info(path: Path) -> VideoInfo | None:
@@ -64,7 +67,7 @@ def video_info(path: Path) -> VideoInfo | None:
         if not cap.isOpened():
             return None
         info = VideoInfo(int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)),
-                         float(cap.get(cv2.CAP_PROP_FPS)))
+                         float(cap.get(cv2.CAP_PROP_FPS)), max(int(cap.get(cv2.CAP_PROP_FRAME_COUNT)), 0))
     finally:
         cap.release()
     return info if info.width > 0 and info.height > 0 else None
@@ -119,6 +122,11 @@ def frame_count(explicit: int | None, folders: list[Path], listed: int) -> tuple
     images = frame_images(folders)
     if images:
         return len(images), str(images[0].parent)
+    video = find_video(folders)
+    info = video_info(video) if video else None
+    if info and info.n_frames > 0:
+        # Containers can be off by a frame or two; keypoints past the end are kept.
+        return max(info.n_frames, listed), str(video)
     if listed <= 0:
         raise InputError("no frames: the keypoints mention none; pass --frames N")
     return listed, "the highest frame in the keypoints + 1"

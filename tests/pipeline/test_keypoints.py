@@ -439,7 +439,13 @@ def test_size_and_fps_from_a_video_beside_the_input(tmp_path):
     (folder / "k.csv").write_text((FIXTURES / "keypoints.csv").read_text())
     kp = import_keypoints(folder / "k.csv")
     assert kp.image_size == (320, 240) and kp.fps == pytest.approx(12.5)
-    assert kp.n_frames == 6  # the video's frame count is not trusted; the keypoints say 6
+    assert kp.n_frames == 6  # the keypoints mention 6 frames, the video 3
+    writer = cv2.VideoWriter(str(folder / "video.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 12.5, (320, 240))
+    for _ in range(10):
+        writer.write(np.zeros((240, 320, 3), np.uint8))
+    writer.release()
+    kp10 = import_keypoints(folder / "k.csv")
+    assert kp10.n_frames == 10 and not kp10.seen[6:].any()  # the video's last frames have no keypoints
 
 
 def test_openpose_files_matched_to_frame_images_by_name(tmp_path):
