@@ -7,6 +7,11 @@ folder holding the import and the import itself if it is a folder):
   image of a folder's ``frames/``; a folder's video (``video.*``, or any
   .mp4/.mov/.avi/.mkv/.webm); otherwise an error.
 - frame rate: ``--fps``; a folder's video; otherwise 30 with a warning.
+- video frame numbers: when the images of ``frames/`` are all named by a
+  number (``artraj frames`` names them by their frame in the video, so
+  ``--stride 3`` gives 000000, 000003, ...), a keypoint's frame number is
+  taken as the video frame and becomes the position of the image with that
+  number; keypoints of video frames without an image are dropped.
 - frame count: ``--frames N``; the number of images in a ``frames/`` folder;
   a folder's video's frame count (as its container states it; never less
   than the highest frame the keypoints mention, plus one); otherwise the
@@ -38,6 +43,13 @@ def frame_images(folders: list[Path]) -> list[Path]:
             if images:
                 return sorted(images, key=lambda p: natural_key(p.name))
     return []
+
+
+def frame_numbers(images: list[Path]) -> list[int] | None:
+    """The video frame number of each image when all are named by one (``000123.jpg``), else None."""
+    if not images or not all(p.stem.isdigit() for p in images):
+        return None
+    return [int(p.stem) for p in images]
 
 
 def find_video(folders: list[Path]) -> Path | None:

@@ -30,13 +30,13 @@ def openpose_files(path: Path) -> list[Path]:
     return [path]
 
 
-def frame_indices(files: list[Path], frame_stems: list[str] | None) -> dict[Path, int]:
-    """Frame index of each file (see the module docstring)."""
+def frame_indices(files: list[Path], frame_stems: list[str] | None) -> tuple[dict[Path, int], bool]:
+    """Frame index of each file (see the module docstring), and whether it is a position among the images."""
     stems = [f.name[: -len(SUFFIX)] if f.name.endswith(SUFFIX) else f.stem for f in files]
     if frame_stems:
         position = {s: i for i, s in enumerate(frame_stems)}
         if all(s in position for s in stems):
-            return {f: position[s] for f, s in zip(files, stems)}
+            return {f: position[s] for f, s in zip(files, stems)}, True
     out: dict[Path, int] = {}
     for f, s in zip(files, stems):
         n = last_number(s)
@@ -44,7 +44,7 @@ def frame_indices(files: list[Path], frame_stems: list[str] | None) -> dict[Path
             raise InputError(f"{f}: no frame number in the file name, expected <name>_<number>{SUFFIX} "
                              "(or image names matching the run's frames/ folder)")
         out[f] = n
-    return out
+    return out, False
 
 
 def read_openpose(path: str | os.PathLike[str], frame_stems: list[str] | None = None) -> Detections:
@@ -53,7 +53,7 @@ def read_openpose(path: str | os.PathLike[str], frame_stems: list[str] | None = 
     files = openpose_files(path)
     if not files:
         raise InputError(f"{path}: no OpenPose files (*{SUFFIX}) in this folder")
-    index = frame_indices(files, frame_stems)
+    index, by_position = frame_indices(files, frame_stems)
     by_frame: dict[int, Path] = {}
     layout = None
     det: Detections | None = None
@@ -88,6 +88,7 @@ def read_openpose(path: str | os.PathLike[str], frame_stems: list[str] | None = 
         det = Detections(OPENPOSE_BY_SIZE[25], source=f"OpenPose JSON {path.name} (no people)")
     det.source += f", {len(files)} files"
     det.frames_listed = max(by_frame) + 1
+    det.by_position = by_position
     return det
 
 

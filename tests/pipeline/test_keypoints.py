@@ -448,6 +448,20 @@ def test_size_and_fps_from_a_video_beside_the_input(tmp_path):
     assert kp10.n_frames == 10 and not kp10.seen[6:].any()  # the video's last frames have no keypoints
 
 
+def test_frames_extracted_with_a_stride_renumber_the_keypoints(tmp_path):
+    """frames/000000.png, 000002.png, 000004.png (artraj frames --stride 2): video frames 0, 2, 4 are frames 0, 1, 2."""
+    import cv2
+
+    run = tmp_path / "run"
+    (run / "frames").mkdir(parents=True)
+    for n in (0, 2, 4):
+        cv2.imwrite(str(run / "frames" / f"{n:06d}.png"), np.zeros((480, 640, 3), np.uint8))
+    kp = import_keypoints(FIXTURES / "openpose_body25", run_dir=run)
+    assert kp.n_frames == 3 and kp.image_size == SIZE
+    p, s = expected(known())
+    assert_matches(kp, (p[[0, 2, 4]], s[[0, 2, 4]]))
+
+
 def test_openpose_files_matched_to_frame_images_by_name(tmp_path):
     """Names that match frames/ images give the frame by position, even without numbers."""
     import cv2
