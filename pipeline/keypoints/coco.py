@@ -101,7 +101,6 @@ def read_coco(path: str | os.PathLike[str], images: str | os.PathLike[str] | Non
             raise where.error(f"{field}.image_id", f"{image_id!r} is not in the image list")
         det.add(frame_of[image_id], raw, score)
     det.frames_listed = max(frame_of.values(), default=-1) + 1
-    det.by_position = images is not None or (annotation_file and "images" in doc)
     return det
 
 

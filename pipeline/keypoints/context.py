@@ -3,19 +3,18 @@
 Searched in order, first found wins (``folders`` are the run folder, then the
 folder holding the import and the import itself if it is a folder):
 
-- image size: ``--size WxH``; ``intrinsics.json`` in a folder; the first
-  image of a folder's ``frames/``; a folder's video (``video.*``, or any
-  .mp4/.mov/.avi/.mkv/.webm); otherwise an error.
+- image size: ``--size WxH``; ``intrinsics.json`` in a folder; a folder's
+  video (``video.*``, or any .mp4/.mov/.avi/.mkv/.webm/.m4v); the first image
+  of a folder's ``frames/``; otherwise an error. The video comes before the
+  frames because ``artraj frames --max-size`` may have shrunk the frames,
+  while keypoints are in the video's pixels (the camera stage rescales).
 - frame rate: ``--fps``; a folder's video; otherwise 30 with a warning.
-- video frame numbers: when the images of ``frames/`` are all named by a
-  number (``artraj frames`` names them by their frame in the video, so
-  ``--stride 3`` gives 000000, 000003, ...), a keypoint's frame number is
-  taken as the video frame and becomes the position of the image with that
-  number; keypoints of video frames without an image are dropped.
-- frame count: ``--frames N``; the number of images in a ``frames/`` folder;
-  a folder's video's frame count (as its container states it; never less
-  than the highest frame the keypoints mention, plus one); otherwise the
-  highest frame the keypoints mention, plus one.
+- frame count: ``--frames N``; otherwise the most of: the frame count a
+  folder's video states, the highest frame number of the images in
+  ``frames/`` plus one (``artraj frames`` names images by their frame in the
+  video, so ``--stride 3`` gives 000000, 000003, ...; images not named by a
+  number count one each), and the highest frame the keypoints mention plus
+  one. A keypoint's frame is always its frame in the video.
 """
 
 from __future__ import annotations
@@ -45,11 +44,11 @@ def frame_images(folders: list[Path]) -> list[Path]:
     return []
 
 
-def frame_numbers(images: list[Path]) -> list[int] | None:
-    """The video frame number of each image when all are named by one (``000123.jpg``), else None."""
-    if not images or not all(p.stem.isdigit() for p in images):
-        return None
-    return [int(p.stem) for p in images]
+def frames_in_images(images: list[Path]) -> int:
+    """Frames the images of ``frames/`` cover: the highest number naming one, plus one (else their count)."""
+    if images and all(p.stem.isdigit() for p in images):
+        return max(int(p.stem) for p in images) + 1
+    return len(images)
 
 
 def find_video(folders: list[Path]) -> Path | None:
@@ -96,6 +95,10 @@ def image_size(explicit: tuple[int, int] | None, folders: list[Path]) -> tuple[t
         if p.is_file():
             intr = read_intrinsics(p)
             return (int(intr.width), int(intr.height)), str(p)
+    video = find_video(folders)
+    info = video_info(video) if video else None
+    if info:
+        return (info.width, info.height), str(video)
     images = frame_images(folders)
     if images:
         import cv2
@@ -104,10 +107,6 @@ def image_size(explicit: tuple[int, int] | None, folders: list[Path]) -> tuple[t
         if img is None:
             raise InputError(f"{images[0]}: cannot read this image (to get the image size); pass --size WxH")
         return (int(img.shape[1]), int(img.shape[0])), str(images[0])
-    video = find_video(folders)
-    info = video_info(video) if video else None
-    if info:
-        return (info.width, info.height), str(video)
     where = ", ".join(str(d) for d in folders) or "(no folder)"
     raise InputError(f"image size unknown: no intrinsics.json, frames/ or video in {where}; "
                      "pass --size WIDTHxHEIGHT")
@@ -131,14 +130,15 @@ def frame_count(explicit: int | None, folders: list[Path], listed: int) -> tuple
         if explicit <= 0:
             raise InputError(f"--frames {explicit}: expected a positive number of frames")
         return int(explicit), "--frames"
+    counts = {"the highest frame in the keypoints + 1": listed}
     images = frame_images(folders)
     if images:
-        return len(images), str(images[0].parent)
+        counts[str(images[0].parent)] = frames_in_images(images)
     video = find_video(folders)
     info = video_info(video) if video else None
-    if info and info.n_frames > 0:
-        # Containers can be off by a frame or two; keypoints past the end are kept.
-        return max(info.n_frames, listed), str(video)
-    if listed <= 0:
+    if info:
+        counts[str(video)] = info.n_frames  # as the container states it, which can be a frame or two off
+    source = max(counts, key=counts.get)
+    if counts[source] <= 0:
         raise InputError("no frames: the keypoints mention none; pass --frames N")
-    return listed, "the highest frame in the keypoints + 1"
+    return counts[source], source

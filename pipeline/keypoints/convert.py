@@ -165,7 +165,6 @@ def import_keypoints(
     if format == "artraj":
         return _read_artraj(Path(path), image_size, fps, n_frames)
     det = _read(Path(path), format, folders, first_id, coco_images)
-    _to_image_positions(det, context.frame_images(folders))
     n, n_from = context.frame_count(n_frames, folders, det.frames_listed)
     if det.frames_listed > n:
         raise InputError(f"{path}: keypoints for frame {det.frames_listed - 1}, but there are {n} frames "
@@ -189,8 +188,7 @@ def _read(path: Path, format: str, folders: list[Path], first_id: int | None,
     if format == "openpose":
         from .openpose import read_openpose
 
-        stems = [p.stem for p in context.frame_images(folders)]
-        return read_openpose(path, stems or None)
+        return read_openpose(path)
     if path.is_dir():
         raise InputError(f"{path}: a folder, expected a {format} file")
     if format == "coco":
@@ -204,23 +202,6 @@ def _read(path: Path, format: str, folders: list[Path], first_id: int | None,
     from .csvfile import read_csv
 
     return read_csv(path)
-
-
-def _to_image_positions(det: Detections, images: list[Path]) -> None:
-    """Renumber video frames as positions among ``frames/`` images named by video frame (see :mod:`.context`)."""
-    numbers = context.frame_numbers(images)
-    if det.by_position or numbers is None or numbers == list(range(len(numbers))):
-        return
-    position = {n: i for i, n in enumerate(numbers)}
-    kept = {position[n]: people for n, people in det.people.items() if n in position}
-    dropped = len(det.people) - len(kept)
-    det.people = kept
-    det.person_scores = {position[n]: s for n, s in det.person_scores.items() if n in position}
-    det.frames_listed = max(kept, default=-1) + 1
-    det.by_position = True
-    log.info("frames/ holds video frames %d, %d, ... %d: keypoints renumbered to match (%d frames with "
-             "keypoints dropped, having no image)", numbers[0], numbers[1] if len(numbers) > 1 else numbers[0],
-             numbers[-1], dropped)
 
 
 def _read_artraj(path: Path, image_size: tuple[int, int] | None, fps: float | None,

@@ -26,8 +26,6 @@ class Detections:
         source: what was read, for the log.
         frames_listed: the number of frames the input itself implies (the
             highest frame it mentions, with or without people, plus one).
-        by_position: the frame numbers are already positions among the
-            frame images (matched by name), not video frame numbers.
     """
 
     layout: Layout
@@ -36,7 +34,6 @@ class Detections:
     normalised: bool = False
     source: str = ""
     frames_listed: int = 0
-    by_position: bool = False
 
     def add(self, frame: int, raw: np.ndarray, score: float = np.nan) -> None:
         self.people.setdefault(frame, []).append(raw)

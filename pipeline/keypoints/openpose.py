@@ -4,9 +4,9 @@ Each file is ``{"version": ..., "people": [{"pose_keypoints_2d": [x1, y1, c1, ..
 (``pose_keypoints`` in OpenPose before 1.2)
 with 25 keypoints per person (BODY_25) or 18 (COCO-18), in pixels of the
 input image (OpenPose's default ``--keypoint_scale 0``). The frame of a file:
-its ``<image>`` name's position among the run's frame images when every
-file's name matches one, otherwise the last number in ``<image>`` (OpenPose
-names a video's frames ``<video>_000000000123``).
+the last number in ``<image>``: OpenPose names a video's frames
+``<video>_000000000123``, and run on ``frames/`` (images named by their
+frame in the video, ``000123.jpg``) it writes ``000123_keypoints.json``.
 """
 
 from __future__ import annotations
@@ -30,30 +30,25 @@ def openpose_files(path: Path) -> list[Path]:
     return [path]
 
 
-def frame_indices(files: list[Path], frame_stems: list[str] | None) -> tuple[dict[Path, int], bool]:
-    """Frame index of each file (see the module docstring), and whether it is a position among the images."""
+def frame_indices(files: list[Path]) -> dict[Path, int]:
+    """Frame index of each file: the last number in its name before ``_keypoints.json``."""
     stems = [f.name[: -len(SUFFIX)] if f.name.endswith(SUFFIX) else f.stem for f in files]
-    if frame_stems:
-        position = {s: i for i, s in enumerate(frame_stems)}
-        if all(s in position for s in stems):
-            return {f: position[s] for f, s in zip(files, stems)}, True
     out: dict[Path, int] = {}
     for f, s in zip(files, stems):
         n = last_number(s)
         if n is None:
-            raise InputError(f"{f}: no frame number in the file name, expected <name>_<number>{SUFFIX} "
-                             "(or image names matching the run's frames/ folder)")
+            raise InputError(f"{f}: no frame number in the file name, expected <name>_<number>{SUFFIX}")
         out[f] = n
-    return out, False
+    return out
 
 
-def read_openpose(path: str | os.PathLike[str], frame_stems: list[str] | None = None) -> Detections:
+def read_openpose(path: str | os.PathLike[str]) -> Detections:
     """Read a folder of OpenPose JSON files (or one file); frames without a file have no people."""
     path = Path(path)
     files = openpose_files(path)
     if not files:
         raise InputError(f"{path}: no OpenPose files (*{SUFFIX}) in this folder")
-    index, by_position = frame_indices(files, frame_stems)
+    index = frame_indices(files)
     by_frame: dict[int, Path] = {}
     layout = None
     det: Detections | None = None
@@ -88,7 +83,6 @@ def read_openpose(path: str | os.PathLike[str], frame_stems: list[str] | None = 
         det = Detections(OPENPOSE_BY_SIZE[25], source=f"OpenPose JSON {path.name} (no people)")
     det.source += f", {len(files)} files"
     det.frames_listed = max(by_frame) + 1
-    det.by_position = by_position
     return det
 
 

@@ -448,37 +448,26 @@ def test_size_and_fps_from_a_video_beside_the_input(tmp_path):
     assert kp10.n_frames == 10 and not kp10.seen[6:].any()  # the video's last frames have no keypoints
 
 
-def test_frames_extracted_with_a_stride_renumber_the_keypoints(tmp_path):
-    """frames/000000.png, 000002.png, 000004.png (artraj frames --stride 2): video frames 0, 2, 4 are frames 0, 1, 2."""
+def test_frames_extracted_with_a_stride_count_by_their_numbers(tmp_path):
+    """frames/000000.png, 000003.png, 000006.png (artraj frames --stride 3): 7 video frames, keypoints keep theirs."""
     import cv2
 
     run = tmp_path / "run"
     (run / "frames").mkdir(parents=True)
-    for n in (0, 2, 4):
-        cv2.imwrite(str(run / "frames" / f"{n:06d}.png"), np.zeros((480, 640, 3), np.uint8))
+    for n in (0, 3, 6):
+        cv2.imwrite(str(run / "frames" / f"{n:06d}.png"), np.zeros((120, 160, 3), np.uint8))
     kp = import_keypoints(FIXTURES / "openpose_body25", run_dir=run)
-    assert kp.n_frames == 3 and kp.image_size == SIZE
+    assert kp.n_frames == 7 and kp.image_size == (160, 120)
     p, s = expected(known())
-    assert_matches(kp, (p[[0, 2, 4]], s[[0, 2, 4]]))
-
-
-def test_openpose_files_matched_to_frame_images_by_name(tmp_path):
-    """Names that match frames/ images give the frame by position, even without numbers."""
-    import cv2
-
-    run = tmp_path / "run"
-    (run / "frames").mkdir(parents=True)
-    names = ["a", "b", "c", "d", "e", "f", "g"]
-    for n in names:
-        cv2.imwrite(str(run / "frames" / f"{n}.jpg"), np.zeros((480, 640, 3), np.uint8))
-    src = tmp_path / "op"
-    src.mkdir()
-    for f, p in enumerate(sorted((FIXTURES / "openpose_body25").iterdir())):
-        frame = int(p.name.split("_")[1])
-        (src / f"{names[frame]}_keypoints.json").write_text(p.read_text())
-    kp = import_keypoints(src, run_dir=run)
-    assert kp.n_frames == 7 and kp.image_size == SIZE
-    assert_matches(Keypoints2D(kp.points_px[:6], kp.scores[:6], SIZE, 30.0), expected(known()))
+    assert_matches(Keypoints2D(kp.points_px[:6], kp.scores[:6], SIZE, 30.0), (p, s))
+    assert not kp.seen[6].any()
+    # a video beside the frames gives the size: frames may have been shrunk (--max-size), keypoints are not
+    writer = cv2.VideoWriter(str(run / "video.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 30.0, (640, 480))
+    for _ in range(8):
+        writer.write(np.zeros((480, 640, 3), np.uint8))
+    writer.release()
+    kp = import_keypoints(FIXTURES / "openpose_body25", run_dir=run)
+    assert kp.n_frames == 8 and kp.image_size == SIZE
 
 
 def test_keypoints_past_the_last_frame_are_an_error(tmp_path, capsys):
