@@ -245,11 +245,12 @@ def read_cameras(path: PathLike) -> CameraTrack:
     return _parse_cameras(*J.load_document(path))
 
 
-def write_cameras(path: PathLike, cams: CameraTrack) -> Path:
+def write_cameras(path: PathLike, cams: CameraTrack, diagnostics: dict[str, Any] | None = None) -> Path:
     """Write ``cameras.json``; an all-NaN pose is written as null.
 
     A frame gets its own ``K`` only where ``K_per_frame`` differs from the
-    shared K (and is not all NaN).
+    shared K (and is not all NaN). ``diagnostics`` (free-form, documented by
+    the stage that writes it) is written after the frames when given.
     """
     where = J.Where(os.fspath(path))
     frames = []
@@ -272,6 +273,8 @@ def write_cameras(path: PathLike, cams: CameraTrack) -> Path:
     if cams.up_world is not None:
         doc["up_world"] = J.rounded(cams.up_world, sig=12, decimals=12)
     doc["frames"] = frames
+    if diagnostics is not None:
+        doc["diagnostics"] = J.plain(where, diagnostics, "diagnostics")
     return _write(where, doc, _parse_cameras)
 
 

@@ -1,0 +1,283 @@
+"""``artraj cameras RUN``: camera poses by structure from motion (pycolmap) on the static scene.
+
+Reads the frames (``RUN/frames/``, or extracts them from ``RUN/video.*``
+first, with ``--stride`` and ``--max-size``), ``keypoints2d.json`` when
+present (for the person mask, and for the number of frames and the image
+size) and ``intrinsics.json`` when present (fixed, or refined with
+``--refine-intrinsics``; otherwise one shared camera is estimated from a
+prior focal length). Writes ``cameras.json`` with ``units: "unknown"`` and
+``RUN/sfm/``: the COLMAP model (``model/``: cameras.bin, images.bin,
+points3D.bin) and the person masks (``masks/<frame>.png``, 0 on the person).
+
+``--mode auto`` first checks whether the camera moves at all
+(:mod:`sfm.stationary`); a stationary camera gets one constant pose, the
+identity, for every frame. ``--mode sfm`` / ``--mode stationary`` force either.
+
+``cameras.json`` ``diagnostics``: ``mode`` ("sfm" or "stationary"),
+``motion_check`` (``stationary``, ``motion_px``, ``parallax_px``,
+``threshold_px``, ``reason``), ``intrinsics`` ("given", "refined",
+"estimated" or "prior"), and for SfM: ``registered`` (frames COLMAP placed),
+``interpolated`` (frame indices whose pose was interpolated: not registered,
+or skipped by ``--stride``), ``mean_reprojection_error_px``,
+``mean_track_length``, ``num_points3D``, ``model_sizes`` (registered images of
+every model COLMAP made; the largest is kept), ``seconds``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import shutil
+import time
+from pathlib import Path
+
+HELP = "estimate camera poses by structure from motion (pycolmap)"
+log = logging.getLogger(__name__)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("run", type=Path, help="run folder")
+    p.add_argument("--mode", choices=["auto", "sfm", "stationary"], default="auto",
+                   help="auto: detect a stationary camera (default); sfm / stationary: force either")
+    p.add_argument("--stride", type=int, default=1, help="use every N-th frame; the others are interpolated")
+    p.add_argument("--max-size", type=int, default=None,
+                   help="longer image side for extraction and SIFT, pixels (default: frames as they are, SIFT at <= 1600)")
+    p.add_argument("--camera-model", default=None, help="COLMAP camera model when estimated (default SIMPLE_RADIAL)")
+    p.add_argument("--refine-intrinsics", action="store_true", help="refine intrinsics.json's values in bundle adjustment")
+    p.add_argument("--max-features", type=int, default=None, help="SIFT features per frame (default 4096)")
+    p.add_argument("--overlap", type=int, default=None, help="sequential matching: successors per frame (default 6)")
+    p.add_argument("--loop-detection", type=Path, default=None, metavar="VOCAB_TREE",
+                   help="also match loop closures, with this COLMAP vocabulary tree file")
+    p.add_argument("--stationary-threshold", type=float, default=None,
+                   help="largest view motion of a stationary camera, fraction of the image diagonal (default 0.02)")
+    p.add_argument("--threads", type=int, default=-1, help="COLMAP threads (default: all cores)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--keep-database", action="store_true", help="keep COLMAP's database.db in RUN/sfm/")
+
+
+def main(run_dir: Path, *, mode: str = "auto", stride: int = 1, max_size: int | None = None,
+         sfm_options=None, stationary_options=None, keep_database: bool = False,
+         verbose: bool = False, progress: bool | None = None) -> Path:
+    """Run the camera stage on a run folder; returns the cameras.json written."""
+    import numpy as np
+    from artraj.camera import CameraTrack
+    from sfm.colmap import SfmFailure, SfmOptions, reconstruct
+    from sfm.interpolate import fill_poses
+    from sfm.stationary import StationaryOptions
+    from .atomic import temp_path_for
+    from .errors import InputError
+    from .formats import RunFolder, write_cameras
+    from .frames import _replace_dir
+
+    t_start = time.perf_counter()
+    sfm_options = sfm_options or SfmOptions()
+    stationary_options = stationary_options or StationaryOptions()
+    if mode not in ("auto", "sfm", "stationary"):
+        raise InputError(f"--mode {mode!r}: expected auto, sfm or stationary")
+    if stride < 1:
+        raise InputError(f"--stride {stride}: expected a positive integer")
+    if max_size is not None:
+        sfm_options = _replace(sfm_options, max_image_size=max_size)
+    run = RunFolder(run_dir)
+    if not run.root.is_dir():
+        raise InputError(f"{run.root}: no such run folder")
+    kp, intr_given = _read_inputs(run)
+    frames = _frames(run, stride, max_size)
+    n_frames = kp.n_frames if kp is not None else frames[-1][0] + 1
+    beyond = [i for i, _ in frames if i >= n_frames]
+    if beyond:
+        raise InputError(f"{run.frames_dir}: frame {beyond[0]} but {run.keypoints2d} has {n_frames} frames (0..{n_frames - 1})")
+    frame_size = _check_sizes(frames)
+    out_size = kp.image_size if kp is not None else frame_size
+    _check_aspect(frame_size, out_size, run)
+    intr = _intrinsics_at(intr_given, out_size, run) if intr_given is not None else None
+
+    tmp = temp_path_for(run.root / "sfm")
+    tmp.mkdir(parents=True)
+    try:
+        mask_dir = _write_masks(tmp / "masks", frames, kp, frame_size) if kp is not None else None
+        diagnostics: dict = {"mode": None}
+        if mode == "auto":
+            check = _motion_check(frames, mask_dir, stationary_options)
+            diagnostics["motion_check"] = check
+            mode = "stationary" if check["stationary"] else "sfm"
+            log.info("cameras: %s camera (%s)", "stationary" if check["stationary"] else "moving", check["reason"])
+        diagnostics["mode"] = mode
+        if mode == "stationary":
+            intrinsics = intr if intr is not None else _prior_intrinsics(out_size, sfm_options.focal_length_factor)
+            diagnostics["intrinsics"] = "given" if intr is not None else "prior"
+            T = np.broadcast_to(np.eye(4), (n_frames, 4, 4)).copy()
+            summary = f"stationary camera: one constant pose for all {n_frames} frames"
+        else:
+            names = [p.name for _, p in frames]
+            try:
+                res = reconstruct(frames[0][1].parent, names, tmp, mask_dir=mask_dir, intrinsics=intr,
+                                  image_size=out_size, options=sfm_options, verbose=verbose, progress=progress)
+            except SfmFailure as e:
+                raise InputError(f"{run.root}: structure from motion failed: {e}") from None
+            n_reg = int(res.registered.sum())
+            if n_reg < 0.5 * len(frames):
+                raise InputError(f"{run.root}: COLMAP's largest model registers {n_reg} of {len(frames)} frames, "
+                                 "expected at least half (too little texture, overlap or camera motion? "
+                                 "see --mode stationary, --overlap)")
+            T_sel = np.full((n_frames, 4, 4), np.nan)
+            T_sel[[i for i, _ in frames]] = res.T_cam_world
+            T, filled = fill_poses(T_sel)
+            intrinsics = res.intrinsics
+            diagnostics.update({
+                "intrinsics": ("refined" if sfm_options.refine_intrinsics else "given") if intr is not None else "estimated",
+                "registered": n_reg, "frames_used": len(frames),
+                "interpolated": np.flatnonzero(filled).tolist(),
+                "not_registered": [i for (i, _), ok in zip(frames, res.registered) if not ok],
+                "mean_reprojection_error_px": round(res.mean_reprojection_error_px, 4),
+                "mean_track_length": round(res.mean_track_length, 3),
+                "num_points3D": res.num_points3D, "model_sizes": res.model_sizes,
+                "keypoints_per_frame_median": float(np.median(res.keypoints)),
+                "seconds": {k: round(v, 2) for k, v in res.seconds.items()},
+            })
+            if not keep_database:
+                (tmp / "database.db").unlink(missing_ok=True)
+            (tmp / "pairs.txt").unlink(missing_ok=True)
+            summary = (f"{n_reg}/{len(frames)} frames registered by COLMAP, {int(filled.sum())} interpolated, "
+                       f"mean reprojection error {res.mean_reprojection_error_px:.2f} px, "
+                       f"mean track length {res.mean_track_length:.1f}, {res.num_points3D} points")
+        diagnostics["seconds_total"] = round(time.perf_counter() - t_start, 2)
+        cams = CameraTrack(intrinsics, T, units="unknown")
+        _replace_dir(tmp, run.root / "sfm")
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    out = write_cameras(run.cameras, cams, diagnostics=diagnostics)
+    log.info("cameras: %s; wrote %s in %.1f s", summary, out, time.perf_counter() - t_start)
+    return out
+
+
+def _replace(options, **changes):
+    import dataclasses
+
+    return dataclasses.replace(options, **changes)
+
+
+def _read_inputs(run):
+    from .formats import read_intrinsics, read_keypoints2d
+
+    kp = read_keypoints2d(run.keypoints2d) if run.keypoints2d.exists() else None
+    if kp is None:
+        log.warning("cameras: no %s: the person is not masked out of the features", run.keypoints2d)
+    intr = read_intrinsics(run.intrinsics) if run.intrinsics.exists() else None
+    return kp, intr
+
+
+def _frames(run, stride: int, max_size: int | None) -> list:
+    """(video frame index, path) of the frames to use."""
+    from .errors import InputError
+    from .frames import extract_frames, find_video, list_frames
+
+    if run.frames_dir.is_dir():
+        frames = list_frames(run.frames_dir)
+        if not frames:
+            raise InputError(f"{run.frames_dir}: no images named by frame index (000000.jpg, ...)")
+        return frames[::stride]
+    return extract_frames(find_video(run.root), run.frames_dir, stride=stride, max_size=max_size)
+
+
+def _check_sizes(frames) -> tuple[int, int]:
+    """The frames' common (width, height); InputError for an unreadable frame or mixed sizes."""
+    import cv2
+    from .errors import InputError
+
+    size = None
+    for _, path in frames:
+        img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+        if img is None:
+            raise InputError(f"{path}: not a readable image")
+        if size is None:
+            size = (img.shape[1], img.shape[0])
+        elif (img.shape[1], img.shape[0]) != size:
+            raise InputError(f"{path}: {img.shape[1]}x{img.shape[0]} pixels, but {frames[0][1].name} is "
+                             f"{size[0]}x{size[1]}; expected frames of one size")
+    return size
+
+
+def _check_aspect(frame_size, out_size, run) -> None:
+    from .errors import InputError
+
+    if abs(frame_size[0] * out_size[1] - frame_size[1] * out_size[0]) > 0.01 * frame_size[0] * out_size[1]:
+        raise InputError(f"{run.keypoints2d}: image_size {out_size[0]}x{out_size[1]} has another aspect ratio "
+                         f"than the frames ({frame_size[0]}x{frame_size[1]})")
+
+
+def _intrinsics_at(intr, size, run):
+    """``intr`` rescaled to ``size`` (the keypoints' resolution) when it was given for another."""
+    import numpy as np
+    from artraj.camera import Intrinsics
+    from sfm.conventions import artraj_to_colmap, colmap_to_artraj
+    from .errors import InputError
+
+    if (intr.width, intr.height) == tuple(size):
+        return intr
+    try:
+        model, params = artraj_to_colmap(intr)
+        _, out = colmap_to_artraj(np.zeros((3, 4)), model, params, intr.width, intr.height, image_size=size)
+    except ValueError as e:
+        raise InputError(f"{run.intrinsics}: {e}") from None
+    return Intrinsics(out.width, out.height, out.K, out.dist)
+
+
+def _prior_intrinsics(size, factor: float):
+    """COLMAP's prior without metadata: f = factor * max(width, height), centred principal point."""
+    import numpy as np
+    from artraj.camera import Intrinsics
+
+    W, H = size
+    f = factor * max(W, H)
+    return Intrinsics(W, H, np.array([[f, 0, (W - 1) / 2], [0, f, (H - 1) / 2], [0, 0, 1.0]]))
+
+
+def _write_masks(folder: Path, frames, kp, frame_size) -> Path:
+    """COLMAP masks ``<image name>.png`` (0 on the person) for every frame used."""
+    import cv2
+    from sfm.mask import person_mask
+
+    folder.mkdir(parents=True)
+    for index, path in frames:
+        if not cv2.imwrite(str(folder / f"{path.name}.png"), person_mask(kp, index, frame_size)):
+            raise OSError(f"could not write {folder / f'{path.name}.png'}")
+    return folder
+
+
+def _motion_check(frames, mask_dir, options) -> dict:
+    import cv2
+    from sfm.stationary import check_stationary
+
+    def load(k: int):
+        path = frames[k][1]
+        mask = None if mask_dir is None else cv2.imread(str(mask_dir / f"{path.name}.png"), cv2.IMREAD_GRAYSCALE)
+        return cv2.imread(str(path), cv2.IMREAD_GRAYSCALE), mask
+
+    c = check_stationary(len(frames), load, options)
+    return {"stationary": c.stationary, "motion_px": round(c.motion_px, 2), "parallax_px": round(c.parallax_px, 3),
+            "threshold_px": round(c.threshold_px, 2), "frames_checked": c.frames_checked, "reason": c.reason}
+
+
+def run(args: argparse.Namespace) -> int:
+    from sfm.colmap import SfmOptions
+    from sfm.stationary import StationaryOptions
+
+    sfm = SfmOptions()
+    changes = {}
+    if args.camera_model is not None:
+        changes["camera_model"] = args.camera_model.upper()
+    if args.max_features is not None:
+        changes["max_num_features"] = args.max_features
+    if args.overlap is not None:
+        changes["overlap"] = args.overlap
+    if args.loop_detection is not None:
+        changes.update(loop_detection=True, vocab_tree_path=args.loop_detection)
+    changes.update(refine_intrinsics=args.refine_intrinsics, num_threads=args.threads, seed=args.seed)
+    stationary = StationaryOptions()
+    if args.stationary_threshold is not None:
+        stationary = _replace(stationary, max_motion=args.stationary_threshold)
+    main(args.run, mode=args.mode, stride=args.stride, max_size=args.max_size, sfm_options=_replace(sfm, **changes),
+         stationary_options=stationary, keep_database=args.keep_database, verbose=getattr(args, "verbose", False))
+    return 0
