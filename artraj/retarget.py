@@ -37,7 +37,10 @@ Rotation of joint j (``R_world_j``, all frames), as swing and twist:
 Missing positions (NaN): a joint rotation that cannot be solved in a frame
 is interpolated in the world frame by slerp between the nearest frames that
 have it, and held before the first and after the last; a joint never solved
-keeps its rest pose relative to its parent. The root's translation is
+keeps its rest pose relative to its parent. A torso joint whose hips or
+shoulders are known but not its middle child (neck, head) takes the
+interpolated rotation turned by the smallest rotation that puts the hip or
+shoulder line where it is, so the legs and arms stay exact. The root's translation is
 interpolated linearly (held at the ends). So missing joints move smoothly,
 and every bone keeps its length.
 
@@ -215,6 +218,21 @@ def _frame(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.stack([a, b, np.cross(a, b)], axis=-1)
 
 
+def _swing(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """(F, 3, 3) the smallest rotations taking unit vectors u onto unit vectors v (F, 3) (Rodrigues)."""
+    k = np.cross(u, v)
+    c = np.sum(u * v, axis=-1)
+    K = np.zeros(u.shape[:-1] + (3, 3))
+    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -k[..., 2], k[..., 1], -k[..., 0]
+    K = K - np.swapaxes(K, -1, -2)
+    # 1 / (1 + c) blows up for opposite vectors, which a hip line half a turn
+    # from its interpolation would need; keep the interpolation there.
+    scale = np.where(c > -0.999, 1.0 / np.maximum(1.0 + c, 1e-3), 0.0)
+    R = np.eye(3) + K + (K @ K) * scale[..., None, None]
+    R[c <= -0.999] = np.eye(3)
+    return R
+
+
 def _rotation_between_frames(a, b, a_rest, b_rest) -> np.ndarray:
     """R with R a_rest = a exactly and R b_rest as close to b as possible (about a)."""
     return _frame(a, b) @ np.swapaxes(_frame(a_rest, b_rest), -1, -2)
@@ -328,11 +346,31 @@ def world_rotations(X: np.ndarray, rest: RestPose, spine_primary: bool = False) 
     f, J = X.shape[0], len(rest.joints)
     raw = np.full((f, J, 3, 3), np.nan)
     idx = rest.joints.index
-    for name in TORSO_FRAMES:
-        if name in rest.joints:
-            primary = "middle" if spine_primary and name == "pelvis" else "sides"
-            raw[:, idx(name)] = _torso_rotations(X, rest, name, primary)
-    torso_filled = {n: _fill_rotations(raw[:, idx(n)]) for n in TORSO_FRAMES if n in rest.joints}
+    torso_filled: dict[str, np.ndarray] = {}
+    for name in TORSO_FRAMES:  # pelvis before neck
+        if name not in rest.joints:
+            continue
+        j = idx(name)
+        primary = "middle" if spine_primary and name == "pelvis" else "sides"
+        raw[:, j] = _torso_rotations(X, rest, name, primary)
+        # Where the side children are known but not the middle one (a missing
+        # head), the interpolated rotation (or the parent's, or the rest) is
+        # turned by the smallest rotation that puts the hip or shoulder line
+        # back where it is: the shoulders and arms stay exact.
+        base = _fill_rotations(raw[:, j])
+        if base is None:
+            p = rest.parents[j]
+            parent = torso_filled.get(rest.joints[p]) if p >= 0 else None
+            base = np.broadcast_to(np.eye(3), (f, 3, 3)) if parent is None else parent
+        left, right, _ = (idx(n) for n in TORSO_FRAMES[name])
+        a = X[:, left] - X[:, right]
+        partial = ~np.all(np.isfinite(raw[:, j]), axis=(1, 2)) & np.all(np.isfinite(a), axis=1)
+        if partial.any():
+            a_rest = _unit(rest.offsets[left] - rest.offsets[right])
+            raw[partial, j] = _swing(base[partial] @ a_rest, _unit(a[partial])) @ base[partial]
+        filled = _fill_rotations(raw[:, j])
+        if filled is not None:
+            torso_filled[name] = filled
     for limb, (upper, lower, _, _) in LIMBS.items():
         parent = rest.joints[rest.parents[idx(upper)]]
         Rp = torso_filled.get(parent)
@@ -404,3 +442,18 @@ def solve_animation(X: np.ndarray, rest: RestPose, stretch_tol: float | None = 5
                 trans[:, j] = filled
                 stretch[j] = True
     return Animation(rest, local, trans, stretch, solved, err)
+
+
+def exact_mask(known: np.ndarray, solved: np.ndarray, parents: np.ndarray) -> np.ndarray:
+    """(F, J) bool: where an animation reproduces the positions exactly.
+
+    A joint is placed exactly where it is known and so are all its
+    ancestors, with their rotations solved from that frame (not
+    interpolated). ``known``: (F, J) positions given; ``solved``: (F, J)
+    from :attr:`Animation.solved`; ``parents``: (J,), root first.
+    """
+    out = np.array(known, dtype=bool)
+    for j in range(1, out.shape[1]):
+        p = parents[j]
+        out[:, j] &= out[:, p] & solved[:, p]
+    return out

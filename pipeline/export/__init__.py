@@ -116,7 +116,7 @@ def main(run_dir: Path, *, formats: tuple[str, ...] = FORMATS, motion_path: Path
          height_m: float = 1.70) -> dict[str, Path]:
     """Export a run's motion; returns {format: path written}."""
     import numpy as np
-    from artraj.retarget import rest_pose, solve_animation
+    from artraj.retarget import exact_mask, rest_pose, solve_animation
     from artraj.skeleton import JOINTS, PARENTS
     from ..errors import InputError
     from ..formats import RunFolder, read_motion, read_skeleton
@@ -169,14 +169,22 @@ def main(run_dir: Path, *, formats: tuple[str, ...] = FORMATS, motion_path: Path
             solved[file_up, scale] = X, anim
         X, anim = solved[file_up, scale]
         err = np.linalg.norm(anim.positions() - X, axis=-1) / scale
-        ok = known & anim.solved
+        ok = exact_mask(known, anim.solved, anim.rest.parents)
         stretched = [j for j, s in zip(JOINTS, anim.stretch) if s]
         if stretched:
             log.info("%s: stretch translations for %s (their offset from the parent varies by up to %s mm)",
                      fmt, ", ".join(stretched),
                      ", ".join(f"{1e3 * e / scale:.1f}" for e, s in zip(anim.max_rigid_error, anim.stretch) if s))
-        log.info("%s: joint positions reproduced to %.3f mm (max over the %d solved, known positions)",
-                 fmt, 1e3 * float(err[ok].max()) if ok.any() else float("nan"), int(ok.sum()))
+        log.info("%s: joint positions reproduced to %.3f mm (max over the %d of %d known positions whose chain "
+                 "from the pelvis was solved in that frame)",
+                 fmt, 1e3 * float(err[ok].max()) if ok.any() else float("nan"), int(ok.sum()), int(known.sum()))
+        if (known & ~ok).any():
+            log.info("%s: the other %d known positions, placed through interpolated rotations, are off by up to "
+                     "%.1f mm", fmt, int((known & ~ok).sum()), 1e3 * float(err[known & ~ok].max()))
+        if rigid and err[known].max() > 1e-3:
+            worst = np.nanmax(np.where(known, err, np.nan), axis=0)
+            log.info("%s: --rigid: largest error per joint (mm): %s", fmt,
+                     ", ".join(f"{j} {1e3 * e:.1f}" for j, e in zip(JOINTS, worst) if np.isfinite(e)))
         path = out_dir / f"motion.{fmt}"
         if fmt == "bvh":
             write_bvh(path, anim, motion.fps)

@@ -17,7 +17,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from artraj.kinematics import forward_kinematics
-from artraj.retarget import LIMBS, rest_pose, solve_animation
+from artraj.retarget import LIMBS, exact_mask, rest_pose, solve_animation
 from artraj.skeleton import JOINTS
 from artraj.tracks import Motion
 from pipeline.cli import main
@@ -228,10 +228,7 @@ def _exact(m: Motion) -> np.ndarray:
     skel = read_skeleton(SAMPLE / "skeleton.json")
     rest = rest_pose(skel.joints, skel.parents, skel.lengths_m)
     solved = solve_animation(m.positions_world, rest).solved
-    exact = np.all(np.isfinite(m.positions_world), axis=-1)
-    for j in range(1, 15):
-        exact[:, j] &= exact[:, rest.parents[j]] & solved[:, rest.parents[j]]
-    return exact
+    return exact_mask(np.all(np.isfinite(m.positions_world), axis=-1), solved, rest.parents)
 
 
 def test_missing_joints_are_interpolated_in_rotation_and_known_ones_kept(tmp_path):
@@ -257,6 +254,22 @@ def test_missing_joints_are_interpolated_in_rotation_and_known_ones_kept(tmp_pat
     # the pelvis is interpolated linearly through its two missing frames
     mid = 0.5 * (X[29, 0] + X[32, 0])
     assert _err(P[30:32, 0], mid[None]).max() < 0.02
+
+
+def test_a_missing_head_leaves_shoulders_and_arms_exact(tmp_path):
+    truth = _truth(30)
+    X = truth.positions_world.copy()
+    X[:, JOINTS.index("head")] = np.nan
+    X[10:15, JOINTS.index("l_shoulder")] = np.nan  # and a gap where the neck's twist cannot be solved at all
+    run = _run(tmp_path, Motion(X, truth.fps))
+    assert main(["export", str(run), "--format", "bvh"]) == 0
+    P = _bvh_positions(run / "export" / "motion.bvh")
+    arms = [JOINTS.index(j) for j in ("r_shoulder", "l_elbow", "r_elbow", "l_wrist", "r_wrist")]
+    frames = np.r_[0:10, 15:30]
+    assert _err(P[frames][:, arms], truth.positions_world[frames][:, arms]).max() < TOL_M
+    # the head, never seen, keeps its rest offset in the neck frame: its bone length
+    head, neck = JOINTS.index("head"), JOINTS.index("neck")
+    assert np.abs(_err(P[:, head], P[:, neck]) - read_skeleton(SAMPLE / "skeleton.json").length("head")).max() < 2e-6
 
 
 def test_a_joint_missing_everywhere_keeps_its_rest_pose(tmp_path):
