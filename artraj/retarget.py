@@ -219,7 +219,10 @@ def _frame(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _swing(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """(F, 3, 3) the smallest rotations taking unit vectors u onto unit vectors v (F, 3) (Rodrigues)."""
+    """(F, 3, 3) the smallest rotations taking unit vectors u onto unit vectors v (F, 3) (Rodrigues).
+
+    Written out because scipy's ``Rotation.align_vectors`` solves one pair per call.
+    """
     k = np.cross(u, v)
     c = np.sum(u * v, axis=-1)
     K = np.zeros(u.shape[:-1] + (3, 3))

@@ -91,13 +91,12 @@ def bvh_text(anim: Animation, fps: float, decimals: int = 6) -> str:
 
     lines = ["HIERARCHY"]
     depth: dict[int, int] = {}
+    open_levels: list[int] = []  # depths of the joints whose '{' is still open
 
     def close_to(level: int) -> None:
         while open_levels and open_levels[-1] >= level:
-            lvl = open_levels.pop()
-            lines.append("  " * lvl + "}")
+            lines.append("  " * open_levels.pop() + "}")
 
-    open_levels: list[int] = []
     for j in order:
         d = 0 if par[j] < 0 else depth[int(par[j])] + 1
         depth[j] = d
