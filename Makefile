@@ -18,15 +18,19 @@ $(VENV)/.installed-test: pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	touch $(VENV)/.installed $@
 
-demo: $(VENV)/.installed
+# three.js for the HTML report (npm registry, pinned by the lockfile)
+tools/js/node_modules/.package-lock.json: tools/js/package-lock.json
+	cd tools/js && npm ci --no-audit --no-fund --loglevel=error
+
+demo: $(VENV)/.installed tools/js/node_modules/.package-lock.json
 	$(BIN)/artraj demo --out $(RUN_DIR)
 
 test: $(VENV)/.installed-test
 	bash scripts/install_system_tools.sh
 	$(BIN)/python -m pytest -q
 
-bench: $(VENV)/.installed-test
-	$(BIN)/artraj bench limbs
+bench: $(VENV)/.installed-test tools/js/node_modules/.package-lock.json
+	$(BIN)/python -m pipeline.bench_all
 
 clean:
 	rm -rf $(VENV) runs

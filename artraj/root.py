@@ -580,6 +580,8 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
     T = cams.T_cam_world.copy()
     T[:, :3, 3] *= scale.scale
     up = cams.up_world
+    if up is None and floor is not None:
+        up = np.asarray(floor[0], dtype=float)  # the floor's normal: better than the leaning spine
     if up is None:
         spine = X[frames, TORSO_JOINTS.index("neck")] - X[frames, TORSO_JOINTS.index("pelvis")]
         up = np.mean(spine / np.linalg.norm(spine, axis=1, keepdims=True), axis=0)
@@ -637,16 +639,17 @@ def torso_up(fit: TorsoFit, cams: CameraTrack) -> np.ndarray:
     return up / np.linalg.norm(up)
 
 
-def find_floor(points: np.ndarray, up: np.ndarray, camera_centres: np.ndarray, *, max_tilt_deg: float = 15.0,
-               min_points: int = 50) -> tuple[np.ndarray, float] | None:
+def find_floor(points: np.ndarray, up: np.ndarray, camera_centres: np.ndarray, *, max_tilt_deg: float = 25.0,
+               min_points: int = 50, seed: int = 0) -> tuple[np.ndarray, float] | None:
     """The floor plane ``n . X = d`` among structure-from-motion points, or None.
 
-    The floor is taken as the most populated level of the points' heights
-    along ``up`` below the lowest camera (a hand-held or tripod camera is
-    above the floor), refined by a least-squares plane through the points
-    near that level, whose normal must stay within ``max_tilt_deg`` of ``up``.
-    Works in the points' own (unknown) units: the bin width is a fraction of
-    the camera height above the points.
+    ``up`` need only be rough (the torso's mean spine direction leans with the
+    walker's posture, about 10 degrees). The floor is looked for at the most
+    populated level of the points' heights along ``up`` below the lowest
+    camera (a hand-held or tripod camera is above the floor); a RANSAC plane
+    (normal within ``max_tilt_deg`` of ``up``) is fitted to the points around
+    that level and refined by least squares on its inliers. Works in the
+    points' own (unknown) units: distances are fractions of the height span.
     """
     P = np.asarray(points, dtype=float)
     P = P[np.isfinite(P).all(axis=1)]
@@ -665,13 +668,35 @@ def find_floor(points: np.ndarray, up: np.ndarray, camera_centres: np.ndarray, *
     counts, edges = np.histogram(h[below], bins=bins)
     k = int(np.argmax(counts))
     level = 0.5 * (edges[k] + edges[k + 1])
-    near = below & (np.abs(h - level) < 1.5 * width)
-    if near.sum() < min_points:
+    region = P[below & (np.abs(h - level) < 12 * width)]
+    if len(region) < min_points:
         return None
-    Q = P[near]
-    c = Q.mean(axis=0)
-    _, _, Vt = np.linalg.svd(Q - c, full_matrices=False)
-    n = Vt[2] if Vt[2] @ up > 0 else -Vt[2]
-    if np.degrees(np.arccos(np.clip(n @ up, -1, 1))) > max_tilt_deg:
+    rng = np.random.default_rng(seed)
+    cos_max = np.cos(np.radians(max_tilt_deg))
+    tol = 0.5 * width
+    best_n, best_d, best_count = None, 0.0, 0
+    for _ in range(400):
+        a, b, c = region[rng.choice(len(region), 3, replace=False)]
+        n = np.cross(b - a, c - a)
+        norm = np.linalg.norm(n)
+        if norm < 1e-12:
+            continue
+        n = n / norm
+        if n @ up < 0:
+            n = -n
+        if n @ up < cos_max:
+            continue
+        d = float(n @ a)
+        count = int(np.sum(np.abs(region @ n - d) < tol))
+        if count > best_count:
+            best_n, best_d, best_count = n, d, count
+    if best_n is None or best_count < min_points:
         return None
-    return n, float(n @ c)
+    n, d = best_n, best_d
+    for _ in range(3):
+        inl = region[np.abs(region @ n - d) < tol]
+        c = inl.mean(axis=0)
+        _, _, Vt = np.linalg.svd(inl - c, full_matrices=False)
+        n = Vt[2] if Vt[2] @ up > 0 else -Vt[2]
+        d = float(n @ c)
+    return n, d

@@ -112,3 +112,16 @@ def test_input_without_keypoints_is_a_clear_error(tmp_path, capsys):
     (d / "frames" / "000000.jpg").write_bytes(b"")
     assert main(["run", str(d), "--out", str(tmp_path / "run")]) == 2
     assert "no 2D keypoints found" in capsys.readouterr().err
+
+
+def test_stage_scripts_are_the_commands():
+    import subprocess
+    import sys
+
+    scripts = Path(__file__).resolve().parents[2] / "scripts"
+    names = {"run_all": "run", **{p.stem: p.stem[4:] for p in scripts.glob("run_*.py") if p.stem != "run_all"}}
+    assert {"run_cameras", "run_root", "run_limbs", "run_all"} <= set(names)
+    for stem in ("run_root", "run_all"):
+        out = subprocess.run([sys.executable, str(scripts / f"{stem}.py"), "--help"], capture_output=True,
+                             text=True, check=True).stdout
+        assert out.startswith(f"usage: artraj {names[stem]} ")
