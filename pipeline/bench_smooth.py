@@ -1,0 +1,122 @@
+"""The smoothing benchmark: the limb benchmark's scenes, before and after smoothing.
+
+For every scene of :mod:`pipeline.bench_limbs` (its clips, camera kinds,
+frame counts and seed; true cameras, torso and bone lengths, 2 px noise, 5%
+missing), runs the limb stage (default options) and then the smoothing graph,
+and prints the mean joint error of the articulated joints and the jitter
+(mean norm of the third difference times fps^3, all joints) of both, with
+the two targets: smoothed error never worse than the limb stage's, jitter at
+least halved. Then times the smoothing of 300 frames x 15 joints (a
+300-frame scene of the longest shipped clip, whose limb input is the truth
+plus 3 cm Gaussian noise: the graph and the solver are the same whatever the
+input's error), best of 3 runs, wall clock and process CPU time.
+
+Run: ``python -m pipeline.bench_smooth [--quick]`` (or ``artraj bench smooth``
+once hooked into :mod:`pipeline.bench`).
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as the CLI does: small matrices
+
+import argparse  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from artraj.limbs import LimbOptions, reconstruct_limbs  # noqa: E402
+from artraj.skeleton import JOINTS, LIMB_JOINTS, TORSO, Skeleton, bone_lengths_from_positions  # noqa: E402
+from artraj.smoothing import SmoothingOptions, jitter, smooth_motion  # noqa: E402
+from artraj.synthetic import CameraKind, SceneOptions, make_scene  # noqa: E402
+from artraj.tracks import Motion  # noqa: E402
+
+from .bench_limbs import CLIPS, DEFAULT_CLIPS  # noqa: E402
+from .mocap import load_mocap  # noqa: E402
+
+TIMING_CLIP = "cmu01_01_playground_jumps_mb.bvh"  # the one shipped clip with 300 frames at 30 fps
+TIMING_FRAMES = 300
+TIMING_TARGET_S = 5.0
+
+
+def _mean_error_mm(X: np.ndarray, truth: np.ndarray) -> float:
+    li = [JOINTS.index(j) for j in LIMB_JOINTS]
+    return 1000 * float(np.mean(np.linalg.norm(X[:, li] - truth[:, li], axis=-1)))
+
+
+def scenes(quick: bool, seed: int):
+    """The limb benchmark's scenes (same clips, kinds, frames and seed as :func:`pipeline.bench_limbs.run`)."""
+    clips = DEFAULT_CLIPS[:1] if quick else DEFAULT_CLIPS
+    kinds = [CameraKind.STATIONARY_FAR, CameraKind.ORBIT90] if quick else list(CameraKind)
+    frames = 60 if quick else 150
+    for clip, start in clips:
+        motion = load_mocap(CLIPS / clip)
+        for kind in kinds:
+            rng = np.random.default_rng(seed)
+            yield clip, kind, make_scene(motion, rng, SceneOptions(camera=kind, n_frames=frames, start_frame=start))
+
+
+def time_300(options: SmoothingOptions, repeats: int = 3, seed: int = 0) -> tuple[float, float]:
+    """Best-of-``repeats`` (wall s, CPU s) to smooth 300 frames x 15 joints with marginals."""
+    rng = np.random.default_rng(seed)
+    scene = make_scene(load_mocap(CLIPS / TIMING_CLIP), rng, SceneOptions(n_frames=TIMING_FRAMES))
+    truth = scene.motion
+    noisy = Motion(truth.positions_world + rng.normal(0, 0.03, truth.positions_world.shape), truth.fps, truth.joints)
+    lengths = bone_lengths_from_positions(truth.positions_world)
+    best_wall = best_cpu = float("inf")
+    for _ in range(repeats):
+        wall, cpu = time.perf_counter(), time.process_time()
+        smooth_motion(noisy, scene.cameras, scene.keypoints, lengths, options)
+        best_wall = min(best_wall, time.perf_counter() - wall)
+        best_cpu = min(best_cpu, time.process_time() - cpu)
+    return best_wall, best_cpu
+
+
+def run(quick: bool = False, seed: int = 0, options: SmoothingOptions = SmoothingOptions()) -> str:
+    lines = [
+        f"# Smoothing benchmark (python -m pipeline.bench_smooth{' --quick' if quick else ''}, seed {seed})",
+        "",
+        "The limb benchmark's scenes; limb stage with default options, then `artraj smooth` defaults.",
+        "Error: mean over the articulated joints (mm). Jitter: mean |third difference| x fps^3 (m/s^3), all joints.",
+        "",
+        "| clip | camera | limbs mm | smoothed mm | limbs jitter | smoothed jitter | jitter ratio | truth jitter "
+        "| reproj px before/after | smooth s |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    ok_err = ok_jit = True
+    for clip, kind, scene in scenes(quick, seed):
+        truth = scene.motion.positions_world
+        skel = Skeleton(lengths_m=bone_lengths_from_positions(truth))
+        limbs, _ = reconstruct_limbs(scene.cameras, scene.keypoints, scene.motion.subset(TORSO), skel, LimbOptions())
+        t0 = time.perf_counter()
+        res = smooth_motion(limbs, scene.cameras, scene.keypoints, skel.lengths_m, options)
+        seconds = time.perf_counter() - t0
+        X = res.motion.positions_world
+        e0, e1 = _mean_error_mm(limbs.positions_world, truth), _mean_error_mm(X, truth)
+        j0, j1 = jitter(limbs.positions_world, limbs.fps), jitter(X, limbs.fps)
+        ok_err &= e1 <= e0
+        ok_jit &= j1 <= 0.5 * j0
+        d = res.diagnostics
+        lines.append(f"| {clip} | {kind.value} | {e0:.1f} | {e1:.1f} | {j0:.0f} | {j1:.0f} | {j1 / j0:.2f} | "
+                     f"{jitter(truth, limbs.fps):.0f} | {d['reprojection_rms_px_before']:.1f} / "
+                     f"{d['reprojection_rms_px_after']:.1f} | {seconds:.1f} |")
+    wall, cpu = time_300(options)
+    lines += [
+        "",
+        f"Smoothed error never worse than the limb stage's: {'yes' if ok_err else 'NO'}. "
+        f"Jitter at least halved in every scene: {'yes' if ok_jit else 'NO'}.",
+        f"{TIMING_FRAMES} frames x 15 joints (with marginals), best of 3: {wall:.2f} s wall, {cpu:.2f} s CPU "
+        f"(target {TIMING_TARGET_S:g} s: {'met' if wall < TIMING_TARGET_S else 'NOT met'} on the wall clock, "
+        f"{'met' if cpu < TIMING_TARGET_S else 'NOT met'} in CPU time; the machine is shared, so the wall clock "
+        f"includes waiting for the CPU).",
+    ]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="the limb benchmark's quick subset")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    print(run(quick=args.quick, seed=args.seed))

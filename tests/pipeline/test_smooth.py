@@ -1,0 +1,200 @@
+"""The smoothing factor graph (artraj.smoothing) and its stage (artraj smooth)."""
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from artraj.camera import CameraTrack
+from artraj.skeleton import JOINTS, LIMB_JOINTS, bone_lengths_from_positions
+from artraj.smoothing import SmoothingOptions, jitter, marginal_sigma_m, smooth_motion, variable_key
+from artraj.synthetic import CameraKind, SceneOptions, make_scene
+from artraj.tracks import Keypoints2D, Motion
+from pipeline.cli import main
+from pipeline.formats import RunFolder, read_motion, write_motion
+from pipeline.mocap import load_mocap
+
+ROOT = Path(__file__).resolve().parents[2]
+SAMPLE = ROOT / "data_samples" / "walk_orbit90_synth"
+WALK = ROOT / "data_samples" / "mocap" / "cmu131_01_walk_bvh11.bvh"
+LIMBS = [JOINTS.index(j) for j in LIMB_JOINTS]
+
+
+@pytest.fixture(scope="module")
+def scene():
+    rng = np.random.default_rng(3)
+    return make_scene(load_mocap(WALK), rng, SceneOptions(camera=CameraKind.ORBIT90, n_frames=60, start_frame=60))
+
+
+def _noisy(scene, sigma_m=0.04, seed=1) -> Motion:
+    rng = np.random.default_rng(seed)
+    X = scene.motion.positions_world + rng.normal(0, sigma_m, scene.motion.positions_world.shape)
+    return Motion(X, scene.motion.fps, scene.motion.joints)
+
+
+def _err_mm(X, truth):
+    return 1000 * float(np.nanmean(np.linalg.norm(X - truth, axis=-1)))
+
+
+def test_graph_pulls_a_noisy_motion_back_to_the_truth(scene):
+    truth = scene.motion.positions_world
+    noisy = _noisy(scene)
+    lengths = bone_lengths_from_positions(truth)
+    res = smooth_motion(noisy, scene.cameras, scene.keypoints, lengths)
+    X = res.motion.positions_world
+    # 4 cm of noise per coordinate (about 69 mm per joint) comes down to 2 px keypoints' worth
+    assert _err_mm(noisy.positions_world, truth) > 60
+    assert _err_mm(X, truth) < 25
+    assert jitter(X, 30) < 0.05 * jitter(noisy.positions_world, 30)
+    # keypoints have 2 px noise per axis: the truth itself reprojects at about 2.8 px RMS; the smoothness
+    # prior (tighter than this walk's own jerk, to halve the limb stage's jitter) costs a little more
+    uv = scene.cameras.project(truth) - scene.keypoints.points_px
+    truth_rms = np.sqrt(np.nanmean(np.sum(uv**2, axis=-1)))
+    assert truth_rms < res.diagnostics["reprojection_rms_px_after"] < 1.6 * truth_rms
+    d = np.linalg.norm(X[:, 1:] - X[:, [JOINTS.index(p) for p in
+                                        ("pelvis", "pelvis", "pelvis", "neck", "neck", "neck", "l_shoulder",
+                                         "r_shoulder", "l_elbow", "r_elbow", "l_hip", "r_hip", "l_knee", "r_knee")]],
+                       axis=-1)
+    assert np.max(np.abs(d - lengths[1:])) < 0.02  # bone lengths held to sigma_bone_m = 5 mm
+    assert res.motion.sigma_m.shape == (60, 15)
+    assert np.all((res.motion.sigma_m > 0.001) & (res.motion.sigma_m < 0.1))
+
+
+def test_marginal_sigma_equals_gtsam_marginals(scene):
+    import gtsam
+
+    captured = {}
+    real = gtsam.LevenbergMarquardtOptimizer
+
+    def keep(graph, values, params):
+        captured["graph"] = graph
+        return real(graph, values, params)
+
+    short = slice(0, 20)
+    kp = Keypoints2D(scene.keypoints.points_px[short], scene.keypoints.scores[short], scene.keypoints.image_size, 30.0)
+    cams = CameraTrack(scene.cameras.intrinsics, scene.cameras.T_cam_world[short])
+    noisy = _noisy(scene)
+    limbs = Motion(noisy.positions_world[short], 30.0)
+    gtsam.LevenbergMarquardtOptimizer = keep
+    try:
+        res = smooth_motion(limbs, cams, kp, bone_lengths_from_positions(scene.motion.positions_world))
+    finally:
+        gtsam.LevenbergMarquardtOptimizer = real
+    values = gtsam.Values()
+    for f in range(20):
+        for j in range(15):
+            values.insert(variable_key(f, j, 15), gtsam.Point3(*res.motion.positions_world[f, j]))
+    ours = marginal_sigma_m(captured["graph"], values, 20, 15)
+    marginals = gtsam.Marginals(captured["graph"], values)
+    for f, j in [(0, 0), (4, 9), (10, 13), (18, 6), (19, 14)]:
+        cov = marginals.marginalCovariance(variable_key(f, j, 15))
+        assert ours[f, j] == pytest.approx(np.sqrt(np.linalg.eigvalsh(cov)[-1]), rel=1e-6)
+
+
+def test_frames_without_keypoints_are_bridged(scene):
+    truth = scene.motion.positions_world
+    gap = slice(25, 33)
+    pts = scene.keypoints.points_px.copy()
+    pts[gap] = np.nan
+    kp = Keypoints2D(pts, scene.keypoints.scores, scene.keypoints.image_size, 30.0)
+    noisy = _noisy(scene, sigma_m=0.02)
+    X = noisy.positions_world.copy()
+    X[gap] = np.nan  # no limb result there either
+    res = smooth_motion(Motion(X, 30.0), scene.cameras, kp, bone_lengths_from_positions(truth))
+    out = res.motion.positions_world
+    assert np.all(np.isfinite(out))
+    assert res.diagnostics["bridged_frames"] == 8
+    # an 8-frame (0.27 s) gap bridged by the constant-acceleration model: within a few centimetres
+    assert _err_mm(out[gap][:, LIMBS], truth[gap][:, LIMBS]) < 80
+    # and the uncertainty says so: larger in the middle of the gap than where keypoints are seen
+    assert np.median(res.motion.sigma_m[29]) > 1.5 * np.median(res.motion.sigma_m[10])
+
+
+def test_smoothing_factor_trades_reprojection_for_jitter(scene):
+    noisy = _noisy(scene)
+    lengths = bone_lengths_from_positions(scene.motion.positions_world)
+    out = {s: smooth_motion(noisy, scene.cameras, scene.keypoints, lengths,
+                            SmoothingOptions(smoothing=s, marginals=False)) for s in (0.0, 1.0, 4.0)}
+    jit = {s: jitter(r.motion.positions_world, 30) for s, r in out.items()}
+    rep = {s: r.diagnostics["reprojection_rms_px_after"] for s, r in out.items()}
+    assert out[0.0].diagnostics["factors"]["smoothness"] == 0
+    assert out[1.0].diagnostics["factors"]["smoothness"] == 15 * (60 - 3)
+    assert jit[0.0] > 3 * jit[1.0]  # more smoothing, less jitter
+    assert jit[4.0] < jit[1.0]
+    assert rep[0.0] < rep[1.0] < rep[4.0]
+    assert rep[0.0] < 2.0  # without smoothness the joints sit on their rays (2 px noise)
+
+
+def test_options_are_checked():
+    with pytest.raises(ValueError, match="smoothing"):
+        SmoothingOptions(smoothing=-1)
+    with pytest.raises(ValueError, match="sigma_px"):
+        SmoothingOptions(sigma_px=0)
+
+
+# --- the stage ---------------------------------------------------------------
+
+
+@pytest.fixture()
+def run_dir(tmp_path):
+    """The sample run folder, 60 frames, with the truth plus 3 cm noise as the limb result."""
+    out = tmp_path / "run"
+    shutil.copytree(SAMPLE, out)
+    for name in ("keypoints2d.json", "cameras.json", "root.json", "truth/motion.json", "truth/cameras.json"):
+        p = out / name
+        doc = json.loads(p.read_text())
+        doc["frames"] = doc["frames"][:60]
+        p.write_text(json.dumps(doc))
+    truth = read_motion(RunFolder(out).truth_motion)
+    rng = np.random.default_rng(0)
+    noisy = Motion(truth.positions_world + rng.normal(0, 0.03, truth.positions_world.shape), truth.fps,
+                   truth.joints, diagnostics={"limbs": {"head": {"basis_size": 6}}})
+    write_motion(RunFolder(out).motion, noisy)
+    return out
+
+
+def test_stage_keeps_the_limb_result_and_can_be_rerun(run_dir):
+    run = RunFolder(run_dir)
+    limb_text = run.motion.read_text()
+    assert main(["smooth", str(run_dir)]) == 0
+    assert run.motion_limbs.read_text() == limb_text  # kept, byte for byte
+    smoothed = read_motion(run.motion)
+    truth = read_motion(run.truth_motion).positions_world
+    limbs = read_motion(run.motion_limbs).positions_world
+    assert _err_mm(smoothed.positions_world, truth) < 0.5 * _err_mm(limbs, truth)
+    assert smoothed.sigma_m is not None and np.all(np.isfinite(smoothed.sigma_m)) and np.all(smoothed.sigma_m > 0)
+    assert smoothed.diagnostics["limbs"] == {"head": {"basis_size": 6}}  # the limb diagnostics travel on
+    assert smoothed.diagnostics["smoothing"]["options"]["smoothing"] == 1.0
+    timings = json.loads((run_dir / "timings.json").read_text())
+    assert timings["format"] == "artraj.timings/1" and timings["stages"]["smooth"]["seconds"] > 0
+    # re-run with other settings from the same input
+    assert main(["smooth", str(run_dir), "--smoothing", "0", "--no-marginals"]) == 0
+    assert run.motion_limbs.read_text() == limb_text
+    rough = read_motion(run.motion)
+    assert rough.sigma_m is None
+    assert jitter(rough.positions_world, 30) > 3 * jitter(smoothed.positions_world, 30)
+
+
+def test_bad_input_exits_2_and_writes_nothing(run_dir, capsys):
+    run = RunFolder(run_dir)
+    assert main(["smooth", str(run_dir), "--smoothing", "-1"]) == 2
+    assert "smoothing" in capsys.readouterr().err
+    assert not run.motion_limbs.exists()
+    assert main(["smooth", str(run_dir)]) == 0
+    run.motion_limbs.unlink()  # motion.json is now smoothed: it must not become the limb input
+    before = run.motion.read_text()
+    assert main(["smooth", str(run_dir)]) == 2
+    err = capsys.readouterr().err
+    assert "already smoothed" in err and "artraj limbs" in err
+    assert run.motion.read_text() == before and not run.motion_limbs.exists()
+    run.motion.unlink()
+    assert main(["smooth", str(run_dir)]) == 2
+    assert "motion_limbs.json: missing" in capsys.readouterr().err
+    # frame counts that disagree
+    truth = read_motion(run.truth_motion)
+    write_motion(run.motion_limbs, Motion(truth.positions_world[:50], truth.fps, truth.joints))
+    assert main(["smooth", str(run_dir)]) == 2
+    assert "50 frames" in capsys.readouterr().err
+    assert not run.motion.exists()
