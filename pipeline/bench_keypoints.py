@@ -16,7 +16,7 @@ nearest to where the import starts. A frame counts as
 - *lost* when it is null although the person was detected.
 
 Prints the share of each over all frames where the followed person was
-detected, and the import time per frame.
+detected, and the import's CPU time per frame (reading the files included).
 """
 
 from __future__ import annotations
@@ -129,9 +129,9 @@ def _run_setting(rng: np.random.Generator, n_scenes: int, n_frames: int, n_peopl
             first = int(np.flatnonzero(detected.any(axis=0))[0])
             scene = np.zeros(3)
             for rank in range(int(detected[:, first].sum())):
-                t0 = time.perf_counter()
+                t0 = time.process_time()  # CPU time: the machine is shared, wall time is noisy
                 kp = import_keypoints(folder, "openpose", image_size=SIZE, fps=30.0, n_frames=n_frames, person=rank)
-                seconds += time.perf_counter() - t0
+                seconds += time.process_time() - t0
                 frames_read += n_frames
                 scene += score(kp.points_px, truth, detected, followed(kp.points_px, truth))
         counts += scene
@@ -139,7 +139,7 @@ def _run_setting(rng: np.random.Generator, n_scenes: int, n_frames: int, n_peopl
                      f"lost {scene[2] / scene.sum():.1%}")
     total = counts.sum()
     lines.append(f"all: right {counts[0] / total:.2%}, switched {counts[1] / total:.2%}, lost {counts[2] / total:.2%} "
-                 f"of {int(total)} person-frames; import {1e3 * seconds / frames_read:.2f} ms per frame "
+                 f"of {int(total)} person-frames; import {1e3 * seconds / frames_read:.2f} ms CPU per frame "
                  f"({n_people} people per frame)")
     return lines
 
