@@ -252,7 +252,9 @@ def _report(kp: Keypoints2D, det: Detections, n_from: str, size_from: str, fps_f
     log.info("%s: %d frames (from %s), %dx%d px (from %s), %g fps (from %s); %d frames with keypoints, "
              "%.0f%% of joints seen", det.source, kp.n_frames, n_from, w, h, size_from, kp.fps, fps_from,
              int(seen.any(axis=1).sum()), 100 * seen.mean() if seen.size else 0)
-    if len(pts) and np.abs(pts).max() <= 1.0 and min(w, h) > 10:
+    if not len(pts):
+        log.warning("no keypoints in any frame of %s (threshold too high, or the wrong person?)", det.source)
+    elif np.abs(pts).max() <= 1.0 and min(w, h) > 10:
         log.warning("every keypoint lies within 1 px of the image corner: were the coordinates normalised "
                     "(OpenPose --keypoint_scale)? artraj expects pixels")
     elif outside:

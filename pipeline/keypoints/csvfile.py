@@ -37,7 +37,7 @@ REQUIRED = ("frame", "joint", "x", "y")
 
 def looks_like_csv(path: Path) -> bool:
     try:
-        with open(path, newline="", encoding="utf-8") as f:
+        with open(path, newline="", encoding="utf-8-sig") as f:
             header = next(csv.reader(f), [])
     except (OSError, UnicodeDecodeError):
         return False
@@ -58,7 +58,7 @@ def read_csv(path: str | os.PathLike[str]) -> Detections:
     """Read the CSV layout above into one person per frame (artraj15 layout)."""
     path = Path(path)
     try:
-        with open(path, newline="", encoding="utf-8") as f:
+        with open(path, newline="", encoding="utf-8-sig") as f:
             rows = list(csv.reader(f))
     except FileNotFoundError:
         raise InputError(f"{path}: file not found") from None

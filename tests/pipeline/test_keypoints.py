@@ -582,6 +582,18 @@ def test_wrong_number_of_values_per_person(tmp_path, capsys, fmt):
     assert path.name in err and want in err
 
 
+def test_csv_from_a_spreadsheet(tmp_path):
+    """Excel's UTF-8 CSV: a byte-order mark, CRLF, columns in another order, no score, an extra column."""
+    path = tmp_path / "k.csv"
+    path.write_bytes("\ufeffjoint,frame,note,y,x\r\nhead,0,,20,10\r\nl_hip,2,a,5,5\r\nr_hip,2,,9,7\r\n".encode())
+    assert detect_format(path) == "csv"
+    kp = import_keypoints(path, image_size=(64, 48))
+    assert kp.n_frames == 3 and int(kp.seen.sum()) == 4  # head, both hips, and the pelvis made from them
+    np.testing.assert_allclose(kp.points_px[0, J["head"]], (10, 20))
+    np.testing.assert_allclose(kp.points_px[2, J["pelvis"]], (6, 7))
+    assert kp.scores[2, J["pelvis"]] == 1.0
+
+
 def test_csv_unknown_joint(tmp_path, capsys):
     path = tmp_path / "k.csv"
     path.write_text("frame,joint,x,y,score\n0,pelvis,1,2,0.9\n0,left_toe,3,4,0.9\n")
