@@ -18,7 +18,10 @@ from typing import Any
 HELP = "import 2D keypoints (OpenPose, COCO, MediaPipe, CSV) as keypoints2d.json"
 log = logging.getLogger(__name__)
 
-_LAZY = ("detect_format", "import_keypoints", "find_keypoints", "FORMATS")
+#: Formats ``import_keypoints`` reads; "artraj" is this project's own keypoints2d.json.
+FORMATS: tuple[str, ...] = ("openpose", "coco", "mediapipe", "csv", "artraj")
+
+_LAZY = ("detect_format", "import_keypoints", "find_keypoints")
 
 
 def __getattr__(name: str) -> Any:
@@ -33,7 +36,7 @@ def __getattr__(name: str) -> Any:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("input", type=Path, metavar="IMPORT",
                    help="keypoint file, or OpenPose's folder of *_keypoints.json files")
-    p.add_argument("--format", default="auto", choices=["auto", "openpose", "coco", "mediapipe", "csv", "artraj"],
+    p.add_argument("--format", default="auto", choices=["auto", *FORMATS],
                    help="input format (default: detected from the file)")
     p.add_argument("--out", type=Path, required=True, metavar="RUN", help="run folder to write keypoints2d.json in")
     p.add_argument("--size", help="image size WxH (default: intrinsics.json, frames/ or the video in RUN or "

@@ -20,15 +20,12 @@ from artraj.tracks import Keypoints2D
 
 from .. import _json as J
 from ..errors import InputError
-from . import context
+from . import FORMATS, context
 from .detections import Detections
 from .mapping import DEFAULT_THRESHOLD, seen_mask, to_artraj15
 from .tracking import Candidate, follow, keypoint_box
 
 log = logging.getLogger(__name__)
-
-#: Formats ``import_keypoints`` reads; "artraj" is this project's own keypoints2d.json.
-FORMATS: tuple[str, ...] = ("openpose", "coco", "mediapipe", "csv", "artraj")
 
 PathLike = str | os.PathLike[str]
 
