@@ -29,6 +29,9 @@ log = logging.getLogger(__name__)
 
 PathLike = str | os.PathLike[str]
 
+#: More frames than this (over 9 hours at 30 fps) means the numbers are not frame numbers.
+MAX_FRAMES = 1_000_000
+
 
 def detect_format(path: PathLike) -> str:
     """The format of a keypoint file or folder: one of :data:`FORMATS`.
@@ -163,6 +166,9 @@ def import_keypoints(
         return _read_artraj(Path(path), image_size, fps, n_frames)
     det = _read(Path(path), format, folders, first_id, coco_images)
     n, n_from = context.frame_count(n_frames, folders, det.frames_listed)
+    if n > MAX_FRAMES:
+        raise InputError(f"{path}: {n} frames (from {n_from}), expected at most {MAX_FRAMES}: are the numbers "
+                         "in the file names (or image ids) frame numbers? see --first-id, --frames")
     if det.frames_listed > n:
         raise InputError(f"{path}: keypoints for frame {det.frames_listed - 1}, but there are {n} frames "
                          f"(from {n_from}); expected frames 0..{n - 1}")
