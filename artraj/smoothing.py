@@ -49,9 +49,13 @@ class SmoothingOptions:
     sigma_px: float = 2.0  # reprojection noise, pixels
     huber_k: float = 1.345  # Huber threshold, in multiples of sigma_px
     sigma_bone_m: float = 0.005  # bone-length constancy, metres
-    sigma_jerk_mps3: float = 50.0  # joint jerk (third derivative) at smoothing 1, m/s^3
+    sigma_jerk_mps3: float = 40.0  # joint jerk (third derivative) at smoothing 1, m/s^3
     smoothing: float = 1.0  # user factor: divides sigma_jerk_mps3; 0 = no smoothness factors
-    sigma_prior_m: float = 0.10  # weak prior to the limb result, metres (used where it has no sigma_m)
+    # Prior to the limb result, metres (used where it has no sigma_m). Not weak: on the limb benchmark a
+    # 10 cm prior lets the smoothness pull the joints 1 to 6 mm away from the limb result on average
+    # (its errors are mirror flips that smoothing cannot undo); 5 mm keeps the error within +-0.3 mm
+    # while the jitter is still halved (docs/smoothing.md).
+    sigma_prior_m: float = 0.005
     min_score: float = 0.05  # keypoints with a lower score are ignored
     max_iterations: int = 100
     relative_error_tol: float = 1e-3  # stop when the graph error falls by less than this fraction

@@ -20,6 +20,8 @@ ROOT = Path(__file__).resolve().parents[2]
 SAMPLE = ROOT / "data_samples" / "walk_orbit90_synth"
 WALK = ROOT / "data_samples" / "mocap" / "cmu131_01_walk_bvh11.bvh"
 LIMBS = [JOINTS.index(j) for j in LIMB_JOINTS]
+#: These tests start from the truth plus noise rather than a limb result, so the prior is weak.
+WEAK = SmoothingOptions(sigma_prior_m=0.1)
 
 
 @pytest.fixture(scope="module")
@@ -42,7 +44,7 @@ def test_graph_pulls_a_noisy_motion_back_to_the_truth(scene):
     truth = scene.motion.positions_world
     noisy = _noisy(scene)
     lengths = bone_lengths_from_positions(truth)
-    res = smooth_motion(noisy, scene.cameras, scene.keypoints, lengths)
+    res = smooth_motion(noisy, scene.cameras, scene.keypoints, lengths, WEAK)
     X = res.motion.positions_world
     # 4 cm of noise per coordinate (about 69 mm per joint) comes down to 2 px keypoints' worth
     assert _err_mm(noisy.positions_world, truth) > 60
@@ -52,7 +54,7 @@ def test_graph_pulls_a_noisy_motion_back_to_the_truth(scene):
     # prior (tighter than this walk's own jerk, to halve the limb stage's jitter) costs a little more
     uv = scene.cameras.project(truth) - scene.keypoints.points_px
     truth_rms = np.sqrt(np.nanmean(np.sum(uv**2, axis=-1)))
-    assert truth_rms < res.diagnostics["reprojection_rms_px_after"] < 1.6 * truth_rms
+    assert truth_rms < res.diagnostics["reprojection_rms_px_after"] < 2.0 * truth_rms
     d = np.linalg.norm(X[:, 1:] - X[:, [JOINTS.index(p) for p in
                                         ("pelvis", "pelvis", "pelvis", "neck", "neck", "neck", "l_shoulder",
                                          "r_shoulder", "l_elbow", "r_elbow", "l_hip", "r_hip", "l_knee", "r_knee")]],
@@ -79,7 +81,7 @@ def test_marginal_sigma_equals_gtsam_marginals(scene):
     limbs = Motion(noisy.positions_world[short], 30.0)
     gtsam.LevenbergMarquardtOptimizer = keep
     try:
-        res = smooth_motion(limbs, cams, kp, bone_lengths_from_positions(scene.motion.positions_world))
+        res = smooth_motion(limbs, cams, kp, bone_lengths_from_positions(scene.motion.positions_world), WEAK)
     finally:
         gtsam.LevenbergMarquardtOptimizer = real
     values = gtsam.Values()
@@ -102,7 +104,7 @@ def test_frames_without_keypoints_are_bridged(scene):
     noisy = _noisy(scene, sigma_m=0.02)
     X = noisy.positions_world.copy()
     X[gap] = np.nan  # no limb result there either
-    res = smooth_motion(Motion(X, 30.0), scene.cameras, kp, bone_lengths_from_positions(truth))
+    res = smooth_motion(Motion(X, 30.0), scene.cameras, kp, bone_lengths_from_positions(truth), WEAK)
     out = res.motion.positions_world
     assert np.all(np.isfinite(out))
     assert res.diagnostics["bridged_frames"] == 8
@@ -116,7 +118,7 @@ def test_smoothing_factor_trades_reprojection_for_jitter(scene):
     noisy = _noisy(scene)
     lengths = bone_lengths_from_positions(scene.motion.positions_world)
     out = {s: smooth_motion(noisy, scene.cameras, scene.keypoints, lengths,
-                            SmoothingOptions(smoothing=s, marginals=False)) for s in (0.0, 1.0, 4.0)}
+                            SmoothingOptions(smoothing=s, sigma_prior_m=0.1, marginals=False)) for s in (0.0, 1.0, 4.0)}
     jit = {s: jitter(r.motion.positions_world, 30) for s, r in out.items()}
     rep = {s: r.diagnostics["reprojection_rms_px_after"] for s, r in out.items()}
     assert out[0.0].diagnostics["factors"]["smoothness"] == 0
@@ -158,7 +160,7 @@ def run_dir(tmp_path):
 def test_stage_keeps_the_limb_result_and_can_be_rerun(run_dir):
     run = RunFolder(run_dir)
     limb_text = run.motion.read_text()
-    assert main(["smooth", str(run_dir)]) == 0
+    assert main(["smooth", str(run_dir), "--sigma-prior-m", "0.1"]) == 0
     assert run.motion_limbs.read_text() == limb_text  # kept, byte for byte
     smoothed = read_motion(run.motion)
     truth = read_motion(run.truth_motion).positions_world
@@ -170,7 +172,7 @@ def test_stage_keeps_the_limb_result_and_can_be_rerun(run_dir):
     timings = json.loads((run_dir / "timings.json").read_text())
     assert timings["format"] == "artraj.timings/1" and timings["stages"]["smooth"]["seconds"] > 0
     # re-run with other settings from the same input
-    assert main(["smooth", str(run_dir), "--smoothing", "0", "--no-marginals"]) == 0
+    assert main(["smooth", str(run_dir), "--smoothing", "0", "--sigma-prior-m", "0.1", "--no-marginals"]) == 0
     assert run.motion_limbs.read_text() == limb_text
     rough = read_motion(run.motion)
     assert rough.sigma_m is None
@@ -198,3 +200,23 @@ def test_bad_input_exits_2_and_writes_nothing(run_dir, capsys):
     assert main(["smooth", str(run_dir)]) == 2
     assert "50 frames" in capsys.readouterr().err
     assert not run.motion.exists()
+
+
+def test_defaults_on_a_limb_result_halve_the_jitter_and_keep_the_error(tmp_path):
+    """The stage's defaults on the sample's real limb result (60 frames, K = 6)."""
+    out = tmp_path / "run"
+    shutil.copytree(SAMPLE, out)
+    for name in ("keypoints2d.json", "cameras.json", "root.json", "truth/motion.json", "truth/cameras.json"):
+        p = out / name
+        doc = json.loads(p.read_text())
+        doc["frames"] = doc["frames"][:60]
+        p.write_text(json.dumps(doc))
+    assert main(["limbs", str(out), "--basis-size", "6"]) == 0
+    assert main(["smooth", str(out)]) == 0
+    run = RunFolder(out)
+    truth = read_motion(run.truth_motion).positions_world
+    limbs = read_motion(run.motion_limbs).positions_world
+    smoothed = read_motion(run.motion).positions_world
+    e0, e1 = _err_mm(limbs[:, LIMBS], truth[:, LIMBS]), _err_mm(smoothed[:, LIMBS], truth[:, LIMBS])
+    assert e1 < e0 + 1.0  # the benchmark's criterion is "never worse"; here within a millimetre
+    assert jitter(smoothed, 30) < 0.5 * jitter(limbs, 30)
