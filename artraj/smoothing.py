@@ -18,7 +18,8 @@ divided by the user's smoothing factor ``s`` (``s = 0``: no smoothness
 factors). It penalises exactly what the jitter figure measures and, unlike a
 constant-velocity model, does not pull real accelerations (foot strikes)
 toward zero.
-Frames with no keypoint keep their bone-length, smoothness and prior factors,
+The prior is 5 mm by default, not weak: see ``docs/smoothing.md`` for the
+benchmark that chose it. Frames with no keypoint keep their bone-length, smoothness and prior factors,
 so they are bridged; frames with no limb result either start from linear
 interpolation and have no prior. The graph is solved by Levenberg-Marquardt,
 and the marginal covariance of every variable gives ``sigma_m``: the standard
