@@ -1,16 +1,17 @@
 """``artraj smooth RUN``: the smoothing factor graph (GTSAM) on the limb stage's output.
 
-Reads ``motion_limbs.json`` (the limb stage's result; when only
-``motion.json`` exists and it is not already smoothed, it is first copied to
-``motion_limbs.json``), ``keypoints2d.json``, ``cameras.json`` and, when
+Reads ``motion_limbs.json``, the limb stage's result (a ``motion.json``
+that is not smoothed, i.e. just written by the limb stage, is first copied
+there, replacing an older one), ``keypoints2d.json``, ``cameras.json`` and, when
 present, ``skeleton.json`` (bone lengths; unknown ones are taken as the
 median over frames of the limb result). Writes ``motion.json``: the smoothed
 joints with ``sigma_m`` (marginal standard deviation, metres) per joint and
 frame, the limb stage's diagnostics, and ``diagnostics.smoothing`` (factor
 counts, graph error before and after, iterations, reprojection RMS and
-jitter before and after, seconds, every option). Because
-``motion_limbs.json`` is never overwritten, smoothing can be re-run with
-other settings. Records its time in ``RUN/timings.json``.
+jitter before and after, seconds, every option). A smoothed
+``motion.json`` is never taken as input, so smoothing can be re-run with
+other settings from the same limb result. Records its time in
+``RUN/timings.json``.
 """
 
 from __future__ import annotations
@@ -56,14 +57,17 @@ def main(run_dir: Path, options=None) -> Path:
     t0 = time.perf_counter()
     options = options or SmoothingOptions()
     run = RunFolder(run_dir)
-    if not run.motion_limbs.exists():
-        if not run.motion.exists():
-            raise InputError(f"{run.motion_limbs}: missing, and so is {run.motion} (run `artraj limbs {run_dir}` first)")
-        if "smoothing" in read_motion(run.motion).diagnostics:
-            raise InputError(f"{run.motion}: already smoothed and {run.motion_limbs} is missing: "
-                             f"re-run `artraj limbs {run_dir}` to get the unsmoothed input back")
+    # motion.json without diagnostics.smoothing is a fresh limb result (the limb stage writes motion.json):
+    # it becomes motion_limbs.json, replacing an older one. A smoothed motion.json is never taken as input.
+    fresh = run.motion.exists() and "smoothing" not in read_motion(run.motion).diagnostics
+    if fresh:
         write_bytes_atomic(run.motion_limbs, run.motion.read_bytes())
         log.info("kept the limb result as %s", run.motion_limbs)
+    elif not run.motion_limbs.exists():
+        if not run.motion.exists():
+            raise InputError(f"{run.motion_limbs}: missing, and so is {run.motion} (run `artraj limbs {run_dir}` first)")
+        raise InputError(f"{run.motion}: already smoothed and {run.motion_limbs} is missing: "
+                         f"re-run `artraj limbs {run_dir}` to get the unsmoothed input back")
     for path in (run.keypoints2d, run.cameras):
         if not path.exists():
             raise InputError(f"{path}: missing (the smoothing stage needs keypoints2d and cameras)")

@@ -220,3 +220,13 @@ def test_defaults_on_a_limb_result_halve_the_jitter_and_keep_the_error(tmp_path)
     e0, e1 = _err_mm(limbs[:, LIMBS], truth[:, LIMBS]), _err_mm(smoothed[:, LIMBS], truth[:, LIMBS])
     assert e1 < e0 + 1.0  # the benchmark's criterion is "never worse"; here within a millimetre
     assert jitter(smoothed, 30) < 0.5 * jitter(limbs, 30)
+
+
+def test_a_fresh_limb_result_replaces_the_kept_one(run_dir):
+    run = RunFolder(run_dir)
+    assert main(["smooth", str(run_dir), "--no-marginals"]) == 0
+    truth = read_motion(run.truth_motion)
+    newer = Motion(truth.positions_world + 0.01, truth.fps, truth.joints)  # as if `artraj limbs` ran again
+    write_motion(run.motion, newer)
+    assert main(["smooth", str(run_dir), "--no-marginals"]) == 0
+    np.testing.assert_allclose(read_motion(run.motion_limbs).positions_world, newer.positions_world, atol=1e-6)
