@@ -17,10 +17,11 @@ difference is the jerk times dt^3, zero-mean with ``sigma_jerk_mps3``
 divided by the user's smoothing factor ``s`` (``s = 0``: no smoothness
 factors). It penalises exactly what the jitter figure measures and, unlike a
 constant-velocity model, does not pull real accelerations (foot strikes)
-toward zero.
-The prior is 5 mm by default, not weak: see ``docs/smoothing.md`` for the
-benchmark that chose it. Frames with no keypoint keep their bone-length, smoothness and prior factors,
-so they are bridged; frames with no limb result either start from linear
+toward zero. The prior is 5 mm by default, not weak: see
+``docs/smoothing.md`` for the benchmark that chose it.
+
+Frames with no keypoint keep their bone-length, smoothness and prior
+factors, so they are bridged; frames with no limb result either start from linear
 interpolation and have no prior. The graph is solved by Levenberg-Marquardt,
 and the marginal covariance of every variable gives ``sigma_m``: the standard
 deviation in metres along the variable's least certain direction (the square
@@ -53,9 +54,9 @@ class SmoothingOptions:
     sigma_jerk_mps3: float = 40.0  # joint jerk (third derivative) at smoothing 1, m/s^3
     smoothing: float = 1.0  # user factor: divides sigma_jerk_mps3; 0 = no smoothness factors
     # Prior to the limb result, metres (used where it has no sigma_m). Not weak: on the limb benchmark a
-    # 10 cm prior lets the smoothness pull the joints 1 to 6 mm away from the limb result on average
-    # (its errors are mirror flips that smoothing cannot undo); 5 mm keeps the error within +-0.3 mm
-    # while the jitter is still halved (docs/smoothing.md).
+    # 10 cm prior raises the mean error by up to 6 mm (the limb errors are mirror flips that smoothing
+    # cannot undo, and the jerk prior bends correct stretches); 5 mm keeps it within +-0.3 mm while the
+    # jitter is still halved (docs/smoothing.md).
     sigma_prior_m: float = 0.005
     min_score: float = 0.05  # keypoints with a lower score are ignored
     max_iterations: int = 100
