@@ -44,8 +44,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="longer image side for extraction and SIFT, pixels (default: frames as they are, SIFT at <= 1600)")
     p.add_argument("--camera-model", default=None, help="COLMAP camera model when estimated (default SIMPLE_RADIAL)")
     p.add_argument("--refine-intrinsics", action="store_true", help="refine intrinsics.json's values in bundle adjustment")
-    p.add_argument("--max-features", type=int, default=None, help="SIFT features per frame (default 4096)")
-    p.add_argument("--overlap", type=int, default=None, help="sequential matching: successors per frame (default 6)")
+    p.add_argument("--max-features", type=int, default=None, help="SIFT features per frame (default 2048)")
+    p.add_argument("--overlap", type=int, default=None, help="sequential matching: successors per frame (default 4)")
     p.add_argument("--loop-detection", type=Path, default=None, metavar="VOCAB_TREE",
                    help="also match loop closures, with this COLMAP vocabulary tree file")
     p.add_argument("--stationary-threshold", type=float, default=None,
@@ -237,11 +237,12 @@ def _prior_intrinsics(size, factor: float):
 def _write_masks(folder: Path, frames, kp, frame_size) -> Path:
     """COLMAP masks ``<image name>.png`` (0 on the person) for every frame used."""
     import cv2
-    from sfm.mask import person_mask
+    from sfm.mask import person_masks
 
     folder.mkdir(parents=True)
-    for index, path in frames:
-        if not cv2.imwrite(str(folder / f"{path.name}.png"), person_mask(kp, index, frame_size)):
+    masks = person_masks(kp, [index for index, _ in frames], frame_size)
+    for (_, path), mask in zip(frames, masks):
+        if not cv2.imwrite(str(folder / f"{path.name}.png"), mask):
             raise OSError(f"could not write {folder / f'{path.name}.png'}")
     return folder
 

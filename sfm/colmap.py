@@ -35,11 +35,12 @@ class SfmOptions:
     """What COLMAP is asked to do; defaults suit a video of a static scene at about 960x540."""
 
     # features
-    max_num_features: int = 4096
+    max_num_features: int = 2048
     max_image_size: int = 1600  # longer side in pixels SIFT works at (COLMAP rescales keypoints back)
+    first_octave: int = 0  # COLMAP's default -1 doubles the image first: 2.7x the time, for small images
     min_features: int = 100  # median keypoints per image below this: too little texture
     # matching
-    overlap: int = 6  # each image is matched with this many successors ...
+    overlap: int = 4  # each image is matched with this many successors ...
     quadratic_overlap: bool = True  # ... and with the successors 2^k frames away
     loop_detection: bool = False
     vocab_tree_path: Path | None = None  # needed for loop detection (a COLMAP vocabulary tree file)
@@ -128,7 +129,7 @@ def reconstruct(
     device = pycolmap.Device.cpu
     disable = None if progress is None else not progress
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     reader = pycolmap.ImageReaderOptions()
     if mask_dir is not None:
         reader.mask_path = str(mask_dir)
@@ -145,6 +146,7 @@ def reconstruct(
     extraction.num_threads = options.num_threads
     extraction.max_image_size = options.max_image_size
     extraction.sift.max_num_features = options.max_num_features
+    extraction.sift.first_octave = options.first_octave
     names = list(image_names)
     with tqdm(total=len(names), desc="features", unit="img", disable=disable) as bar:
         for i in range(0, len(names), 10):
@@ -163,18 +165,18 @@ def reconstruct(
         keypoints = np.array([db.num_keypoints_for_image(ids[n]) for n in names])
         if db.num_cameras() != 1:
             raise SfmFailure(f"expected one shared camera, the database has {db.num_cameras()}")
-    seconds["features"] = time.perf_counter() - t0
+    seconds["features"], seconds["features_cpu"] = time.perf_counter() - t0, time.process_time() - c0
     if np.median(keypoints) < options.min_features:
         worst = names[int(np.argmin(keypoints))]
         raise SfmFailure(f"too few features: median {np.median(keypoints):.0f} SIFT keypoints per frame outside "
                          f"the person mask (fewest: {keypoints.min()} in {worst}), expected at least "
                          f"{options.min_features}; the static scene needs more texture")
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     _match(db_path, work_dir, names, options, disable)
-    seconds["matching"] = time.perf_counter() - t0
+    seconds["matching"], seconds["matching_cpu"] = time.perf_counter() - t0, time.process_time() - c0
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     models_dir = work_dir / "models"
     shutil.rmtree(models_dir, ignore_errors=True)
     models_dir.mkdir()
@@ -183,7 +185,7 @@ def reconstruct(
         recs = pycolmap.incremental_mapping(db_path, image_dir, models_dir, options=mapping,
                                             initial_image_pair_callback=lambda: bar.update(2),
                                             next_image_callback=lambda: bar.update(1))
-    seconds["mapping"] = time.perf_counter() - t0
+    seconds["mapping"], seconds["mapping_cpu"] = time.perf_counter() - t0, time.process_time() - c0
     if not recs:
         raise SfmFailure("COLMAP built no model: no two frames could start a reconstruction "
                          "(too little camera motion, texture or overlap)")

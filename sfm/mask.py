@@ -1,7 +1,9 @@
 """The person mask: where the moving subject is, so SfM sees only the static scene.
 
-Built from the 2D keypoints alone: a capsule along every bone whose two
-joints are seen, the filled convex hull of the torso joints, a disc at the
+Built from the 2D keypoints alone: joints missing in a frame (a detector
+misses hidden limbs, which are still drawn in the image) are first filled by
+linear interpolation in time over gaps of up to ``max_gap`` frames; then a
+capsule along every bone whose two joints are known, the filled convex hull of the torso joints, a disc at the
 head and at the hands and feet (which lie beyond the wrists and ankles), then
 a dilation. Every size is a fraction of the person's torso length in pixels
 (neck to pelvis, or an estimate from the other frames), so the mask follows
@@ -28,11 +30,29 @@ PERSON, BACKGROUND = 0, 255
 class MaskOptions:
     """Mask sizes as fractions of the torso length in pixels (neck to pelvis)."""
 
-    limb_radius: float = 0.22
-    head_radius: float = 0.45
-    end_radius: float = 0.35  # hands and feet, around wrists and ankles
-    dilate: float = 0.12
+    limb_radius: float = 0.28
+    head_radius: float = 0.5
+    end_radius: float = 0.4  # hands and feet, around wrists and ankles
+    dilate: float = 0.15
     min_torso_px: float = 8.0
+    max_gap: int = 30  # frames; longer gaps in a joint's track are left unknown
+
+
+def fill_gaps(kp: Keypoints2D, max_gap: int) -> Keypoints2D:
+    """Keypoints with gaps of at most ``max_gap`` frames filled by linear interpolation in time, per joint."""
+    pts = kp.points_px.copy()
+    frames = np.arange(kp.n_frames)
+    for j in range(len(kp.joints)):
+        seen = np.all(np.isfinite(pts[:, j]), axis=1)
+        if seen.sum() < 2 or seen.all():
+            continue
+        idx = np.flatnonzero(seen)
+        nxt = np.searchsorted(idx, frames)
+        prev_i, next_i = idx[np.clip(nxt - 1, 0, len(idx) - 1)], idx[np.clip(nxt, 0, len(idx) - 1)]
+        inside = ~seen & (nxt > 0) & (nxt < len(idx)) & (next_i - prev_i <= max_gap + 1)
+        for k in range(2):
+            pts[inside, j, k] = np.interp(frames[inside], idx, pts[idx, j, k])
+    return Keypoints2D(pts, kp.scores, kp.image_size, kp.fps, kp.joints)
 
 
 def torso_lengths_px(kp: Keypoints2D) -> np.ndarray:
@@ -91,3 +111,11 @@ def person_mask(kp: Keypoints2D, frame: int, size: tuple[int, int], options: Mas
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * d + 1, 2 * d + 1))
         mask = cv2.erode(mask, kernel)  # growing the person (0) = eroding the background (255)
     return mask
+
+
+def person_masks(kp: Keypoints2D, frames: list[int], size: tuple[int, int],
+                 options: MaskOptions = MaskOptions()):
+    """Yield the mask (see :func:`person_mask`) of each frame in ``frames``, after :func:`fill_gaps`."""
+    filled = fill_gaps(kp, options.max_gap)
+    for f in frames:
+        yield person_mask(filled, f, size, options)

@@ -59,10 +59,10 @@ def planes(rng: np.random.Generator) -> list[Plane]:
 
 
 def camera_path(n_frames: int, width: int, height: int, *, moving: bool = True,
-                hfov_deg: float = 60.0) -> CameraTrack:
-    """A camera 1.5 m high sliding 1.2 m sideways (or standing still) and looking at the scene."""
+                hfov_deg: float = 60.0, slide_m: float = 1.2) -> CameraTrack:
+    """A camera 1.5 m high sliding ``slide_m`` sideways (or standing still) and looking at the scene."""
     s = np.linspace(-0.5, 0.5, n_frames) if moving else np.zeros(n_frames)
-    T = np.stack([look_at([1.2 * si, 1.5, -0.3 * si], [0.3 * si, 1.0, 7.0], UP) for si in s])
+    T = np.stack([look_at([slide_m * si, 1.5, -0.3 * si], [0.25 * slide_m * si, 1.0, 7.0], UP) for si in s])
     return CameraTrack(Intrinsics.from_fov(width, height, hfov_deg), T, units="m", up_world=UP)
 
 
