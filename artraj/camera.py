@@ -180,11 +180,15 @@ def undistort(xd: np.ndarray, dist: np.ndarray, iterations: int = 20) -> np.ndar
 
 
 def look_at(center_world: np.ndarray, target_world: np.ndarray, up_world: np.ndarray) -> np.ndarray:
-    """(4, 4) T_cam_world of a camera at ``center`` looking at ``target`` (OpenCV axes)."""
+    """(4, 4) T_cam_world of a camera at ``center`` looking at ``target`` (OpenCV axes).
+
+    The image is upright: world ``up`` projects towards smaller image y
+    (camera y points down), and x points to the right of the view.
+    """
     c = np.asarray(center_world, dtype=float)
     z = np.asarray(target_world, dtype=float) - c
     z /= np.linalg.norm(z)
-    x = np.cross(z, -np.asarray(up_world, dtype=float))
+    x = np.cross(z, np.asarray(up_world, dtype=float))
     x /= np.linalg.norm(x)
     y = np.cross(z, x)
     R = np.stack([x, y, z])

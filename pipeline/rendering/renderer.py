@@ -143,11 +143,12 @@ def write_frames(
 def upright(cams):
     """Roll every camera whose image y axis points up by 180 degrees about its optical axis.
 
-    ``artraj.camera.look_at`` (and so ``artraj.synthetic.camera_track``)
-    builds cameras whose image y axis points up the world, so a drawn
-    picture would be upside down (the geometry is the same, rotated by 180
-    degrees about the principal point). A rendered video must look like one
-    from a real camera, so it is flipped here; a no-op for upright cameras.
+    A camera track whose image y axis points up the world would draw an
+    upside-down picture (the geometry is the same, rotated by 180 degrees
+    about the principal point). A rendered video must look like one from a
+    real camera, so such cameras are flipped here. ``artraj.camera.look_at``
+    builds upright cameras (it did not before), so for the synthetic camera
+    paths this is now a no-op, kept for tracks from elsewhere.
     """
     from dataclasses import replace
 

@@ -153,3 +153,14 @@ def test_synthetic_mocap_scene_torso_within_3_percent_of_camera_distance():
     dist = np.median(np.linalg.norm(truth[:, 0] - scene.cameras.centers_world(), axis=1))
     rel = np.linalg.norm(res.motion.positions_world - truth, axis=-1) / dist
     assert np.median(rel) < 0.03
+
+
+def test_look_at_gives_an_upright_image():
+    T = look_at(np.array([0.0, 1.5, 4.0]), np.array([0.0, 1.0, 0.0]), UP)
+    cams = CameraTrack(Intrinsics(640, 480, np.array([[500.0, 0, 319.5], [0, 500.0, 239.5], [0, 0, 1]])), T[None])
+    head, feet, left = cams.project(np.array([[[0.0, 1.8, 0.0], [0.0, 0.0, 0.0], [-1.0, 1.0, 0.0]]]))[0]
+    assert head[1] < feet[1]  # up is up in the image
+    assert left[0] < 320  # the camera looks along -z, so world -x is on the image's left
+    R = T[:3, :3]
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(R) == pytest.approx(1.0)
