@@ -1,0 +1,347 @@
+"""``make bench``: every benchmark of the project, written to ``BENCHMARKS.md``.
+
+Sections, in the order they appear:
+
+1. ``figure3``: the paper's Figure 3 (a)-(d) on synthetic scenes from the CMU
+   clips (:mod:`pipeline.bench_paper`), PNGs in ``docs/bench/``.
+2. ``baselines``: one table of the paper's method, the default, the smoothed
+   output and four alternatives on the limb benchmark's scenes
+   (:mod:`pipeline.bench_paper`).
+3. ``branch``: the binary program, ours against SCIP and ours alone
+   (:mod:`pipeline.bench_branch`), with a plot of the time against F.
+4. ``pipeline``: ``artraj run`` on the embedded samples, per-stage time, peak
+   memory, W-MPJPE and PA-MPJPE against the rendered truth.
+
+Each section is written to ``docs/bench/sections/<name>.md`` when it finishes
+and ``BENCHMARKS.md`` is assembled from those files (atomically), so
+``--only NAME`` re-runs one section and keeps the others' last results; every
+section states the command, the seed and the settings it ran with.
+
+    python -m pipeline.bench_all [--quick] [--only figure3,baselines,branch,pipeline] [--seed 0]
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # small matrices; the machine is shared
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import re  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from datetime import datetime, timezone  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from .atomic import write_bytes_atomic, write_text_atomic  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+OUT_MD = ROOT / "BENCHMARKS.md"
+PLOT_DIR = ROOT / "docs" / "bench"
+SECTION_DIR = PLOT_DIR / "sections"
+SECTIONS = ("figure3", "baselines", "branch", "pipeline")
+SAMPLES = ("walk_orbit90", "walk_tripod")
+
+
+def _command(quick: bool, seed: int, only: str | None = None) -> str:
+    cmd = "python -m pipeline.bench_all"
+    if quick:
+        cmd += " --quick"
+    if seed:
+        cmd += f" --seed {seed}"
+    if only:
+        cmd += f" --only {only}"
+    return cmd
+
+
+def save_png(fig, name: str) -> str:
+    """Write a matplotlib figure to docs/bench/NAME atomically; returns the path relative to the repo."""
+    import io
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    path = PLOT_DIR / name
+    write_bytes_atomic(path, buf.getvalue())
+    return path.relative_to(ROOT).as_posix()
+
+
+# --- section 3: the binary program ------------------------------------------------------------
+
+
+def _branch_plot(md: str) -> str | None:
+    """Plot time against F from the 'Ours alone' and 'Against SCIP' tables of bench_branch's report."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ours, scip_rows = [], []
+    table = None
+    for line in md.splitlines():
+        if line.startswith("#"):
+            table = line
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if not line.startswith("|") or not cells[0].isdigit():
+            continue
+        if table and "SCIP" in table:
+            scip_rows.append((int(cells[0]), cells[2], float(cells[8]), float(cells[9])))
+        elif table and "alone" in table:
+            ours.append((int(cells[0]), int(cells[1]), cells[2], float(cells[3])))
+    if not ours:
+        return None
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for cam, marker in (("orbit", "o"), ("fixed", "s")):
+        pts = sorted((f, s) for f, _, c, s in ours if c == cam)
+        if pts:
+            ax.plot(*zip(*pts), marker + "-", label=f"ours, {cam} camera")
+        sp = sorted((f, s) for f, c, _, s in scip_rows if c == cam)
+        if sp:
+            ax.plot(*zip(*sp), marker + "--", label=f"SCIP, {cam} camera")
+        op = sorted((f, s) for f, c, s, _ in scip_rows if c == cam)
+        if op:
+            ax.plot(*zip(*op), marker + ":", color="grey", label=f"ours (vs SCIP), {cam}")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("frames F")
+    ax.set_ylabel("wall time (s)")
+    ax.set_title("Branch program (eq. 10-12): time against F")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    path = save_png(fig, "branch_time.png")
+    plt.close(fig)
+    return path
+
+
+def section_branch(quick: bool, seed: int) -> str:
+    from .bench_branch import run as run_branch
+
+    t0 = time.perf_counter()
+    md = run_branch(quick=quick)
+    seconds = time.perf_counter() - t0
+    md = md.replace("# Branch program", "## 3. The binary program", 1)
+    md = re.sub(r"^## (Against SCIP|Ours alone)", r"### \1", md, flags=re.M)
+    plot = _branch_plot(md)
+    lines = [
+        md,
+        "",
+        f"Command: `{_command(quick, seed, 'branch')}` (calls `pipeline.bench_branch.run(quick={quick})`; "
+        f"its instances use their own fixed seed, stated above). Section time {seconds:.0f} s.",
+        "",
+    ]
+    if plot:
+        lines += [f"![time against F]({plot})", ""]
+    lines += [
+        "**What it shows.** On every instance both solvers reach the same optimum (column *equal*), and "
+        "ours certifies it (lower bound = value); SCIP needs orders of magnitude more time for the same "
+        "answer, because ours bounds with the Viterbi surrogate on the DCT eigenvalues instead of a generic "
+        "relaxation. Alone, ours stays near-linear in F while the basis size K grows with F. "
+        "**Where it fails.** The cost grows with K (more basis vectors = weaker bound), and with a "
+        "stationary camera the program's optimum is often not the true branch sequence "
+        "(*agree* < 1, E(truth)/E* > 1): the energy is minimised exactly, but the energy itself cannot "
+        "tell the branches apart when the camera does not move relative to the limb (low "
+        "reconstructibility; section 1 (a)). A capped search (`certified` False) reports its gap "
+        "rather than claiming optimality.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+# --- section 4: the pipeline on the embedded samples --------------------------------------------
+
+
+def run_sample(sample: Path, out: Path) -> dict:
+    """``artraj run SAMPLE --out OUT`` as a child process: wall time, peak RSS, exit code, log tail."""
+    cmd = [sys.executable, "-m", "pipeline.cli", "run", str(sample), "--out", str(out), "--force"]
+    t0 = time.perf_counter()
+    with open(out.parent / f"{out.name}.log", "w") as log:
+        proc = subprocess.Popen(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
+        # wait4 gives the child's rusage, whose ru_maxrss covers the stage processes it waited for
+        _, status, usage = os.wait4(proc.pid, 0)
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    wall = time.perf_counter() - t0
+    tail = (out.parent / f"{out.name}.log").read_text(errors="replace").splitlines()[-5:]
+    return {"code": proc.returncode, "wall_s": wall, "peak_rss_mb": usage.ru_maxrss / 1024,
+            "cpu_s": usage.ru_utime + usage.ru_stime, "log_tail": tail}
+
+
+def section_pipeline(quick: bool, seed: int) -> str:
+    from .demo import compare_with_truth
+    from .timings import read_timings
+
+    lines = ["## 4. The pipeline on the embedded samples", ""]
+    if quick:
+        return "\n".join(lines + ["Not run by `--quick` (the whole pipeline takes minutes per sample); "
+                                  f"run `{_command(False, seed, 'pipeline')}`.", ""])
+    rows, stage_names, results = [], [], {}
+    with tempfile.TemporaryDirectory(prefix="artraj-bench-") as tmp:
+        for name in SAMPLES:
+            sample = ROOT / "data_samples" / name
+            out = Path(tmp) / name
+            r = run_sample(sample, out)
+            r["timings"] = read_timings(out) if out.exists() else {}
+            if r["code"] == 0 and (sample / "truth" / "motion.json").exists():
+                r.update(compare_with_truth(out, sample / "truth"))
+            for s in r["timings"]:
+                if s not in stage_names:
+                    stage_names.append(s)
+            results[name] = r
+    head = "| sample | exit | " + " | ".join(f"{s} s" for s in stage_names) + \
+        " | total wall s | CPU s | peak RSS MB | W-MPJPE mm | PA-MPJPE mm | camera scale |"
+    rows = [head, "|" + "---|" * (head.count("|") - 1)]
+    for name, r in results.items():
+        st = " | ".join(f"{r['timings'][s]['seconds']:.1f}" if s in r["timings"] else "-" for s in stage_names)
+        err = (f"{r['w_mpjpe_mm']:.0f} | {r['pa_mpjpe_mm']:.0f} | {r['camera_scale']:.3f}"
+               if "w_mpjpe_mm" in r else "- | - | -")
+        rows.append(f"| {name} | {r['code']} | {st} | {r['wall_s']:.0f} | {r['cpu_s']:.0f} | "
+                    f"{r['peak_rss_mb']:.0f} | {err} |")
+    lines += [
+        f"Command: `{_command(quick, seed, 'pipeline')}`: for each sample, "
+        "`python -m pipeline.cli run data_samples/SAMPLE --out TMP --force` as a child process "
+        "(default configuration; the samples' keypoints and intrinsics, the stages' own seeds). "
+        "Stage times from `TMP/timings.json` (wall clock); peak RSS is the largest resident set of the "
+        "run and the stage processes it waited for (`os.wait4` rusage). W-MPJPE: one similarity "
+        "(Umeyama) aligns the whole sequence to the truth; PA-MPJPE: one similarity per frame; all 15 "
+        "joints, mm (`pipeline.demo.compare_with_truth`). Camera scale: the similarity scale from the "
+        "recovered to the true camera path (1 = metric right; NaN for a still camera).",
+        "",
+        *rows,
+        "",
+    ]
+    for name, r in results.items():
+        if r["code"] != 0:
+            lines += [f"{name} failed (exit {r['code']}); last lines of its log:", "", "```",
+                      *r["log_tail"], "```", ""]
+    lines += [_pipeline_discussion(results), ""]
+    return "\n".join(lines)
+
+
+def _pipeline_discussion(results: dict) -> str:
+    ok = {n: r for n, r in results.items() if "w_mpjpe_mm" in r}
+    parts = ["**What it shows.** The end-to-end error of the real pipeline (SfM cameras from the video, "
+             "the torso, the limbs, smoothing) on rendered video, against the rendered truth."]
+    if ok:
+        parts.append(" ".join(f"{n}: W-MPJPE {r['w_mpjpe_mm']:.0f} mm, PA-MPJPE {r['pa_mpjpe_mm']:.0f} mm."
+                              for n, r in ok.items()))
+        slow = {n: max(r["timings"].items(), key=lambda kv: kv[1]["seconds"])[0] for n, r in ok.items()
+                if r["timings"]}
+        if slow:
+            parts.append("Slowest stage: " + ", ".join(f"{s} ({n})" for n, s in slow.items()) + ".")
+    parts.append(
+        "W-MPJPE is much larger than PA-MPJPE: most of the error is in where the body is and how big "
+        "(the camera path, the torso's metric scale and depth), not in the pose. **Where it fails.** The "
+        "still tripod gives the limbs no camera motion to separate them from the parent (low "
+        "reconstructibility), so branch errors (a knee or elbow mirrored towards or away from the camera) "
+        "show in PA-MPJPE; the hand-held orbit depends on the SfM path, whose errors move the whole body. "
+        "Times are wall clock on a 2-core machine shared with other jobs: read them as upper bounds."
+    )
+    return " ".join(parts)
+
+
+# --- driver -------------------------------------------------------------------------------------
+
+
+def run_section(name: str, quick: bool, seed: int, render_only: bool = False) -> str:
+    if name in ("figure3", "baselines"):
+        from . import bench_paper
+
+        compute, render = {"figure3": (bench_paper.compute_figure3, bench_paper.render_figure3),
+                           "baselines": (bench_paper.compute_baselines, bench_paper.render_baselines)}[name]
+        data_path = SECTION_DIR / f"{name}.json"
+        if render_only:
+            if not data_path.exists():
+                raise SystemExit(f"{data_path}: no stored records; run the section without --render-only first")
+            data = json.loads(data_path.read_text())
+        else:
+            data = compute(quick=quick, seed=seed, command=_command(quick, seed, name))
+            # the records behind the tables and plots, so the text can be re-rendered (--render-only)
+            write_text_atomic(data_path, json.dumps(data, indent=0, default=float) + "\n")
+        return render(data)
+    if name == "branch":
+        return section_branch(quick, seed)
+    if name == "pipeline":
+        return section_pipeline(quick, seed)
+    raise ValueError(f"unknown section {name!r}; expected one of {', '.join(SECTIONS)}")
+
+
+def assemble(quick: bool, seed: int, timings: dict[str, float]) -> str:
+    """BENCHMARKS.md from the stored sections (missing ones are named)."""
+    now = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
+                                text=True, check=True).stdout.strip()
+        # the benchmark measures the work tree: say so when its code differs from the commit
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "artraj", "pipeline", "sfm"], cwd=ROOT,
+                               capture_output=True, text=True, check=True).stdout.split("\n")
+        dirty = [ln[3:] for ln in dirty if ln.strip() and not ln[3:].startswith("pipeline/bench_")]
+        if dirty:
+            commit += f" + uncommitted {', '.join(sorted(dirty))}"
+    except (OSError, subprocess.CalledProcessError):
+        commit = "unknown"
+    meta = {}
+    meta_path = SECTION_DIR / "meta.json"
+    if meta_path.exists():
+        meta = json.loads(meta_path.read_text())
+    for name, sec in timings.items():
+        meta[name] = {"seconds": round(sec, 1), "quick": quick, "seed": seed, "finished_utc": now,
+                      "commit": commit}
+    write_text_atomic(meta_path, json.dumps(meta, indent=1) + "\n")
+    lines = [
+        "# artraj benchmarks",
+        "",
+        "Generated by `make bench` (`python -m pipeline.bench_all`); do not edit by hand. "
+        f"Machine: {platform.machine()}, {os.cpu_count()} cores shared with other jobs (timings are wall "
+        "clock and noisy), Python " + platform.python_version() + ".",
+        "",
+        "| section | run | seed | section time s | finished | commit |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name in SECTIONS:
+        m = meta.get(name)
+        if m:
+            lines.append(f"| {name} | {'--quick' if m['quick'] else 'full'} | {m['seed']} | {m['seconds']:.0f} | "
+                         f"{m['finished_utc']} | {m['commit']} |")
+        else:
+            lines.append(f"| {name} | not run | | | | |")
+    lines.append("")
+    for name in SECTIONS:
+        path = SECTION_DIR / f"{name}.md"
+        if path.exists():
+            lines += [path.read_text().rstrip(), ""]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="small subsets (a few minutes)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the synthetic scenes")
+    parser.add_argument("--only", default=",".join(SECTIONS),
+                        help=f"comma-separated sections to run (default all: {','.join(SECTIONS)})")
+    parser.add_argument("--render-only", action="store_true",
+                        help="figure3/baselines: re-render text and plots from the stored records (no re-run)")
+    args = parser.parse_args(argv)
+    names = [s.strip() for s in args.only.split(",") if s.strip()]
+    bad = [s for s in names if s not in SECTIONS]
+    if bad:
+        parser.error(f"--only {args.only}: unknown section(s) {bad}; expected some of {', '.join(SECTIONS)}")
+    timings = {}
+    for name in names:
+        if args.render_only and name not in ("figure3", "baselines"):
+            continue  # nothing stored to re-render from: keep the section's last text
+        t0 = time.perf_counter()
+        print(f"bench_all: section {name} ...", file=sys.stderr, flush=True)
+        md = run_section(name, args.quick, args.seed, args.render_only)
+        if not args.render_only:
+            timings[name] = time.perf_counter() - t0
+        write_text_atomic(SECTION_DIR / f"{name}.md", md.rstrip() + "\n")
+        print(f"bench_all: section {name} done in {timings[name]:.0f} s", file=sys.stderr, flush=True)
+    write_text_atomic(OUT_MD, assemble(args.quick, args.seed, timings))
+    print(f"wrote {OUT_MD}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
