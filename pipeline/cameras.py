@@ -15,7 +15,7 @@ identity, for every frame. ``--mode sfm`` / ``--mode stationary`` force either.
 
 ``cameras.json`` ``diagnostics``: ``mode`` ("sfm" or "stationary"),
 ``motion_check`` (``stationary``, ``motion_px``, ``parallax_px``,
-``threshold_px``, ``reason``), ``intrinsics`` ("given", "refined",
+``threshold_px``, ``parallax_threshold_px``, ``frames_checked``, ``reason``), ``intrinsics`` ("given", "refined",
 "estimated" or "prior"), and for SfM: ``registered`` (frames COLMAP placed),
 ``interpolated`` (frame indices whose pose was interpolated: not registered,
 or skipped by ``--stride``), ``mean_reprojection_error_px``,
@@ -48,8 +48,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--overlap", type=int, default=None, help="sequential matching: successors per frame (default 4)")
     p.add_argument("--loop-detection", type=Path, default=None, metavar="VOCAB_TREE",
                    help="also match loop closures, with this COLMAP vocabulary tree file")
-    p.add_argument("--stationary-threshold", type=float, default=None,
-                   help="largest view motion of a stationary camera, fraction of the image diagonal (default 0.02)")
+    p.add_argument("--stationary-parallax", type=float, default=None,
+                   help="largest parallax of a stationary camera, fraction of the image diagonal (default 0.015)")
+    p.add_argument("--stationary-turn", type=float, default=None,
+                   help="largest view motion (turn) of a stationary camera, fraction of the image diagonal (default 0.06)")
     p.add_argument("--threads", type=int, default=-1, help="COLMAP threads (default: all cores)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--keep-database", action="store_true", help="keep COLMAP's database.db in RUN/sfm/")
@@ -258,7 +260,8 @@ def _motion_check(frames, mask_dir, options) -> dict:
 
     c = check_stationary(len(frames), load, options)
     return {"stationary": c.stationary, "motion_px": round(c.motion_px, 2), "parallax_px": round(c.parallax_px, 3),
-            "threshold_px": round(c.threshold_px, 2), "frames_checked": c.frames_checked, "reason": c.reason}
+            "threshold_px": round(c.threshold_px, 2), "parallax_threshold_px": round(c.parallax_threshold_px, 2),
+            "frames_checked": c.frames_checked, "reason": c.reason}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -277,8 +280,10 @@ def run(args: argparse.Namespace) -> int:
         changes.update(loop_detection=True, vocab_tree_path=args.loop_detection)
     changes.update(refine_intrinsics=args.refine_intrinsics, num_threads=args.threads, seed=args.seed)
     stationary = StationaryOptions()
-    if args.stationary_threshold is not None:
-        stationary = _replace(stationary, max_motion=args.stationary_threshold)
+    if args.stationary_parallax is not None:
+        stationary = _replace(stationary, max_parallax=args.stationary_parallax)
+    if args.stationary_turn is not None:
+        stationary = _replace(stationary, max_motion=args.stationary_turn)
     main(args.run, mode=args.mode, stride=args.stride, max_size=args.max_size, sfm_options=_replace(sfm, **changes),
          stationary_options=stationary, keep_database=args.keep_database, verbose=getattr(args, "verbose", False))
     return 0

@@ -136,15 +136,14 @@ def test_too_few_features(tmp_path, capsys):
 
 
 def test_model_covering_under_half_the_frames(tmp_path, capsys):
-    """10 frames of a textured scene, then 12 of noise that match nothing: the model has 10 of 22."""
-    from tests.sfm.planes_scene import camera_path, planes, render
+    """10 frames of a textured scene, then 12 unrelated textures that match nothing: the model has 10 of 22."""
+    from tests.sfm.planes_scene import camera_path, planes, render, texture
 
     rng = np.random.default_rng(0)
     scene, cams = planes(rng), camera_path(10, 320, 180, slide_m=2.5)
     (tmp_path / "frames").mkdir()
     for i in range(22):
-        img = render(cams, scene, i) if i < 10 else cv2.GaussianBlur(
-            rng.integers(0, 255, (180, 320, 3), dtype=np.uint8), (3, 3), 0)
+        img = render(cams, scene, i) if i < 10 else texture(rng, 320)[:180]
         cv2.imwrite(str(tmp_path / "frames" / f"{i:06d}.jpg"), img)
     assert main(["cameras", str(tmp_path), "--mode", "sfm", "--max-features", "1000"]) == 2
     err = capsys.readouterr().err

@@ -35,8 +35,9 @@ def test_held_camera_is_stationary():
     cams = _held(21, 0.3, rng)
     c = check_stationary(cams.n_frames, _loader(cams, scene), StationaryOptions(step=4))
     assert c.stationary, c.reason
-    # 0.3 deg per axis at f = 416 px moves the view by a few pixels
+    # 0.3 deg per axis at f = 416 px moves the view by a few pixels; 1 cm of wobble, little parallax
     assert 0.5 < c.motion_px < c.threshold_px
+    assert c.parallax_px < c.parallax_threshold_px
 
 
 def test_sliding_camera_is_not_stationary():
@@ -45,4 +46,4 @@ def test_sliding_camera_is_not_stationary():
     cams = camera_path(21, W, H, moving=True)  # 1.2 m sideways over 21 frames
     c = check_stationary(cams.n_frames, _loader(cams, scene), StationaryOptions(step=4))
     assert not c.stationary
-    assert not np.isfinite(c.motion_px) or c.motion_px > c.threshold_px
+    assert not np.isfinite(c.motion_px) or c.parallax_px > c.parallax_threshold_px or c.motion_px > c.threshold_px
