@@ -11,6 +11,7 @@ then wrists and ankles.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 import numpy as np
 
@@ -19,10 +20,23 @@ from .branch import build_quadratic, flip_descent, solve_branches, viterbi_incum
 from .camera import CameraTrack
 from .candidates import Candidates, MissPolicy, ray_sphere_candidates
 from .priors import PriorKind, body_frames, candidate_costs, child_costs
+from .segments import solve_segments
 from .refine import LimbTerm, project_points, refine_level
 from .skeleton import LIMB_JOINTS, PARENTS, TORSO, Skeleton
 from .spherical import fit_spherical
 from .tracks import Keypoints2D, Motion
+
+
+class Program(StrEnum):
+    """Which discrete program picks the branches."""
+
+    SEGMENTS = "segments"  # one sign per stretch between grazing frames, exact chain (default)
+    FRAMES = "frames"  # one sign per frame, eq. 10-12 with the global basis (the paper's)
+
+
+def default_program(prior: PriorKind) -> "Program":
+    """The branch program used when none is asked for: the paper's with ``--prior none``."""
+    return Program.FRAMES if prior is PriorKind.NONE else Program.SEGMENTS
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -42,6 +56,7 @@ class LimbOptions:
     """
 
     prior: PriorKind = PriorKind.ANATOMICAL
+    program: Program = Program.SEGMENTS
     prior_weight: float = 20.0
     k: int | None = None
     k_min: int = 3
@@ -51,6 +66,8 @@ class LimbOptions:
     refine: bool = True
     f_scale_px: float = 3.0
     max_nodes: int = 1 << 11
+    refine_k_fraction: float = 0.25
+    accel_weight_px: float = 100.0
 
 
 @dataclass
@@ -102,6 +119,14 @@ class LimbResult:
             "cv_reprojection_px": {str(k): _round(v) for k, v in self.cv_errors_px.items()},
             "reprojection_rms_px": _round(self.reprojection_rms_px),
         }
+
+
+class _SegmentAsBranch:
+    """A segment solution seen through the fields LimbResult records."""
+
+    def __init__(self, seg) -> None:
+        self.sign, self.value, self.lower_bound = seg.sign, seg.value, seg.lower_bound
+        self.nodes, self.seconds, self.capped = len(seg.segments), seg.seconds, False
 
 
 def _round(x: float, digits: int = 6) -> float | None:
@@ -203,6 +228,20 @@ def _cv_basis_size(
     return best, errors
 
 
+def _ridge(opts: LimbOptions, radius: float, theta: np.ndarray) -> float:
+    """Acceleration ridge of the initial angle fit, matched to the refinement's smoothness term.
+
+    Converts ``accel_weight_px`` (pixels per metre per frame^2) into angle units with a typical
+    ``PX_PER_M`` so the initial fit and the refinement trade smoothness against data alike.
+    """
+    return (opts.accel_weight_px * radius / PX_PER_M) ** 2 / radius**2 if opts.accel_weight_px > 0 else 0.0
+
+
+#: pixels per metre at the subject for a typical framing (focal ~1000 px at ~4 m); only scales
+#: the smoothness of the initial angle fit, which the refinement then corrects.
+PX_PER_M = 250.0
+
+
 def reconstruct_limbs(
     cams: CameraTrack,
     keypoints: Keypoints2D,
@@ -252,14 +291,22 @@ def reconstruct_limbs(
             pp, pm = _priors(joint, cand, body, grand_bone, radius, options, child)
             if options.k is not None:
                 k, cv = min(options.k, F), {}
+            elif options.program is Program.SEGMENTS:
+                k, cv = max(options.k_min, int(round(options.k_max_fraction * F))), {}
             else:
                 k, cv = _cv_basis_size(cand, cams, pos[parent], kp, radius, (pp, pm), options)
             theta = dct_basis(F, k)
-            sol = solve_branches(cand, theta, pp, pm, max_nodes=options.max_nodes)
+            if options.program is Program.SEGMENTS:
+                sol = _SegmentAsBranch(solve_segments(cand, k, pp, pm, radius_m=radius))
+            else:
+                sol = solve_branches(cand, theta, pp, pm, max_nodes=options.max_nodes)
             rel = cand.points(sol.sign.astype(float))
-            sph = fit_spherical(rel, theta, radius)
+            theta_fine = theta
+            if options.refine and options.refine_k_fraction * F > k:
+                theta_fine = dct_basis(F, int(round(options.refine_k_fraction * F)))
+            sph = fit_spherical(rel, theta_fine, radius, accel_ridge=_ridge(options, radius, theta_fine), free_k=k)
             refine_r = not bool(known[skeleton.joints.index(joint)])
-            terms.append(LimbTerm(pos[parent], kp, theta, sph, refine_r, radius))
+            terms.append(LimbTerm(pos[parent], kp, theta_fine, sph, refine_r, radius, free_k=k))
             level_results.append(
                 LimbResult(
                     joint, parent, k, radius, refine_r, np.full((F, 3), np.nan), sol.sign, sol.value,
@@ -268,7 +315,7 @@ def reconstruct_limbs(
                 )
             )
         if options.refine:
-            trajs, rms = refine_level(cams, terms, f_scale_px=options.f_scale_px)
+            trajs, rms = refine_level(cams, terms, f_scale_px=options.f_scale_px, accel_weight_px=options.accel_weight_px)
         else:
             trajs = [t.init for t in terms]
             rms = [float("nan")] * len(terms)
@@ -294,6 +341,7 @@ def reconstruct_limbs(
 def _options_dict(o: LimbOptions) -> dict:
     return {
         "prior": o.prior.value,
+        "program": o.program.value,
         "prior_weight": o.prior_weight,
         "basis_size": o.k if o.k is not None else "cross-validation",
         "miss_policy": o.miss_policy.value,

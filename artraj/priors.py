@@ -27,6 +27,7 @@ KNEE_HYPEREXTENSION_DEG = 10.0
 SHOULDER_EXTENSION_DEG = 65.0
 ELBOW_HYPEREXTENSION_DEG = 15.0
 HEAD_BACKWARD_DEG = 25.0
+HIP_ROTATION_DEG = 40.0  # internal/external rotation turns the knee's hinge axis about the thigh
 
 
 class PriorKind(StrEnum):
@@ -53,6 +54,32 @@ def _over(angle_rad: np.ndarray, limit_deg: float) -> np.ndarray:
     return np.clip(angle_rad - np.radians(limit_deg), 0.0, None)
 
 
+def _sagittal(u: np.ndarray) -> np.ndarray:
+    """(F,) weight in [0, 1] of an extension angle: how far the bone lies out of the body's
+    left axis. A bone raised sideways has a sagittal projection near zero and an arbitrary
+    extension angle (measured on the walking clip: an arm held out sideways read as 170 deg
+    of extension), so the limit fades out there."""
+    return np.clip((np.hypot(u[:, 1], u[:, 2]) - 0.3) / 0.4, 0.0, 1.0)
+
+
+def _out_of_hinge(upper: np.ndarray, lower: np.ndarray, axis_rotation_deg: float) -> np.ndarray:
+    """(F,) radians by which a hinge's lower bone leaves its plane of flexion.
+
+    The hinge axis is the body's left axis made perpendicular to the upper bone, turned about
+    the upper bone by at most ``axis_rotation_deg`` (the ball joint above it rotates it). With
+    flexion beta and axis rotation psi the lower bone's component along the unturned axis is
+    ``sin(beta) sin(psi)``, so anything beyond ``|lower_perp| sin(psi_max)`` is a violation: a
+    knee does not bend sideways.
+    """
+    x = np.array([1.0, 0.0, 0.0])
+    n0 = x[None] - np.einsum("fi,i->f", upper, x)[:, None] * upper
+    n0 /= np.maximum(np.linalg.norm(n0, axis=1, keepdims=True), 1e-9)
+    side = np.abs(np.einsum("fi,fi->f", lower, n0))
+    perp = np.linalg.norm(lower - np.einsum("fi,fi->f", lower, upper)[:, None] * upper, axis=1)
+    allowed = perp * np.sin(np.radians(axis_rotation_deg))
+    return np.clip(np.arcsin(np.clip(side, 0, 1)) - np.arcsin(np.clip(allowed, 0, 1)), 0.0, None)
+
+
 def violation(joint: str, rel_body: np.ndarray, parent_bone_body: np.ndarray | None) -> np.ndarray:
     """(F,) joint-limit violation in radians of the bone ``rel_body`` (F, 3), body axes.
 
@@ -66,13 +93,14 @@ def violation(joint: str, rel_body: np.ndarray, parent_bone_body: np.ndarray | N
     if joint.endswith("knee"):  # hip: a ball joint with limited extension and adduction
         ext = np.arctan2(-u[:, 2], -u[:, 1])
         add = np.arcsin(np.clip(-side * u[:, 0], -1, 1))
-        return np.hypot(_over(ext, HIP_EXTENSION_DEG), _over(add, HIP_ADDUCTION_DEG))
+        return np.hypot(_over(ext, HIP_EXTENSION_DEG) * _sagittal(u), _over(add, HIP_ADDUCTION_DEG))
     if joint.endswith("ankle"):  # knee hinge about the body's left axis; flexion takes the shank backwards
         bend = np.einsum("fi,fi->f", np.cross(parent_bone_body, u), np.array([1.0, 0, 0])[None])
-        return _over(np.arcsin(np.clip(-bend, -1, 1)), KNEE_HYPEREXTENSION_DEG)
+        hyper = _over(np.arcsin(np.clip(-bend, -1, 1)), KNEE_HYPEREXTENSION_DEG)
+        return np.hypot(hyper, _out_of_hinge(parent_bone_body, u, HIP_ROTATION_DEG))
     if joint.endswith("elbow"):  # shoulder: limited extension (arm behind the body)
         ext = np.arctan2(-u[:, 2], -u[:, 1])
-        return _over(ext, SHOULDER_EXTENSION_DEG) * (u[:, 1] < 0.5)
+        return _over(ext, SHOULDER_EXTENSION_DEG) * (u[:, 1] < 0.5) * _sagittal(u)
     if joint.endswith("wrist"):  # elbow: flexion brings the forearm forward while the arm hangs
         bend = np.einsum("fi,fi->f", np.cross(parent_bone_body, u), np.array([1.0, 0, 0])[None])
         hanging = np.clip(-parent_bone_body[:, 1], 0, 1)

@@ -16,6 +16,7 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.sparse import lil_matrix
 
+from .basis import laplacian_eigenvalues
 from .camera import CameraTrack, distort
 from .spherical import SphericalTrajectory
 
@@ -31,6 +32,7 @@ class LimbTerm:
         init: initial spherical trajectory.
         refine_radius: also refine the bone length.
         radius_prior_m: length prior (used when refine_radius).
+        free_k: leading coefficients left out of the smoothness term.
     """
 
     parent_world: np.ndarray
@@ -39,6 +41,7 @@ class LimbTerm:
     init: SphericalTrajectory
     refine_radius: bool = False
     radius_prior_m: float = np.nan
+    free_k: int = 0  # the first free_k coefficients pay no smoothness (the paper's basis)
 
 
 def project_points(cams: CameraTrack, X_world: np.ndarray) -> np.ndarray:
@@ -65,8 +68,17 @@ def refine_level(
     f_scale_px: float = 3.0,
     radius_sigma_log: float = 0.15,
     max_nfev: int = 100,
+    accel_weight_px: float = 0.0,
 ) -> tuple[list[SphericalTrajectory], list[float]]:
-    """Refine the limbs of one level; returns their trajectories and RMS reprojection error (px)."""
+    """Refine the limbs of one level; returns their trajectories and RMS reprojection error (px).
+
+    ``accel_weight_px`` adds a smoothness term: the endpoint's acceleration along the sphere,
+    ``r * lambda_k * a_k`` per angle coefficient (DCT vectors are eigenvectors of the path
+    Laplacian, so this is ``r |D^2 angle|`` summed over frames), in pixels per metre per frame^2.
+    It lets a large basis fill gaps in the keypoints without swinging through them. A term's
+    first ``free_k`` coefficients (the paper's basis of the branch choice) are not penalised,
+    so a trajectory inside that basis is recovered without bias.
+    """
     sizes, x0, rows = [], [], []
     for term in terms:
         k = term.basis.shape[1]
@@ -76,10 +88,13 @@ def refine_level(
         x0.append(np.concatenate(p))
         sizes.append(len(x0[-1]))
         seen = np.all(np.isfinite(term.keypoints_px), axis=1)
-        rows.append(2 * int(seen.sum()) + (1 if term.refine_radius else 0))
+        rows.append(2 * int(seen.sum()) + (1 if term.refine_radius else 0) + (2 * k if accel_weight_px > 0 else 0))
     offs = np.concatenate([[0], np.cumsum(sizes)])
     roffs = np.concatenate([[0], np.cumsum(rows)])
     seen_masks = [np.all(np.isfinite(t.keypoints_px), axis=1) for t in terms]
+    lams = [laplacian_eigenvalues(t.basis.shape[0], t.basis.shape[1]) for t in terms]
+    for lam, t in zip(lams, terms):
+        lam[: t.free_k] = 0.0
 
     def residuals(x: np.ndarray) -> np.ndarray:
         out = []
@@ -92,6 +107,10 @@ def refine_level(
             if term.refine_radius:
                 scale_px = f_scale_px / radius_sigma_log
                 out.append([scale_px * (np.log(traj.radius_m) - np.log(term.radius_prior_m))])
+            if accel_weight_px > 0:
+                w = accel_weight_px * term.init.radius_m * lams[i]
+                out.append(w * traj.a_theta)
+                out.append(w * traj.a_phi)
         return np.concatenate(out)
 
     sparsity = lil_matrix((int(roffs[-1]), int(offs[-1])), dtype=int)

@@ -71,12 +71,30 @@ class SphericalTrajectory:
         return from_angles(theta_basis @ self.a_theta, theta_basis @ self.a_phi, self.radius_m, self.R_pole_world)
 
 
-def fit_spherical(rel: np.ndarray, theta_basis: np.ndarray, radius_m: float) -> SphericalTrajectory:
-    """Project a relative trajectory (F, 3; NaN allowed) onto angle coefficients by least squares."""
+def fit_spherical(
+    rel: np.ndarray, theta_basis: np.ndarray, radius_m: float, *, accel_ridge: float = 0.0, free_k: int = 0
+) -> SphericalTrajectory:
+    """Project a relative trajectory (F, 3; NaN allowed) onto angle coefficients by least squares.
+
+    ``accel_ridge`` > 0 adds ``accel_ridge * sum_k lambda_k^2 a_k^2`` (the angles' squared second
+    differences, lambda_k the path-Laplacian eigenvalues), so a large basis bridges gaps smoothly;
+    the first ``free_k`` coefficients are left unpenalised.
+    """
+    from .basis import laplacian_eigenvalues
+
     R = pole_rotation(rel)
     th, ph = to_angles(rel, R)
     ok = np.isfinite(th) & np.isfinite(ph)
     A = theta_basis[ok]
-    a_th, *_ = np.linalg.lstsq(A, th[ok], rcond=None)
-    a_ph, *_ = np.linalg.lstsq(A, ph[ok], rcond=None)
+    if accel_ridge > 0:
+        lam = laplacian_eigenvalues(*theta_basis.shape)
+        lam[:free_k] = 0.0
+        reg = np.diag(np.sqrt(accel_ridge) * lam)
+        A = np.vstack([A, reg])
+        zeros = np.zeros(len(lam))
+        th_ok, ph_ok = np.concatenate([th[ok], zeros]), np.concatenate([ph[ok], zeros])
+    else:
+        th_ok, ph_ok = th[ok], ph[ok]
+    a_th, *_ = np.linalg.lstsq(A, th_ok, rcond=None)
+    a_ph, *_ = np.linalg.lstsq(A, ph_ok, rcond=None)
     return SphericalTrajectory(R, a_th, a_ph, float(radius_m))

@@ -5,6 +5,8 @@ true torso and true bone lengths. Prints, per camera kind, the mean 3D error of
 the reconstructed joints (mm) and the paper's relative error
 ||X - X_hat|| / ||X|| of each relative trajectory, for ``--prior none`` and the
 default, next to the per-frame oracle (the candidate nearest the truth).
+``--prior none`` runs the paper's frame-wise program (eq. 10-12, no priors); the
+default runs the segment program with the anatomical priors (artraj.segments).
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from artraj.candidates import ray_sphere_candidates
-from artraj.limbs import LimbOptions, reconstruct_limbs
+from artraj.limbs import LimbOptions, default_program, reconstruct_limbs
 from artraj.priors import PriorKind
 from artraj.skeleton import JOINTS, LIMB_JOINTS, PARENTS, TORSO, Skeleton, bone_lengths_from_positions
 from artraj.synthetic import CameraKind, SceneOptions, make_scene
@@ -61,7 +63,7 @@ def run(quick: bool = False, seed: int = 0) -> str:
         "",
         f"{frames} frames at 30 fps, 2 px noise, 5% missing, true cameras, torso and bone lengths.",
         "",
-        "| clip | camera | prior none mm | default mm | oracle mm | rel. err none | rel. err default | certified | s |",
+        "| clip | camera | prior none mm | default mm | oracle mm | rel. err none | rel. err default | certified | s default |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     li = [JOINTS.index(j) for j in LIMB_JOINTS]
@@ -75,16 +77,18 @@ def run(quick: bool = False, seed: int = 0) -> str:
             lengths = bone_lengths_from_positions(truth)
             skel = Skeleton(lengths_m=lengths)
             root = scene.motion.subset(TORSO)
-            row, rel, cert = {}, {}, 0
-            t0 = time.perf_counter()
+            row, rel, cert, secs = {}, {}, 0, {}
             for prior in (PriorKind.NONE, PriorKind.ANATOMICAL):
-                est, results = reconstruct_limbs(scene.cameras, scene.keypoints, root, skel, LimbOptions(prior=prior))
+                t0 = time.perf_counter()
+                opts = LimbOptions(prior=prior, program=default_program(prior))
+                est, results = reconstruct_limbs(scene.cameras, scene.keypoints, root, skel, opts)
+                secs[prior.value] = time.perf_counter() - t0
                 err = np.linalg.norm(est.positions_world[:, li] - truth[:, li], axis=-1)
                 row[prior.value] = 1000 * float(np.mean(err))
                 rel[prior.value] = relative_error(est.positions_world, truth)
                 if prior is PriorKind.ANATOMICAL:
                     cert = sum(r.diagnostics()["certified"] for r in results)
-            seconds = (time.perf_counter() - t0) / 2
+            seconds = secs["anatomical"]
             orc = 1000 * float(np.nanmean(oracle(scene, lengths)[:, li]))
             for k in ("none", "anatomical"):
                 totals[k].append(row[k])

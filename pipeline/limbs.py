@@ -1,7 +1,8 @@
 """``artraj limbs RUN``: the articulated-trajectory stage.
 
 Reads keypoints2d.json, cameras.json, root.json and skeleton.json and writes
-motion.json with all artraj15 joints. ``diagnostics.limbs`` holds, per limb:
+motion.json with all artraj15 joints, and the same file as motion_limbs.json
+(the limb result that the smoothing stage reads and never overwrites). ``diagnostics.limbs`` holds, per limb:
 ``basis_size``, ``reconstructibility`` (eta_a), ``program_value`` and
 ``program_lower_bound`` (the branch program's certificate, m^2),
 ``optimality_gap``, ``certified``, ``branch_switches``,
@@ -24,6 +25,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("run", type=Path, help="run folder")
     p.add_argument("--prior", choices=["anatomical", "none"], default="anatomical",
                    help="anatomical joint limits (default) or the paper's pure method")
+    p.add_argument("--program", choices=["segments", "frames"], default=None,
+                   help="branch program: one sign per segment between grazes (default with the anatomical prior) "
+                        "or per frame, eq. 10-12 (the paper's; default with --prior none)")
     p.add_argument("--basis-size", type=int, default=None, help="K for every limb (default: cross-validation)")
     p.add_argument("--height-m", type=float, default=1.70, help="subject height for unknown bone lengths")
     p.add_argument("--miss-policy", choices=["tangent", "radius"], default="tangent")
@@ -31,11 +35,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def main(run_dir: Path, *, prior: str = "anatomical", basis_size: int | None = None, height_m: float = 1.70,
-         miss_policy: str = "tangent", refine: bool = True) -> Path:
+         miss_policy: str = "tangent", refine: bool = True, program: str | None = None) -> Path:
     """Run the limb stage on a run folder; returns the motion.json written."""
     import numpy as np
     from artraj.candidates import MissPolicy
-    from artraj.limbs import LimbOptions, reconstruct_limbs
+    from artraj.limbs import LimbOptions, Program, default_program, reconstruct_limbs
     from artraj.priors import PriorKind
     from artraj.skeleton import JOINTS, TORSO
     from .errors import InputError
@@ -73,11 +77,14 @@ def main(run_dir: Path, *, prior: str = "anatomical", basis_size: int | None = N
     if missing_kp:
         raise InputError(f"{run.keypoints2d}: joints: lacks {missing_kp}")
     kp = _reorder(kp)
-    opts = LimbOptions(prior=PriorKind(prior), k=basis_size, miss_policy=MissPolicy(miss_policy), refine=refine)
+    prog = Program(program) if program is not None else default_program(PriorKind(prior))
+    opts = LimbOptions(prior=PriorKind(prior), program=prog, k=basis_size, miss_policy=MissPolicy(miss_policy),
+                       refine=refine)
     t0 = time.perf_counter()
     motion, results = reconstruct_limbs(cams, kp, root, skel, opts, height_m=height_m)
     motion.diagnostics["seconds"] = round(time.perf_counter() - t0, 3)
     out = write_motion(run.motion, motion)
+    write_motion(run.motion_limbs, motion)
     for r in results:
         d = r.diagnostics()
         log.info("  %-10s K=%-3d eta=%-8.3g gap=%-9.3g switches=%-3d reproj=%.2f px%s", r.joint, r.k,
@@ -98,5 +105,5 @@ def _reorder(kp):
 
 def run(args: argparse.Namespace) -> int:
     main(args.run, prior=args.prior, basis_size=args.basis_size, height_m=args.height_m,
-         miss_policy=args.miss_policy, refine=not args.no_refine)
+         miss_policy=args.miss_policy, refine=not args.no_refine, program=args.program)
     return 0

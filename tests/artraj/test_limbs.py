@@ -5,7 +5,7 @@ import pytest
 
 from artraj.basis import dct_basis
 from artraj.camera import CameraTrack, Intrinsics, look_at
-from artraj.limbs import LimbOptions, reconstruct_limbs
+from artraj.limbs import LimbOptions, Program, reconstruct_limbs
 from artraj.priors import PriorKind
 from artraj.skeleton import JOINTS, LIMB_JOINTS, PARENTS, TORSO, Skeleton, anthropometric_lengths
 from artraj.spherical import SphericalTrajectory, fit_spherical, from_angles, pole_rotation, to_angles
@@ -60,7 +60,7 @@ def test_noise_free_moving_camera_recovered_under_1mm(seed):
     kp = Keypoints2D(uv, np.ones(uv.shape[:2]), (960, 540), 30.0)
     L = anthropometric_lengths(1.7)
     root = Motion(X[:, [JOINTS.index(j) for j in TORSO]], 30.0, TORSO)
-    est, results = reconstruct_limbs(cams, kp, root, Skeleton(lengths_m=L), LimbOptions(k=k, prior=PriorKind.NONE))
+    est, results = reconstruct_limbs(cams, kp, root, Skeleton(lengths_m=L), LimbOptions(k=k, prior=PriorKind.NONE, program=Program.FRAMES))
     err = np.linalg.norm(est.positions_world - X, axis=-1)
     assert err.max() < 1e-3, {j: float(err[:, JOINTS.index(j)].max()) for j in LIMB_JOINTS}
     assert all(r.reprojection_rms_px < 0.01 for r in results)

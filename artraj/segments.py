@@ -1,0 +1,240 @@
+"""The branch choice by segments: one binary per stretch between grazing frames.
+
+The true limb can only pass from one intersection to the other where the ray
+grazes the sphere (``l_t = 0``): ``l_t`` is continuous in time, so between two
+grazes the sign is constant. Frames whose half chord is large (``l_t >= tau``)
+therefore split into *decisive segments*, each carrying one binary; frames in
+between (grazing, missed or unseen) hardly depend on the sign (both candidates
+lie within ``tau`` of each other) and are filled in afterwards.
+
+The program over the segment signs ``sigma_g`` is a chain:
+
+    E(sigma) = sum_g U_g(sigma_g) + sum_g P_g(sigma_g, sigma_g+1)
+
+* ``U_g``: the segment's prior costs (see :mod:`artraj.priors`), in m^2, plus
+  optionally (``smooth_weight``) the part of its trajectory outside a DCT basis
+  of the global basis' cut-off frequency (eq. 10 restricted to the segment).
+  Off by default: inside one segment both mirror images are about equally
+  smooth, and on the CMU benchmark clips with true parents the term lowered
+  the share of frames on the right branch from 0.65 to 0.58.
+* ``P_g``: how smoothly the trajectory crosses the graze between g and g+1:
+  the residual of a low-order polynomial in time fitted to the last and first
+  frames of the two segments, for each of the four sign pairs, in m^2. A sign
+  that should switch at a graze but does not leaves a kink in the along-ray
+  coordinate (``|t - t0|`` instead of ``t - t0``).
+
+A chain is solved exactly by dynamic programming (Viterbi), so the returned
+value is also the lower bound: the certificate is exact. Compared with the
+frame-wise program of :mod:`artraj.branch` (2^F sign vectors, a global basis),
+this program has 2^S (S segments, typically 3 to 20) and local smoothness,
+which follows walking or hopping limbs that a small global basis cannot fit.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .basis import dct_basis
+from .candidates import Candidates
+
+
+@dataclass(frozen=True)
+class SegmentSolution:
+    """Result of the segment program.
+
+    Attributes:
+        sign: (F,) int8 in {-1, +1}; 0 for frames without a keypoint.
+        segments: list of (start, stop) frame ranges of the decisive segments.
+        segment_sign: (S,) signs chosen per segment.
+        value: E(sigma*) in m^2; ``lower_bound`` equals it (dynamic programming is exact).
+        margin: (S,) energy increase when segment g alone is flipped and the rest re-optimised
+            (min-marginal gap, m^2): how decided each segment is.
+        seconds: wall time.
+    """
+
+    sign: np.ndarray
+    segments: list[tuple[int, int]]
+    segment_sign: np.ndarray
+    value: float
+    lower_bound: float
+    margin: np.ndarray
+    seconds: float
+
+    @property
+    def gap(self) -> float:
+        return max(self.value - self.lower_bound, 0.0)
+
+    def certified(self, rel_tol: float = 1e-6) -> bool:
+        return self.gap <= rel_tol * max(abs(self.value), 1e-12) + 1e-12
+
+
+def decisive_segments(
+    cand: Candidates, tau_m: float, tau_low_m: float | None = None, max_gap: int = 4
+) -> list[tuple[int, int]]:
+    """Runs [start, stop) of frames that share one sign.
+
+    A run starts as consecutive observed frames with half chord >= tau_m. Two runs are merged
+    (with the frames between them) when the gap is at most ``max_gap`` frames and none of
+    its observed frames comes within ``tau_low_m`` of a graze: noise on ``l_t`` or a missing
+    keypoint does not let the limb cross the ray unseen.
+    """
+    half = np.nan_to_num(cand.half, nan=0.0)
+    tau_low_m = 0.4 * tau_m if tau_low_m is None else tau_low_m
+    ok = cand.observed & (half >= tau_m)
+    edges = np.diff(np.concatenate([[0], ok.astype(np.int8), [0]]))
+    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    runs: list[list[int]] = []
+    for a, b in zip(starts.tolist(), stops.tolist()):
+        if runs:
+            gap = slice(runs[-1][1], a)
+            grazing = cand.observed[gap] & (half[gap] < tau_low_m)
+            if a - runs[-1][1] <= max_gap and not grazing.any():
+                runs[-1][1] = b
+                continue
+        runs.append([a, b])
+    return [(a, b) for a, b in runs]
+
+
+def _outside_basis(x: np.ndarray, k: int) -> float:
+    """Squared norm of the part of x (n, 3) outside a k-vector DCT basis over its n frames."""
+    n = len(x)
+    k = min(max(k, 1), n)
+    B = dct_basis(n, k)
+    r = x - B @ (B.T @ x)
+    return float(np.sum(r * r))
+
+
+def _outside_basis_seen(x: np.ndarray, seen: np.ndarray, k: int) -> float:
+    """As :func:`_outside_basis` over the seen rows only (least squares on those rows)."""
+    if seen.all():
+        return _outside_basis(x, k)
+    n = len(x)
+    k = min(max(k, 1), int(seen.sum()))
+    B = dct_basis(n, k)[seen]
+    coef, *_ = np.linalg.lstsq(B, x[seen], rcond=None)
+    r = x[seen] - B @ coef
+    return float(np.sum(r * r))
+
+
+def _poly_residual(t: np.ndarray, x: np.ndarray, degree: int) -> float:
+    """Squared residual of a least-squares polynomial (per coordinate) through x (n, 3) at times t."""
+    degree = min(degree, len(t) - 1)
+    tt = (t - t.mean()) / max(np.ptp(t), 1.0)
+    V = np.vander(tt, degree + 1)
+    coef, *_ = np.linalg.lstsq(V, x, rcond=None)
+    r = x - V @ coef
+    return float(np.sum(r * r))
+
+
+def solve_segments(
+    cand: Candidates,
+    k_global: int,
+    prior_plus: np.ndarray | None = None,
+    prior_minus: np.ndarray | None = None,
+    *,
+    tau_fraction: float = 0.2,
+    radius_m: float | None = None,
+    window: int = 6,
+    smooth_weight: float = 0.0,
+    link_weight: float = 1.0,
+) -> SegmentSolution:
+    """Choose the branch of every frame through the exact segment chain.
+
+    Args:
+        cand: candidates of one limb, F frames.
+        k_global: basis size of the whole sequence; segments use the same cut-off frequency.
+        prior_plus, prior_minus: (F,) prior costs of each candidate (m^2), zeros when None.
+        tau_fraction: a frame is decisive when its half chord is at least this fraction of
+            the bone length (``radius_m``; by default the largest distance seen).
+        window: frames of each segment used for the crossing term.
+    """
+    t0 = time.perf_counter()
+    F = cand.n_frames
+    pp = np.zeros(F) if prior_plus is None else np.asarray(prior_plus, float)
+    pm = np.zeros(F) if prior_minus is None else np.asarray(prior_minus, float)
+    if radius_m is None:
+        radius_m = float(np.nanmax(np.hypot(cand.radius_needed, cand.half)))
+    segs = decisive_segments(cand, tau_fraction * radius_m)
+    pts = {1: cand.points(np.ones(F)), -1: cand.points(-np.ones(F))}
+    signs = (1, -1)
+    S = len(segs)
+    U = np.zeros((S, 2))
+    for g, (a, b) in enumerate(segs):
+        kg = int(np.ceil(k_global * (b - a) / F))
+        seen = cand.observed[a:b]
+        for i, s in enumerate(signs):
+            prior = pp[a:b] if s > 0 else pm[a:b]
+            U[g, i] = float(np.sum(prior[seen]))
+            if smooth_weight > 0:
+                U[g, i] += smooth_weight * _outside_basis_seen(pts[s][a:b], seen, kg)
+    P = np.zeros((max(S - 1, 0), 2, 2))
+    for g in range(S - 1):
+        (a0, b0), (a1, b1) = segs[g], segs[g + 1]
+        left = np.arange(max(a0, b0 - window), b0)
+        right = np.arange(a1, min(b1, a1 + window))
+        left, right = left[cand.observed[left]], right[cand.observed[right]]
+        t = np.concatenate([left, right]).astype(float)
+        degree = 2 if a1 - b0 <= window else 3
+        for i, s0 in enumerate(signs):
+            for j, s1 in enumerate(signs):
+                x = np.concatenate([pts[s0][left], pts[s1][right]])
+                P[g, i, j] = link_weight * _poly_residual(t, x, degree)
+    sigma, value, margin = _chain_viterbi(U, P)
+    seg_sign = np.array([signs[i] for i in sigma], np.int8)
+    sign = _fill_frames(cand, segs, seg_sign, pts, k_global)
+    return SegmentSolution(sign, segs, seg_sign, value, value, margin, time.perf_counter() - t0)
+
+
+def _chain_viterbi(U: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+    """Exact minimiser of sum U[g, x_g] + sum P[g, x_g, x_g+1]; also each node's min-marginal gap."""
+    S = len(U)
+    if S == 0:
+        return np.zeros(0, int), 0.0, np.zeros(0)
+    fwd = np.zeros((S, 2))
+    fwd[0] = U[0]
+    back = np.zeros((S, 2), int)
+    for g in range(1, S):
+        tot = fwd[g - 1][:, None] + P[g - 1]
+        back[g] = np.argmin(tot, axis=0)
+        fwd[g] = tot.min(axis=0) + U[g]
+    bwd = np.zeros((S, 2))
+    for g in range(S - 2, -1, -1):
+        bwd[g] = (P[g] + (bwd[g + 1] + U[g + 1])[None, :]).min(axis=1)
+    x = np.zeros(S, int)
+    x[-1] = int(np.argmin(fwd[-1]))
+    for g in range(S - 1, 0, -1):
+        x[g - 1] = back[g, x[g]]
+    value = float(fwd[-1].min())
+    marg = fwd + bwd  # min-marginals: best energy with x_g fixed
+    margin = np.abs(marg[:, 0] - marg[:, 1])
+    return x, value, margin
+
+
+def _fill_frames(
+    cand: Candidates, segs: list[tuple[int, int]], seg_sign: np.ndarray, pts: dict[int, np.ndarray], k_global: int
+) -> np.ndarray:
+    """Signs of every frame: the segment's inside segments; elsewhere the candidate nearest a
+    smooth fit (DCT, ``k_global`` vectors) of the decided frames."""
+    F = cand.n_frames
+    sign = np.zeros(F, np.int8)
+    decided = np.zeros(F, bool)
+    for (a, b), s in zip(segs, seg_sign):
+        sign[a:b] = np.where(cand.observed[a:b], s, 0)
+        decided[a:b] = cand.observed[a:b]
+    rest = cand.observed & ~decided
+    if not rest.any():
+        return sign
+    if decided.sum() >= 2:
+        rel = np.where(sign[:, None] > 0, pts[1], pts[-1])
+        B = dct_basis(F, min(k_global, int(decided.sum())))
+        coef, *_ = np.linalg.lstsq(B[decided], rel[decided], rcond=None)
+        pred = B @ coef
+        dp = np.linalg.norm(pts[1] - pred, axis=1)
+        dm = np.linalg.norm(pts[-1] - pred, axis=1)
+        sign[rest] = np.where(dp[rest] <= dm[rest], 1, -1)
+    else:
+        sign[rest] = 1
+    return sign

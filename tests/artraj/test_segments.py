@@ -1,0 +1,85 @@
+"""The segment program: segmentation at grazes, exact chain optimum, priors decide a mirrored limb."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from artraj.candidates import ray_sphere_candidates
+from artraj.segments import _chain_viterbi, decisive_segments, solve_segments
+
+LENGTH_M = 0.3
+
+
+def swing(n_frames: int, rng: np.random.Generator, noise_rad: float = 0.0):
+    """A limb swinging in the plane facing a camera 4 m away: it crosses the camera ray twice."""
+    t = np.linspace(0.0, 1.0, n_frames)
+    parent = np.zeros((n_frames, 3))
+    a = 1.2 * np.sin(2 * np.pi * 1.0 * t + 0.3)  # swing towards and away from the camera
+    rel = LENGTH_M * np.stack([0.2 * np.ones(n_frames), -np.cos(a), np.sin(a)], axis=1)
+    rel *= LENGTH_M / np.linalg.norm(rel, axis=1, keepdims=True)
+    centers = np.tile([0.0, 0.0, 4.0], (n_frames, 1))
+    rays = rel - centers + noise_rad * 4.0 * rng.normal(size=(n_frames, 3))
+    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+    cand = ray_sphere_candidates(centers, rays, parent, LENGTH_M)
+    truth = np.where(np.einsum("fi,fi->f", rel - cand.mid, cand.ray) >= 0, 1, -1)
+    return cand, rel, truth
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_chain_viterbi_is_exact(seed):
+    rng = np.random.default_rng(seed)
+    S = 9
+    U, P = rng.normal(size=(S, 2)), rng.normal(size=(S - 1, 2, 2))
+    x, value, margin = _chain_viterbi(U, P)
+    best = min(
+        (sum(U[g, c[g]] for g in range(S)) + sum(P[g, c[g], c[g + 1]] for g in range(S - 1)), c)
+        for c in itertools.product((0, 1), repeat=S)
+    )
+    assert value == pytest.approx(best[0], abs=1e-12)
+    assert tuple(x) == best[1]
+    # the min-marginal gap of each node is the cost of forcing it to the other state
+    for g in range(S):
+        forced = min(
+            sum(U[h, c[h]] for h in range(S)) + sum(P[h, c[h], c[h + 1]] for h in range(S - 1))
+            for c in itertools.product((0, 1), repeat=S) if c[g] != x[g]
+        )
+        assert margin[g] == pytest.approx(forced - value, abs=1e-12)
+
+
+def test_segments_break_only_at_grazes():
+    cand, _, truth = swing(120, np.random.default_rng(0))
+    segs = decisive_segments(cand, 0.2 * LENGTH_M)
+    assert 2 <= len(segs) <= 4
+    for a, b in segs:  # the true sign is constant inside every segment
+        assert len(set(truth[a:b].tolist())) == 1
+    # a missing keypoint inside a segment does not split it
+    rays = cand.ray.copy()
+    a, b = max(segs, key=lambda s: s[1] - s[0])
+    rays[(a + b) // 2] = np.nan
+    cand2 = ray_sphere_candidates(cand.mid * 0 + [0.0, 0.0, 4.0], rays, np.zeros_like(rays), LENGTH_M)
+    assert len(decisive_segments(cand2, 0.2 * LENGTH_M)) == len(segs)
+
+
+def test_prior_on_one_segment_decides_and_noise_free_recovers_truth():
+    cand, rel, truth = swing(120, np.random.default_rng(1), noise_rad=0.0)
+    # the wrong candidate pays in a few frames of the first segment only
+    pp, pm = np.zeros(120), np.zeros(120)
+    seg0 = decisive_segments(cand, 0.2 * LENGTH_M)[0]
+    frames = np.arange(seg0[0], seg0[0] + 3)
+    wrong_plus = truth[frames] < 0
+    pp[frames[wrong_plus]] = 1.0
+    pm[frames[~wrong_plus]] = 1.0
+    sol = solve_segments(cand, 12, pp, pm, radius_m=LENGTH_M)
+    assert sol.certified() and sol.lower_bound == sol.value
+    decided = np.zeros(120, bool)
+    for a, b in sol.segments:
+        decided[a:b] = True
+    assert np.all(sol.sign[decided] == truth[decided])
+    err = np.linalg.norm(cand.points(sol.sign) - rel, axis=1)
+    assert err[decided].max() < 1e-6
+    # grazing frames between segments follow the smooth fit: nearly all on the right side
+    rest = ~decided
+    assert np.mean(sol.sign[rest] == truth[rest]) >= 0.8
