@@ -768,22 +768,40 @@ def _discussion_baselines(mean: dict, per_scene: list) -> str:
     def m(rows, method, key="mm"):
         return float(np.mean([r[method][key] for r in rows])) if rows else float("nan")
 
-    return (
+    dct_s, dct_m = m(stat, "dct"), m(mov, "dct")
+    none_s, none_m = m(stat, "none"), m(mov, "none")
+    best = min(("none", "default", "smoothed", "dct", "nearest"), key=lambda k: mean[k]["mm"])
+    label = dict(METHODS)[best]
+    text = (
         f"**What it shows.** The paper's method gives {mean['none']['mm']:.0f} mm "
         f"(relative error {mean['none']['rel']:.3f}, against the paper's ~{PAPER_REL_ERROR_AT_5PCT:.2f} at 5% "
-        f"missing), the anatomical priors {mean['default']['mm']:.0f} mm, smoothing "
-        f"{mean['smoothed']['mm']:.0f} mm with jitter {mean['default']['jitter']:.0f} -> "
-        f"{mean['smoothed']['jitter']:.0f} m/s^3 (truth {mean['truth']['jitter']:.0f}). The oracle floor "
-        f"({mean['oracle']['mm']:.0f} mm) is the error left by noise once every branch is right; the gap to it "
-        f"is the branch choice (right-branch share {mean['none']['right']:.2f} for the paper's method, "
-        f"{mean['default']['right']:.2f} with priors, {mean['nearest']['right']:.2f} for nearest-previous). "
-        f"The linear trajectory basis, with no articulation, is {mean['dct']['mm']:.0f} mm: "
-        f"{m(mov, 'dct'):.0f} mm with moving cameras but {m(stat, 'dct'):.0f} mm with stationary ones, where "
-        "depth along the ray is unobservable for a smooth trajectory (Park et al. 2010 need the camera to "
-        "move) and its bones do not keep their lengths. Nearest-previous is cheap and keeps lengths exactly, "
-        "but one wrong choice at a grazing frame (where the two candidates meet) sends it down the wrong "
-        "branch until the next one. **Where the method fails.** Stationary cameras "
-        f"({m(stat, 'none'):.0f} mm for the paper's method, against {m(mov, 'none'):.0f} mm moving): with "
-        "low reconstructibility the branch program's energy barely separates a limb from its mirror image, "
-        "and the errors are whole mirrored stretches, not noise."
+        f"missing), the anatomical priors {mean['default']['mm']:.0f} mm ({mean['default']['rel']:.3f}), "
+        f"smoothing {mean['smoothed']['mm']:.0f} mm with jitter {mean['default']['jitter']:.0f} -> "
+        f"{mean['smoothed']['jitter']:.0f} m/s^3 (truth {mean['truth']['jitter']:.0f}). Best of the "
+        f"non-oracle methods: {label}. The oracle floor ({mean['oracle']['mm']:.0f} mm, relative error "
+        f"{mean['oracle']['rel']:.3f}) is what the 2 px noise leaves once every branch is right"
+        + (": the paper's ~13% is close to this floor, so its scenes resolved nearly every branch; ours do not. "
+           if abs(mean["oracle"]["rel"] - PAPER_REL_ERROR_AT_5PCT) < 0.05 else ". ")
+        + f"The gap to the floor is the branch choice: right-branch share {mean['none']['right']:.2f} for the paper's method, "
+        f"{mean['default']['right']:.2f} with priors, {mean['nearest']['right']:.2f} for nearest-previous "
+        "(0.5 would be a coin toss per stretch). "
     )
+    text += (f"The linear trajectory basis, with no articulation, gives {mean['dct']['mm']:.0f} mm "
+             f"({dct_m:.0f} mm with moving cameras, {dct_s:.0f} mm with stationary ones) and does not keep bone "
+             f"lengths (bone error {mean['dct']['bone_mm']:.0f} mm)")
+    text += (": with a still camera, depth along the rays is unobservable for a trajectory in the basis "
+             "(Park et al. 2010 need the camera to move). " if dct_s > 1.2 * dct_m else ". ")
+    text += ("Nearest-previous keeps the lengths and is cheap, but follows whichever chain it starts on and "
+             "keeps its side through every grazing frame (where the two candidates meet), so a limb that "
+             "crosses to the other branch is lost until it crosses back. ")
+    text += "**Where the method fails.** "
+    if none_s > 1.1 * none_m:
+        text += (f"Stationary cameras ({none_s:.0f} mm for the paper's method, against {none_m:.0f} mm "
+                 "moving): with low reconstructibility the branch program's energy barely separates a limb "
+                 "from its mirror image. ")
+    else:
+        text += (f"Stationary and moving cameras alike ({none_s:.0f} against {none_m:.0f} mm for the paper's "
+                 "method): even with the orbit, the camera's motion relative to the limbs over 5 s is smooth "
+                 "enough that the mirror image fits the basis almost as well. ")
+    text += "The errors are whole mirrored stretches of a limb, not noise: the right-branch column shows it."
+    return text
