@@ -37,6 +37,8 @@ import time  # noqa: E402
 from datetime import datetime, timezone  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+import numpy as np  # noqa: E402
+
 from .atomic import write_bytes_atomic, write_text_atomic  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -72,38 +74,48 @@ def save_png(fig, name: str) -> str:
 # --- section 3: the binary program ------------------------------------------------------------
 
 
-def _branch_plot(md: str) -> str | None:
-    """Plot time against F from the 'Ours alone' and 'Against SCIP' tables of bench_branch's report."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    ours, scip_rows = [], []
-    table = None
+def parse_branch_tables(md: str) -> tuple[list[dict], list[dict]]:
+    """Rows of bench_branch's two tables: (against SCIP, ours alone)."""
+    scip, ours, table = [], [], ""
     for line in md.splitlines():
         if line.startswith("#"):
             table = line
         cells = [c.strip() for c in line.strip().strip("|").split("|")]
         if not line.startswith("|") or not cells[0].isdigit():
             continue
-        if table and "SCIP" in table:
-            scip_rows.append((int(cells[0]), cells[2], float(cells[8]), float(cells[9])))
-        elif table and "alone" in table:
-            ours.append((int(cells[0]), int(cells[1]), cells[2], float(cells[3])))
+        if "SCIP" in table:
+            scip.append({"F": int(cells[0]), "K": int(cells[1]), "camera": cells[2], "equal": cells[6] == "yes",
+                         "ours_s": float(cells[8]), "scip_s": float(cells[9])})
+        elif "alone" in table:
+            ours.append({"F": int(cells[0]), "K": int(cells[1]), "camera": cells[2], "s": float(cells[3]),
+                         "gap": float(cells[4]), "certified": cells[6] == "True", "agree": float(cells[7])})
+    return scip, ours
+
+
+def _branch_plot(md: str) -> str | None:
+    """Plot time against F from the 'Against SCIP' and 'Ours alone' tables of bench_branch's report."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    scip, ours = parse_branch_tables(md)
     if not ours:
         return None
     fig, ax = plt.subplots(figsize=(6, 4))
     for cam, marker in (("orbit", "o"), ("fixed", "s")):
-        pts = sorted((f, s) for f, _, c, s in ours if c == cam)
+        pts = sorted((r["F"], r["s"]) for r in ours if r["camera"] == cam)
         if pts:
             ax.plot(*zip(*pts), marker + "-", label=f"ours, {cam} camera")
-        sp = sorted((f, s) for f, c, _, s in scip_rows if c == cam)
+        unc = [(r["F"], r["s"]) for r in ours if r["camera"] == cam and not r["certified"]]
+        if unc:
+            ax.plot(*zip(*unc), "x", color="red", ms=10, label=f"ours, {cam}: node cap hit (gap reported)")
+        sp = sorted((r["F"], r["scip_s"]) for r in scip if r["camera"] == cam)
         if sp:
             ax.plot(*zip(*sp), marker + "--", label=f"SCIP, {cam} camera")
-        op = sorted((f, s) for f, c, s, _ in scip_rows if c == cam)
+        op = sorted((r["F"], r["ours_s"]) for r in scip if r["camera"] == cam)
         if op:
-            ax.plot(*zip(*op), marker + ":", color="grey", label=f"ours (vs SCIP), {cam}")
+            ax.plot(*zip(*op), marker + ":", color="grey", label=f"ours (SCIP instances), {cam}")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("frames F")
@@ -116,37 +128,72 @@ def _branch_plot(md: str) -> str | None:
     return path
 
 
-def section_branch(quick: bool, seed: int) -> str:
+def _branch_discussion(md: str) -> str:
+    scip, ours = parse_branch_tables(md)
+    parts = ["**What it shows.**"]
+    if scip:
+        ratios = [r["scip_s"] / max(r["ours_s"], 1e-9) for r in scip]
+        n_eq = sum(r["equal"] for r in scip)
+        parts.append(f"Against SCIP, {n_eq} of {len(scip)} instances reach the same optimum"
+                     f"{'' if n_eq == len(scip) else ' (the others differ: see the table)'}; SCIP takes "
+                     f"{min(ratios):.0f}x to {max(ratios):.0f}x longer (F = {min(r['F'] for r in scip)} to "
+                     f"{max(r['F'] for r in scip)}).")
+    if ours:
+        cert = [r for r in ours if r["certified"]]
+        unc = [r for r in ours if not r["certified"]]
+        if cert:
+            big = max(cert, key=lambda r: r["F"])
+            parts.append(f"Alone, ours certifies up to F = {big['F']} (K = {big['K']}, {big['camera']} camera, "
+                         f"{big['s']:.1f} s).")
+        by_f = sorted(cert, key=lambda r: r["F"])
+        if len(by_f) >= 2 and by_f[-1]["F"] > by_f[0]["F"]:
+            slope = np.polyfit(np.log([r["F"] for r in by_f]), np.log([max(r["s"], 1e-6) for r in by_f]), 1)[0]
+            parts.append(f"Over the certified instances the time grows about as F^{slope:.1f} (K grows with F "
+                         "too, and the bound weakens with K).")
+        if unc:
+            parts.append("**Where it fails.** The node cap is hit (gap reported, not hidden) on "
+                         + ", ".join(f"F = {r['F']}, K = {r['K']}, {r['camera']} (gap {r['gap']:.1e}, "
+                                     f"{r['s']:.0f} s)" for r in unc) + ".")
+        else:
+            parts.append("**Where it fails.** No instance hit the node cap here; the cost still grows quickly "
+                         "with K.")
+        wrong = [r for r in ours if r["agree"] < 0.9]
+        if wrong:
+            parts.append("The exact optimum is not the true branch sequence on "
+                         + ", ".join(f"F = {r['F']} {r['camera']} (agree {r['agree']:.2f})" for r in wrong)
+                         + ": the energy is minimised exactly, but the mirror image of the limb fits the "
+                         "basis about as well (low reconstructibility), which no solver can fix.")
+    return " ".join(parts)
+
+
+def section_branch(quick: bool, seed: int, render_only: bool = False) -> str:
     from .bench_branch import run as run_branch
 
-    t0 = time.perf_counter()
-    md = run_branch(quick=quick)
-    seconds = time.perf_counter() - t0
-    md = md.replace("# Branch program", "## 3. The binary program", 1)
+    if render_only:
+        # the section's stored text starts with bench_branch's own report; keep it, redo the rest
+        old = (SECTION_DIR / "branch.md").read_text()
+        md, rest = old.split("\nCommand: `", 1)
+        m = re.search(r"Section time (\d+) s", rest)
+        seconds = float(m.group(1)) if m else float("nan")
+        quick = "--quick" in rest.split("`", 1)[0]
+    else:
+        t0 = time.perf_counter()
+        md = run_branch(quick=quick)
+        seconds = time.perf_counter() - t0
+    md = md.rstrip().replace("# Branch program", "## 3. The binary program", 1)
     md = re.sub(r"^## (Against SCIP|Ours alone)", r"### \1", md, flags=re.M)
     plot = _branch_plot(md)
     lines = [
         md,
         "",
         f"Command: `{_command(quick, seed, 'branch')}` (calls `pipeline.bench_branch.run(quick={quick})`; "
-        f"its instances use their own fixed seed, stated above). Section time {seconds:.0f} s.",
+        f"its instances use their own fixed seed, stated above). Section time {seconds:.0f} s. Times are "
+        "wall clock on the shared machine.",
         "",
     ]
     if plot:
         lines += [f"![time against F]({plot})", ""]
-    lines += [
-        "**What it shows.** On every instance both solvers reach the same optimum (column *equal*), and "
-        "ours certifies it (lower bound = value); SCIP needs orders of magnitude more time for the same "
-        "answer, because ours bounds with the Viterbi surrogate on the DCT eigenvalues instead of a generic "
-        "relaxation. Alone, ours stays near-linear in F while the basis size K grows with F. "
-        "**Where it fails.** The cost grows with K (more basis vectors = weaker bound), and with a "
-        "stationary camera the program's optimum is often not the true branch sequence "
-        "(*agree* < 1, E(truth)/E* > 1): the energy is minimised exactly, but the energy itself cannot "
-        "tell the branches apart when the camera does not move relative to the limb (low "
-        "reconstructibility; section 1 (a)). A capped search (`certified` False) reports its gap "
-        "rather than claiming optimality.",
-        "",
-    ]
+    lines += [_branch_discussion(md), ""]
     return "\n".join(lines)
 
 
@@ -261,7 +308,7 @@ def run_section(name: str, quick: bool, seed: int, render_only: bool = False) ->
             write_text_atomic(data_path, json.dumps(data, indent=0, default=float) + "\n")
         return render(data)
     if name == "branch":
-        return section_branch(quick, seed)
+        return section_branch(quick, seed, render_only)
     if name == "pipeline":
         return section_pipeline(quick, seed)
     raise ValueError(f"unknown section {name!r}; expected one of {', '.join(SECTIONS)}")
@@ -331,7 +378,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--only {args.only}: unknown section(s) {bad}; expected some of {', '.join(SECTIONS)}")
     timings = {}
     for name in names:
-        if args.render_only and name not in ("figure3", "baselines"):
+        if args.render_only and name not in ("figure3", "baselines", "branch"):
             continue  # nothing stored to re-render from: keep the section's last text
         t0 = time.perf_counter()
         print(f"bench_all: section {name} ...", file=sys.stderr, flush=True)
@@ -339,7 +386,7 @@ def main(argv: list[str] | None = None) -> int:
         if not args.render_only:
             timings[name] = time.perf_counter() - t0
         write_text_atomic(SECTION_DIR / f"{name}.md", md.rstrip() + "\n")
-        print(f"bench_all: section {name} done in {timings[name]:.0f} s", file=sys.stderr, flush=True)
+        print(f"bench_all: section {name} done in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
     write_text_atomic(OUT_MD, assemble(args.quick, args.seed, timings))
     print(f"wrote {OUT_MD}", file=sys.stderr)
     return 0

@@ -784,7 +784,7 @@ def _discussion_baselines(mean: dict, per_scene: list) -> str:
            if abs(mean["oracle"]["rel"] - PAPER_REL_ERROR_AT_5PCT) < 0.05 else ". ")
         + f"The gap to the floor is the branch choice: right-branch share {mean['none']['right']:.2f} for the paper's method, "
         f"{mean['default']['right']:.2f} with priors, {mean['nearest']['right']:.2f} for nearest-previous "
-        "(0.5 would be a coin toss per stretch). "
+        "(0.5 = a coin toss). "
     )
     text += (f"The linear trajectory basis, with no articulation, gives {mean['dct']['mm']:.0f} mm "
              f"({dct_m:.0f} mm with moving cameras, {dct_s:.0f} mm with stationary ones) and does not keep bone "
