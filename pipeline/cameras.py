@@ -51,7 +51,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--stationary-parallax", type=float, default=None,
                    help="largest parallax of a stationary camera, fraction of the image diagonal (default 0.015)")
     p.add_argument("--stationary-turn", type=float, default=None,
-                   help="largest view motion (turn) of a stationary camera, fraction of the image diagonal (default 0.06)")
+                   help="largest view motion (turn) of a stationary camera, fraction of the image diagonal (default 0.15)")
     p.add_argument("--threads", type=int, default=-1, help="COLMAP threads (default: all cores)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--keep-database", action="store_true", help="keep COLMAP's database.db in RUN/sfm/")
@@ -63,8 +63,7 @@ def main(run_dir: Path, *, mode: str = "auto", stride: int = 1, max_size: int | 
     """Run the camera stage on a run folder; returns the cameras.json written."""
     import numpy as np
     from artraj.camera import CameraTrack
-    from sfm.colmap import SfmFailure, SfmOptions, reconstruct
-    from sfm.interpolate import fill_poses
+    from sfm.colmap import SfmOptions
     from sfm.stationary import StationaryOptions
     from .atomic import temp_path_for
     from .errors import InputError
@@ -111,38 +110,12 @@ def main(run_dir: Path, *, mode: str = "auto", stride: int = 1, max_size: int | 
             T = np.broadcast_to(np.eye(4), (n_frames, 4, 4)).copy()
             summary = f"stationary camera: one constant pose for all {n_frames} frames"
         else:
-            names = [p.name for _, p in frames]
-            try:
-                res = reconstruct(frames[0][1].parent, names, tmp, mask_dir=mask_dir, intrinsics=intr,
-                                  image_size=out_size, options=sfm_options, verbose=verbose, progress=progress)
-            except SfmFailure as e:
-                raise InputError(f"{run.root}: structure from motion failed: {e}") from None
-            n_reg = int(res.registered.sum())
-            if n_reg < 0.5 * len(frames):
-                raise InputError(f"{run.root}: COLMAP's largest model registers {n_reg} of {len(frames)} frames, "
-                                 "expected at least half (too little texture, overlap or camera motion? "
-                                 "see --mode stationary, --overlap)")
-            T_sel = np.full((n_frames, 4, 4), np.nan)
-            T_sel[[i for i, _ in frames]] = res.T_cam_world
-            T, filled = fill_poses(T_sel)
-            intrinsics = res.intrinsics
-            diagnostics.update({
-                "intrinsics": ("refined" if sfm_options.refine_intrinsics else "given") if intr is not None else "estimated",
-                "registered": n_reg, "frames_used": len(frames),
-                "interpolated": np.flatnonzero(filled).tolist(),
-                "not_registered": [i for (i, _), ok in zip(frames, res.registered) if not ok],
-                "mean_reprojection_error_px": round(res.mean_reprojection_error_px, 4),
-                "mean_track_length": round(res.mean_track_length, 3),
-                "num_points3D": res.num_points3D, "model_sizes": res.model_sizes,
-                "keypoints_per_frame_median": float(np.median(res.keypoints)),
-                "seconds": {k: round(v, 2) for k, v in res.seconds.items()},
-            })
-            if not keep_database:
-                (tmp / "database.db").unlink(missing_ok=True)
-            (tmp / "pairs.txt").unlink(missing_ok=True)
-            summary = (f"{n_reg}/{len(frames)} frames registered by COLMAP, {int(filled.sum())} interpolated, "
-                       f"mean reprojection error {res.mean_reprojection_error_px:.2f} px, "
-                       f"mean track length {res.mean_track_length:.1f}, {res.num_points3D} points")
+            intrinsics, T, more, summary = _structure_from_motion(run, tmp, frames, n_frames, mask_dir, intr, out_size,
+                                                                  sfm_options, verbose, progress)
+            diagnostics.update(more)
+            for leftover in [*tmp.glob("database.db*"), tmp / "pairs.txt"]:
+                if not keep_database or leftover.name == "pairs.txt":
+                    leftover.unlink(missing_ok=True)
         diagnostics["seconds_total"] = round(time.perf_counter() - t_start, 2)
         cams = CameraTrack(intrinsics, T, units="unknown")
         _replace_dir(tmp, run.root / "sfm")
@@ -152,6 +125,45 @@ def main(run_dir: Path, *, mode: str = "auto", stride: int = 1, max_size: int | 
     out = write_cameras(run.cameras, cams, diagnostics=diagnostics)
     log.info("cameras: %s; wrote %s in %.1f s", summary, out, time.perf_counter() - t_start)
     return out
+
+
+def _structure_from_motion(run, tmp: Path, frames, n_frames: int, mask_dir, intr, out_size, options,
+                           verbose: bool, progress):
+    """SfM on the frames, then every frame's pose: (intrinsics, T_cam_world (N, 4, 4), diagnostics, summary)."""
+    import numpy as np
+    from sfm.colmap import SfmFailure, reconstruct
+    from sfm.interpolate import fill_poses
+    from .errors import InputError
+
+    names = [p.name for _, p in frames]
+    try:
+        res = reconstruct(frames[0][1].parent, names, tmp, mask_dir=mask_dir, intrinsics=intr,
+                          image_size=out_size, options=options, verbose=verbose, progress=progress)
+    except SfmFailure as e:
+        raise InputError(f"{run.root}: structure from motion failed: {e}") from None
+    n_reg = int(res.registered.sum())
+    if n_reg < 0.5 * len(frames):
+        raise InputError(f"{run.root}: COLMAP's largest model registers {n_reg} of {len(frames)} frames, "
+                         "expected at least half (too little texture, overlap or camera motion? "
+                         "see --mode stationary, --overlap)")
+    T_used = np.full((n_frames, 4, 4), np.nan)
+    T_used[[i for i, _ in frames]] = res.T_cam_world
+    T, filled = fill_poses(T_used)
+    diagnostics = {
+        "intrinsics": ("refined" if options.refine_intrinsics else "given") if intr is not None else "estimated",
+        "registered": n_reg, "frames_used": len(frames),
+        "interpolated": np.flatnonzero(filled).tolist(),
+        "not_registered": [i for (i, _), ok in zip(frames, res.registered) if not ok],
+        "mean_reprojection_error_px": round(res.mean_reprojection_error_px, 4),
+        "mean_track_length": round(res.mean_track_length, 3),
+        "num_points3D": res.num_points3D, "model_sizes": res.model_sizes,
+        "keypoints_per_frame_median": float(np.median(res.keypoints)),
+        "seconds": {k: round(v, 2) for k, v in res.seconds.items()},
+    }
+    summary = (f"{n_reg}/{len(frames)} frames registered by COLMAP, {int(filled.sum())} interpolated, "
+               f"mean reprojection error {res.mean_reprojection_error_px:.2f} px, "
+               f"mean track length {res.mean_track_length:.1f}, {res.num_points3D} points")
+    return res.intrinsics, T, diagnostics, summary
 
 
 def _replace(options, **changes):

@@ -50,6 +50,9 @@ class SfmOptions:
     refine_intrinsics: bool = False  # when given: refine them in bundle adjustment (default: fixed)
     init_min_tri_angle_deg: float = 8.0  # COLMAP's default 16 is for photo collections, not videos
     ba_global_ratio: float = 1.3  # a global bundle adjustment each time the model grows by this factor
+    ba_local_max_iterations: int = 15  # video frames start next to their optimum: few iterations suffice
+    ba_global_max_iterations: int = 30
+    ba_global_max_refinements: int = 2
     num_threads: int = -1
     seed: int = 0
     pairs_per_step: int = 60  # matching progress granularity
@@ -241,6 +244,9 @@ def _mapping_options(options: SfmOptions, intrinsics_given: bool):
     m.mapper.init_min_tri_angle = options.init_min_tri_angle_deg
     m.ba_global_frames_ratio = options.ba_global_ratio
     m.ba_global_points_ratio = options.ba_global_ratio
+    m.ba_local_max_num_iterations = options.ba_local_max_iterations
+    m.ba_global_max_num_iterations = options.ba_global_max_iterations
+    m.ba_global_max_refinements = options.ba_global_max_refinements
     if intrinsics_given and not options.refine_intrinsics:
         m.ba_refine_focal_length = False
         m.ba_refine_principal_point = False

@@ -32,7 +32,7 @@ import numpy as np
 @dataclass(frozen=True, kw_only=True)
 class StationaryOptions:
     max_parallax: float = 0.015  # of the image diagonal, at any frame against the first (2 cm of wobble at 2.5 m: ~0.6%)
-    max_motion: float = 0.06  # of the image diagonal: about 3 degrees of turn at a 60 degree field of view
+    max_motion: float = 0.15  # of the image diagonal: ~8 degrees of turn at 60 degrees field of view (hand-held: up to 3)
     step: int = 5  # check every step-th frame
     work_size: int = 640  # longer image side for the check, pixels
     max_corners: int = 600
