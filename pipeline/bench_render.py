@@ -62,7 +62,7 @@ def run(quick: bool = False, seed: int = 0) -> str:
             sift = _sift_outside(d / "frames", d / "masks", n_frames)
         F = st.n_frames
         rows.append(f"| {kind.value} | {room_s:.1f} ({room_cpu:.1f}) | {F / st.render_s:.1f} ({F / st.render_cpu_s:.1f}) "
-                    f"| {F / st.total_s:.1f} ({F / st.total_cpu_s:.1f}) | {sift:.0f} | {100 * st.hidden.mean():.1f}% |")
+                    f"| {F / st.total_s:.1f} ({F / st.total_cpu_s:.1f}) | {sift:.0f} | {100 * (st.hidden > 0).mean():.1f}% |")
     return "\n".join(rows)
 
 

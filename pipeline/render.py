@@ -12,7 +12,7 @@ Writes, into the run folder:
 - ``truth/``, which no stage reads: ``cameras.json`` (metres),
   ``motion.json`` (all 15 joints), ``skeleton.json`` (true bone lengths),
   ``masks/000000.png ...`` (the visible person, 0/255) and ``hidden.json``
-  (which joints the renderer found occluded, per frame).
+  (per frame and joint: 0 seen, 1 hidden by the body, 2 hidden by the scene).
 
 Everything is rendered into a hidden folder beside ``--out`` and moved into
 place at the end, so a failure leaves no partial run folder. Re-rendering
@@ -155,7 +155,7 @@ def run(args: argparse.Namespace) -> int:
             progress=lambda f: bar.update(1),
         )
         bar.close()
-        kp = apply_occlusion(scene.keypoints, stats.hidden, rng_detector,
+        kp = apply_occlusion(scene.keypoints, stats.hidden > 0, rng_detector,
                              drop_rate=args.hidden_drop, guess_noise_px=args.hidden_noise_px)
         observed = SyntheticScene(scene.motion, scene.cameras, kp, opts)
         write_detections(tmp, observed)
@@ -163,6 +163,7 @@ def run(args: argparse.Namespace) -> int:
         lengths = bone_lengths_from_positions(scene.motion.positions_world)
         write_skeleton(tmp / "truth" / "skeleton.json", Skeleton(lengths_m=lengths))
         hidden_doc = {"format": "artraj.render_hidden/1", "joints": list(scene.motion.joints),
+                      "codes": {"0": "seen", "1": "hidden by the body", "2": "hidden by the scene"},
                       "frames": [{"index": f, "hidden": stats.hidden[f].astype(int).tolist()}
                                  for f in range(stats.n_frames)]}
         write_text_atomic(tmp / "truth" / "hidden.json", json.dumps(hidden_doc, separators=(",", ":")) + "\n")
@@ -173,7 +174,7 @@ def run(args: argparse.Namespace) -> int:
         raise
     F = stats.n_frames
     log.info("rendered %s: %d frames %dx%d, %s camera, %.0f%% keypoints seen, %.1f%% joints occluded",
-             out, F, w, h, opts.camera, 100 * kp.seen.mean(), 100 * stats.hidden.mean())
+             out, F, w, h, opts.camera, 100 * kp.seen.mean(), 100 * (stats.hidden > 0).mean())
     log.info("speed: %.1f frames/s drawing, %.1f frames/s with encoding (%.1f s; CPU time: %.1f and %.1f frames/s)",
              F / stats.render_s, F / stats.total_s, stats.total_s, F / stats.render_cpu_s, F / stats.total_cpu_s)
     return 0

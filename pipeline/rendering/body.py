@@ -198,15 +198,20 @@ def draw_body(image: np.ndarray, scene_view, joints_cam: np.ndarray, K: np.ndarr
     return BodyView((x0, y0, x1, y1), depth, part, visible)
 
 
-def hidden_joints(body: BodyView | None, scene_view, joints_cam: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    """(15,) bool: joints a detector would not see, hidden by another body part or by the scene.
+#: Why a joint is not seen (``truth/hidden.json``).
+SEEN, HIDDEN_BY_BODY, HIDDEN_BY_SCENE = 0, 1, 2
 
-    A joint is hidden when, at the pixel of its true projection ``uv`` (15, 2),
-    the scene is nearer than the body, or the nearest body part is not one of
-    the joint's own parts (:data:`ADJACENT`). Joints outside the image are
-    not flagged here (the detector drops them anyway).
+
+def hidden_joints(body: BodyView | None, scene_view, joints_cam: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """(15,) int8: per joint :data:`SEEN`, :data:`HIDDEN_BY_BODY` or :data:`HIDDEN_BY_SCENE`.
+
+    A joint is hidden when, at the pixel of its true projection ``uv`` (15, 2)
+    in this frame, the scene is nearer than the body and the joint, or the
+    nearest body part is not one of the joint's own parts (:data:`ADJACENT`).
+    Joints outside the image are not flagged here (the detector drops them
+    anyway).
     """
-    out = np.zeros(len(JOINTS), bool)
+    out = np.zeros(len(JOINTS), np.int8)
     if body is None:
         return out
     x0, y0, x1, y1 = body.box
@@ -223,7 +228,7 @@ def hidden_joints(body: BodyView | None, scene_view, joints_cam: np.ndarray, uv:
         else:
             zb, pid = np.inf, -1
         if z_scene < min(zb, joints_cam[j, 2]):
-            out[j] = True
+            out[j] = HIDDEN_BY_SCENE
         elif pid >= 0 and pid not in ADJACENT[j]:
-            out[j] = True
+            out[j] = HIDDEN_BY_BODY
     return out

@@ -27,12 +27,20 @@ LIGHT_WORLD = np.array([0.4, 1.0, 0.3]) / np.linalg.norm([0.4, 1.0, 0.3])
 
 @dataclass(frozen=True)
 class Frame:
-    """One rendered frame: BGR image (H, W, 3), person mask (H, W) bool, hidden joints (15,) bool."""
+    """One rendered frame.
+
+    Attributes:
+        image: (H, W, 3) uint8 BGR.
+        mask: (H, W) bool, the visible person.
+        hidden: (15,) int8, why each joint is not seen (:data:`pipeline.rendering.body.SEEN` ...).
+        uv_px: (15, 2) the true projection of the joints in this frame.
+    """
 
     index: int
     image: np.ndarray
     mask: np.ndarray
     hidden: np.ndarray
+    uv_px: np.ndarray
 
 
 def room_for(synthetic: SyntheticScene, rng: np.random.Generator, n_boxes: int = 14) -> Scene:
@@ -58,8 +66,10 @@ def render_frame(synthetic: SyntheticScene, room: Scene, f: int) -> Frame:
     if body is not None:
         x0, y0, x1, y1 = body.box
         mask[y0:y1, x0:x1] = body.visible
-    uv = cams.project(X[None])[0]
-    return Frame(f, view.image, mask, hidden_joints(body, view, joints_cam, uv))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        uv = joints_cam[:, :2] / joints_cam[:, 2:3] @ K[:2, :2].T + K[:2, 2]
+    uv[~(joints_cam[:, 2] > 0)] = np.nan
+    return Frame(f, view.image, mask, hidden_joints(body, view, joints_cam, uv), uv)
 
 
 def render_frames(synthetic: SyntheticScene, room: Scene) -> Iterator[Frame]:
@@ -76,7 +86,7 @@ class RenderStats:
     render_cpu_s: float
     total_s: float  # drawing and encoding (JPEG, video, mask PNG), wall clock
     total_cpu_s: float
-    hidden: np.ndarray  # (F, 15) bool
+    hidden: np.ndarray  # (F, 15) int8: 0 seen, 1 hidden by the body, 2 by the scene
 
 
 def write_frames(
@@ -111,7 +121,7 @@ def write_frames(
     for d in (frames_dir, masks_dir):
         if d is not None:
             d.mkdir(parents=True, exist_ok=True)
-    hidden = np.zeros((synthetic.cameras.n_frames, synthetic.motion.positions_world.shape[1]), bool)
+    hidden = np.zeros((synthetic.cameras.n_frames, synthetic.motion.positions_world.shape[1]), np.int8)
     t_render = c_render = 0.0
     t0, c0 = time.perf_counter(), time.process_time()
     try:

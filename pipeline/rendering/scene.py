@@ -152,9 +152,11 @@ def build_scene(
     The walls stand ``margin_m`` (plus a random 0-1.5 m) outside the bounding
     box of both paths, and the room is at least 9 m on a side, so the
     background is at realistic distances (3 to 10 m). Boxes keep 0.7 m from
-    the subject's path and 0.6 m from the camera path; at most
+    the subject's path and 1 m from the camera path; at most
     ``max_occluders`` of them (0.4-0.7 m tall) stand in a line of sight to
-    the subject, so the scene hides the feet now and then.
+    the subject, and if none landed there by chance, one low box (0.5-0.8 m)
+    is put about 1 m in front of the subject in some frame's line of sight
+    (:func:`_occluder`), so the scene hides the feet now and then.
 
     Args:
         subject_xz: (F, 2) ground track of the subject (pelvis x, z).
@@ -193,8 +195,44 @@ def build_scene(
         height = rng.uniform(0.4, 0.7) if blocking else rng.uniform(0.4, 2.0)
         occluders += blocking
         boxes.append(Box(p, np.array([wd[0], height, wd[1]]), float(rng.uniform(0, np.pi))))
+    if occluders < max_occluders:
+        box = _occluder(rng, subject_xz, camera_xz, boxes)
+        if box is not None:
+            boxes.append(box)
     faces = tuple(box_faces(rng, b) for b in boxes)
     return Scene((floor, ceiling, *walls), tuple(boxes), faces)
+
+
+def _occluder(rng: np.random.Generator, subject_xz, camera_xz, boxes: list[Box], tries: int = 300,
+              max_share: float = 0.3) -> Box | None:
+    """A low box (0.5-0.8 m) about 1 m in front of the subject in some frame's line of sight, or None.
+
+    It stands in the line of sight of at most ``max_share`` of the frames.
+
+    From a camera at 1.5 m some 4 m away, such a box hides the feet and
+    shanks for the frames whose line of sight crosses it, as furniture would.
+    """
+    F = len(subject_xz)
+    for _ in range(tries):
+        f = int(rng.integers(F))
+        c, p_subj = camera_xz[f], subject_xz[f]
+        d = np.linalg.norm(c - p_subj)
+        wd = rng.uniform(0.4, 0.7, 2)
+        radius = 0.5 * float(np.hypot(*wd))
+        q = radius + 0.5 + rng.uniform(0, 0.4)  # distance from the subject along the line of sight
+        if d < q + radius + 1.5:
+            continue
+        p = p_subj + (c - p_subj) * (q / d)
+        # 1.5 m from the camera path, so it hides the feet rather than half the picture
+        if _dist_to_polyline(p, subject_xz) < radius + 0.45 or _dist_to_polyline(p, camera_xz) < radius + 1.5:
+            continue
+        if any(np.linalg.norm(p - b.center_xz) < radius + 0.5 * np.hypot(b.size_m[0], b.size_m[2]) + 0.2
+               for b in boxes):
+            continue
+        if np.mean(_dist_to_segments(p, camera_xz, subject_xz) < radius) > max_share:
+            continue  # in the way for too much of the video (a still camera and a subject walking at it)
+        return Box(p, np.array([wd[0], rng.uniform(0.5, 0.8), wd[1]]), float(rng.uniform(0, np.pi)))
+    return None
 
 
 # --- drawing ---------------------------------------------------------------

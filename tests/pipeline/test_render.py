@@ -14,7 +14,7 @@ from artraj.skeleton import JOINTS, bone_lengths_from_positions
 from pipeline import render
 from pipeline.errors import InputError
 from pipeline.formats import read_cameras, read_intrinsics, read_keypoints2d, read_motion, read_skeleton
-from pipeline.rendering.body import BodyView, draw_body, hidden_joints
+from pipeline.rendering.body import HIDDEN_BY_BODY, HIDDEN_BY_SCENE, SEEN, draw_body, hidden_joints
 from pipeline.rendering.scene import Box, Scene, box_faces, draw_scene
 from pipeline.rendering.renderer import upright
 
@@ -44,9 +44,14 @@ def run(tmp_path_factory):
 
 
 def _hidden(run: Path) -> np.ndarray:
+    """(F, 15) bool: joints the renderer found hidden (by the body or the scene)."""
+    return _hidden_codes(run) > 0
+
+
+def _hidden_codes(run: Path) -> np.ndarray:
     doc = json.loads((run / "truth" / "hidden.json").read_text())
     assert doc["joints"] == list(JOINTS)
-    return np.array([f["hidden"] for f in doc["frames"]], bool)
+    return np.array([f["hidden"] for f in doc["frames"]], int)
 
 
 def _mask(run: Path, f: int) -> np.ndarray:
@@ -123,6 +128,34 @@ def test_masks_cover_the_visible_joints(run):
             total += 1
             hits += m[v, u]
     assert total > 0.7 * N * len(JOINTS) and hits == total
+
+
+def test_hidden_joints_are_behind_the_body_or_the_scene(run):
+    """At its true pixel, a joint hidden by the body has the person drawn, one hidden by the scene has not."""
+    cams = read_cameras(run / "truth" / "cameras.json")
+    truth = read_motion(run / "truth" / "motion.json")
+    codes = _hidden_codes(run)
+    uv = np.round(cams.project(truth.positions_world)).astype(int)
+    assert (codes == HIDDEN_BY_BODY).sum() >= 3
+    for f in range(N):
+        m = _mask(run, f)
+        for j in np.nonzero(codes[f])[0]:
+            u, v = uv[f, j]
+            assert m[v, u] == (codes[f, j] == HIDDEN_BY_BODY), (f, JOINTS[j])
+
+
+def test_occlusion_is_tested_at_the_frames_own_projection():
+    """render_frame projects the joints with the frame's camera (not the first frame's)."""
+    from artraj.synthetic import CameraKind, SceneOptions
+    from pipeline.mocap import load_mocap
+    from pipeline.rendering.renderer import make_rendered_scene, render_frame
+
+    opts = SceneOptions(camera=CameraKind.ORBIT90, n_frames=10, start_frame=60, width=320, height=180)
+    scene = make_rendered_scene(load_mocap(WALK), np.random.default_rng(0), opts)
+    fr = render_frame(scene, Scene((), (), ()), 9)
+    np.testing.assert_allclose(fr.uv_px, scene.cameras.project(scene.motion.positions_world)[9], atol=1e-6)
+    ys, xs = np.nonzero(fr.mask)
+    assert xs.min() - 5 <= fr.uv_px[:, 0].min() and fr.uv_px[:, 0].max() <= xs.max() + 5
 
 
 def test_frames_have_features_outside_the_person(run):
@@ -204,8 +237,8 @@ def test_a_box_hides_the_legs():
     X = _standing()
     view, scene_only, body, hidden, uv = _draw(scene, X, T, intr)
     h = dict(zip(JOINTS, hidden))
-    assert all(h[j] for j in ("l_knee", "r_knee", "l_ankle", "r_ankle"))
-    assert not any(h[j] for j in ("pelvis", "l_hip", "r_hip", "neck", "head", "l_shoulder", "r_shoulder"))
+    assert all(h[j] == HIDDEN_BY_SCENE for j in ("l_knee", "r_knee", "l_ankle", "r_ankle"))
+    assert all(h[j] == SEEN for j in ("pelvis", "l_hip", "r_hip", "neck", "head", "l_shoulder", "r_shoulder"))
     x0, y0, _, _ = body.box
     u, v = np.round(uv[JOINTS.index("l_ankle")]).astype(int)
     assert not body.visible[v - y0, u - x0]  # the mask stops at the box
@@ -224,7 +257,8 @@ def test_the_body_hides_itself_and_the_mask_is_what_was_drawn():
     X[JOINTS.index("r_elbow")] = [-0.22, 1.2, 0.15]
     view, scene_only, body, hidden, uv = _draw(scene, X, T, intr)
     h = dict(zip(JOINTS, hidden))
-    assert h["l_wrist"] and not h["r_wrist"] and not h["head"] and not h["pelvis"]
+    assert h["l_wrist"] == HIDDEN_BY_BODY
+    assert h["r_wrist"] == h["head"] == h["pelvis"] == SEEN
     mask = np.zeros(view.face_id.shape, bool)
     x0, y0, x1, y1 = body.box
     mask[y0:y1, x0:x1] = body.visible
