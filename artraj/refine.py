@@ -3,9 +3,11 @@
 The limbs of one recursion level are refined together: each limb's angle
 coefficients (and, when its length is unknown, its log length) are moved to
 minimise the robust reprojection error of its endpoint. Limbs of a level do
-not share parameters, so the Jacobian is block-diagonal and is passed to
-``scipy.optimize.least_squares`` as ``jac_sparsity``; frames without a
-keypoint add no residual and the basis fills them in.
+not share parameters, so each is solved as its own small problem with
+``scipy.optimize.least_squares`` (the level's Jacobian would be block
+diagonal); the Jacobian is built per frame (pixels by angles) and chained
+through the basis. Frames without a keypoint add no residual and the basis
+fills them in.
 """
 
 from __future__ import annotations
@@ -14,11 +16,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.sparse import lil_matrix
 
 from .basis import laplacian_eigenvalues
 from .camera import CameraTrack, distort
-from .spherical import SphericalTrajectory
+from .spherical import SphericalTrajectory, from_angles
 
 
 @dataclass(frozen=True)
@@ -67,7 +68,7 @@ def refine_level(
     loss: str = "huber",
     f_scale_px: float = 3.0,
     radius_sigma_log: float = 0.15,
-    max_nfev: int = 100,
+    max_nfev: int = 30,
     accel_weight_px: float = 0.0,
 ) -> tuple[list[SphericalTrajectory], list[float]]:
     """Refine the limbs of one level; returns their trajectories and RMS reprojection error (px).
@@ -97,9 +98,12 @@ def refine_level(
         lam[: t.free_k] = 0.0
 
     def residuals(x: np.ndarray) -> np.ndarray:
+        return np.concatenate([residuals_one(i, x[offs[i] : offs[i + 1]]) for i in range(len(terms))])
+
+    def residuals_one(i: int, p: np.ndarray) -> np.ndarray:
         out = []
-        for i, term in enumerate(terms):
-            traj = _unpack(term, x[offs[i] : offs[i + 1]])
+        for term in terms[i : i + 1]:
+            traj = _unpack(term, p)
             X = term.parent_world + traj.relative(term.basis)
             uv = project_points(cams, X)
             m = seen_masks[i]
@@ -113,19 +117,58 @@ def refine_level(
                 out.append(w * traj.a_phi)
         return np.concatenate(out)
 
-    sparsity = lil_matrix((int(roffs[-1]), int(offs[-1])), dtype=int)
+    def jacobian_one(i: int, p: np.ndarray) -> np.ndarray:
+        """Jacobian of one limb: per frame, d(pixels)/d(angles) by a small step, times the
+        basis rows (the chain rule through theta = Theta a): three projections instead of one
+        residual evaluation per column, which dominated the stage's time."""
+        for term in terms[i : i + 1]:
+            traj = _unpack(term, p)
+            B = term.basis
+            m = seen_masks[i]
+            th, ph = B @ traj.a_theta, B @ traj.a_phi
+            uv = project_points(cams, term.parent_world + from_angles(th, ph, traj.radius_m, traj.R_pole_world))
+            h = 1e-6
+            d_th = (project_points(cams, term.parent_world + from_angles(th + h, ph, traj.radius_m, traj.R_pole_world)) - uv) / h
+            d_ph = (project_points(cams, term.parent_world + from_angles(th, ph + h, traj.radius_m, traj.R_pole_world)) - uv) / h
+            Bm = B[m]
+            k = B.shape[1]
+            J = np.zeros((rows[i], sizes[i]))
+            n2 = 2 * int(m.sum())
+            J[:n2, :k] = (d_th[m][:, :, None] * Bm[:, None, :]).reshape(n2, k)
+            J[:n2, k : 2 * k] = (d_ph[m][:, :, None] * Bm[:, None, :]).reshape(n2, k)
+            row = n2
+            if term.refine_radius:
+                r_h = traj.radius_m * np.exp(h)
+                d_r = (project_points(cams, term.parent_world + from_angles(th, ph, r_h, traj.R_pole_world)) - uv) / h
+                J[:n2, 2 * k] = d_r[m].ravel()
+                J[row, 2 * k] = f_scale_px / radius_sigma_log
+                row += 1
+            if accel_weight_px > 0:
+                w = accel_weight_px * term.init.radius_m * lams[i]
+                J[row + np.arange(k), np.arange(k)] = w
+                J[row + k + np.arange(k), k + np.arange(k)] = w
+        return J
+
+    # Limbs of a level share no parameter: each is its own small problem (dense Jacobian,
+    # exact trust-region steps), which converges in fewer steps than the joint sparse one.
+    x = np.concatenate(x0)
     for i in range(len(terms)):
-        sparsity[roffs[i] : roffs[i + 1], offs[i] : offs[i + 1]] = 1
-    x_init = np.concatenate(x0)
-    res0 = residuals(x_init)
-    if not np.all(np.isfinite(res0)):  # an endpoint behind a camera: keep the initial trajectory
-        x = x_init
-    else:
-        sol = least_squares(
-            residuals, x_init, jac_sparsity=sparsity, method="trf", loss=loss, f_scale=f_scale_px,
-            x_scale="jac", max_nfev=max_nfev,
-        )
-        x = sol.x if np.all(np.isfinite(residuals(sol.x))) else x_init
+        sl = slice(offs[i], offs[i + 1])
+
+        def fun(p: np.ndarray, i: int = i) -> np.ndarray:
+            return residuals_one(i, p)
+
+        def jac(p: np.ndarray, i: int = i) -> np.ndarray:
+            return jacobian_one(i, p)
+
+        p0 = x[sl].copy()
+        r0 = fun(p0)
+        if not np.all(np.isfinite(r0)):  # an endpoint behind a camera: keep the initial trajectory
+            continue
+        sol = least_squares(fun, p0, jac=jac, method="trf", tr_solver="lsmr", loss=loss, f_scale=f_scale_px,
+                            x_scale="jac", max_nfev=max_nfev)
+        if np.all(np.isfinite(fun(sol.x))):
+            x[sl] = sol.x
     trajs = [_unpack(t, x[offs[i] : offs[i + 1]]) for i, t in enumerate(terms)]
     res = residuals(x)
     rms = []
