@@ -51,11 +51,11 @@ class SmoothingOptions:
     sigma_px: float = 2.0  # reprojection noise, pixels
     huber_k: float = 1.345  # Huber threshold, in multiples of sigma_px
     sigma_bone_m: float = 0.005  # bone-length constancy, metres
-    sigma_jerk_mps3: float = 40.0  # joint jerk (third derivative) at smoothing 1, m/s^3
+    sigma_jerk_mps3: float = 30.0  # joint jerk (third derivative) at smoothing 1, m/s^3
     smoothing: float = 1.0  # user factor: divides sigma_jerk_mps3; 0 = no smoothness factors
     # Prior to the limb result, metres (used where it has no sigma_m). Not weak: on the limb benchmark a
     # 10 cm prior raises the mean error by up to 6 mm (the limb errors are mirror flips that smoothing
-    # cannot undo, and the jerk prior bends correct stretches); 5 mm keeps it within +-0.3 mm while the
+    # cannot undo, and the jerk prior bends correct stretches); 5 mm keeps it within +1 mm while the
     # jitter is still halved (docs/smoothing.md).
     sigma_prior_m: float = 0.005
     min_score: float = 0.05  # keypoints with a lower score are ignored
