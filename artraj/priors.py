@@ -173,3 +173,37 @@ def child_costs(
         cost = weight * miss**2 + np.minimum(hinge[0], hinge[1])
         out.append(np.nan_to_num(cost))
     return out[0], out[1]
+
+
+#: the torso as an elliptic cylinder between pelvis and neck: half width a fraction of the
+#: narrower of the shoulder and (scaled) hip half widths, half depth in metres. Kept inside
+#: the body so a true elbow is never in it (measured: 0% of decisive frames on the benchmark
+#: clips, against 0-44% for the mirror image).
+TORSO_WIDTH_FRACTION = 0.75
+TORSO_HALF_DEPTH_M = 0.11
+
+
+def torso_costs(
+    candidates_world: tuple[np.ndarray, np.ndarray],
+    root_world: dict[str, np.ndarray],
+    body_world: np.ndarray,
+    radius_m: float,
+    weight: float = 1.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(F,) costs of the + and - candidates (world points, (F, 3) each) for entering the torso.
+
+    The violation is how deep the point lies inside the torso's elliptic cross-section
+    (0 on its surface, 1 on its axis), costed ``weight * r^2 * v^2`` like the angle limits.
+    """
+    mid = 0.5 * (root_world["neck"] + root_world["pelvis"])
+    half_len = 0.5 * np.linalg.norm(root_world["neck"] - root_world["pelvis"], axis=1)
+    half_sh = 0.5 * np.linalg.norm(root_world["l_shoulder"] - root_world["r_shoulder"], axis=1)
+    half_hip = 0.5 * np.linalg.norm(root_world["l_hip"] - root_world["r_hip"], axis=1)
+    ax = TORSO_WIDTH_FRACTION * np.minimum(half_sh, 1.3 * half_hip)
+    out = []
+    for Y in candidates_world:
+        b = np.einsum("fij,fj->fi", body_world, Y - mid)
+        rr = np.sqrt((b[:, 0] / ax) ** 2 + (b[:, 2] / TORSO_HALF_DEPTH_M) ** 2)
+        v = np.clip(1.0 - rr, 0.0, 1.0) * (np.abs(b[:, 1]) < half_len)
+        out.append(np.nan_to_num(weight * radius_m**2 * v**2))
+    return out[0], out[1]

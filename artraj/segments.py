@@ -77,9 +77,10 @@ def decisive_segments(
     """Runs [start, stop) of frames that share one sign.
 
     A run starts as consecutive observed frames with half chord >= tau_m. Two runs are merged
-    (with the frames between them) when the gap is at most ``max_gap`` frames and none of
-    its observed frames comes within ``tau_low_m`` of a graze: noise on ``l_t`` or a missing
-    keypoint does not let the limb cross the ray unseen.
+    (with the frames between them) when the gap is at most ``max_gap`` frames, all seen, with
+    half chords above ``tau_low_m``: a dip of ``l_t`` from noise, not a graze. A gap with an
+    unseen frame always splits (the limb may have crossed the ray there: measured on the
+    benchmark clips, merging across missing frames put true crossings inside segments).
     """
     half = np.nan_to_num(cand.half, nan=0.0)
     tau_low_m = 0.4 * tau_m if tau_low_m is None else tau_low_m
@@ -90,8 +91,9 @@ def decisive_segments(
     for a, b in zip(starts.tolist(), stops.tolist()):
         if runs:
             gap = slice(runs[-1][1], a)
-            grazing = cand.observed[gap] & (half[gap] < tau_low_m)
-            if a - runs[-1][1] <= max_gap and not grazing.any():
+            # a dip of l_t that stays above tau_low is noise; an unseen frame may hide a graze
+            unsure = ~cand.observed[gap] | (half[gap] < tau_low_m)
+            if a - runs[-1][1] <= max_gap and not unsure.any():
                 runs[-1][1] = b
                 continue
         runs.append([a, b])

@@ -88,3 +88,24 @@ def test_pole_is_away_from_the_trajectory():
     sph = fit_spherical(rel * 0.3 / np.linalg.norm(rel, axis=1, keepdims=True), dct_basis(F, 20), 0.3)
     back = sph.relative(dct_basis(F, 20))
     assert np.abs(np.linalg.norm(back, axis=1) - 0.3).max() < 1e-12
+
+
+def test_knee_hinge_plane_prior():
+    from artraj.priors import violation
+
+    thigh = np.array([[0.0, -1.0, 0.0]])  # body axes: x left, y up, z forward
+    bent_back = np.array([[0.0, -np.cos(0.8), -np.sin(0.8)]])  # flexed 46 deg in the sagittal plane
+    assert violation("l_ankle", bent_back, thigh)[0] == 0.0
+    # the same flexion with the hinge axis turned by hip rotation within 40 degrees: still fine
+    psi = np.radians(30)
+    turned = np.array([[np.sin(0.8) * np.sin(psi), -np.cos(0.8), -np.sin(0.8) * np.cos(psi)]])
+    assert violation("l_ankle", turned, thigh)[0] == pytest.approx(0.0, abs=1e-12)
+    # bent sideways by the same angle (the mirror image of a flexed shank seen from the front):
+    # out of plane by the flexion minus what 40 degrees of hip rotation allows
+    sideways = np.array([[np.sin(0.8), -np.cos(0.8), 0.0]])
+    v = violation("l_ankle", sideways, thigh)[0]
+    expected = 0.8 - np.arcsin(np.sin(0.8) * np.sin(np.radians(40)))
+    assert v == pytest.approx(expected, rel=1e-9)
+    # hyperextension (shank forward) is a violation too
+    forward = np.array([[0.0, -np.cos(0.8), np.sin(0.8)]])
+    assert violation("l_ankle", forward, thigh)[0] > np.radians(30)

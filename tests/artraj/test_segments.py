@@ -55,12 +55,16 @@ def test_segments_break_only_at_grazes():
     assert 2 <= len(segs) <= 4
     for a, b in segs:  # the true sign is constant inside every segment
         assert len(set(truth[a:b].tolist())) == 1
-    # a missing keypoint inside a segment does not split it
+    # an unseen frame may hide a graze: it splits its segment, and the chain links the halves
     rays = cand.ray.copy()
     a, b = max(segs, key=lambda s: s[1] - s[0])
     rays[(a + b) // 2] = np.nan
-    cand2 = ray_sphere_candidates(cand.mid * 0 + [0.0, 0.0, 4.0], rays, np.zeros_like(rays), LENGTH_M)
-    assert len(decisive_segments(cand2, 0.2 * LENGTH_M)) == len(segs)
+    cand2 = ray_sphere_candidates(np.tile([0.0, 0.0, 4.0], (len(rays), 1)), rays, np.zeros_like(rays), LENGTH_M)
+    assert len(decisive_segments(cand2, 0.2 * LENGTH_M)) == len(segs) + 1
+    sol = solve_segments(cand2, 12, radius_m=LENGTH_M)
+    seen = cand2.observed
+    agree = np.mean(sol.sign[seen] == truth[seen])
+    assert max(agree, 1 - agree) > 0.95  # right up to the global mirror, which no prior fixes here
 
 
 def test_prior_on_one_segment_decides_and_noise_free_recovers_truth():

@@ -42,6 +42,8 @@ def test_stage_writes_all_joints_with_diagnostics(run_dir):
         assert d["basis_size"] == 6
         assert d["program_lower_bound"] <= d["program_value"] + 1e-12
         assert d["reprojection_rms_px"] < 30
+    # the smoothing stage's input is the same file
+    assert RunFolder(run_dir).motion_limbs.read_bytes() == RunFolder(run_dir).motion.read_bytes()
     # the torso is passed through unchanged
     np.testing.assert_allclose(m.positions_world[:, :6], truth.positions_world[:, :6], atol=2e-6)
 
@@ -52,6 +54,7 @@ def test_missing_file_is_an_error_and_writes_nothing(run_dir, capsys):
     err = capsys.readouterr().err
     assert "root.json" in err and "missing" in err
     assert not (run_dir / "motion.json").exists()
+    assert not (run_dir / "motion_limbs.json").exists()
 
 
 def test_unknown_format_names_the_file(run_dir, capsys):
