@@ -506,13 +506,14 @@ def render_figure3(data: dict) -> str:
     worst = max(by_joint, key=lambda j: np.median(by_joint[j]))
     best = min(by_joint, key=lambda j: np.median(by_joint[j]))
     lines += ["", f"**What it shows.** {len(a)} limb reconstructions; Spearman rank correlation of eta_a and error "
-              f"{rho:+.2f} (the paper: error falls as eta_a grows). Best limb {best} (median "
+              f"{rho:+.2f} (negative: the error falls as eta_a grows). Best limb {best} (median "
               f"{np.median(by_joint[best]):.3f}), worst {worst} (median {np.median(by_joint[worst]):.3f}). "
               "**Where it fails.** At low eta_a the camera's motion relative to the parent is itself smooth "
               "(inside the basis), so the branch program cannot tell a limb swinging towards the camera from "
               "its mirror image: whole stretches land on the wrong branch and the error approaches the "
-              "limb's own size (relative error near 1 and above). Stationary cameras have low eta_a for "
-              "limbs whose parents barely move (head, shoulders' children).", ""]
+              "limb's own size (relative error near 1 and above). Median eta_a: "
+              + ", ".join(f"{g} cameras {np.median([r['eta'] for r in a if r['group'] == g]):.2f}"
+                          for g in ("stationary", "moving") if any(r["group"] == g for r in a)) + ".", ""]
     # (b)
     fig, ax = plt.subplots(figsize=(6, 4))
     _plot_sweep(ax, b, "root error / mean limb length")
@@ -554,7 +555,7 @@ def render_figure3(data: dict) -> str:
     lines += ["### (d) Error against missing keypoints", "", f"![Figure 3 (d)]({pd})", "",
               "Missing: the requested fraction of joint observations dropped, half at random and half in "
               "bursts (mean 6 frames); points outside the image are dropped as well (column seen).", "",
-              _sweep_table(d, "missing", extra="seen"), "", _discussion_d(d), ""]
+              _sweep_table(d, "missing", extra="seen"), "", _discussion_d(d, _full_method_at_5pct()), ""]
     return "\n".join(lines)
 
 
@@ -602,11 +603,10 @@ def _sweep_discussion_b(b: list[dict]) -> str:
     if "rises" in trends:
         text += ("The candidates are built around the given parent, so root error passes into the limbs, and "
                  "a large one moves the sphere so far that rays miss it or choose the wrong branch. ")
-    text += ("In the paper the error rises steadily with the root error. Here the error with the true root is "
-             "already dominated by whole stretches on the wrong branch (section 2: the paper's method puts "
-             "about half of the decisive frames on the wrong side), so a root error of up to half a limb "
-             "length changes it little: a displaced sphere picks wrong branches about as often as the true "
-             "one. **Where it fails.** The method has no way to correct the root; once the branch choice is "
+    text += ("The error with the true root is already dominated by whole stretches on the wrong branch "
+             "(section 2: the paper's method puts about half of the decisive frames on the wrong side), so a "
+             "root error of a fraction of a limb length changes it less than one would expect: a displaced "
+             "sphere picks wrong branches about as often as the true one. **Where it fails.** The method has no way to correct the root; once the branch choice is "
              "fixed (the oracle's floor), the root stage's accuracy (`pipeline.bench_root`) bounds what "
              "the limbs can reach.")
     return text
@@ -634,25 +634,44 @@ def _discussion_c(fixed: list[dict], refined: list[dict]) -> str:
         text += ("The length refinement does not recover a guess 100x off: its log-length prior (sigma 0.15 "
                  "around the initial guess) holds the length near the guess, and the reprojection error "
                  "constrains a limb's length only through its depth, weakly. ")
-    text += ("**Where it fails.** The paper's Figure 3 (c) is nearly flat over 1e-2 to 1e2 (its radius is "
-             "re-estimated); ours is not: the bone lengths must come within a factor of about 1.5 from the "
-             "anthropometric table (the default, from the subject's height) or be measured.")
+    text += ("**Where it fails.** Any initial length far from the truth: the bone lengths must come from the "
+             "anthropometric table (the default, from the subject's height) or be measured; the fixed curve "
+             "shows that even 0.3x or 3x costs more than the branch ambiguity.")
     return text
 
 
-def _discussion_d(d: list[dict]) -> str:
+def _discussion_d(d: list[dict], full_method: str = "") -> str:
     xs = sorted({r["x"] for r in d})
     parts = [f"{g}: " + ", ".join(f"{_at(d, g, x):.3f} at {100 * x:.0f}%" for x in xs) for g in ("stationary", "moving")]
+    trends = [_trend(_at(d, g, xs[0]), _at(d, g, xs[-1])) for g in ("stationary", "moving")]
     s5, m5 = _at(d, "stationary", 0.05), _at(d, "moving", 0.05)
-    return ("**What it shows.** " + "; ".join(parts) + ". The basis carries a limb through gaps, so the error "
-            "grows slowly with missing data until bursts cover a change of branch. **Against the paper** "
-            f"(about {PAPER_REL_ERROR_AT_5PCT:.2f} at 5% missing, its Figure 3 (d)): the discrete stage alone "
-            f"gives {m5:.3f} with moving and {s5:.3f} with stationary cameras at 5%; the full method (with "
-            "refinement) on the limb benchmark's scenes is in the *relative error* column of the baselines "
-            "table (section 2, `--prior none`). Our scenes are not the paper's (its cameras and sequences are "
-            "not published in full): comparable in noise (2 px) and missing rate, harder in that 30 fps "
-            "walking and hopping limbs move fast relative to the basis. **Where it fails.** Bursts of "
-            "missing frames during a branch change; stationary cameras throughout.")
+    return ("**What it shows.** " + "; ".join(parts) + f". From {100 * xs[0]:.0f}% to {100 * xs[-1]:.0f}% missing "
+            f"the error {trends[0]} (stationary) and {trends[1]} (moving): the basis carries a limb through "
+            "gaps, and the branch errors present at any missing rate dominate. **Against the paper** (about "
+            f"{PAPER_REL_ERROR_AT_5PCT:.2f} at 5% missing): the discrete stage alone gives {m5:.3f} with moving "
+            f"and {s5:.3f} with stationary cameras at 5%{full_method}. Our scenes are not the paper's (its "
+            "sequences and cameras are not published in full): comparable in noise (2 px) and missing rate. "
+            "We are several times worse, and the per-frame oracle (section 2), whose relative error is close "
+            "to the paper's figure, shows why: the gap is the branch choice, not noise. **Where it fails.** "
+            "Bursts of missing frames during a branch change; stationary cameras throughout.")
+
+
+def _full_method_at_5pct() -> str:
+    """The refined method's relative error from the stored baselines records, as a clause (or '')."""
+    import json
+
+    from .bench_all import SECTION_DIR
+
+    path = SECTION_DIR / "baselines.json"
+    if not path.exists():
+        return ""
+    data = json.loads(path.read_text())
+    rows = [r for _, _, r in data["per_scene"]]
+    none = np.mean([r["none"]["rel"] for r in rows])
+    default = np.mean([r["default"]["rel"] for r in rows])
+    return (f"; the full method with refinement on the baselines scenes (section 2, "
+            f"{'--quick, ' if data['quick'] else ''}5% missing) gives {none:.3f} (`--prior none`) and "
+            f"{default:.3f} (default)")
 
 
 # --- baselines table ----------------------------------------------------------------------------
@@ -739,7 +758,7 @@ def render_baselines(data: dict) -> str:
         "error = mean | |X_j - X_parent| - L_j | (mm); jitter = mean norm of the third difference x fps^3 "
         f"of the articulated joints (m/s^3). Section time {seconds:.0f} s.",
         "",
-        "| method | error mm | rel. error | right branch | bone error mm | jitter m/s^3 | s per scene |",
+        "| method | error mm | rel. error | right branch | bone error mm | jitter m/s^3 | wall s per scene |",
         "|---|---|---|---|---|---|---|",
     ]
     mean = {m: {k: float(np.nanmean([r[m][k] for _, _, r in per_scene])) for k in keys + ("s",)} for m, _ in METHODS}
@@ -789,8 +808,11 @@ def _discussion_baselines(mean: dict, per_scene: list) -> str:
     text += (f"The linear trajectory basis, with no articulation, gives {mean['dct']['mm']:.0f} mm "
              f"({dct_m:.0f} mm with moving cameras, {dct_s:.0f} mm with stationary ones) and does not keep bone "
              f"lengths (bone error {mean['dct']['bone_mm']:.0f} mm)")
-    text += (": with a still camera, depth along the rays is unobservable for a trajectory in the basis "
-             "(Park et al. 2010 need the camera to move). " if dct_s > 1.2 * dct_m else ". ")
+    text += (". It fails with every camera here, by the reconstructibility limit Park et al. (2010) "
+             "describe: the camera centres' own path is smooth (still, orbiting or walking by), so it lies in "
+             "the basis, and then X + lambda (X - C) fits every ray equally well for any lambda; only the "
+             "hand-held jitter (0.4 deg, 1 cm) separates the solutions, and least squares picks one metres "
+             "off in depth. ")
     text += ("Nearest-previous keeps the lengths and is cheap, but follows whichever chain it starts on and "
              "keeps its side through every grazing frame (where the two candidates meet), so a limb that "
              "crosses to the other branch is lost until it crosses back. ")

@@ -129,3 +129,6 @@ def test_branch_report_is_parsed_into_a_plot(tmp_path, monkeypatch):
     ])
     path = bench_all._branch_plot(md)
     assert path == "branch_time.png" and (tmp_path / path).stat().st_size > 1000
+    text = bench_all._branch_discussion(md)
+    # 0.01 s at F = 100 and 0.05 s at F = 300: exponent log 5 / log 3 = 1.46
+    assert "F^1.5" in text and "1 of 1 instances reach the same optimum" in text and "250x" in text
