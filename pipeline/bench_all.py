@@ -49,8 +49,10 @@ SECTIONS = ("figure3", "baselines", "branch", "pipeline")
 SAMPLES = ("walk_orbit90", "walk_tripod")
 
 
-def _command(quick: bool, seed: int, only: str | None = None) -> str:
+def _command(quick: bool, seed: int, only: str | None = None, samples: tuple[str, ...] = SAMPLES) -> str:
     cmd = "python -m pipeline.bench_all"
+    if only == "pipeline" and tuple(samples) != SAMPLES:
+        cmd += f" --samples {','.join(samples)}"
     if quick:
         cmd += " --quick"
     if seed:
@@ -215,7 +217,7 @@ def run_sample(sample: Path, out: Path) -> dict:
             "cpu_s": usage.ru_utime + usage.ru_stime, "log_tail": tail}
 
 
-def section_pipeline(quick: bool, seed: int) -> str:
+def section_pipeline(quick: bool, seed: int, samples: tuple[str, ...] = SAMPLES) -> str:
     from .demo import compare_with_truth
     from .timings import read_timings
 
@@ -223,19 +225,29 @@ def section_pipeline(quick: bool, seed: int) -> str:
     if quick:
         return "\n".join(lines + ["Not run by `--quick` (the whole pipeline takes minutes per sample); "
                                   f"run `{_command(False, seed, 'pipeline')}`.", ""])
-    rows, stage_names, results = [], [], {}
+    results: dict[str, dict] = {}
     with tempfile.TemporaryDirectory(prefix="artraj-bench-") as tmp:
-        for name in SAMPLES:
+        for name in samples:
             sample = ROOT / "data_samples" / name
             out = Path(tmp) / name
             r = run_sample(sample, out)
             r["timings"] = read_timings(out) if out.exists() else {}
             if r["code"] == 0 and (sample / "truth" / "motion.json").exists():
-                r.update(compare_with_truth(out, sample / "truth"))
-            for s in r["timings"]:
-                if s not in stage_names:
-                    stage_names.append(s)
+                r.update({k: float(v) for k, v in compare_with_truth(out, sample / "truth").items()})
             results[name] = r
+    data = {"quick": quick, "seed": seed, "samples": list(samples), "results": results}
+    write_text_atomic(SECTION_DIR / "pipeline.json", json.dumps(data, indent=1) + "\n")
+    return render_pipeline(data)
+
+
+def render_pipeline(data: dict) -> str:
+    quick, seed, samples, results = data["quick"], data["seed"], tuple(data["samples"]), data["results"]
+    lines = ["## 4. The pipeline on the embedded samples", ""]
+    stage_names: list[str] = []
+    for r in results.values():
+        for s in r["timings"]:
+            if s not in stage_names:
+                stage_names.append(s)
     head = "| sample | exit | " + " | ".join(f"{s} s" for s in stage_names) + \
         " | total wall s | CPU s | peak RSS MB | W-MPJPE mm | PA-MPJPE mm | camera scale |"
     rows = [head, "|" + "---|" * (head.count("|") - 1)]
@@ -246,7 +258,7 @@ def section_pipeline(quick: bool, seed: int) -> str:
         rows.append(f"| {name} | {r['code']} | {st} | {r['wall_s']:.0f} | {r['cpu_s']:.0f} | "
                     f"{r['peak_rss_mb']:.0f} | {err} |")
     lines += [
-        f"Command: `{_command(quick, seed, 'pipeline')}`: for each sample, "
+        f"Command: `{_command(quick, seed, 'pipeline', samples)}`: for each sample, "
         "`python -m pipeline.cli run data_samples/SAMPLE --out TMP --force` as a child process "
         "(default configuration; the samples' keypoints and intrinsics, the stages' own seeds). "
         "Stage times from `TMP/timings.json` (wall clock); peak RSS is the largest resident set of the "
@@ -277,9 +289,11 @@ def _pipeline_discussion(results: dict) -> str:
                 if r["timings"]}
         if slow:
             parts.append("Slowest stage: " + ", ".join(f"{s} ({n})" for n, s in slow.items()) + ".")
+    if ok and all(r["w_mpjpe_mm"] > 1.5 * r["pa_mpjpe_mm"] for r in ok.values()):
+        parts.append("W-MPJPE is much larger than PA-MPJPE: much of the error is in where the body is and how "
+                     "big (the camera path, the torso's metric scale and depth), not in the pose.")
     parts.append(
-        "W-MPJPE is much larger than PA-MPJPE: most of the error is in where the body is and how big "
-        "(the camera path, the torso's metric scale and depth), not in the pose. **Where it fails.** The "
+        "**Where it fails.** The "
         "still tripod gives the limbs no camera motion to separate them from the parent (low "
         "reconstructibility), so branch errors (a knee or elbow mirrored towards or away from the camera) "
         "show in PA-MPJPE; the hand-held orbit depends on the SfM path, whose errors move the whole body. "
@@ -291,7 +305,8 @@ def _pipeline_discussion(results: dict) -> str:
 # --- driver -------------------------------------------------------------------------------------
 
 
-def run_section(name: str, quick: bool, seed: int, render_only: bool = False) -> str:
+def run_section(name: str, quick: bool, seed: int, render_only: bool = False,
+                samples: tuple[str, ...] = SAMPLES) -> str:
     if name in ("figure3", "baselines"):
         from . import bench_paper
 
@@ -310,7 +325,9 @@ def run_section(name: str, quick: bool, seed: int, render_only: bool = False) ->
     if name == "branch":
         return section_branch(quick, seed, render_only)
     if name == "pipeline":
-        return section_pipeline(quick, seed)
+        if render_only:
+            return render_pipeline(json.loads((SECTION_DIR / "pipeline.json").read_text()))
+        return section_pipeline(quick, seed, samples)
     raise ValueError(f"unknown section {name!r}; expected one of {', '.join(SECTIONS)}")
 
 
@@ -371,18 +388,24 @@ def main(argv: list[str] | None = None) -> int:
                         help=f"comma-separated sections to run (default all: {','.join(SECTIONS)})")
     parser.add_argument("--render-only", action="store_true",
                         help="figure3/baselines: re-render text and plots from the stored records (no re-run)")
+    parser.add_argument("--samples", default=",".join(SAMPLES),
+                        help=f"pipeline section: comma-separated samples under data_samples/ (default {','.join(SAMPLES)})")
     args = parser.parse_args(argv)
+    samples = tuple(s.strip() for s in args.samples.split(",") if s.strip())
+    missing = [s for s in samples if not (ROOT / "data_samples" / s).is_dir()]
+    if missing:
+        parser.error(f"--samples {args.samples}: no folder data_samples/{missing[0]}")
     names = [s.strip() for s in args.only.split(",") if s.strip()]
     bad = [s for s in names if s not in SECTIONS]
     if bad:
         parser.error(f"--only {args.only}: unknown section(s) {bad}; expected some of {', '.join(SECTIONS)}")
     timings = {}
     for name in names:
-        if args.render_only and name not in ("figure3", "baselines", "branch"):
+        if args.render_only and name not in ("figure3", "baselines", "branch", "pipeline"):
             continue  # nothing stored to re-render from: keep the section's last text
         t0 = time.perf_counter()
         print(f"bench_all: section {name} ...", file=sys.stderr, flush=True)
-        md = run_section(name, args.quick, args.seed, args.render_only)
+        md = run_section(name, args.quick, args.seed, args.render_only, samples)
         if not args.render_only:
             timings[name] = time.perf_counter() - t0
         write_text_atomic(SECTION_DIR / f"{name}.md", md.rstrip() + "\n")
