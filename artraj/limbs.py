@@ -39,6 +39,11 @@ def default_program(prior: PriorKind) -> "Program":
     return Program.FRAMES if prior is PriorKind.NONE else Program.SEGMENTS
 
 
+def default_options(prior: PriorKind = PriorKind.ANATOMICAL, **overrides) -> "LimbOptions":
+    """Options of ``artraj limbs`` for a prior (see :class:`LimbOptions` for what follows from it)."""
+    return LimbOptions(prior=prior, **overrides)
+
+
 @dataclass(frozen=True, kw_only=True)
 class LimbOptions:
     """Options of the limb stage.
@@ -53,10 +58,15 @@ class LimbOptions:
         refine: run the reprojection refinement.
         f_scale_px: robust loss scale (Huber) in pixels.
         max_nodes: branch-and-bound node cap (fast mode beyond it).
+        program: "segments" or "frames" (default: frames with prior none, else segments).
+        refine_k_fraction: refinement basis K = F * fraction when larger than the program's
+            (default 0 with prior none, else 0.25).
+        accel_weight_px: smoothness of the coefficients beyond the program's basis, pixels per
+            metre per frame^2 (default 0 with prior none, else 100).
     """
 
     prior: PriorKind = PriorKind.ANATOMICAL
-    program: Program = Program.SEGMENTS
+    program: Program | None = None
     prior_weight: float = 20.0
     k: int | None = None
     k_min: int = 3
@@ -66,8 +76,20 @@ class LimbOptions:
     refine: bool = True
     f_scale_px: float = 3.0
     max_nodes: int = 1 << 11
-    refine_k_fraction: float = 0.25
-    accel_weight_px: float = 100.0
+    refine_k_fraction: float | None = None
+    accel_weight_px: float | None = None
+
+    def __post_init__(self) -> None:
+        # Left as None, these follow the prior: with "none" the paper's pure method (frame-wise
+        # program, refinement in the program's own basis, no smoothness term); otherwise the
+        # segment program and the larger refinement basis whose extra coefficients are penalised.
+        paper = self.prior is PriorKind.NONE
+        if self.program is None:
+            object.__setattr__(self, "program", Program.FRAMES if paper else Program.SEGMENTS)
+        if self.refine_k_fraction is None:
+            object.__setattr__(self, "refine_k_fraction", 0.0 if paper else 0.25)
+        if self.accel_weight_px is None:
+            object.__setattr__(self, "accel_weight_px", 0.0 if paper else 100.0)
 
 
 @dataclass
@@ -93,6 +115,7 @@ class LimbResult:
     cv_errors_px: dict[int, float] = field(default_factory=dict)
     reprojection_rms_px: float = float("nan")
     reconstructibility: float = float("nan")
+    k_refine: int = 0
 
     def diagnostics(self) -> dict:
         signs = self.sign[self.sign != 0]
@@ -100,6 +123,7 @@ class LimbResult:
         return {
             "parent": self.parent,
             "basis_size": self.k,
+            "refine_basis_size": self.k_refine or self.k,
             "length_m": round(self.radius_m, 6),
             "length_refined": self.radius_refined,
             "reconstructibility": _round(self.reconstructibility),
@@ -330,6 +354,7 @@ def reconstruct_limbs(
             pos[res.joint] = X
             res.positions_world = X
             res.radius_m = traj.radius_m
+            res.k_refine = term.basis.shape[1]
             if not np.isfinite(rms_px):
                 uv = project_points(cams, X)
                 m = np.all(np.isfinite(term.keypoints_px), axis=1)

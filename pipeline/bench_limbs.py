@@ -5,8 +5,9 @@ true torso and true bone lengths. Prints, per camera kind, the mean 3D error of
 the reconstructed joints (mm) and the paper's relative error
 ||X - X_hat|| / ||X|| of each relative trajectory, for ``--prior none`` and the
 default, next to the per-frame oracle (the candidate nearest the truth).
-``--prior none`` runs the paper's frame-wise program (eq. 10-12, no priors); the
-default runs the segment program with the anatomical priors (artraj.segments).
+``--prior none`` runs the paper's pure method (frame-wise program eq. 10-12, no
+priors, refinement in the program's basis); the default runs the segment program
+with the anatomical priors and the larger penalised refinement basis.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from artraj.candidates import ray_sphere_candidates
-from artraj.limbs import LimbOptions, default_program, reconstruct_limbs
+from artraj.limbs import default_options, reconstruct_limbs
 from artraj.priors import PriorKind
 from artraj.skeleton import JOINTS, LIMB_JOINTS, PARENTS, TORSO, Skeleton, bone_lengths_from_positions
 from artraj.synthetic import CameraKind, SceneOptions, make_scene
@@ -80,7 +81,7 @@ def run(quick: bool = False, seed: int = 0) -> str:
             row, rel, cert, secs = {}, {}, 0, {}
             for prior in (PriorKind.NONE, PriorKind.ANATOMICAL):
                 t0 = time.perf_counter()
-                opts = LimbOptions(prior=prior, program=default_program(prior))
+                opts = default_options(prior)
                 est, results = reconstruct_limbs(scene.cameras, scene.keypoints, root, skel, opts)
                 secs[prior.value] = time.perf_counter() - t0
                 err = np.linalg.norm(est.positions_world[:, li] - truth[:, li], axis=-1)

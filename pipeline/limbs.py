@@ -39,7 +39,7 @@ def main(run_dir: Path, *, prior: str = "anatomical", basis_size: int | None = N
     """Run the limb stage on a run folder; returns the motion.json written."""
     import numpy as np
     from artraj.candidates import MissPolicy
-    from artraj.limbs import LimbOptions, Program, default_program, reconstruct_limbs
+    from artraj.limbs import Program, default_options, reconstruct_limbs
     from artraj.priors import PriorKind
     from artraj.skeleton import JOINTS, TORSO
     from .errors import InputError
@@ -77,9 +77,8 @@ def main(run_dir: Path, *, prior: str = "anatomical", basis_size: int | None = N
     if missing_kp:
         raise InputError(f"{run.keypoints2d}: joints: lacks {missing_kp}")
     kp = _reorder(kp)
-    prog = Program(program) if program is not None else default_program(PriorKind(prior))
-    opts = LimbOptions(prior=PriorKind(prior), program=prog, k=basis_size, miss_policy=MissPolicy(miss_policy),
-                       refine=refine)
+    extra = {} if program is None else {"program": Program(program)}
+    opts = default_options(PriorKind(prior), k=basis_size, miss_policy=MissPolicy(miss_policy), refine=refine, **extra)
     t0 = time.perf_counter()
     motion, results = reconstruct_limbs(cams, kp, root, skel, opts, height_m=height_m)
     motion.diagnostics["seconds"] = round(time.perf_counter() - t0, 3)
