@@ -20,8 +20,9 @@ ROOT = Path(__file__).resolve().parents[2]
 SAMPLE = ROOT / "data_samples" / "walk_orbit90_synth"
 WALK = ROOT / "data_samples" / "mocap" / "cmu131_01_walk_bvh11.bvh"
 LIMBS = [JOINTS.index(j) for j in LIMB_JOINTS]
-#: These tests start from the truth plus noise rather than a limb result, so the prior is weak.
-WEAK = SmoothingOptions(sigma_prior_m=0.1)
+#: These tests start from the truth plus noise rather than a limb result: a weak prior, and a jerk sigma
+#: near this walk's own (the default, 30 m/s^3, is tighter, to halve the limb stage's jitter).
+WEAK = SmoothingOptions(sigma_prior_m=0.1, sigma_jerk_mps3=60.0)
 
 
 @pytest.fixture(scope="module")
@@ -118,7 +119,8 @@ def test_smoothing_factor_trades_reprojection_for_jitter(scene):
     noisy = _noisy(scene)
     lengths = bone_lengths_from_positions(scene.motion.positions_world)
     out = {s: smooth_motion(noisy, scene.cameras, scene.keypoints, lengths,
-                            SmoothingOptions(smoothing=s, sigma_prior_m=0.1, marginals=False)) for s in (0.0, 1.0, 4.0)}
+                            SmoothingOptions(smoothing=s, sigma_prior_m=0.1, sigma_jerk_mps3=60.0, marginals=False))
+           for s in (0.0, 1.0, 4.0)}
     jit = {s: jitter(r.motion.positions_world, 30) for s, r in out.items()}
     rep = {s: r.diagnostics["reprojection_rms_px_after"] for s, r in out.items()}
     assert out[0.0].diagnostics["factors"]["smoothness"] == 0
@@ -160,7 +162,7 @@ def run_dir(tmp_path):
 def test_stage_keeps_the_limb_result_and_can_be_rerun(run_dir):
     run = RunFolder(run_dir)
     limb_text = run.motion.read_text()
-    assert main(["smooth", str(run_dir), "--sigma-prior-m", "0.1"]) == 0
+    assert main(["smooth", str(run_dir), "--sigma-prior-m", "0.1", "--sigma-jerk", "60"]) == 0
     assert run.motion_limbs.read_text() == limb_text  # kept, byte for byte
     smoothed = read_motion(run.motion)
     truth = read_motion(run.truth_motion).positions_world
@@ -169,6 +171,7 @@ def test_stage_keeps_the_limb_result_and_can_be_rerun(run_dir):
     assert smoothed.sigma_m is not None and np.all(np.isfinite(smoothed.sigma_m)) and np.all(smoothed.sigma_m > 0)
     assert smoothed.diagnostics["limbs"] == {"head": {"basis_size": 6}}  # the limb diagnostics travel on
     assert smoothed.diagnostics["smoothing"]["options"]["smoothing"] == 1.0
+    assert smoothed.diagnostics["smoothing"]["options"]["sigma_jerk_mps3"] == 60.0
     timings = json.loads((run_dir / "timings.json").read_text())
     assert timings["format"] == "artraj.timings/1" and timings["stages"]["smooth"]["seconds"] > 0
     # re-run with other settings from the same input
@@ -218,7 +221,8 @@ def test_defaults_on_a_limb_result_halve_the_jitter_and_keep_the_error(tmp_path)
     limbs = read_motion(run.motion_limbs).positions_world
     smoothed = read_motion(run.motion).positions_world
     e0, e1 = _err_mm(limbs[:, LIMBS], truth[:, LIMBS]), _err_mm(smoothed[:, LIMBS], truth[:, LIMBS])
-    assert e1 < e0 + 1.0  # the benchmark's criterion is "never worse"; here within a millimetre
+    # the benchmark's criterion is "never worse"; the defaults cost 0.2 to 0.8 mm there (docs/smoothing.md)
+    assert e1 < e0 + 2.0
     assert jitter(smoothed, 30) < 0.5 * jitter(limbs, 30)
 
 
