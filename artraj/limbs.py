@@ -19,7 +19,9 @@ from .basis import dct_basis
 from .branch import build_quadratic, flip_descent, solve_branches, viterbi_incumbent
 from .camera import CameraTrack
 from .candidates import Candidates, MissPolicy, ray_sphere_candidates
-from .priors import PriorKind, body_frames, candidate_costs, child_costs, torso_costs
+from .priors import (
+    CORE_HALF_DEPTH_M, CORE_WIDTH_FRACTION, PriorKind, body_frames, candidate_costs, child_costs, torso_costs,
+)
 from .segments import solve_segments
 from .refine import LimbTerm, project_points, refine_level
 from .skeleton import LIMB_JOINTS, PARENTS, TORSO, Skeleton
@@ -188,10 +190,10 @@ CHILD = {"l_knee": "l_ankle", "r_knee": "r_ankle"}
 def _priors(
     joint: str, cand: Candidates, body: np.ndarray | None, grand_bone: np.ndarray | None, radius: float,
     opts: LimbOptions, child: tuple[np.ndarray, np.ndarray, np.ndarray, float] | None = None,
-    root: dict[str, np.ndarray] | None = None,
+    root: dict[str, np.ndarray] | None = None, parent_world: np.ndarray | None = None,
 ) -> tuple[np.ndarray | None, np.ndarray | None]:
     """Prior costs of both candidates; ``child`` = (parent, centres, child rays, child length);
-    ``root`` = the torso joints (world), for the elbows' torso term."""
+    ``root`` = the torso joints and ``parent_world`` (F, 3) the parent, for the arms' torso term."""
     if opts.prior is PriorKind.NONE or body is None:
         return None, None
     dp = cand.points(np.ones(cand.n_frames))
@@ -201,9 +203,11 @@ def _priors(
         parent, centers, rays, r_child = child
         cp, cm = child_costs(joint, CHILD[joint], (dp, dm), parent, centers, rays, r_child, body, opts.prior_weight)
         pp, pm = pp + cp, pm + cm
-    if root is not None and joint.endswith("elbow"):  # the upper arm does not pass through the torso
-        parent_world = root[PARENTS[joint]]
-        tp, tm = torso_costs((parent_world + dp, parent_world + dm), root, body, radius, opts.prior_weight)
+    if root is not None and parent_world is not None and joint.endswith(("elbow", "wrist")):
+        # the arm does not pass through the torso (the hand through a slimmer core)
+        size = {} if joint.endswith("elbow") else {"width_fraction": CORE_WIDTH_FRACTION,
+                                                   "half_depth_m": CORE_HALF_DEPTH_M}
+        tp, tm = torso_costs((parent_world + dp, parent_world + dm), root, body, radius, opts.prior_weight, **size)
         pp, pm = pp + tp, pm + tm
     pp[~cand.observed] = 0
     pm[~cand.observed] = 0
@@ -318,7 +322,8 @@ def reconstruct_limbs(
             child = None
             if joint in CHILD:
                 child = (pos[parent], centers, rays_of[CHILD[joint]], float(lengths.length(CHILD[joint])))
-            pp, pm = _priors(joint, cand, body, grand_bone, radius, options, child, {j: pos[j] for j in TORSO})
+            pp, pm = _priors(joint, cand, body, grand_bone, radius, options, child, {j: pos[j] for j in TORSO},
+                             pos[parent])
             if options.k is not None:
                 k, cv = min(options.k, F), {}
             elif options.program is Program.SEGMENTS:

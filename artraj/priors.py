@@ -181,6 +181,10 @@ def child_costs(
 #: clips, against 0-44% for the mirror image).
 TORSO_WIDTH_FRACTION = 0.75
 TORSO_HALF_DEPTH_M = 0.11
+#: a slimmer core for the hands, which may touch the belly (the larger cylinder held 10% of the
+#: true wrists on the hop clip, this one none)
+CORE_WIDTH_FRACTION = 0.55
+CORE_HALF_DEPTH_M = 0.07
 
 
 def torso_costs(
@@ -189,6 +193,9 @@ def torso_costs(
     body_world: np.ndarray,
     radius_m: float,
     weight: float = 1.0,
+    *,
+    width_fraction: float = TORSO_WIDTH_FRACTION,
+    half_depth_m: float = TORSO_HALF_DEPTH_M,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(F,) costs of the + and - candidates (world points, (F, 3) each) for entering the torso.
 
@@ -199,11 +206,11 @@ def torso_costs(
     half_len = 0.5 * np.linalg.norm(root_world["neck"] - root_world["pelvis"], axis=1)
     half_sh = 0.5 * np.linalg.norm(root_world["l_shoulder"] - root_world["r_shoulder"], axis=1)
     half_hip = 0.5 * np.linalg.norm(root_world["l_hip"] - root_world["r_hip"], axis=1)
-    ax = TORSO_WIDTH_FRACTION * np.minimum(half_sh, 1.3 * half_hip)
+    ax = width_fraction * np.minimum(half_sh, 1.3 * half_hip)
     out = []
     for Y in candidates_world:
         b = np.einsum("fij,fj->fi", body_world, Y - mid)
-        rr = np.sqrt((b[:, 0] / ax) ** 2 + (b[:, 2] / TORSO_HALF_DEPTH_M) ** 2)
+        rr = np.sqrt((b[:, 0] / ax) ** 2 + (b[:, 2] / half_depth_m) ** 2)
         v = np.clip(1.0 - rr, 0.0, 1.0) * (np.abs(b[:, 1]) < half_len)
         out.append(np.nan_to_num(weight * radius_m**2 * v**2))
     return out[0], out[1]
