@@ -17,6 +17,11 @@ from pathlib import Path
 HELP = "run the most complete pipeline on the embedded sample"
 log = logging.getLogger(__name__)
 SAMPLE = Path(__file__).resolve().parent.parent / "data_samples" / "walk_orbit90"
+#: The subject's height, given as a user would give theirs: CMU subject 131's
+#: head joint (eye level) stands 1.43 m high, 0.936 of the height in Winter's
+#: table (artraj.skeleton), so about 1.53 m. Without it the root stage assumes
+#: 1.70 m and the metric scale comes out about 11% large.
+SAMPLE_HEIGHT_M = 1.53
 #: written into every demo folder, so a re-run may replace it but never another folder
 MARKER = ".artraj-demo"
 
@@ -25,6 +30,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=Path("runs/demo"), help="run folder to create (default runs/demo)")
     p.add_argument("--sample", type=Path, default=SAMPLE, help="input folder (video + keypoints) to run on")
     p.add_argument("--fresh", action="store_true", help="start from an empty run folder (default: resume)")
+    p.add_argument("--height-m", type=float, default=SAMPLE_HEIGHT_M,
+                   help=f"the subject's height (default {SAMPLE_HEIGHT_M}, the sample's)")
 
 
 def umeyama(A, B):
@@ -82,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
             shutil.rmtree(args.out)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / MARKER).write_text("created by `artraj demo`; the next demo run may replace this folder\n")
-    code = cli_main(["run", str(args.sample), "--out", str(args.out)])
+    code = cli_main(["run", str(args.sample), "--out", str(args.out), "--height-m", str(args.height_m)])
     if code:
         return code
     truth = args.sample / "truth"

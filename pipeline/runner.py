@@ -385,7 +385,9 @@ def key_numbers(run_dir: Path) -> list[str]:
         pass
     try:
         d = json.loads((run_dir / "root.json").read_text())["diagnostics"]
-        out.append(f"root: scale by {d['scale']['method']}, torso reprojection {d['reprojection_rms_px']:.2f} px")
+        out.append(f"root: scale {d['scale']['value']:.4g} m per camera unit by {d['scale']['method']}, torso "
+                   f"reprojection {d['reprojection_inlier_rms_px']:.2f} px without outliers "
+                   f"({d['reprojection_rms_px']:.1f} px with)")
     except (OSError, KeyError, TypeError, json.JSONDecodeError):
         pass
     for name in ("motion_limbs.json", "motion.json"):
