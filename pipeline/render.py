@@ -55,6 +55,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="fraction of occluded joints (by the body or the scene) written as null; the rest are guesses")
     p.add_argument("--hidden-noise-px", type=float, default=6.0, help="extra noise (std) on the occluded joints kept")
     p.add_argument("--boxes", type=int, default=14, help="number of textured boxes in the room")
+    p.add_argument("--occluder", action="store_true",
+                   help="one more low box about 1 m in front of the subject in some frames' line of sight, "
+                        "so the scene hides the feet now and then")
     p.add_argument("--no-jitter", action="store_true", help="no hand-held jitter")
     p.add_argument("--no-frames", action="store_true", help="write video.mp4 only, not frames/ (`artraj frames` extracts them)")
     p.add_argument("--jpeg-quality", type=int, default=92)
@@ -137,7 +140,7 @@ def run(args: argparse.Namespace) -> int:
         scene = make_rendered_scene(motion, rng_scene, opts)
     except ValueError as e:
         raise InputError(f"{args.mocap}: {e}") from None
-    room = room_for(scene, rng_room, n_boxes=args.boxes)
+    room = room_for(scene, rng_room, n_boxes=args.boxes, occluder=args.occluder)
 
     out = args.out
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -43,11 +43,11 @@ class Frame:
     uv_px: np.ndarray
 
 
-def room_for(synthetic: SyntheticScene, rng: np.random.Generator, n_boxes: int = 14) -> Scene:
-    """A room with boxes around the subject's and the camera's paths."""
+def room_for(synthetic: SyntheticScene, rng: np.random.Generator, n_boxes: int = 14, occluder: bool = False) -> Scene:
+    """A room with boxes around the subject's and the camera's paths (``occluder``: see :func:`build_scene`)."""
     pelvis = synthetic.motion.joint("pelvis")
     cams = synthetic.cameras.centers_world()
-    return build_scene(rng, pelvis[:, [0, 2]], cams[:, [0, 2]], n_boxes=n_boxes)
+    return build_scene(rng, pelvis[:, [0, 2]], cams[:, [0, 2]], n_boxes=n_boxes, occluder=occluder)
 
 
 def render_frame(synthetic: SyntheticScene, room: Scene, f: int) -> Frame:

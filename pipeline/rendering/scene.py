@@ -146,6 +146,7 @@ def build_scene(
     margin_m: float = 3.0,
     wall_height_m: float = 3.2,
     max_occluders: int = 1,
+    occluder: bool = False,
 ) -> Scene:
     """A room around the subject's path and the camera path, with boxes in it.
 
@@ -154,9 +155,9 @@ def build_scene(
     background is at realistic distances (3 to 10 m). Boxes keep 0.7 m from
     the subject's path and 1 m from the camera path; at most
     ``max_occluders`` of them (0.4-0.7 m tall) stand in a line of sight to
-    the subject, and if none landed there by chance, one low box (0.5-0.8 m)
-    is put about 1 m in front of the subject in some frame's line of sight
-    (:func:`_occluder`), so the scene hides the feet now and then.
+    the subject. With ``occluder``, if none landed there by chance, one low
+    box (0.5-0.8 m) is put about 1 m in front of the subject in some frame's
+    line of sight (:func:`_occluder`), so the scene hides the feet now and then.
 
     Args:
         subject_xz: (F, 2) ground track of the subject (pelvis x, z).
@@ -195,7 +196,7 @@ def build_scene(
         height = rng.uniform(0.4, 0.7) if blocking else rng.uniform(0.4, 2.0)
         occluders += blocking
         boxes.append(Box(p, np.array([wd[0], height, wd[1]]), float(rng.uniform(0, np.pi))))
-    if occluders < max_occluders:
+    if occluder and occluders < max_occluders:
         box = _occluder(rng, subject_xz, camera_xz, boxes)
         if box is not None:
             boxes.append(box)
