@@ -53,21 +53,23 @@ class Stage:
     """One stage: its ``artraj`` subcommand and the files that show it has run."""
 
     name: str
+    #: files or folders that must exist for the stage to count as done
     outputs: tuple[str, ...]
-    #: the stage's positional arguments given RUN (most stages take just RUN)
-    positional: str = "run"
+    #: files only this stage writes: their hashes are recorded, and a file
+    #: changed since (say, by running a stage by hand) makes the stage run again
+    owned: tuple[str, ...] = ()
 
 
 #: the stages in order; ``prepare`` is the runner's own (INPUT -> RUN).
 STAGES: tuple[Stage, ...] = (
-    Stage("prepare", ("keypoints2d.json",)),
+    Stage("prepare", ("keypoints2d.json",), ("keypoints2d.json",)),
     Stage("frames", ("frames",)),
-    Stage("cameras", ("cameras.json",)),
-    Stage("root", ("root.json",)),
-    Stage("limbs", ("motion.json",)),
-    Stage("smooth", ("motion.json",)),
-    Stage("export", ("export",)),
-    Stage("report", ("export/report.html",)),
+    Stage("cameras", ("cameras.json",)),  # root rewrites it in metres: existence only
+    Stage("root", ("root.json",), ("root.json",)),
+    Stage("limbs", ("motion_limbs.json",), ("motion_limbs.json",)),
+    Stage("smooth", ("motion.json",), ("motion.json",)),
+    Stage("export", ("export/motion.bvh",), ("export/motion.bvh", "export/motion.glb")),
+    Stage("report", ("export/report.html",), ("export/report.html",)),
 )
 STAGE_NAMES = tuple(s.name for s in STAGES)
 
@@ -287,6 +289,10 @@ class StageFailed(Exception):
         self.stage = stage
 
 
+def _file_sha(path: Path) -> str | None:
+    return _digest(path) if path.is_file() else None
+
+
 def _stamp(*parts: Any) -> str:
     return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()
 
@@ -342,7 +348,8 @@ def run_pipeline(input_path: Path, run_dir: Path, cfg: dict[str, dict[str, Any]]
         stamp = _stamp(stage.name, opts, previous)
         previous = stamp
         done = state.get(stage.name, {})
-        outputs_there = all((run_dir / o).exists() for o in stage.outputs)
+        outputs_there = all((run_dir / o).exists() for o in stage.outputs) and all(
+            _file_sha(run_dir / o) == h for o, h in done.get("owned", {}).items())
         wanted = (only is None or only == stage.name)
         if not wanted:
             rows.append({"name": stage.name, "status": "not asked", "seconds": 0.0})
@@ -363,7 +370,8 @@ def run_pipeline(input_path: Path, run_dir: Path, cfg: dict[str, dict[str, Any]]
                 raise StageFailed(stage.name, f"exit {code} (its message is above); outputs of earlier stages "
                                               f"are kept in {run_dir}; fix it and run again to resume here")
         seconds = time.perf_counter() - t0
-        state[stage.name] = {"stamp": stamp, "seconds": round(seconds, 3)}
+        state[stage.name] = {"stamp": stamp, "seconds": round(seconds, 3),
+                             "owned": {o: _file_sha(run_dir / o) for o in stage.owned}}
         _save_state(run_dir, state)
         record_stage(run_dir, stage.name, seconds)
         rows.append({"name": stage.name, "status": "ran", "seconds": seconds})

@@ -48,6 +48,10 @@ def test_run_then_nothing_changed_skips_everything(rendered, tmp_path):
     st = _statuses(rows)
     assert st["root"] == "up to date" and st["limbs"] == "ran"
     assert {p: p.stat().st_mtime_ns for p in rendered.rglob("*")} == before  # INPUT never modified
+    # a stage run by hand in between changes its outputs: the runner notices and runs it again
+    assert main(["limbs", str(out)]) == 0
+    st = _statuses(run_pipeline(rendered, out, resolve_config(None, ["limbs.prior=none"])))
+    assert st["root"] == "up to date" and st["limbs"] == "ran"
 
 
 def test_killed_run_resumes_at_the_stage_it_was_in(rendered, tmp_path, monkeypatch):
