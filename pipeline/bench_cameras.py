@@ -53,9 +53,11 @@ def bench_one(run: Path, kind: str) -> dict:
     return row
 
 
-def run(quick: bool = False, seed: int = 0, keep: Path | None = None) -> str:
+def run(quick: bool = False, seed: int = 0, keep: Path | None = None, kinds: tuple[str, ...] | None = None) -> str:
+    """The benchmark table (markdown). ``keep``: render into (and reuse renders from) this folder."""
     frames, size = (40, "480x270") if quick else (150, "960x540")
-    kinds = ("orbit90", "stationary_near") if quick else KINDS
+    if kinds is None:
+        kinds = ("orbit90", "stationary_near") if quick else KINDS
     lines = [f"# Camera benchmark (artraj bench cameras{' --quick' if quick else ''}, seed {seed})", "",
              f"{CLIP.name}, {frames} frames at {size}, hand-held jitter, intrinsics.json given.", "",
              "| camera | mode | registered by COLMAP | median rot. err. deg | median centre err. % path | "
@@ -92,6 +94,7 @@ if __name__ == "__main__":
     p.add_argument("--quick", action="store_true", help="40 frames at 480x270, orbit90 and stationary_near")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--keep", type=Path, default=None, help="keep (and reuse) the rendered run folders here")
+    p.add_argument("--kinds", nargs="+", choices=KINDS, default=None, help="camera kinds (default: all)")
     a = p.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    print(run(quick=a.quick, seed=a.seed, keep=a.keep))
+    print(run(quick=a.quick, seed=a.seed, keep=a.keep, kinds=None if a.kinds is None else tuple(a.kinds)))

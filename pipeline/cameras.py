@@ -44,7 +44,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="longer image side for extraction and SIFT, pixels (default: frames as they are, SIFT at <= 1600)")
     p.add_argument("--camera-model", default=None, help="COLMAP camera model when estimated (default SIMPLE_RADIAL)")
     p.add_argument("--refine-intrinsics", action="store_true", help="refine intrinsics.json's values in bundle adjustment")
-    p.add_argument("--max-features", type=int, default=None, help="SIFT features per frame (default 2048)")
+    p.add_argument("--max-features", type=int, default=None, help="SIFT features per frame (default 1024)")
     p.add_argument("--overlap", type=int, default=None, help="sequential matching: successors per frame (default 4)")
     p.add_argument("--loop-detection", type=Path, default=None, metavar="VOCAB_TREE",
                    help="also match loop closures, with this COLMAP vocabulary tree file")

@@ -35,7 +35,7 @@ class SfmOptions:
     """What COLMAP is asked to do; defaults suit a video of a static scene at about 960x540."""
 
     # features
-    max_num_features: int = 2048
+    max_num_features: int = 1024  # (up to ~1.5x as many keypoints: SIFT gives some two orientations)
     max_image_size: int = 1600  # longer side in pixels SIFT works at (COLMAP rescales keypoints back)
     first_octave: int = 0  # COLMAP's default -1 doubles the image first: 2.7x the time, for small images
     min_features: int = 100  # median keypoints per image below this: too little texture
@@ -49,7 +49,7 @@ class SfmOptions:
     focal_length_factor: float = 1.2  # prior focal length = factor * max(width, height) without metadata
     refine_intrinsics: bool = False  # when given: refine them in bundle adjustment (default: fixed)
     init_min_tri_angle_deg: float = 8.0  # COLMAP's default 16 is for photo collections, not videos
-    ba_global_ratio: float = 1.3  # a global bundle adjustment each time the model grows by this factor
+    ba_global_ratio: float = 1.4  # a global bundle adjustment each time the model grows by this factor
     ba_local_max_iterations: int = 15  # video frames start next to their optimum: few iterations suffice
     ba_global_max_iterations: int = 30
     ba_global_max_refinements: int = 2
