@@ -93,9 +93,18 @@ class _Quadratic:
     def energy(self, S: np.ndarray) -> np.ndarray:
         """E for a batch of sign vectors S (B, n)."""
         R = self.r0[None] + S @ self.W.T
-        fit = np.einsum("bi,ij,bj->b", R, self.Ninv, R)
+        fit = _quad_rows(R, self.Ninv)
         prior = np.where(S > 0, self.prior_plus, self.prior_minus).sum(axis=1)
         return self.c - fit + prior
+
+
+def _quad_rows(R: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """(B,) quadratic forms r_b^T M r_b of the rows of R (B, n), through one matrix product.
+
+    (A three-operand ``einsum`` is not dispatched to BLAS and took 70% of the branch and
+    bound's time at F = 300.)
+    """
+    return np.sum((R @ M) * R, axis=1)
 
 
 def _kron_rows(theta: np.ndarray) -> np.ndarray:
@@ -211,7 +220,7 @@ def branch_order(q: _Quadratic) -> np.ndarray:
     free = np.ones(n, bool)
     h2 = q.half**2
     for k in range(n):
-        var = np.einsum("ni,ij,nj->n", A, Minv, A)
+        var = _quad_rows(A, Minv)
         score = np.where(free, h2 * var / (1 + var), -np.inf)
         t = int(np.argmax(score))
         order[k] = t
@@ -255,36 +264,55 @@ def _branch_and_bound(q: _Quadratic, max_nodes: int, rel_tol: float) -> tuple[np
     with np.errstate(divide="ignore", invalid="ignore"):
         tau = np.where(q.half > 0, (q.prior_plus - q.prior_minus) / (4 * q.half), 0.0)
     R = q.r0[None].copy()  # (nodes, 3K)
-    S = np.zeros((1, n), np.int8)
+    # The live nodes' signs are kept as a tree, not as an (nodes, n) array copied at every level
+    # (that copy cost more than the bounds at F = 300): per finished level, each kept node's
+    # parent index and its sign; the newest branched frames' signs also as columns, for the cuts.
+    parent = np.zeros(1, np.int64)
+    sgn = np.zeros(1, np.int8)
+    hist: list[tuple[int, np.ndarray, np.ndarray]] = []
+    s_recent = np.zeros((1, 0), np.int8)
     fixed_prior = np.zeros(1)
     lb_node = np.full(1, -np.inf)  # best bound known for each live node (children inherit it)
     lb_dropped = np.inf
     branched: list[int] = []
     n_cuts = 8
     nodes, capped = 1, False
+
+    def signs_of(i: int, t: int) -> np.ndarray:
+        """(n,) signs fixed so far at live node i of the current level (0 = free)."""
+        out = np.zeros(n, np.int8)
+        out[t] = sgn[i]
+        j = parent[i]
+        for tt, par, sg in reversed(hist):
+            out[tt] = sg[j]
+            j = par[j]
+        return out
+
     for level, t in enumerate(order):
         N_level = N_level + np.outer(A[t], A[t])
         c_level += float(q.half[t] ** 2)
         free_prior -= float(prior_min[t])
         w = q.W[:, t]
+        m = len(R)
         if q.half[t] > 0:
             R = np.concatenate([R + w, R - w])
-            S = np.concatenate([S, S])
-            S[: len(S) // 2, t] = 1
-            S[len(S) // 2 :, t] = -1
+            parent = np.concatenate([np.arange(m), np.arange(m)])
+            sgn = np.concatenate([np.ones(m, np.int8), -np.ones(m, np.int8)])
+            s_recent = np.concatenate([np.concatenate([s_recent, s_recent]), sgn[:, None]], axis=1)[:, -n_cuts:]
             fixed_prior = np.concatenate([fixed_prior + q.prior_plus[t], fixed_prior + q.prior_minus[t]])
             lb_node = np.concatenate([lb_node, lb_node])
         else:  # the ray touches the sphere: both signs give the same point
-            S[:, t] = 1 if q.prior_plus[t] <= q.prior_minus[t] else -1
+            parent = np.arange(m)
+            sgn = np.full(m, 1 if q.prior_plus[t] <= q.prior_minus[t] else -1, np.int8)
             fixed_prior = fixed_prior + prior_min[t]
         last = level == n - 1
         Ninv_level = q.Ninv if last else _inv_psd(N_level)
-        lb = c_level - np.einsum("bi,ij,bj->b", R, Ninv_level, R) + fixed_prior + free_prior
+        lb = c_level - _quad_rows(R, Ninv_level) + fixed_prior + free_prior
         nodes += len(lb)
         if last:
             i = int(np.argmin(lb))
             if lb[i] < best_e:
-                best_e, best_s = float(lb[i]), S[i].astype(float)
+                best_e, best_s = float(lb[i]), signs_of(i, t).astype(float)
             break
         if q.half[t] > 0:
             branched.append(t)
@@ -295,14 +323,15 @@ def _branch_and_bound(q: _Quadratic, max_nodes: int, rel_tol: float) -> tuple[np
             NA = Ninv_level @ A[recent].T  # (3K, m)
             ana = np.einsum("im,mi->m", NA, A[recent])
             U = R @ NA - tau[recent]
-            viol = np.maximum(0.0, -S[:, recent] * U)
+            viol = np.maximum(0.0, -s_recent * U)
             cut = np.where(ana > 0, viol**2 / np.where(ana > 0, ana, 1.0), 0.0)
             lb = lb + cut.max(axis=1)
         lb = np.maximum(lb, lb_node)  # a child's region lies inside its parent's
         # round the best node: free frames take the sign of their predicted along-ray coordinate
         i = int(np.argmin(lb))
         u = A @ (Ninv_level @ R[i])
-        s_try = np.where(S[i] != 0, S[i], np.where(u >= 0, 1, -1)).astype(float)
+        s_i = signs_of(i, t)
+        s_try = np.where(s_i != 0, s_i, np.where(u >= 0, 1, -1)).astype(float)
         e_try = float(q.energy(s_try[None])[0])
         if e_try < best_e * (1 + 0.05):  # close to the incumbent: polish it
             s_try = flip_descent(q, s_try)
@@ -320,7 +349,9 @@ def _branch_and_bound(q: _Quadratic, max_nodes: int, rel_tol: float) -> tuple[np
             lb_dropped = min(lb_dropped, float(lb[idx[part[max_nodes:]]].min()))
             keep = np.zeros_like(keep)
             keep[idx[part[:max_nodes]]] = True
-        R, S, fixed_prior, lb_node = R[keep], S[keep], fixed_prior[keep], lb[keep]
+        R, fixed_prior, lb_node = R[keep], fixed_prior[keep], lb[keep]
+        parent, sgn, s_recent = parent[keep], sgn[keep], s_recent[keep]
+        hist.append((int(t), parent, sgn))
         if len(R) == 0:
             break
     return best_s, best_e, min(best_e, lb_dropped), nodes, capped
