@@ -261,8 +261,9 @@ def render_pipeline(data: dict) -> str:
         f"Command: `{_command(quick, seed, 'pipeline', samples)}`: for each sample, "
         "`python -m pipeline.cli run data_samples/SAMPLE --out TMP --force` as a child process "
         "(default configuration; the samples' keypoints and intrinsics, the stages' own seeds). "
-        "Stage times from `TMP/timings.json` (wall clock); peak RSS is the largest resident set of the "
-        "run and the stage processes it waited for (`os.wait4` rusage). W-MPJPE: one similarity "
+        "Stage times from `TMP/timings.json` (wall clock); CPU s (user + system) and peak RSS (the "
+        "largest resident set) are those of the run and of the stage processes it waited for (`os.wait4` "
+        "rusage; a browser that a stage leaves to its own process group may not be counted). W-MPJPE: one similarity "
         "(Umeyama) aligns the whole sequence to the truth; PA-MPJPE: one similarity per frame; all 15 "
         "joints, mm (`pipeline.demo.compare_with_truth`). Camera scale: the similarity scale from the "
         "recovered to the true camera path (1 = metric right; NaN for a still camera).",
