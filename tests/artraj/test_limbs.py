@@ -109,3 +109,60 @@ def test_knee_hinge_plane_prior():
     # hyperextension (shank forward) is a violation too
     forward = np.array([[0.0, -np.cos(0.8), np.sin(0.8)]])
     assert violation("l_ankle", forward, thigh)[0] > np.radians(30)
+
+
+@pytest.fixture(scope="module")
+def walk_scene():
+    from artraj.synthetic import CameraKind, SceneOptions, make_scene
+    from pipeline.mocap import load_mocap
+    from pipeline.bench_limbs import CLIPS
+
+    motion = load_mocap(CLIPS / "cmu131_01_walk_bvh11.bvh")
+    return make_scene(motion, np.random.default_rng(0),
+                      SceneOptions(camera=CameraKind.STATIONARY_FAR, n_frames=60, start_frame=60))
+
+
+def test_knee_hinge_picks_the_ankle_branch_on_mocap(walk_scene):
+    # with the true knee, the hinge-plane prior puts nearly every decisive ankle frame on the
+    # true intersection (measured 1.00 on this scene; the smoothness alone is near chance)
+    from artraj.candidates import ray_sphere_candidates
+    from artraj.limbs import _priors
+    from artraj.segments import solve_segments
+    from artraj.skeleton import bone_lengths_from_positions
+    from artraj.priors import body_frames
+
+    X = walk_scene.motion.positions_world
+    L = bone_lengths_from_positions(X)
+    C, rays = walk_scene.cameras.rays_world(walk_scene.keypoints.points_px)
+    pos = {j: X[:, JOINTS.index(j)] for j in JOINTS}
+    body = body_frames(pos)
+    for j in ("l_ankle", "r_ankle"):
+        i, p = JOINTS.index(j), JOINTS.index(PARENTS[j])
+        cand = ray_sphere_candidates(C, rays[:, i], X[:, p], L[i])
+        pp, pm = _priors(j, cand, body, X[:, p] - pos[PARENTS[PARENTS[j]]], L[i], LimbOptions())
+        sol = solve_segments(cand, 6, pp, pm, radius_m=L[i])
+        d = X[:, i] - X[:, p]
+        truth = np.where(np.linalg.norm(cand.points(np.ones(60)) - d, axis=1)
+                         <= np.linalg.norm(cand.points(-np.ones(60)) - d, axis=1), 1, -1)
+        decisive = cand.observed & (cand.half > 0.3 * L[i])
+        assert decisive.sum() >= 10
+        assert np.mean(sol.sign[decisive] == truth[decisive]) >= 0.9, j
+
+
+def test_default_beats_the_papers_method_on_mocap(walk_scene):
+    # 60 frames of CMU walking from 5 m, 2 px noise, 5% missing: measured 76 mm (default)
+    # against 201 mm (prior none, the paper's method) and a per-frame oracle of 22 mm
+    from artraj.skeleton import bone_lengths_from_positions
+
+    X = walk_scene.motion.positions_world
+    skel = Skeleton(lengths_m=bone_lengths_from_positions(X))
+    root = walk_scene.motion.subset(TORSO)
+    li = [JOINTS.index(j) for j in LIMB_JOINTS]
+    errs = {}
+    for prior in (PriorKind.NONE, PriorKind.ANATOMICAL):
+        est, results = reconstruct_limbs(walk_scene.cameras, walk_scene.keypoints, root, skel, LimbOptions(prior=prior))
+        errs[prior] = 1000 * np.mean(np.linalg.norm(est.positions_world[:, li] - X[:, li], axis=-1))
+        if prior is PriorKind.ANATOMICAL:
+            assert all(r.diagnostics()["certified"] for r in results)
+    assert errs[PriorKind.ANATOMICAL] < 100, errs
+    assert errs[PriorKind.ANATOMICAL] < 0.6 * errs[PriorKind.NONE], errs
