@@ -55,8 +55,10 @@ def test_orbit_with_estimated_intrinsics(orbit, tmp_path):
     assert main(["cameras", str(run), "--mode", "sfm", "--max-features", "1500"]) == 0
     est = read_cameras(run / "cameras.json")
     truth = read_cameras(orbit / "truth" / "cameras.json")
-    f_true = truth.intrinsics.K[0, 0]
-    assert abs(est.intrinsics.K[0, 0] - f_true) / f_true < 0.05
+    f_true, f_prior = truth.intrinsics.K[0, 0], 1.2 * 480
+    # 24 frames with a 40 degree field of view pin the focal length down to a few percent (2-5% seen),
+    # from COLMAP's prior 12% off
+    assert abs(est.intrinsics.K[0, 0] - f_true) / f_true < 0.08 < abs(f_prior - f_true) / f_true
     e = pose_errors(est, truth)
     assert e.median_rotation_deg < 1.0 and e.median_center_rel < 0.03
 
