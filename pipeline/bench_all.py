@@ -234,8 +234,15 @@ def section_pipeline(quick: bool, seed: int, samples: tuple[str, ...] = SAMPLES)
             r["timings"] = read_timings(out) if out.exists() else {}
             if r["code"] == 0 and (sample / "truth" / "motion.json").exists():
                 r.update({k: float(v) for k, v in compare_with_truth(out, sample / "truth").items()})
+            r["finished_utc"] = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
             results[name] = r
-    data = {"quick": quick, "seed": seed, "samples": list(samples), "results": results}
+    # samples not run this time keep their last results (like sections), in the default order
+    stored = SECTION_DIR / "pipeline.json"
+    if stored.exists():
+        old = json.loads(stored.read_text())["results"]
+        results = {n: results.get(n, old.get(n)) for n in dict.fromkeys(list(SAMPLES) + list(old) + list(results))
+                   if n in results or n in old}
+    data = {"quick": quick, "seed": seed, "samples": list(results), "results": results}
     write_text_atomic(SECTION_DIR / "pipeline.json", json.dumps(data, indent=1) + "\n")
     return render_pipeline(data)
 
@@ -255,10 +262,12 @@ def render_pipeline(data: dict) -> str:
         st = " | ".join(f"{r['timings'][s]['seconds']:.1f}" if s in r["timings"] else "-" for s in stage_names)
         err = (f"{r['w_mpjpe_mm']:.0f} | {r['pa_mpjpe_mm']:.0f} | {r['camera_scale']:.3f}"
                if "w_mpjpe_mm" in r else "- | - | -")
-        rows.append(f"| {name} | {r['code']} | {st} | {r['wall_s']:.0f} | {r['cpu_s']:.0f} | "
+        label = f"{name} ({r['finished_utc']})" if r.get("finished_utc") else name
+        rows.append(f"| {label} | {r['code']} | {st} | {r['wall_s']:.0f} | {r['cpu_s']:.0f} | "
                     f"{r['peak_rss_mb']:.0f} | {err} |")
     lines += [
-        f"Command: `{_command(quick, seed, 'pipeline', samples)}`: for each sample, "
+        f"Command: `{_command(quick, seed, 'pipeline')}` (or `--samples NAME` to re-run one sample and keep "
+        "the others' last results; the sample column gives when each finished): for each sample, "
         "`python -m pipeline.cli run data_samples/SAMPLE --out TMP --force` as a child process "
         "(default configuration; the samples' keypoints and intrinsics, the stages' own seeds). "
         "Stage times from `TMP/timings.json` (wall clock); CPU s (user + system) and peak RSS (the "

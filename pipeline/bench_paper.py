@@ -506,7 +506,7 @@ def render_figure3(data: dict) -> str:
     worst = max(by_joint, key=lambda j: np.median(by_joint[j]))
     best = min(by_joint, key=lambda j: np.median(by_joint[j]))
     lines += ["", f"**What it shows.** {len(a)} limb reconstructions; Spearman rank correlation of eta_a and error "
-              f"{rho:+.2f} (negative: the error falls as eta_a grows). Best limb {best} (median "
+              f"{rho:+.2f} ({'the error falls as eta_a grows' if rho < -0.3 else 'only a weak trend' if rho < 0 else 'no falling trend'}). Best limb {best} (median "
               f"{np.median(by_joint[best]):.3f}), worst {worst} (median {np.median(by_joint[worst]):.3f}). "
               "**Where it fails.** At low eta_a the camera's motion relative to the parent is itself smooth "
               "(inside the basis), so the branch program cannot tell a limb swinging towards the camera from "
@@ -634,9 +634,11 @@ def _discussion_c(fixed: list[dict], refined: list[dict]) -> str:
         text += ("The length refinement does not recover a guess 100x off: its log-length prior (sigma 0.15 "
                  "around the initial guess) holds the length near the guess, and the reprojection error "
                  "constrains a limb's length only through its depth, weakly. ")
+    g = "moving"
     text += ("**Where it fails.** Any initial length far from the truth: the bone lengths must come from the "
-             "anthropometric table (the default, from the subject's height) or be measured; the fixed curve "
-             "shows that even 0.3x or 3x costs more than the branch ambiguity.")
+             "anthropometric table (the default, from the subject's height) or be measured; with fixed lengths, "
+             f"{g} cameras, the error is {_at(fixed, g, 10 ** -0.5):.2f} at 0.32x and {_at(fixed, g, 10 ** 0.5):.2f} "
+             f"at 3.2x, against {_at(fixed, g, 1.0):.2f} at 1x.")
     return text
 
 
@@ -653,7 +655,8 @@ def _discussion_d(d: list[dict], full_method: str = "") -> str:
             "sequences and cameras are not published in full): comparable in noise (2 px) and missing rate. "
             "We are several times worse, and the per-frame oracle (section 2), whose relative error is close "
             "to the paper's figure, shows why: the gap is the branch choice, not noise. **Where it fails.** "
-            "Bursts of missing frames during a branch change; stationary cameras throughout.")
+            f"Past {100 * xs[-2]:.0f}% missing, when bursts of missing frames cover the frames that decide a "
+            "branch" + ("; and stationary cameras throughout." if s5 > 1.1 * m5 else "."))
 
 
 def _full_method_at_5pct() -> str:
