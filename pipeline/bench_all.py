@@ -316,7 +316,7 @@ def _pipeline_discussion(results: dict) -> str:
 
 
 def run_section(name: str, quick: bool, seed: int, render_only: bool = False,
-                samples: tuple[str, ...] = SAMPLES) -> str:
+                samples: tuple[str, ...] = SAMPLES, frames: int | None = None) -> str:
     if name in ("figure3", "baselines"):
         from . import bench_paper
 
@@ -328,7 +328,12 @@ def run_section(name: str, quick: bool, seed: int, render_only: bool = False,
                 raise SystemExit(f"{data_path}: no stored records; run the section without --render-only first")
             data = json.loads(data_path.read_text())
         else:
-            data = compute(quick=quick, seed=seed, command=_command(quick, seed, name))
+            cmd = _command(quick, seed, name)
+            if name == "baselines" and frames:
+                cmd += f" --frames {frames}"
+                data = compute(quick=quick, seed=seed, command=cmd, frames=frames)
+            else:
+                data = compute(quick=quick, seed=seed, command=cmd)
             # the records behind the tables and plots, so the text can be re-rendered (--render-only)
             write_text_atomic(data_path, json.dumps(data, indent=0, default=float) + "\n")
         return render(data)
@@ -400,6 +405,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="figure3/baselines: re-render text and plots from the stored records (no re-run)")
     parser.add_argument("--samples", default=",".join(SAMPLES),
                         help=f"pipeline section: comma-separated samples under data_samples/ (default {','.join(SAMPLES)})")
+    parser.add_argument("--frames", type=int, default=None,
+                        help="baselines section: frames per scene (default 60 with --quick, else 150)")
     args = parser.parse_args(argv)
     samples = tuple(s.strip() for s in args.samples.split(",") if s.strip())
     missing = [s for s in samples if not (ROOT / "data_samples" / s).is_dir()]
@@ -415,7 +422,7 @@ def main(argv: list[str] | None = None) -> int:
             continue  # nothing stored to re-render from: keep the section's last text
         t0 = time.perf_counter()
         print(f"bench_all: section {name} ...", file=sys.stderr, flush=True)
-        md = run_section(name, args.quick, args.seed, args.render_only, samples)
+        md = run_section(name, args.quick, args.seed, args.render_only, samples, args.frames)
         if not args.render_only:
             timings[name] = time.perf_counter() - t0
         write_text_atomic(SECTION_DIR / f"{name}.md", md.rstrip() + "\n")

@@ -673,7 +673,8 @@ def _full_method_at_5pct() -> str:
     none = np.mean([r["none"]["rel"] for r in rows])
     default = np.mean([r["default"]["rel"] for r in rows])
     return (f"; the full method with refinement on the baselines scenes (section 2, "
-            f"{'--quick, ' if data['quick'] else ''}5% missing) gives {none:.3f} (`--prior none`) and "
+            f"{'--quick, ' if data['quick'] else ''}{data.get('frames') or (60 if data['quick'] else 150)} "
+            f"frames, 5% missing) gives {none:.3f} (`--prior none`) and "
             f"{default:.3f} (default)")
 
 
@@ -723,21 +724,22 @@ def baseline_scene(scene: Scene) -> dict[str, dict[str, float]]:
     return out
 
 
-def compute_baselines(quick: bool, seed: int, command: str) -> dict:
+def compute_baselines(quick: bool, seed: int, command: str, frames: int | None = None) -> dict:
+    """Every method on every scene; ``frames`` overrides the scene length (default 60 quick, 150 full)."""
     t0 = time.perf_counter()
-    frames = 60 if quick else 150
+    frames = frames or (60 if quick else 150)
     per_scene = []
     for clip, start in _clips(quick):
         for kind in _kinds(quick):
             scene = build(SceneSpec(clip, start, kind, seed, frames))
             per_scene.append([clip, kind.value, baseline_scene(scene)])
-    return {"quick": quick, "seed": seed, "command": command, "per_scene": per_scene,
+    return {"quick": quick, "seed": seed, "command": command, "per_scene": per_scene, "frames": frames,
             "seconds": time.perf_counter() - t0}
 
 
 def render_baselines(data: dict) -> str:
     quick, seed, command, seconds = data["quick"], data["seed"], data["command"], data["seconds"]
-    frames = 60 if quick else 150
+    frames = data.get("frames") or (60 if quick else 150)
     per_scene = [(clip, CameraKind(kind), r) for clip, kind, r in data["per_scene"]]
     keys = ("mm", "rel", "right", "bone_mm", "jitter")
     lines = [
