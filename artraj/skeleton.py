@@ -14,13 +14,17 @@ pelvis -> hip        hip joint centres 0.10 H apart
                      et al. 1990 place the centres 14%
                      of the ASIS width inside each
                      ASIS), halved                   0.050
-pelvis -> neck       shoulder height 0.818 H minus
-                     hip height 0.530 H              0.288
+pelvis -> neck       shoulder joint centre height
+                     (Winter's shoulder height 0.818 H
+                     is the acromion; the joint
+                     centre lies about 0.023 H, 4 cm,
+                     below it) minus hip height
+                     0.530 H                         0.265
 neck -> shoulder     shoulder joint centres: Winter's
                      shoulder width 0.259 H (outer,
                      acromion to acromion) less the
-                     joint's inset, about 0.047 H
-                     each side; halved               0.106
+                     joint's inset, about 0.03 H
+                     each side; halved               0.100
 neck -> head         shoulder height 0.818 H to eye
                      level 0.936 H (nose, head end)  0.118
 shoulder -> elbow    upper arm 0.186 H               0.186
@@ -28,6 +32,10 @@ elbow -> wrist       forearm 0.146 H                 0.146
 hip -> knee          hip 0.530 H minus knee 0.285 H  0.245
 knee -> ankle        knee 0.285 H minus ankle 0.039  0.246
 ===================  ==============================  ===========
+
+The joint-centre rows (hip, spine, shoulder) agree with the CMU subjects of
+``data_samples/mocap`` to within about 10% (their spines 0.255 to 0.268 H,
+shoulders 0.094 to 0.104 H); Winter's bony landmarks are 5 to 25% larger.
 """
 
 from __future__ import annotations
@@ -84,9 +92,9 @@ LIMB_JOINTS: tuple[str, ...] = tuple(j for j in JOINTS if j not in TORSO)
 LENGTH_FRACTION_OF_HEIGHT: dict[str, float] = {
     "l_hip": 0.050,
     "r_hip": 0.050,
-    "neck": 0.288,
-    "l_shoulder": 0.106,
-    "r_shoulder": 0.106,
+    "neck": 0.265,
+    "l_shoulder": 0.100,
+    "r_shoulder": 0.100,
     "head": 0.118,
     "l_elbow": 0.186,
     "r_elbow": 0.186,
