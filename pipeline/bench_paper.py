@@ -804,7 +804,7 @@ def _discussion_baselines(mean: dict, per_scene: list) -> str:
         f"{mean['smoothed']['jitter']:.0f} m/s^3 (truth {mean['truth']['jitter']:.0f}). Best of the "
         f"non-oracle methods: {label}. The oracle floor ({mean['oracle']['mm']:.0f} mm, relative error "
         f"{mean['oracle']['rel']:.3f}) is what the 2 px noise leaves once every branch is right"
-        + (": the paper's ~13% is close to this floor, so its scenes resolved nearly every branch; ours do not. "
+        + (": the paper's ~13% is close to this floor, which suggests that its scenes had nearly every branch right; ours do not. "
            if abs(mean["oracle"]["rel"] - PAPER_REL_ERROR_AT_5PCT) < 0.05 else ". ")
         + f"The gap to the floor is the branch choice: right-branch share {mean['none']['right']:.2f} for the paper's method, "
         f"{mean['default']['right']:.2f} with priors, {mean['nearest']['right']:.2f} for nearest-previous "
