@@ -8,7 +8,7 @@ the same alone or chained). The runner:
   image frames, intrinsics.json, skeleton.json and cameras.json when given,
   and converts the 2D keypoints found in INPUT to keypoints2d.json;
 - gives each stage a *stamp*: a hash of the stage's name, its resolved
-  options and the previous stage's stamp (the first stamp hashes the INPUT
+  options, artraj's version and the previous stage's stamp (the first stamp hashes the INPUT
   files' contents). A stage whose stamp and outputs are recorded in
   ``RUN/.artraj/state.json`` is skipped; ``--from``, ``--only`` and
   ``--force`` override. The record is written only after the stage has
@@ -289,6 +289,16 @@ class StageFailed(Exception):
         self.stage = stage
 
 
+def _version() -> str:
+    """artraj's version: a new version runs every stage again."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("artraj")
+    except PackageNotFoundError:
+        return "unknown"
+
+
 def _file_sha(path: Path) -> str | None:
     return _digest(path) if path.is_file() else None
 
@@ -345,7 +355,7 @@ def run_pipeline(input_path: Path, run_dir: Path, cfg: dict[str, dict[str, Any]]
             rows.append({"name": stage.name, "status": f"left out ({why_not})", "seconds": 0.0})
             continue
         opts = cfg.get(stage.name, {})
-        stamp = _stamp(stage.name, opts, previous)
+        stamp = _stamp(stage.name, opts, previous, _version())
         previous = stamp
         done = state.get(stage.name, {})
         outputs_there = all((run_dir / o).exists() for o in stage.outputs) and all(
