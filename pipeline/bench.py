@@ -1,25 +1,39 @@
-"""``artraj bench``: benchmarks that print the project's measured figures."""
+"""``artraj bench``: benchmarks that print the project's measured figures.
+
+``artraj bench WHAT [--quick]`` runs one benchmark module's ``run`` and prints
+its table; ``make bench`` (``python -m pipeline.bench_all``) runs them all
+into BENCHMARKS.md.
+"""
 
 from __future__ import annotations
 
 import argparse
+import importlib
 
 HELP = "benchmarks that print the project's measured figures"
 
+#: benchmark -> (module, what it measures)
+BENCHMARKS: dict[str, tuple[str, str]] = {
+    "limbs": ("pipeline.bench_limbs", "limb accuracy per camera kind: prior none, default, per-frame oracle"),
+    "branch": ("pipeline.bench_branch", "the exact branch program against SCIP and alone up to F = 1,000"),
+    "root": ("pipeline.bench_root", "torso accuracy and the metric scale"),
+    "smooth": ("pipeline.bench_smooth", "smoothing: error and jitter against the limb stage, speed"),
+    "cameras": ("pipeline.bench_cameras", "the camera stage on rendered videos against the true cameras"),
+    "render": ("pipeline.bench_render", "renderer speed and texture"),
+    "keypoints": ("pipeline.bench_keypoints", "keypoint import: following one person in a crowd"),
+}
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("what", choices=["limbs", "branch"], help="which benchmark")
+    p.add_argument("what", choices=list(BENCHMARKS), help="; ".join(f"{k}: {v[1]}" for k, v in BENCHMARKS.items()))
     p.add_argument("--quick", action="store_true", help="a small subset (smoke check)")
     p.add_argument("--seed", type=int, default=0)
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.what == "limbs":
-        from .bench_limbs import run as run_limbs
-
-        print(run_limbs(quick=args.quick, seed=args.seed))
+    module = importlib.import_module(BENCHMARKS[args.what][0])
+    if args.what == "branch":
+        print(module.run(quick=args.quick))
     else:
-        from .bench_branch import run as run_branch
-
-        print(run_branch(quick=args.quick))
+        print(module.run(quick=args.quick, seed=args.seed))
     return 0
