@@ -30,7 +30,7 @@ test: $(VENV)/.installed-test
 	$(BIN)/python -m pytest -q
 
 bench: $(VENV)/.installed-test tools/js/node_modules/.package-lock.json
-	$(BIN)/python -m pipeline.bench_all
+	nice -n 10 $(BIN)/python -m pipeline.bench_all
 
 clean:
 	rm -rf $(VENV) runs

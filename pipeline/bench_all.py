@@ -204,7 +204,11 @@ def section_branch(quick: bool, seed: int, render_only: bool = False) -> str:
 
 def run_sample(sample: Path, out: Path) -> dict:
     """``artraj run SAMPLE --out OUT`` as a child process: wall time, peak RSS, exit code, log tail."""
-    cmd = [sys.executable, "-m", "pipeline.cli", "run", str(sample), "--out", str(out), "--force"]
+    from .demo import SAMPLE_HEIGHT_M
+
+    # both samples show CMU subject 131, whose height a user would give (see pipeline/demo.py)
+    cmd = [sys.executable, "-m", "pipeline.cli", "run", str(sample), "--out", str(out), "--force",
+           "--height-m", str(SAMPLE_HEIGHT_M)]
     t0 = time.perf_counter()
     with open(out.parent / f"{out.name}.log", "w") as log:
         proc = subprocess.Popen(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
@@ -268,8 +272,8 @@ def render_pipeline(data: dict) -> str:
     lines += [
         f"Command: `{_command(quick, seed, 'pipeline')}` (or `--samples NAME` to re-run one sample and keep "
         "the others' last results; the sample column gives when each finished): for each sample, "
-        "`python -m pipeline.cli run data_samples/SAMPLE --out TMP --force` as a child process "
-        "(default configuration; the samples' keypoints and intrinsics, the stages' own seeds). "
+        "`python -m pipeline.cli run data_samples/SAMPLE --out TMP --force --height-m 1.53` as a child process "
+        "(default configuration and the subject's height, as in `make demo`; the samples' keypoints and intrinsics, the stages' own seeds). "
         "Stage times from `TMP/timings.json` (wall clock); CPU s (user + system) and peak RSS (the "
         "largest resident set) are those of the run and of the stage processes it waited for (`os.wait4` "
         "rusage; a browser that a stage leaves to its own process group may not be counted). W-MPJPE: one similarity "
