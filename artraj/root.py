@@ -546,7 +546,6 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
         raise ValueError(f"the torso could be posed in {len(frames)} of {F} frames; "
                          f"it needs at least {options.min_points} torso keypoints in two frames or more")
     D, C = camera_offsets(fit, cams)
-    torso_path = D[frames, 0] + C[frames] * (1.0 if cams.units == "m" else np.nan)
     floor_est = None
     if floor is None and scene_points is not None and len(scene_points):
         floor = find_floor(scene_points, torso_up(fit, cams), C[frames])

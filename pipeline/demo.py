@@ -52,6 +52,7 @@ def umeyama(A, B):
 def compare_with_truth(run_dir: Path, truth_dir: Path) -> dict:
     """W-MPJPE, PA-MPJPE (mm) and the scale of the camera path against the truth."""
     import numpy as np
+    from sfm.evaluate import pose_errors
     from .formats import read_cameras, read_motion
 
     est = read_motion(run_dir / "motion.json")
@@ -66,11 +67,9 @@ def compare_with_truth(run_dir: Path, truth_dir: Path) -> dict:
         if m.sum() >= 3:
             s2, R2, t2 = umeyama(E[f, m], T[f, m])
             pa.append(np.linalg.norm(s2 * E[f, m] @ R2.T + t2 - T[f, m], axis=-1).mean())
-    ce = read_cameras(run_dir / "cameras.json").centers_world()
-    ct = read_cameras(truth_dir / "cameras.json").centers_world()
-    good = np.isfinite(ce).all(1) & np.isfinite(ct).all(1)
-    spread = np.linalg.norm(ct[good] - ct[good].mean(0), axis=1).max()
-    cam_scale = umeyama(ce[good], ct[good])[0] if spread > 1e-6 else float("nan")
+    # the camera path's scale as the camera benchmark measures it (rotation from the orientations, so a
+    # straight path is fine too); NaN for a camera that does not travel
+    cam_scale = pose_errors(read_cameras(run_dir / "cameras.json"), read_cameras(truth_dir / "cameras.json")).scale
     return {"w_mpjpe_mm": 1000 * w, "pa_mpjpe_mm": 1000 * float(np.mean(pa)), "camera_scale": cam_scale}
 
 

@@ -31,7 +31,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import logging
-import shutil
 import time
 from pathlib import Path
 
@@ -49,13 +48,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
-def _copy_atomic(src: Path, dst: Path) -> None:
-    from .atomic import atomic_path
-
-    with atomic_path(dst) as tmp:
-        shutil.copyfile(src, tmp)
 
 
 def scene_points(run_dir: Path):
@@ -87,6 +79,7 @@ def main(run_dir: Path, *, height_m: float = 1.70, floor: str = "auto") -> Path:
     from artraj.camera import CameraTrack
     from artraj.root import RootOptions, reconstruct_root
     from artraj.skeleton import JOINTS, Skeleton
+    from .atomic import copy_atomic
     from .errors import InputError
     from .formats import (RunFolder, check_same_frames, read_cameras, read_keypoints2d, read_motion,
                           read_skeleton, write_cameras, write_root, write_skeleton)
@@ -143,7 +136,7 @@ def main(run_dir: Path, *, height_m: float = 1.70, floor: str = "auto") -> Path:
     # which records the hashes that make a re-run start from the same inputs.
     if cams.units != "m":
         if cams_path == run.cameras:
-            _copy_atomic(run.cameras, sfm_copy)
+            copy_atomic(run.cameras, sfm_copy)
         write_cameras(run.cameras, result.cameras)
     elif cams.up_world is None and cams_path == run.cameras:
         write_cameras(run.cameras, CameraTrack(cams.intrinsics, cams.T_cam_world, "m", cams.K_per_frame,

@@ -28,6 +28,7 @@ override the file.
 from __future__ import annotations
 
 import argparse
+import functools
 import hashlib
 import json
 import logging
@@ -77,19 +78,22 @@ STAGE_NAMES = tuple(s.name for s in STAGES)
 # --- configuration ----------------------------------------------------------
 
 
-def stage_defaults() -> dict[str, dict[str, Any]]:
-    """{stage: {option: default}} from each available stage's own argument parser."""
-    from .cli import available_commands, build_parser
+@functools.cache
+def _stage_parsers() -> dict[str, argparse.ArgumentParser]:
+    """Each available stage's own argument parser (the CLI's), built once."""
+    from .cli import build_parser
 
     parser = build_parser()
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))  # noqa: SLF001
+    return {stage: sub.choices[stage] for stage in STAGE_NAMES[1:] if stage in sub.choices}
+
+
+def stage_defaults() -> dict[str, dict[str, Any]]:
+    """{stage: {option: default}} from each available stage's own argument parser."""
     out: dict[str, dict[str, Any]] = {}
-    names = available_commands()
-    for stage in STAGE_NAMES[1:]:
-        if stage not in names or stage not in sub.choices:
-            continue
+    for stage, stage_parser in _stage_parsers().items():
         opts: dict[str, Any] = {}
-        for a in sub.choices[stage]._actions:  # noqa: SLF001
+        for a in stage_parser._actions:  # noqa: SLF001
             if not a.option_strings or a.dest in ("help", "out"):
                 continue
             long = max(a.option_strings, key=len).lstrip("-")
@@ -159,12 +163,8 @@ def to_toml(cfg: dict[str, dict[str, Any]]) -> str:
 
 def stage_argv(stage: str, run_dir: Path, opts: dict[str, Any]) -> list[str]:
     """The ``artraj`` argument list of a stage from its resolved options."""
-    from .cli import build_parser
-
-    parser = build_parser()
-    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))  # noqa: SLF001
     actions = {max(a.option_strings, key=len).lstrip("-"): a
-               for a in sub.choices[stage]._actions if a.option_strings}  # noqa: SLF001
+               for a in _stage_parsers()[stage]._actions if a.option_strings}  # noqa: SLF001
     argv = [stage, str(run_dir)]
     for k, v in opts.items():
         a = actions[k]
@@ -254,26 +254,22 @@ def find_inputs(input_path: Path) -> InputFiles:
 
 def prepare(found: InputFiles, run_dir: Path) -> None:
     """Copy INPUT's files into RUN (INPUT is only read) and convert its keypoints."""
-    from .atomic import atomic_path
+    from .atomic import copy_atomic
     from .cli import main as cli_main
 
     run_dir.mkdir(parents=True, exist_ok=True)
     for name, src in found.extras.items():
-        with atomic_path(run_dir / name) as tmp:
-            shutil.copyfile(src, tmp)
+        copy_atomic(src, run_dir / name)
     if found.frames is not None and not (run_dir / "frames").exists():
         tmp = run_dir / ".frames.tmp"
         shutil.rmtree(tmp, ignore_errors=True)
         shutil.copytree(found.frames, tmp)
         tmp.rename(run_dir / "frames")
     if found.video is not None and found.frames is None:
-        dst = run_dir / ("video" + found.video.suffix.lower())
-        with atomic_path(dst) as tmp:
-            shutil.copyfile(found.video, tmp)
+        copy_atomic(found.video, run_dir / ("video" + found.video.suffix.lower()))
     path, fmt = found.keypoints
     if fmt == "artraj":
-        with atomic_path(run_dir / "keypoints2d.json") as tmp:
-            shutil.copyfile(path, tmp)
+        copy_atomic(path, run_dir / "keypoints2d.json")
     else:
         code = cli_main(["keypoints", str(path), "--format", fmt, "--out", str(run_dir)])
         if code:
