@@ -17,7 +17,13 @@ and ``BENCHMARKS.md`` is assembled from those files (atomically), so
 ``--only NAME`` re-runs one section and keeps the others' last results; every
 section states the command, the seed and the settings it ran with.
 
+The points of figure3, baselines and branch are independent (each carries its own seed) and run on
+``--jobs`` worker processes (default 2); a parallel run writes the same records as a serial one.
+``--out DIR`` writes ``BENCHMARKS.md``, ``docs/bench/*.png`` and ``docs/bench/sections/`` under DIR
+instead of the repository (what the test suite's smoke check does with ``--quick``).
+
     python -m pipeline.bench_all [--quick] [--only figure3,baselines,branch,pipeline] [--seed 0]
+                                 [--jobs 2] [--out DIR]
 """
 
 from __future__ import annotations
@@ -40,18 +46,37 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from .atomic import write_bytes_atomic, write_text_atomic  # noqa: E402
+from .bench_pool import default_jobs  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
+SECTIONS = ("figure3", "baselines", "branch", "pipeline")
+SAMPLES = ("walk_orbit90", "walk_tripod")
+#: --quick runs the pipeline on the still-camera sample alone: about 10 s (the orbit's SfM takes 90 s)
+QUICK_SAMPLES = ("walk_tripod",)
+
+# where the run writes: the repository unless --out (set_out); image links are relative to OUT_ROOT
+OUT_ROOT = ROOT
 OUT_MD = ROOT / "BENCHMARKS.md"
 PLOT_DIR = ROOT / "docs" / "bench"
 SECTION_DIR = PLOT_DIR / "sections"
-SECTIONS = ("figure3", "baselines", "branch", "pipeline")
-SAMPLES = ("walk_orbit90", "walk_tripod")
 
 
-def _command(quick: bool, seed: int, only: str | None = None, samples: tuple[str, ...] = SAMPLES) -> str:
+def set_out(root: Path) -> None:
+    """Write BENCHMARKS.md, the plots and the sections under ``root`` (same layout as the repository)."""
+    global OUT_ROOT, OUT_MD, PLOT_DIR, SECTION_DIR
+    OUT_ROOT = Path(root).resolve()
+    OUT_MD = OUT_ROOT / "BENCHMARKS.md"
+    PLOT_DIR = OUT_ROOT / "docs" / "bench"
+    SECTION_DIR = PLOT_DIR / "sections"
+
+
+def default_samples(quick: bool) -> tuple[str, ...]:
+    return QUICK_SAMPLES if quick else SAMPLES
+
+
+def _command(quick: bool, seed: int, only: str | None = None, samples: tuple[str, ...] | None = None) -> str:
     cmd = "python -m pipeline.bench_all"
-    if only == "pipeline" and tuple(samples) != SAMPLES:
+    if only == "pipeline" and samples is not None and tuple(samples) != default_samples(quick):
         cmd += f" --samples {','.join(samples)}"
     if quick:
         cmd += " --quick"
@@ -63,14 +88,15 @@ def _command(quick: bool, seed: int, only: str | None = None, samples: tuple[str
 
 
 def save_png(fig, name: str) -> str:
-    """Write a matplotlib figure to docs/bench/NAME atomically; returns the path relative to the repo."""
+    """Write a matplotlib figure to docs/bench/NAME atomically; returns the path relative to OUT_ROOT
+    (where BENCHMARKS.md is)."""
     import io
 
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
     path = PLOT_DIR / name
     write_bytes_atomic(path, buf.getvalue())
-    return path.relative_to(ROOT).as_posix()
+    return path.relative_to(OUT_ROOT).as_posix()
 
 
 # --- section 3: the binary program ------------------------------------------------------------
@@ -90,7 +116,9 @@ def parse_branch_tables(md: str) -> tuple[list[dict], list[dict]]:
                          "ours_s": float(cells[8]), "scip_s": float(cells[9])})
         elif "alone" in table:
             ours.append({"F": int(cells[0]), "K": int(cells[1]), "camera": cells[2], "s": float(cells[3]),
-                         "gap": float(cells[4]), "certified": cells[6] == "True", "agree": float(cells[7])})
+                         "gap": float(cells[4]), "certified": cells[6] == "True", "agree": float(cells[7]),
+                         # reports written before the node-cap column: the default cap throughout
+                         "cap": int(cells[9]) if len(cells) > 9 else None})
     return scip, ours
 
 
@@ -122,7 +150,12 @@ def _branch_plot(md: str) -> str | None:
     ax.set_yscale("log")
     ax.set_xlabel("frames F")
     ax.set_ylabel("wall time (s)")
-    ax.set_title("Branch program (eq. 10-12): time against F")
+    caps = sorted({r["cap"] for r in ours if r["cap"]})
+    title = "Branch program (eq. 10-12): time against F"
+    if len(caps) > 1:
+        lows = [r["F"] for r in ours if r["cap"] == caps[0]]
+        title += f"\n(ours: node cap {caps[0]} for F >= {min(lows)}, {caps[-1]} below)"
+    ax.set_title(title, fontsize=10)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7)
     path = save_png(fig, "branch_time.png")
@@ -155,7 +188,8 @@ def _branch_discussion(md: str) -> str:
         if unc:
             parts.append("**Where it fails.** The node cap is hit (gap reported, not hidden) on "
                          + ", ".join(f"F = {r['F']}, K = {r['K']}, {r['camera']} (gap {r['gap']:.1e}, "
-                                     f"{r['s']:.0f} s)" for r in unc) + ".")
+                                     f"{r['s']:.0f} s" + (f", cap {r['cap']}" if r["cap"] else "") + ")"
+                                     for r in unc) + ".")
         else:
             parts.append("**Where it fails.** No instance hit the node cap here; the cost still grows quickly "
                          "with K.")
@@ -168,7 +202,7 @@ def _branch_discussion(md: str) -> str:
     return " ".join(parts)
 
 
-def section_branch(quick: bool, seed: int, render_only: bool = False) -> str:
+def section_branch(quick: bool, seed: int, render_only: bool = False, jobs: int = 1) -> str:
     from .bench_branch import run as run_branch
 
     if render_only:
@@ -180,7 +214,7 @@ def section_branch(quick: bool, seed: int, render_only: bool = False) -> str:
         quick = "--quick" in rest.split("`", 1)[0]
     else:
         t0 = time.perf_counter()
-        md = run_branch(quick=quick)
+        md = run_branch(quick=quick, jobs=jobs)
         seconds = time.perf_counter() - t0
     md = md.rstrip().replace("# Branch program", "## 3. The binary program", 1)
     md = re.sub(r"^## (Against SCIP|Ours alone)", r"### \1", md, flags=re.M)
@@ -188,7 +222,7 @@ def section_branch(quick: bool, seed: int, render_only: bool = False) -> str:
     lines = [
         md,
         "",
-        f"Command: `{_command(quick, seed, 'branch')}` (calls `pipeline.bench_branch.run(quick={quick})`; "
+        f"Command: `{_command(quick, seed, 'branch')}` (calls `pipeline.bench_branch.run(quick={quick}, jobs=N)`; "
         f"its instances use their own fixed seed, stated above). Section time {seconds:.0f} s. Times are "
         "wall clock on the shared machine.",
         "",
@@ -221,14 +255,12 @@ def run_sample(sample: Path, out: Path) -> dict:
             "cpu_s": usage.ru_utime + usage.ru_stime, "log_tail": tail}
 
 
-def section_pipeline(quick: bool, seed: int, samples: tuple[str, ...] = SAMPLES) -> str:
+def section_pipeline(quick: bool, seed: int, samples: tuple[str, ...] | None = None) -> str:
+    """``artraj run`` on each sample, one after the other (each run's stage times and memory are its own)."""
     from .demo import compare_with_truth
     from .timings import read_timings
 
-    lines = ["## 4. The pipeline on the embedded samples", ""]
-    if quick:
-        return "\n".join(lines + ["Not run by `--quick` (the whole pipeline takes minutes per sample); "
-                                  f"run `{_command(False, seed, 'pipeline')}`.", ""])
+    samples = default_samples(quick) if samples is None else samples
     results: dict[str, dict] = {}
     with tempfile.TemporaryDirectory(prefix="artraj-bench-") as tmp:
         for name in samples:
@@ -242,7 +274,7 @@ def section_pipeline(quick: bool, seed: int, samples: tuple[str, ...] = SAMPLES)
             results[name] = r
     # samples not run this time keep their last results (like sections), in the default order
     stored = SECTION_DIR / "pipeline.json"
-    if stored.exists():
+    if stored.exists() and not quick:  # a quick run stands alone
         old = json.loads(stored.read_text())["results"]
         results = {n: results.get(n, old.get(n)) for n in dict.fromkeys(list(SAMPLES) + list(old) + list(results))
                    if n in results or n in old}
@@ -269,9 +301,11 @@ def render_pipeline(data: dict) -> str:
         label = f"{name} ({r['finished_utc']})" if r.get("finished_utc") else name
         rows.append(f"| {label} | {r['code']} | {st} | {r['wall_s']:.0f} | {r['cpu_s']:.0f} | "
                     f"{r['peak_rss_mb']:.0f} | {err} |")
+    quick_note = (f" `--quick` runs {', '.join(default_samples(True))} alone (the orbit's SfM takes about 90 s; "
+                  f"`{_command(False, seed, 'pipeline')}` runs {', '.join(SAMPLES)})." if quick else "")
     lines += [
-        f"Command: `{_command(quick, seed, 'pipeline')}` (or `--samples NAME` to re-run one sample and keep "
-        "the others' last results; the sample column gives when each finished): for each sample, "
+        f"Command: `{_command(quick, seed, 'pipeline', samples)}` (or `--samples NAME` to re-run one sample and keep "
+        f"the others' last results; the sample column gives when each finished).{quick_note} For each sample, "
         "`python -m pipeline.cli run data_samples/SAMPLE --out TMP --force --height-m 1.53` as a child process "
         "(default configuration and the subject's height, as in `make demo`; the samples' keypoints and intrinsics, the stages' own seeds). "
         "Stage times from `TMP/timings.json` (wall clock); CPU s (user + system) and peak RSS (the "
@@ -320,7 +354,7 @@ def _pipeline_discussion(results: dict) -> str:
 
 
 def run_section(name: str, quick: bool, seed: int, render_only: bool = False,
-                samples: tuple[str, ...] = SAMPLES, frames: int | None = None) -> str:
+                samples: tuple[str, ...] | None = None, frames: int | None = None, jobs: int = 1) -> str:
     if name in ("figure3", "baselines"):
         from . import bench_paper
 
@@ -335,14 +369,14 @@ def run_section(name: str, quick: bool, seed: int, render_only: bool = False,
             cmd = _command(quick, seed, name)
             if name == "baselines" and frames:
                 cmd += f" --frames {frames}"
-                data = compute(quick=quick, seed=seed, command=cmd, frames=frames)
+                data = compute(quick=quick, seed=seed, command=cmd, frames=frames, jobs=jobs)
             else:
-                data = compute(quick=quick, seed=seed, command=cmd)
+                data = compute(quick=quick, seed=seed, command=cmd, jobs=jobs)
             # the records behind the tables and plots, so the text can be re-rendered (--render-only)
             write_text_atomic(data_path, json.dumps(data, indent=0, default=float) + "\n")
         return render(data)
     if name == "branch":
-        return section_branch(quick, seed, render_only)
+        return section_branch(quick, seed, render_only, jobs)
     if name == "pipeline":
         if render_only:
             return render_pipeline(json.loads((SECTION_DIR / "pipeline.json").read_text()))
@@ -350,7 +384,7 @@ def run_section(name: str, quick: bool, seed: int, render_only: bool = False,
     raise ValueError(f"unknown section {name!r}; expected one of {', '.join(SECTIONS)}")
 
 
-def assemble(quick: bool, seed: int, timings: dict[str, float]) -> str:
+def assemble(quick: bool, seed: int, timings: dict[str, float], jobs: int = 1) -> str:
     """BENCHMARKS.md from the stored sections (missing ones are named)."""
     now = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     try:
@@ -370,7 +404,7 @@ def assemble(quick: bool, seed: int, timings: dict[str, float]) -> str:
         meta = json.loads(meta_path.read_text())
     for name, sec in timings.items():
         meta[name] = {"seconds": round(sec, 1), "quick": quick, "seed": seed, "finished_utc": now,
-                      "commit": commit}
+                      "commit": commit, "jobs": 1 if name == "pipeline" else jobs}
     write_text_atomic(meta_path, json.dumps(meta, indent=1) + "\n")
     lines = [
         "# artraj benchmarks",
@@ -381,16 +415,17 @@ def assemble(quick: bool, seed: int, timings: dict[str, float]) -> str:
         + platform.python_version() + f"; load average when this file was assembled: "
         + ", ".join(f"{x:.1f}" for x in os.getloadavg()) + " (1, 5, 15 min).",
         "",
-        "| section | run | seed | section time s | finished | commit |",
-        "|---|---|---|---|---|---|",
+        "| section | run | seed | worker processes | section time s | finished | commit |",
+        "|---|---|---|---|---|---|---|",
     ]
     for name in SECTIONS:
         m = meta.get(name)
         if m:
-            lines.append(f"| {name} | {'--quick' if m['quick'] else 'full'} | {m['seed']} | {m['seconds']:.0f} | "
-                         f"{m['finished_utc']} | {m['commit']} |")
+            # sections stored before --jobs existed ran in one process
+            lines.append(f"| {name} | {'--quick' if m['quick'] else 'full'} | {m['seed']} | {m.get('jobs', 1)} | "
+                         f"{m['seconds']:.0f} | {m['finished_utc']} | {m['commit']} |")
         else:
-            lines.append(f"| {name} | not run | | | | |")
+            lines.append(f"| {name} | not run | | | | | |")
     lines.append("")
     for name in SECTIONS:
         path = SECTION_DIR / f"{name}.md"
@@ -407,15 +442,27 @@ def main(argv: list[str] | None = None) -> int:
                         help=f"comma-separated sections to run (default all: {','.join(SECTIONS)})")
     parser.add_argument("--render-only", action="store_true",
                         help="figure3/baselines: re-render text and plots from the stored records (no re-run)")
-    parser.add_argument("--samples", default=",".join(SAMPLES),
-                        help=f"pipeline section: comma-separated samples under data_samples/ (default {','.join(SAMPLES)})")
+    parser.add_argument("--samples", default=None,
+                        help="pipeline section: comma-separated samples under data_samples/ (default "
+                             f"{','.join(SAMPLES)}; with --quick {','.join(QUICK_SAMPLES)})")
     parser.add_argument("--frames", type=int, default=None,
                         help="baselines section: frames per scene (default 60 with --quick, else 150)")
+    parser.add_argument("--jobs", type=int, default=default_jobs(),
+                        help=f"worker processes for figure3, baselines and branch (default {default_jobs()}); "
+                             "the records do not depend on it")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="write BENCHMARKS.md, docs/bench/*.png and docs/bench/sections/ under this folder "
+                             "(default: the repository)")
     args = parser.parse_args(argv)
-    samples = tuple(s.strip() for s in args.samples.split(",") if s.strip())
+    if args.jobs < 1:
+        parser.error(f"--jobs {args.jobs}: expected 1 or more worker processes")
+    if args.out is not None:
+        set_out(args.out)
+    samples = default_samples(args.quick) if args.samples is None else \
+        tuple(s.strip() for s in args.samples.split(",") if s.strip())
     missing = [s for s in samples if not (ROOT / "data_samples" / s).is_dir()]
     if missing:
-        parser.error(f"--samples {args.samples}: no folder data_samples/{missing[0]}")
+        parser.error(f"--samples {args.samples}: no folder {ROOT / 'data_samples' / missing[0]}")
     names = [s.strip() for s in args.only.split(",") if s.strip()]
     bad = [s for s in names if s not in SECTIONS]
     if bad:
@@ -426,15 +473,19 @@ def main(argv: list[str] | None = None) -> int:
             continue  # nothing stored to re-render from: keep the section's last text
         t0 = time.perf_counter()
         print(f"bench_all: section {name} ...", file=sys.stderr, flush=True)
-        md = run_section(name, args.quick, args.seed, args.render_only, samples, args.frames)
+        md = run_section(name, args.quick, args.seed, args.render_only, samples, args.frames, args.jobs)
         if not args.render_only:
             timings[name] = time.perf_counter() - t0
         write_text_atomic(SECTION_DIR / f"{name}.md", md.rstrip() + "\n")
         print(f"bench_all: section {name} done in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
-    write_text_atomic(OUT_MD, assemble(args.quick, args.seed, timings))
+    write_text_atomic(OUT_MD, assemble(args.quick, args.seed, timings, args.jobs))
     print(f"wrote {OUT_MD}", file=sys.stderr)
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # run the importable module's main, not this __main__ copy: bench_paper reaches the output paths
+    # (set_out) through ``pipeline.bench_all``, which would otherwise be a second module object
+    from pipeline.bench_all import main as _main
+
+    sys.exit(_main())

@@ -65,10 +65,11 @@ def _k_for(n_frames: int) -> int:
     return max(4, n_frames // 20)
 
 
-def _row_vs_scip(n_frames: int, moving: bool, rng: np.random.Generator) -> str:
+def _row_vs_scip(task: tuple[Candidates, np.ndarray, bool]) -> str:
     from artraj.branch_scip import solve_branches_scip
 
-    cand, _ = limb_scene(n_frames, rng, moving=moving)
+    cand, _, moving = task
+    n_frames = cand.n_frames
     theta = dct_basis(n_frames, _k_for(n_frames))
     ours = solve_branches(cand, theta)
     scip = solve_branches_scip(cand, theta)
@@ -80,62 +81,123 @@ def _row_vs_scip(n_frames: int, moving: bool, rng: np.random.Generator) -> str:
     )
 
 
-def _row_ours(n_frames: int, k: int, moving: bool, rng: np.random.Generator, max_nodes: int) -> str:
-    cand, rel = limb_scene(n_frames, rng, moving=moving)
+def _row_ours(task: tuple[Candidates, np.ndarray, bool, int, int]) -> str:
+    cand, rel, moving, k, max_nodes = task
+    n_frames = cand.n_frames
     theta = dct_basis(n_frames, k)
     sol = solve_branches(cand, theta, max_nodes=max_nodes)
     truth = np.where(np.einsum("fi,fi->f", rel - cand.mid, cand.ray) >= 0, 1, -1)
     agree = float(np.mean(sol.sign[cand.observed] == truth[cand.observed]))
     return (
         f"| {n_frames} | {k} | {'orbit' if moving else 'fixed'} | {sol.seconds:.3f} | {sol.gap / sol.value:.2e} "
-        f"| {sol.nodes} | {sol.certified()} | {agree:.2f} | {energy(cand, theta, truth) / sol.value:.4f} |"
+        f"| {sol.nodes} | {sol.certified()} | {agree:.2f} | {energy(cand, theta, truth) / sol.value:.4f} "
+        f"| {max_nodes} |"
     )
 
 
-def run(quick: bool) -> str:
-    """Markdown report: ours against SCIP (F = 20..60) and ours alone (F = 100..1000)."""
+#: live nodes per level: the solver's default; the quick report's long sequences use a quarter
+MAX_NODES, MAX_NODES_QUICK = 1 << 14, 1 << 12
+#: F >= LONG_F keeps MAX_NODES_LONG live nodes per level: a cap on time. Every such instance hit the
+#: default cap too (gap 0.3-0.6 after 20-140 s each, 480 s in all); a quarter of the nodes bounds each
+#: at about a quarter of the time, and its gap and time are reported as they come out
+LONG_F, MAX_NODES_LONG = 600, 1 << 12
+
+
+def _scip_sizes(quick: bool) -> tuple[int, ...]:
+    return (20,) if quick else (20, 30, 40, 50, 60)
+
+
+def _ours_sizes(quick: bool) -> list[tuple[int, int]]:
+    if quick:
+        return [(100, 5), (150, 7), (300, 10)]
+    return [(100, 5), (150, 7), (300, 5), (300, 10), (300, 15), (600, 20), (600, 30), (1000, 33), (1000, 50)]
+
+
+def _node_cap(n_frames: int, quick: bool) -> int:
+    if quick:
+        return MAX_NODES_QUICK
+    return MAX_NODES_LONG if n_frames >= LONG_F else MAX_NODES
+
+
+def run(quick: bool, jobs: int = 1) -> str:
+    """Markdown report: ours against SCIP (F = 20..60) and ours alone (F = 100..1000).
+
+    The instances are drawn from one generator in table order, here, before any is solved; the
+    solves then run on ``jobs`` processes (pipeline.bench_pool), so the rows are those of a serial
+    run except for the times.
+    """
+    from .bench_pool import pool_map
+
     seed = 2011
     rng = np.random.default_rng(seed)
     t0 = time.perf_counter()
+    scip_tasks = []
+    for n_frames in _scip_sizes(quick):
+        for moving in (True, False):
+            cand, rel = limb_scene(n_frames, rng, moving=moving)
+            scip_tasks.append((cand, rel, moving))
+    ours_tasks = []
+    for n_frames, k in _ours_sizes(quick):
+        for moving in (True, False):
+            cand, rel = limb_scene(n_frames, rng, moving=moving)
+            ours_tasks.append((cand, rel, moving, k, _node_cap(n_frames, quick)))
+    # one pool for both tables, the long sequences first (their cost grows with F and the node cap)
+    tasks = [("scip", t) for t in scip_tasks] + [("ours", t) for t in ours_tasks]
+    rows = pool_map(_row, tasks, jobs, cost=_row_cost)
+    capped = "" if quick else f", {MAX_NODES_LONG} for F >= {LONG_F} (a cap on time: see below)"
     lines = [
         "# Branch program (eq. 10-12): artraj B&B vs SCIP",
         "",
         f"Seed {seed} (numpy default_rng, instances drawn in table order); {FPS:.0f} fps, limb 0.3 m, "
         f"parent walking 0.5 m/s, limb swing 0.1-0.5 Hz, camera 4 m away (fixed, or orbiting 90 deg), "
         f"ray noise 2 px at f = {FOCAL_PX:.0f} px, no priors. Default solver settings "
-        "(rel_tol = 1e-7; max_nodes = 16384 live nodes per level, 4096 in the long-sequence table "
-        f"of the quick report){' [quick report]' if quick else ''}.",
+        f"(rel_tol = 1e-7; max_nodes = {MAX_NODES} live nodes per level against SCIP; in the long-sequence "
+        f"table the node cap column{capped}){' [quick report]' if quick else ''}. "
+        f"Solves on {jobs} worker process{'es' if jobs > 1 else ''} (`--jobs`), each instance on one core; "
+        "times are each solve's own wall clock.",
         "",
         "## Against SCIP (K = max(4, F/20))",
         "",
         "| F | K | camera | ours E | SCIP E | SCIP dual bound | equal | ours certified | ours s | SCIP s | ratio |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    for n_frames in (20,) if quick else (20, 30, 40, 50, 60):
-        for moving in (True, False):
-            lines.append(_row_vs_scip(n_frames, moving, rng))
-    lines += [
+        *rows[:len(scip_tasks)],
         "",
         "## Ours alone",
         "",
         "gap = (value - lower bound) / value; agree = fraction of frames whose sign matches the ground truth; "
-        "E(truth)/E* >= 1 because the optimum is exact.",
+        "E(truth)/E* >= 1 when the optimum is certified (gap 0); node cap = live nodes kept per level "
+        "(`max_nodes`; the worst-bounded beyond it are dropped and their bound caps the certificate).",
         "",
-        "| F | K | camera | s | gap | nodes | certified | agree | E(truth)/E* |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| F | K | camera | s | gap | nodes | certified | agree | E(truth)/E* | node cap |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+        *rows[len(scip_tasks):],
     ]
-    max_nodes = 1 << 12 if quick else 1 << 14
-    sizes = [(100, 5), (150, 7), (300, 10)] if quick else [
-        (100, 5), (150, 7), (300, 5), (300, 10), (300, 15), (600, 20), (600, 30), (1000, 33), (1000, 50)
-    ]
-    for n_frames, k in sizes:
-        for moving in (True, False):
-            lines.append(_row_ours(n_frames, k, moving, rng, max_nodes))
+    if not quick:
+        lines += ["", f"Node cap for F >= {LONG_F}: {MAX_NODES_LONG} instead of {MAX_NODES}, to bound the time. "
+                  f"With {MAX_NODES} (the full run of 2026-12-13 at commit 24caba7) every one of these instances hit "
+                  "the cap as well, with gaps of 0.3 to 0.6, after 20 to 140 s each: 480 s of that section's 545 s. With a quarter of the nodes the time per "
+                  "instance falls about fourfold and the gap is what this cap leaves, reported as is."]
     lines += ["", f"Total wall time {time.perf_counter() - t0:.1f} s."]
     return "\n".join(lines)
+
+
+def _row(task: tuple[str, tuple]) -> str:
+    kind, args = task
+    return _row_vs_scip(args) if kind == "scip" else _row_ours(args)
+
+
+def _row_cost(task: tuple[str, tuple]) -> float:
+    kind, args = task
+    # the B&B's time grows about as F x K x node cap (1 s per ~8e6 of it here); SCIP's about as F^2
+    if kind == "scip":
+        return 1e4 * args[0].n_frames ** 2
+    cand, _, _, k, max_nodes = args
+    return float(cand.n_frames * k * max_nodes)
 
 
 if __name__ == "__main__":
     import sys
 
-    print(run(quick="--quick" in sys.argv))
+    from .bench_pool import default_jobs
+
+    print(run(quick="--quick" in sys.argv, jobs=default_jobs()))

@@ -292,59 +292,51 @@ def _cam_group(kind: CameraKind) -> str:
 
 
 # --- Figure 3 -----------------------------------------------------------------------------------
+#
+# Every point of the four panels is one task: a scene spec carrying its own seed, and the swept
+# value. The tasks run on ``jobs`` processes (pipeline.bench_pool) and their records come back in
+# the order the tasks are listed, so a parallel run writes the same records as a serial one.
 
 
-def figure3_a(quick: bool, seed: int) -> list[dict]:
-    """One record per limb and scene: eta_a on the truth, relative error of the discrete stage."""
-    frames = 60 if quick else 150
-    seeds = [seed] if quick else [seed, seed + 1, seed + 2]
+@dataclass(frozen=True)
+class Fig3Task:
+    """One point of Figure 3: ``panel`` in a, b, c_fixed, c_refined, d; ``x`` the swept value."""
+
+    panel: str
+    spec: SceneSpec
+    x: float = 0.0
+
+
+def _fig3_a(spec: SceneSpec) -> list[dict]:
+    """One record per limb of one scene: eta_a on the truth, relative error of the discrete stage."""
+    scene = build(spec)
+    T = scene.motion.positions_world
+    est, results = reconstruct_limbs(scene.cameras, scene.keypoints, torso(scene),
+                                     Skeleton(lengths_m=true_lengths(scene)), DISCRETE)
+    rel = limb_relative_errors(est.positions_world, T)
+    C = scene.cameras.centers_world()
+    seen = scene.keypoints.seen
     out = []
-    for clip, start in _clips(quick):
-        for kind in _kinds(quick):
-            for s in seeds:
-                scene = build(SceneSpec(clip, start, kind, s, frames))
-                T = scene.motion.positions_world
-                est, results = reconstruct_limbs(scene.cameras, scene.keypoints, torso(scene),
-                                                 Skeleton(lengths_m=true_lengths(scene)), DISCRETE)
-                rel = limb_relative_errors(est.positions_world, T)
-                C = scene.cameras.centers_world()
-                seen = scene.keypoints.seen
-                for n, (r, i, p) in enumerate(zip(results, LIMB_IDX, PARENT_IDX)):
-                    eta = reconstructibility(C, T[:, p], T[:, i], dct_basis(len(T), r.k), seen[:, i])
-                    out.append({"clip": clip, "camera": kind.value, "group": _cam_group(kind), "seed": s,
-                                "joint": r.joint, "eta": eta, "rel": float(rel[n])})
+    for n, (r, i, p) in enumerate(zip(results, LIMB_IDX, PARENT_IDX)):
+        eta = reconstructibility(C, T[:, p], T[:, i], dct_basis(len(T), r.k), seen[:, i])
+        out.append({"clip": spec.clip, "camera": spec.camera.value, "group": _cam_group(spec.camera),
+                    "seed": spec.seed, "joint": r.joint, "eta": eta, "rel": float(rel[n])})
     return out
 
 
-def _sweep(quick: bool, seed: int, values, run_one) -> list[dict]:
-    frames = 60 if quick else 150
-    out = []
-    for clip, start in _clips(quick):
-        for kind in _kinds(quick):
-            for v in values:
-                rec = run_one(SceneSpec(clip, start, kind, seed, frames), v)
-                rec.update({"clip": clip, "camera": kind.value, "group": _cam_group(kind), "x": v})
-                out.append(rec)
-    return out
-
-
-def figure3_b(quick: bool, seed: int) -> list[dict]:
-    ratios = [0.0, 0.1, 0.3] if quick else [0.0, 0.05, 0.1, 0.2, 0.3, 0.5]
-
-    def one(spec: SceneSpec, ratio: float) -> dict:
-        scene = build(spec)
-        T = scene.motion.positions_world
-        L = true_lengths(scene)
-        mean_len = float(np.mean(L[LIMB_IDX]))
-        rng = np.random.default_rng([spec.seed, 7])
-        shift = rng.normal(scale=ratio * mean_len / np.sqrt(3), size=(len(T), 1, 3))
-        est, _ = reconstruct_limbs(scene.cameras, scene.keypoints, torso(scene, T + shift), Skeleton(lengths_m=L),
-                                   DISCRETE)
-        X = est.positions_world
-        return {"rel": float(np.nanmean(limb_relative_errors(X, T))),
-                "mm": 1000 * float(np.nanmean(np.linalg.norm(X[:, LIMB_IDX] - T[:, LIMB_IDX], axis=-1)))}
-
-    return _sweep(quick, seed, ratios, one)
+def _fig3_b(spec: SceneSpec, ratio: float) -> dict:
+    """The true torso displaced every frame by a Gaussian translation of RMS ``ratio`` x mean limb length."""
+    scene = build(spec)
+    T = scene.motion.positions_world
+    L = true_lengths(scene)
+    mean_len = float(np.mean(L[LIMB_IDX]))
+    rng = np.random.default_rng([spec.seed, 7])
+    shift = rng.normal(scale=ratio * mean_len / np.sqrt(3), size=(len(T), 1, 3))
+    est, _ = reconstruct_limbs(scene.cameras, scene.keypoints, torso(scene, T + shift), Skeleton(lengths_m=L),
+                               DISCRETE)
+    X = est.positions_world
+    return {"rel": float(np.nanmean(limb_relative_errors(X, T))),
+            "mm": 1000 * float(np.nanmean(np.linalg.norm(X[:, LIMB_IDX] - T[:, LIMB_IDX], axis=-1)))}
 
 
 def best_height(lengths: np.ndarray) -> float:
@@ -354,60 +346,88 @@ def best_height(lengths: np.ndarray) -> float:
     return float(frac @ L / (frac @ frac))
 
 
-def figure3_c(quick: bool, seed: int) -> tuple[list[dict], list[dict]]:
-    """Radius scale: fixed (true lengths x scale, discrete stage) and refined (limb stage, default refinement)."""
-    fixed_scales = list(np.geomspace(1e-2, 1e2, 9))
+def _fig3_c_fixed(spec: SceneSpec, scale: float) -> dict:
+    """True limb lengths times ``scale``, held fixed (discrete stage)."""
+    scene = build(spec)
+    T = scene.motion.positions_world
+    Ls = true_lengths(scene).copy()
+    Ls[LIMB_IDX] *= scale
+    est, _ = reconstruct_limbs(scene.cameras, scene.keypoints, torso(scene), Skeleton(lengths_m=Ls), DISCRETE)
+    return {"rel": float(np.nanmean(limb_relative_errors(est.positions_world, T)))}
+
+
+def _fig3_c_refined(spec: SceneSpec, scale: float) -> dict:
+    """Limb lengths unknown, initialised from the height that fits the truth times ``scale``, then refined."""
+    scene = build(spec)
+    T = scene.motion.positions_world
+    L = true_lengths(scene)
+    unknown = L.copy()
+    unknown[LIMB_IDX] = np.nan  # limb lengths unknown: initial guess from the height, then refined
+    h = best_height(L) * scale
+    est, res = reconstruct_limbs(scene.cameras, scene.keypoints, torso(scene), Skeleton(lengths_m=unknown),
+                                 LimbOptions(prior=PriorKind.NONE), height_m=h)
+    ratio = np.array([r.radius_m for r in res]) / L[LIMB_IDX]
+    return {"rel": float(np.nanmean(limb_relative_errors(est.positions_world, T))),
+            "length_ratio": float(np.median(ratio))}
+
+
+def _fig3_d(spec: SceneSpec, frac: float) -> dict:
+    """``spec`` already has ``missing=frac``."""
+    scene = build(spec)
+    T = scene.motion.positions_world
+    est, _ = reconstruct_limbs(scene.cameras, scene.keypoints, torso(scene),
+                               Skeleton(lengths_m=true_lengths(scene)), DISCRETE)
+    return {"rel": float(np.nanmean(limb_relative_errors(est.positions_world, T))),
+            "seen": float(scene.keypoints.seen[:, LIMB_IDX].mean()), "seed": spec.seed}
+
+
+_FIG3_POINT = {"b": _fig3_b, "c_fixed": _fig3_c_fixed, "c_refined": _fig3_c_refined, "d": _fig3_d}
+
+
+def run_figure3_task(task: Fig3Task) -> list[dict] | dict:
+    """Panel (a): the scene's 9 limb records; the sweeps: one record with its scene and x."""
+    if task.panel == "a":
+        return _fig3_a(task.spec)
+    rec = _FIG3_POINT[task.panel](task.spec, task.x)
+    rec.update({"clip": task.spec.clip, "camera": task.spec.camera.value, "group": _cam_group(task.spec.camera),
+                "x": task.x})
+    return rec
+
+
+def _fig3_cost(task: Fig3Task) -> float:
+    """Rough CPU cost, for longest-first scheduling: the refinement costs several discrete stages."""
+    return task.spec.frames * (4.0 if task.panel == "c_refined" else 1.0)
+
+
+FIXED_SCALES = list(np.geomspace(1e-2, 1e2, 9))
+
+
+def figure3_tasks(quick: bool, seed: int) -> dict[str, list[Fig3Task]]:
+    """Every point of the four panels, panel by panel, in the order of the records."""
+    frames = 60 if quick else 150
+    scenes = [(clip, start, kind) for clip, start in _clips(quick) for kind in _kinds(quick)]
+
+    def sweep(panel: str, values, s: int = seed, missing: bool = False) -> list[Fig3Task]:
+        return [Fig3Task(panel, SceneSpec(clip, start, kind, s, frames, **({"missing": v} if missing else {})), v)
+                for clip, start, kind in scenes for v in values]
+
+    seeds_a = [seed] if quick else [seed, seed + 1, seed + 2]
+    ratios = [0.0, 0.1, 0.3] if quick else [0.0, 0.05, 0.1, 0.2, 0.3, 0.5]
     refined_scales = [1e-2, 1.0, 1e2] if quick else [1e-2, 1e-1, 1.0, 1e1, 1e2]
-
-    def fixed(spec: SceneSpec, scale: float) -> dict:
-        scene = build(spec)
-        T = scene.motion.positions_world
-        L = true_lengths(scene)
-        Ls = L.copy()
-        Ls[LIMB_IDX] *= scale
-        est, _ = reconstruct_limbs(scene.cameras, scene.keypoints, torso(scene), Skeleton(lengths_m=Ls), DISCRETE)
-        return {"rel": float(np.nanmean(limb_relative_errors(est.positions_world, T)))}
-
-    def refined(spec: SceneSpec, scale: float) -> dict:
-        scene = build(spec)
-        T = scene.motion.positions_world
-        L = true_lengths(scene)
-        unknown = L.copy()
-        unknown[LIMB_IDX] = np.nan  # limb lengths unknown: initial guess from the height, then refined
-        h = best_height(L) * scale
-        est, res = reconstruct_limbs(scene.cameras, scene.keypoints, torso(scene), Skeleton(lengths_m=unknown),
-                                     LimbOptions(prior=PriorKind.NONE), height_m=h)
-        ratio = np.array([r.radius_m for r in res]) / L[LIMB_IDX]
-        return {"rel": float(np.nanmean(limb_relative_errors(est.positions_world, T))),
-                "length_ratio": float(np.median(ratio))}
-
-    kinds_refined = [CameraKind.STATIONARY_FAR, CameraKind.ORBIT90]
-    frames = 60
-    clip, start = DEFAULT_CLIPS[0]
-    out_refined = []
-    for kind in kinds_refined if not quick else kinds_refined[1:]:
-        for s in refined_scales:
-            rec = refined(SceneSpec(clip, start, kind, seed, frames), s)
-            rec.update({"clip": clip, "camera": kind.value, "group": _cam_group(kind), "x": s})
-            out_refined.append(rec)
-    return _sweep(quick, seed, fixed_scales, fixed), out_refined
-
-
-def figure3_d(quick: bool, seed: int) -> list[dict]:
+    kinds_refined = [CameraKind.ORBIT90] if quick else [CameraKind.STATIONARY_FAR, CameraKind.ORBIT90]
     fractions = [0.0, 0.05, 0.2] if quick else [0.0, 0.05, 0.1, 0.15, 0.2, 0.3]
-    seeds = [seed] if quick else [seed, seed + 1]
-    out = []
-    for s in seeds:
-        def one(spec: SceneSpec, frac: float) -> dict:
-            scene = build(SceneSpec(spec.clip, spec.start, spec.camera, s, spec.frames, missing=frac))
-            T = scene.motion.positions_world
-            est, _ = reconstruct_limbs(scene.cameras, scene.keypoints, torso(scene),
-                                       Skeleton(lengths_m=true_lengths(scene)), DISCRETE)
-            return {"rel": float(np.nanmean(limb_relative_errors(est.positions_world, T))),
-                    "seen": float(scene.keypoints.seen[:, LIMB_IDX].mean()), "seed": s}
-
-        out += _sweep(quick, seed, fractions, one)
-    return out
+    seeds_d = [seed] if quick else [seed, seed + 1]
+    clip, start = DEFAULT_CLIPS[0]
+    return {
+        "a": [Fig3Task("a", SceneSpec(clip_, start_, kind, s, frames)) for clip_, start_, kind in scenes
+              for s in seeds_a],
+        "b": sweep("b", ratios),
+        "c_fixed": sweep("c_fixed", FIXED_SCALES),
+        # the refined curve: 60 frames of the first clip (the refinement is the expensive part)
+        "c_refined": [Fig3Task("c_refined", SceneSpec(clip, start, kind, seed, 60), s)
+                      for kind in kinds_refined for s in refined_scales],
+        "d": [t for s in seeds_d for t in sweep("d", fractions, s, missing=True)],
+    }
 
 
 def _group_stats(records: list[dict], key: str = "rel") -> dict[tuple[str, float], tuple[float, float, int]]:
@@ -432,15 +452,18 @@ def _plot_sweep(ax, records, xlabel, logx=False, label_suffix=""):
     ax.grid(True, which="both", alpha=0.3)
 
 
-def compute_figure3(quick: bool, seed: int, command: str) -> dict:
-    """Every record of the four panels (JSON-serialisable), with the settings."""
+def compute_figure3(quick: bool, seed: int, command: str, jobs: int = 1) -> dict:
+    """Every record of the four panels (JSON-serialisable), with the settings; points on ``jobs`` processes."""
+    from .bench_pool import pool_map
+
     t0 = time.perf_counter()
-    a = figure3_a(quick, seed)
-    b = figure3_b(quick, seed)
-    c_fixed, c_refined = figure3_c(quick, seed)
-    d = figure3_d(quick, seed)
-    return {"quick": quick, "seed": seed, "command": command, "a": a, "b": b, "c_fixed": c_fixed,
-            "c_refined": c_refined, "d": d, "seconds": time.perf_counter() - t0}
+    tasks = figure3_tasks(quick, seed)
+    results = iter(pool_map(run_figure3_task, [t for panel in tasks.values() for t in panel], jobs,
+                            cost=_fig3_cost))
+    out = {panel: [next(results) for _ in panel_tasks] for panel, panel_tasks in tasks.items()}
+    a = [rec for scene_recs in out["a"] for rec in scene_recs]
+    return {"quick": quick, "seed": seed, "command": command, "a": a, "b": out["b"], "c_fixed": out["c_fixed"],
+            "c_refined": out["c_refined"], "d": out["d"], "seconds": time.perf_counter() - t0, "jobs": jobs}
 
 
 def render_figure3(data: dict) -> str:
@@ -470,7 +493,7 @@ def render_figure3(data: dict) -> str:
         "scene, too much for hundreds of sweep points in the time budget. The refined curve of (c) uses "
         "`LimbOptions(prior=none)` (with refinement) on 60 frames of the first clip. Error: the paper's "
         "relative error ||X - X_hat|| / ||X|| of each limb's parent-relative trajectory, mean over the 9 "
-        f"limbs unless per limb. Section time {seconds:.0f} s.",
+        f"limbs unless per limb. Section time {seconds:.0f} s{_jobs_clause(data)}.",
         "",
     ]
     # (a)
@@ -724,17 +747,30 @@ def baseline_scene(scene: Scene) -> dict[str, dict[str, float]]:
     return out
 
 
-def compute_baselines(quick: bool, seed: int, command: str, frames: int | None = None) -> dict:
-    """Every method on every scene; ``frames`` overrides the scene length (default 60 quick, 150 full)."""
+def _baseline_task(spec: SceneSpec) -> dict[str, dict[str, float]]:
+    return baseline_scene(build(spec))
+
+
+def compute_baselines(quick: bool, seed: int, command: str, frames: int | None = None, jobs: int = 1) -> dict:
+    """Every method on every scene, scenes on ``jobs`` processes; ``frames`` overrides the scene length
+    (default 60 quick, 150 full)."""
+    from .bench_pool import pool_map
+
     t0 = time.perf_counter()
     frames = frames or (60 if quick else 150)
-    per_scene = []
-    for clip, start in _clips(quick):
-        for kind in _kinds(quick):
-            scene = build(SceneSpec(clip, start, kind, seed, frames))
-            per_scene.append([clip, kind.value, baseline_scene(scene)])
+    specs = [SceneSpec(clip, start, kind, seed, frames) for clip, start in _clips(quick) for kind in _kinds(quick)]
+    per_scene = [[spec.clip, spec.camera.value, r] for spec, r in zip(specs, pool_map(_baseline_task, specs, jobs))]
     return {"quick": quick, "seed": seed, "command": command, "per_scene": per_scene, "frames": frames,
-            "seconds": time.perf_counter() - t0}
+            "seconds": time.perf_counter() - t0, "jobs": jobs}
+
+
+def _jobs_clause(data: dict) -> str:
+    """How the section's points were scheduled (records stored before ``jobs`` existed: one process)."""
+    jobs = data.get("jobs", 1)
+    if jobs == 1:
+        return ", one process"
+    return (f" on {jobs} worker processes (`--jobs {jobs}`; every point carries its own seed, so the records "
+            "are those of a serial run and only the times differ)")
 
 
 def render_baselines(data: dict) -> str:
@@ -761,7 +797,8 @@ def render_baselines(data: dict) -> str:
         f"over limbs; right branch = share of seen frames whose candidates are more than {100 * DECISIVE_M:.0f} "
         "cm apart in which the joint lies on the true candidate's side (of the true parent's sphere); bone "
         "error = mean | |X_j - X_parent| - L_j | (mm); jitter = mean norm of the third difference x fps^3 "
-        f"of the articulated joints (m/s^3). Section time {seconds:.0f} s.",
+        f"of the articulated joints (m/s^3). Section time {seconds:.0f} s{_jobs_clause(data)}; wall s per "
+        "scene is each method's own time inside its process.",
         "",
         "| method | error mm | rel. error | right branch | bone error mm | jitter m/s^3 | wall s per scene |",
         "|---|---|---|---|---|---|---|",

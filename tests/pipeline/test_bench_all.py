@@ -120,7 +120,7 @@ def test_metrics_on_a_real_scene_truth_and_oracle():
 
 def test_branch_report_is_parsed_into_a_plot(tmp_path, monkeypatch):
     monkeypatch.setattr(bench_all, "PLOT_DIR", tmp_path)
-    monkeypatch.setattr(bench_all, "ROOT", tmp_path)
+    monkeypatch.setattr(bench_all, "OUT_ROOT", tmp_path)
     md = "\n".join([
         "## 3. The binary program", "### Against SCIP (K = 4)", "| F | K | camera | a | b | c | d | e | ours s | SCIP s | r |",
         "|---|", "| 20 | 4 | orbit | 1 | 1 | 1 | yes | True | 0.002 | 0.5 | 250x |",
