@@ -117,6 +117,7 @@ def parse_branch_tables(md: str) -> tuple[list[dict], list[dict]]:
         elif "alone" in table:
             ours.append({"F": int(cells[0]), "K": int(cells[1]), "camera": cells[2], "s": float(cells[3]),
                          "gap": float(cells[4]), "certified": cells[6] == "True", "agree": float(cells[7]),
+                         "e_truth_ratio": float(cells[8]),
                          # reports written before the node-cap column: the default cap throughout
                          "cap": int(cells[9]) if len(cells) > 9 else None})
     return scip, ours
@@ -171,8 +172,9 @@ def _branch_discussion(md: str) -> str:
         n_eq = sum(r["equal"] for r in scip)
         parts.append(f"Against SCIP, {n_eq} of {len(scip)} instances reach the same optimum"
                      f"{'' if n_eq == len(scip) else ' (the others differ: see the table)'}; SCIP takes "
-                     f"{min(ratios):.0f}x to {max(ratios):.0f}x longer (F = {min(r['F'] for r in scip)} to "
-                     f"{max(r['F'] for r in scip)}).")
+                     f"{min(ratios):.0f}x to {max(ratios):.0f}x longer (F = "
+                     + " to ".join(str(f) for f in sorted({min(r['F'] for r in scip), max(r['F'] for r in scip)}))
+                     + ").")
     if ours:
         cert = [r for r in ours if r["certified"]]
         unc = [r for r in ours if not r["certified"]]
@@ -193,12 +195,21 @@ def _branch_discussion(md: str) -> str:
         else:
             parts.append("**Where it fails.** No instance hit the node cap here; the cost still grows quickly "
                          "with K.")
-        wrong = [r for r in ours if r["agree"] < 0.9]
+        wrong = [r for r in ours if r["agree"] < 0.9 and r["certified"]]
         if wrong:
             parts.append("The exact optimum is not the true branch sequence on "
-                         + ", ".join(f"F = {r['F']} {r['camera']} (agree {r['agree']:.2f})" for r in wrong)
+                         + ", ".join(f"F = {r['F']}, K = {r['K']} {r['camera']} (agree {r['agree']:.2f})"
+                                     for r in wrong)
                          + ": the energy is minimised exactly, but the mirror image of the limb fits the "
                          "basis about as well (low reconstructibility), which no solver can fix.")
+        below = [r for r in ours if r["agree"] < 0.9 and not r["certified"] and r["e_truth_ratio"] > 1]
+        if below:
+            parts.append("Where the cap was hit, the best sequence found still has a lower energy than the "
+                         "truth's and differs from it: "
+                         + ", ".join(f"F = {r['F']}, K = {r['K']} {r['camera']} (agree {r['agree']:.2f}, "
+                                     f"E(truth)/E {r['e_truth_ratio']:.2f})" for r in below)
+                         + "; the exact optimum is at most that energy, so it is not the truth either: the "
+                         "cap is not what puts those frames on the wrong branch.")
     return " ".join(parts)
 
 

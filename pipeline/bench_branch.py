@@ -144,7 +144,8 @@ def run(quick: bool, jobs: int = 1) -> str:
     # one pool for both tables, the long sequences first (their cost grows with F and the node cap)
     tasks = [("scip", t) for t in scip_tasks] + [("ours", t) for t in ours_tasks]
     rows = pool_map(_row, tasks, jobs, cost=_row_cost)
-    capped = "" if quick else f", {MAX_NODES_LONG} for F >= {LONG_F} (a cap on time: see below)"
+    caps = (f"{MAX_NODES_QUICK} throughout in this quick report" if quick else
+            f"{MAX_NODES} up to F = {LONG_F - 1}, {MAX_NODES_LONG} from F = {LONG_F} (a cap on time: see below)")
     lines = [
         "# Branch program (eq. 10-12): artraj B&B vs SCIP",
         "",
@@ -152,7 +153,7 @@ def run(quick: bool, jobs: int = 1) -> str:
         f"parent walking 0.5 m/s, limb swing 0.1-0.5 Hz, camera 4 m away (fixed, or orbiting 90 deg), "
         f"ray noise 2 px at f = {FOCAL_PX:.0f} px, no priors. Default solver settings "
         f"(rel_tol = 1e-7; max_nodes = {MAX_NODES} live nodes per level against SCIP; in the long-sequence "
-        f"table the node cap column{capped}){' [quick report]' if quick else ''}. "
+        f"table the node cap column says which: {caps}). "
         f"Solves on {jobs} worker process{'es' if jobs > 1 else ''} (`--jobs`), each instance on one core; "
         "times are each solve's own wall clock.",
         "",

@@ -132,3 +132,21 @@ def test_branch_report_is_parsed_into_a_plot(tmp_path, monkeypatch):
     text = bench_all._branch_discussion(md)
     # 0.01 s at F = 100 and 0.05 s at F = 300: exponent log 5 / log 3 = 1.46
     assert "F^1.5" in text and "1 of 1 instances reach the same optimum" in text and "250x" in text
+
+
+def test_worker_processes_give_the_serial_records():
+    """--jobs 2 schedules the points differently (longest first, two processes) but each point carries
+    its own seed: the records are identical to a serial run's."""
+    from pipeline.bench_pool import pool_map
+
+    tasks = bench_paper.figure3_tasks(quick=True, seed=0)
+    # a few cheap points of different panels (60 frames, the discrete stage), seeds 0 and 1
+    pick = tasks["a"][:1] + tasks["b"][1:3] + tasks["d"][:1]
+    pick += [bench_paper.Fig3Task("d", bench_paper.SceneSpec(t.spec.clip, t.spec.start, t.spec.camera, 1,
+                                                             t.spec.frames, missing=t.x), t.x) for t in tasks["d"][:1]]
+    serial = pool_map(bench_paper.run_figure3_task, pick, jobs=1)
+    parallel = pool_map(bench_paper.run_figure3_task, pick, jobs=2, cost=bench_paper._fig3_cost)
+    assert parallel == serial
+    # and the seeds matter: seed 1's scene is not seed 0's
+    assert serial[-1]["rel"] != serial[-2]["rel"] or serial[-1]["seen"] != serial[-2]["seen"]
+    assert len(serial[0]) == 9 and all(np.isfinite(r["rel"]) for r in serial[0])
