@@ -8,7 +8,7 @@ factor                  residual                                    sigma (units
 ======================  ==========================================  =====================
 reprojection            pi(K, T_cam_world_f, X_fj) - u_fj           ``sigma_px`` (px), Huber
 bone length             ||X_fj - X_fp|| - L_j                       ``sigma_bone_m`` (m)
-smoothness              X_{f+2,j} - 3 X_{f+1,j} + 3 X_fj - X_{f-1,j}  ``sigma_jerk_mps3`` dt^3 / s (m)
+smoothness              X_{f+2,j} - 3 X_{f+1,j} + 3 X_fj - X_{f-1,j}  ``sigma_jerk_mps3`` dt^3 / s (m), Huber
 prior to limb result    X_fj - X^limbs_fj                           ``sigma_prior_m`` (m)
 ======================  ==========================================  =====================
 
@@ -17,8 +17,14 @@ difference is the jerk times dt^3, zero-mean with ``sigma_jerk_mps3``
 divided by the user's smoothing factor ``s`` (``s = 0``: no smoothness
 factors). It penalises exactly what the jitter figure measures and, unlike a
 constant-velocity model, does not pull real accelerations (foot strikes)
-toward zero. The prior is 5 mm by default, not weak: see
-``docs/smoothing.md`` for the benchmark that chose it.
+toward zero. It is robust: Huber's loss on the norm of each third difference
+(threshold ``jerk_huber_k`` sigmas), by iteratively reweighted least squares
+(an unweighted solve, then ``jerk_reweights`` re-solves with the weights from
+the previous solution). Human jerk is concentrated in a few frames (foot
+strikes, hand reversals); a quadratic penalty strong enough to smooth the rest
+rounds those off, the robust one lets them through. The prior is 5 mm by
+default, not weak: see ``docs/smoothing.md`` for the benchmark that chose
+these settings.
 
 Frames with no keypoint keep their bone-length, smoothness and prior
 factors, so they are bridged; frames with no limb result either start from linear
@@ -49,25 +55,41 @@ class SmoothingOptions:
     """Every noise sigma of the graph, with its unit, and the solver settings."""
 
     sigma_px: float = 2.0  # reprojection noise, pixels
-    huber_k: float = 1.345  # Huber threshold, in multiples of sigma_px
+    # Huber threshold on the norm of the 2-D pixel residual, in multiples of sigma_px: a Gaussian residual's
+    # norm exceeds 4 sigma with probability exp(-8) = 0.03%, so only outliers (wrong detections) lose weight;
+    # 1.345 (the 1-D textbook value) down-weights a third of good 2-D residuals and cost accuracy here.
+    huber_k: float = 4.0
     sigma_bone_m: float = 0.005  # bone-length constancy, metres
-    sigma_jerk_mps3: float = 30.0  # joint jerk (third derivative) at smoothing 1, m/s^3
+    sigma_jerk_mps3: float = 14.0  # joint jerk (third derivative) at smoothing 1, m/s^3
     smoothing: float = 1.0  # user factor: divides sigma_jerk_mps3; 0 = no smoothness factors
+    # Robust jerk: Huber on the norm of each third difference, threshold in multiples of the jerk sigma
+    # (0 = plain least squares), solved by reweighting (``jerk_reweights`` re-solves after the first).
+    jerk_huber_k: float = 1.0
+    jerk_reweights: int = 2
     # Prior to the limb result, metres (used where it has no sigma_m). Not weak: on the limb benchmark a
     # 10 cm prior raises the mean error by up to 6 mm (the limb errors are mirror flips that smoothing
-    # cannot undo, and the jerk prior bends correct stretches); 5 mm keeps it within +1 mm while the
-    # jitter is still halved (docs/smoothing.md).
+    # cannot undo, and the jerk prior bends correct stretches); with 5 mm the error improves a little while
+    # the jitter is halved (docs/smoothing.md).
     sigma_prior_m: float = 0.005
+    # ... or this multiple of the input's own frame-to-frame noise (frame_noise_m) where that is larger: the
+    # root stage's torso on real video jitters by centimetres in depth, and a 5 mm prior would keep it.
+    prior_noise_factor: float = 2.0
     min_score: float = 0.05  # keypoints with a lower score are ignored
     max_iterations: int = 100
     relative_error_tol: float = 1e-3  # stop when the graph error falls by less than this fraction
     marginals: bool = True
 
     def __post_init__(self) -> None:
+        if not (np.isfinite(self.prior_noise_factor) and self.prior_noise_factor >= 0):
+            raise ValueError(f"prior_noise_factor={self.prior_noise_factor} but expected a number >= 0 (0 = off)")
         for name in ("sigma_px", "huber_k", "sigma_bone_m", "sigma_jerk_mps3", "sigma_prior_m"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"{name}={value} but expected a positive number")
+        if not (np.isfinite(self.jerk_huber_k) and self.jerk_huber_k >= 0):
+            raise ValueError(f"jerk_huber_k={self.jerk_huber_k} but expected a number >= 0 (0 = least squares)")
+        if not (isinstance(self.jerk_reweights, int) and self.jerk_reweights >= 0):
+            raise ValueError(f"jerk_reweights={self.jerk_reweights} but expected an integer >= 0")
         if not (np.isfinite(self.smoothing) and self.smoothing >= 0):
             raise ValueError(f"smoothing={self.smoothing} but expected a number >= 0 (0 = no smoothing)")
 
@@ -93,6 +115,25 @@ def jitter(positions: np.ndarray, fps: float) -> float:
     return float(np.nanmean(np.linalg.norm(d3, axis=-1)) * fps**3)
 
 
+#: Median norm of a 3-D standard normal vector (chi with 3 degrees of freedom).
+_CHI3_MEDIAN = 1.5382
+
+
+def frame_noise_m(positions: np.ndarray) -> float:
+    """Robust estimate (metres, per coordinate) of the frame-to-frame white noise in (F, J, 3) positions.
+
+    The third difference of white noise of standard deviation s per coordinate
+    has s sqrt(20) per coordinate, so its 3-D norm has median 1.538 sqrt(20) s;
+    a smooth motion contributes little at video rates (a walk's median jerk is
+    about 50 m/s^3: 0.3 mm at 30 fps). The median over all joints and frames,
+    so a few sharp moves do not count. NaN with fewer than 4 frames.
+    """
+    d3 = np.diff(np.asarray(positions, dtype=float), n=3, axis=0)
+    n = np.linalg.norm(d3, axis=-1)
+    n = n[np.isfinite(n)]
+    return float(np.median(n) / (_CHI3_MEDIAN * np.sqrt(20.0))) if len(n) else float("nan")
+
+
 def interpolate_gaps(positions: np.ndarray) -> np.ndarray:
     """(F, J, 3) with each joint's NaN frames filled by linear interpolation (held at the ends).
 
@@ -109,9 +150,15 @@ def interpolate_gaps(positions: np.ndarray) -> np.ndarray:
     return X
 
 
-def _third_difference_factor(keys: list[int], sigma_m: float, zero):
-    """GTSAM factor 0.5 ||X3 - 3 X2 + 3 X1 - X0||^2 / sigma_m^2 on four Point3 keys.
+#: The third difference's coefficients and the 3x3 blocks of its unit-weight Hessian, v v^T (x) I3.
+_D3 = np.array([-1.0, 3.0, -3.0, 1.0])
+_D3_BLOCKS = [[_D3[a] * _D3[b] * np.eye(3) for b in range(4)] for a in range(4)]
 
+
+def _third_difference_factor(keys: list[int], information: float, zero):
+    """GTSAM factor 0.5 * information * ||X3 - 3 X2 + 3 X1 - X0||^2 on four Point3 keys.
+
+    ``information`` is 1 / sigma^2 (sigma in metres) times any robust weight.
     The Python wrapper builds Jacobian and Hessian factors of at most three
     keys, so the 4-key quadratic is assembled from three (indefinite) Hessian
     pieces that together hold every block of its Hessian, summed into one
@@ -120,16 +167,27 @@ def _third_difference_factor(keys: list[int], sigma_m: float, zero):
     """
     import gtsam
 
-    v = np.array([-1.0, 3.0, -3.0, 1.0])
-    G = np.outer(v, v) / sigma_m**2
-    I3, Z3, z = np.eye(3), np.zeros((3, 3)), np.zeros(3)
-    B = lambda a, b: G[a, b] * I3  # noqa: E731
+    M, s = _D3_BLOCKS, information
+    Z3, z = np.zeros((3, 3)), np.zeros(3)
     k0, k1, k2, k3 = keys
     pieces = gtsam.GaussianFactorGraph()
-    pieces.add(gtsam.HessianFactor(k0, k1, k2, B(0, 0), B(0, 1), B(0, 2), z, B(1, 1), B(1, 2), z, B(2, 2), z, 0.0))
-    pieces.add(gtsam.HessianFactor(k1, k2, k3, Z3, Z3, B(1, 3), z, Z3, B(2, 3), z, B(3, 3), z, 0.0))
-    pieces.add(gtsam.HessianFactor(k0, k3, Z3, B(0, 3), z, Z3, z, 0.0))
+    pieces.add(gtsam.HessianFactor(k0, k1, k2, M[0][0] * s, M[0][1] * s, M[0][2] * s, z, M[1][1] * s, M[1][2] * s, z,
+                                   M[2][2] * s, z, 0.0))
+    pieces.add(gtsam.HessianFactor(k1, k2, k3, Z3, Z3, M[1][3] * s, z, Z3, M[2][3] * s, z, M[3][3] * s, z, 0.0))
+    pieces.add(gtsam.HessianFactor(k0, k3, Z3, M[0][3] * s, z, Z3, z, 0.0))
     return gtsam.LinearContainerFactor(gtsam.HessianFactor(pieces), zero)
+
+
+def huber_weights(d3: np.ndarray, sigma_m: float, k: float) -> np.ndarray:
+    """IRLS weights of Huber's loss on the norm of each (..., 3) residual: min(1, k sigma / |r|).
+
+    Reweighting is done here rather than with ``gtsam.noiseModel.Robust``
+    because the jerk factor is a linear container (no noise model to wrap),
+    and a ``CustomFactor`` would call back into Python for each of the F x J
+    factors at every linearisation (measured slower).
+    """
+    n = np.linalg.norm(d3, axis=-1)
+    return np.minimum(1.0, k * sigma_m / np.maximum(n, 1e-300))
 
 
 #: Frames per block of the marginal recursion: the widest factor (the third
@@ -283,34 +341,60 @@ def smooth_motion(
         for j, p in bones:
             graph.add(gtsam.RangeFactor3(key(f, j), key(f, p), float(lengths_m[j]), bone_noise))
 
-    # Constant acceleration: the third difference, linear in the variables, is
-    # an exact quadratic factor (see _third_difference_factor).
-    n_smooth = 0
-    if options.smoothing > 0 and F >= 4:
-        sigma_m = options.sigma_jerk_mps3 / limbs.fps**3 / options.smoothing
-        zero = gtsam.Values()
-        for f in range(F):
-            for j in range(J):
-                zero.insert(key(f, j), gtsam.Point3(0, 0, 0))
-        for j in range(J):
-            for f in range(F - 3):
-                graph.add(_third_difference_factor([key(f + i, j) for i in range(4)], sigma_m, zero))
-                n_smooth += 1
-
-    # Weak prior to the limb result.
+    # Prior to the limb result: its sigma_m where given, else sigma_prior_m or, when the
+    # input is noisier than that, a multiple of its measured frame-to-frame noise.
+    noise_m = frame_noise_m(limbs.positions_world)
+    prior_m = max(options.sigma_prior_m, options.prior_noise_factor * noise_m) if np.isfinite(noise_m) \
+        else options.sigma_prior_m
     sig = limbs.sigma_m if limbs.sigma_m is not None else np.full((F, J), np.nan)
-    sig = np.where(np.isfinite(sig) & (sig > 0), sig, options.sigma_prior_m)
+    sig = np.where(np.isfinite(sig) & (sig > 0), sig, prior_m)
     for f, j in zip(*np.nonzero(has_limb)):
         noise = gtsam.noiseModel.Isotropic.Sigma(3, float(sig[f, j]))
         graph.add(gtsam.PriorFactorPoint3(key(f, j), gtsam.Point3(*limbs.positions_world[f, j]), noise))
     t_build = time.perf_counter() - t0
 
+    # Constant acceleration: the third difference, linear in the variables, is an
+    # exact quadratic factor (see _third_difference_factor), made robust (Huber on
+    # its norm) by iteratively reweighted least squares: solved unweighted first,
+    # then reweighted from the solution and re-solved ``jerk_reweights`` times.
+    smooth = options.smoothing > 0 and F >= 4
+    jerk_sigma = options.sigma_jerk_mps3 / limbs.fps**3 / options.smoothing if smooth else np.inf
+    robust = smooth and options.jerk_huber_k > 0
+    base = graph
+    zero = gtsam.Values()
+    if smooth:
+        for f in range(F):
+            for j in range(J):
+                zero.insert(key(f, j), gtsam.Point3(0, 0, 0))
+
+    def with_jerk(X: np.ndarray | None):
+        """The base graph plus the jerk factors, Huber-weighted at the positions X (None: unweighted)."""
+        g = gtsam.NonlinearFactorGraph(base)
+        if not smooth:
+            return g
+        w = np.ones((F - 3, J)) if X is None else \
+            huber_weights(np.diff(X, n=3, axis=0), jerk_sigma, options.jerk_huber_k)
+        for j in range(J):
+            for f in range(F - 3):
+                info = w[f, j] / jerk_sigma**2
+                g.add(_third_difference_factor([key(f + i, j) for i in range(4)], info, zero))
+        return g
+
+    graph = with_jerk(None)
+    n_smooth = J * (F - 3) if smooth else 0
+    t_build = time.perf_counter() - t0
+
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(options.max_iterations)
     params.setRelativeErrorTol(options.relative_error_tol)
-    optimizer = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
     initial_error = graph.error(values)
-    result = optimizer.optimize()
+    result, iterations = values, 0
+    for r in range(1 + (options.jerk_reweights if robust else 0)):
+        if r:
+            graph = with_jerk(np.array([[result.atPoint3(key(f, j)) for j in range(J)] for f in range(F)]))
+        optimizer = gtsam.LevenbergMarquardtOptimizer(graph, result, params)
+        result = optimizer.optimize()
+        iterations += int(optimizer.iterations())
     t_solve = time.perf_counter() - t0 - t_build
 
     X = np.array([[result.atPoint3(key(f, j)) for j in range(J)] for f in range(F)])
@@ -323,12 +407,14 @@ def smooth_motion(
                     "prior": int(has_limb.sum())},
         "graph_error_initial": float(initial_error),
         "graph_error_final": float(graph.error(result)),
-        "iterations": int(optimizer.iterations()),
+        "iterations": iterations,
         "reprojection_rms_px_before": _number(_reprojection_rms_px(cameras, keypoints, limbs.positions_world, use)),
         "reprojection_rms_px_after": _number(_reprojection_rms_px(cameras, keypoints, X, use)),
         "jitter_mps3_before": _number(jitter(limbs.positions_world, limbs.fps)),
         "jitter_mps3_after": _number(jitter(X, limbs.fps)),
         "bridged_frames": int((~use.any(axis=1)).sum()),
+        "input_noise_m": _number(noise_m),
+        "prior_sigma_m": float(prior_m),
         "seconds": {"build": round(t_build, 3), "solve": round(t_solve, 3),
                     "marginals": round(seconds - t_build - t_solve, 3), "total": round(seconds, 3)},
         "options": asdict(options),

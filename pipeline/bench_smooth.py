@@ -81,8 +81,8 @@ def run(quick: bool = False, seed: int = 0, options: SmoothingOptions = Smoothin
         "Error: mean over the articulated joints (mm). Jitter: mean |third difference| x fps^3 (m/s^3), all joints.",
         "",
         "| clip | camera | limbs mm | smoothed mm | limbs jitter | smoothed jitter | jitter ratio | truth jitter "
-        "| reproj px before/after | smooth s |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| reproj px before/after | torso moved mm | smooth s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     ok_err = ok_jit = True
     for clip, kind, scene in scenes(quick, seed):
@@ -98,14 +98,19 @@ def run(quick: bool = False, seed: int = 0, options: SmoothingOptions = Smoothin
         ok_err &= e1 <= e0
         ok_jit &= j1 <= 0.5 * j0
         d = res.diagnostics
+        ti = [JOINTS.index(j) for j in TORSO]
+        torso_mm = 1000 * float(np.mean(np.linalg.norm(X[:, ti] - limbs.positions_world[:, ti], axis=-1)))
         lines.append(f"| {clip} | {kind.value} | {e0:.1f} | {e1:.1f} | {j0:.0f} | {j1:.0f} | {j1 / j0:.2f} | "
                      f"{jitter(truth, limbs.fps):.0f} | {d['reprojection_rms_px_before']:.1f} / "
-                     f"{d['reprojection_rms_px_after']:.1f} | {seconds:.1f} |")
+                     f"{d['reprojection_rms_px_after']:.1f} | {torso_mm:.1f} | {seconds:.1f} |")
     wall, cpu = time_300(options)
     lines += [
         "",
         f"Smoothed error never worse than the limb stage's: {'yes' if ok_err else 'NO'}. "
         f"Jitter at least halved in every scene: {'yes' if ok_jit else 'NO'}.",
+        "The torso is the truth in these scenes and is not counted in the error (the limb stage does not "
+        "reconstruct it); the smoother moves it too (column 'torso moved'), as it does the root stage's torso "
+        "in a real run.",
         f"{TIMING_FRAMES} frames x 15 joints (with marginals), best of 3: {wall:.2f} s wall, {cpu:.2f} s CPU "
         f"(target {TIMING_TARGET_S:g} s: {'met' if wall < TIMING_TARGET_S else 'NOT met'} on the wall clock, "
         f"{'met' if cpu < TIMING_TARGET_S else 'NOT met'} in CPU time; the machine is shared, so the wall clock "

@@ -35,10 +35,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sigma-px", type=float, default=d.sigma_px, help=f"keypoint noise, pixels (default {d.sigma_px:g})")
     p.add_argument("--sigma-jerk", type=float, default=d.sigma_jerk_mps3,
                    help=f"joint jerk sigma at smoothing 1, m/s^3 (default {d.sigma_jerk_mps3:g})")
+    p.add_argument("--jerk-huber-k", type=float, default=d.jerk_huber_k,
+                   help=f"Huber threshold of the jerk, in jerk sigmas; 0 = plain least squares (default {d.jerk_huber_k:g})")
+    p.add_argument("--jerk-reweights", type=int, default=d.jerk_reweights,
+                   help=f"re-solves with the jerk's Huber weights updated (default {d.jerk_reweights})")
+    p.add_argument("--huber-k", type=float, default=d.huber_k,
+                   help=f"Huber threshold of the reprojection, in sigma-px (default {d.huber_k:g})")
     p.add_argument("--sigma-bone-m", type=float, default=d.sigma_bone_m,
                    help=f"bone-length sigma, metres (default {d.sigma_bone_m:g})")
     p.add_argument("--sigma-prior-m", type=float, default=d.sigma_prior_m,
                    help=f"prior to the limb result where it has no sigma_m, metres (default {d.sigma_prior_m:g})")
+    p.add_argument("--prior-noise-factor", type=float, default=d.prior_noise_factor,
+                   help="prior to the limb result at least this many times its own measured frame-to-frame noise; "
+                        f"0 = always --sigma-prior-m (default {d.prior_noise_factor:g})")
     p.add_argument("--no-marginals", action="store_true", help="skip the marginal standard deviations")
 
 
@@ -123,7 +132,8 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         options = SmoothingOptions(smoothing=args.smoothing, sigma_px=args.sigma_px, sigma_jerk_mps3=args.sigma_jerk,
-                                   sigma_bone_m=args.sigma_bone_m, sigma_prior_m=args.sigma_prior_m,
+                                   jerk_huber_k=args.jerk_huber_k, jerk_reweights=args.jerk_reweights,
+                                   huber_k=args.huber_k, prior_noise_factor=args.prior_noise_factor, sigma_bone_m=args.sigma_bone_m, sigma_prior_m=args.sigma_prior_m,
                                    marginals=not args.no_marginals)
     except ValueError as e:
         raise InputError(f"option: {e}") from None

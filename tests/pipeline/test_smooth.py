@@ -9,7 +9,7 @@ import pytest
 
 from artraj.camera import CameraTrack
 from artraj.skeleton import JOINTS, LIMB_JOINTS, bone_lengths_from_positions
-from artraj.smoothing import SmoothingOptions, jitter, marginal_sigma_m, smooth_motion, variable_key
+from artraj.smoothing import SmoothingOptions, frame_noise_m, huber_weights, jitter, marginal_sigma_m, smooth_motion, variable_key
 from artraj.synthetic import CameraKind, SceneOptions, make_scene
 from artraj.tracks import Keypoints2D, Motion
 from pipeline.cli import main
@@ -21,7 +21,8 @@ SAMPLE = ROOT / "data_samples" / "walk_orbit90_synth"
 WALK = ROOT / "data_samples" / "mocap" / "cmu131_01_walk_bvh11.bvh"
 LIMBS = [JOINTS.index(j) for j in LIMB_JOINTS]
 #: These tests start from the truth plus noise rather than a limb result: a weak prior, and a jerk sigma
-#: near this walk's own (the default, 30 m/s^3, is tighter, to halve the limb stage's jitter).
+#: near this walk's own (the default, 14 m/s^3 with Huber reweighting, is tighter, to halve the limb
+#: stage's jitter).
 WEAK = SmoothingOptions(sigma_prior_m=0.1, sigma_jerk_mps3=60.0)
 
 
@@ -51,11 +52,12 @@ def test_graph_pulls_a_noisy_motion_back_to_the_truth(scene):
     assert _err_mm(noisy.positions_world, truth) > 60
     assert _err_mm(X, truth) < 25
     assert jitter(X, 30) < 0.05 * jitter(noisy.positions_world, 30)
-    # keypoints have 2 px noise per axis: the truth itself reprojects at about 2.8 px RMS; the smoothness
-    # prior (tighter than this walk's own jerk, to halve the limb stage's jitter) costs a little more
+    # keypoints have 2 px noise per axis: the truth itself reprojects at about 2.8 px RMS. The smoothed
+    # motion is held near that: a little below it (each frame is free to follow its keypoints, and the
+    # robust jerk lets sharp moves through) but not down to fitting the noise, and not far above it
     uv = scene.cameras.project(truth) - scene.keypoints.points_px
     truth_rms = np.sqrt(np.nanmean(np.sum(uv**2, axis=-1)))
-    assert truth_rms < res.diagnostics["reprojection_rms_px_after"] < 2.0 * truth_rms
+    assert 0.85 * truth_rms < res.diagnostics["reprojection_rms_px_after"] < 1.5 * truth_rms
     d = np.linalg.norm(X[:, 1:] - X[:, [JOINTS.index(p) for p in
                                         ("pelvis", "pelvis", "pelvis", "neck", "neck", "neck", "l_shoulder",
                                          "r_shoulder", "l_elbow", "r_elbow", "l_hip", "r_hip", "l_knee", "r_knee")]],
@@ -131,11 +133,57 @@ def test_smoothing_factor_trades_reprojection_for_jitter(scene):
     assert rep[0.0] < 2.0  # without smoothness the joints sit on their rays (2 px noise)
 
 
+def test_huber_weights():
+    d3 = np.array([[0.0, 0.0, 0.0], [0.003, 0.004, 0.0], [0.0, 0.0, -0.05]])  # norms 0, 5 mm, 50 mm
+    assert huber_weights(d3, 0.01, 1.0) == pytest.approx([1.0, 1.0, 0.2])
+    assert huber_weights(d3, 0.01, 0.25) == pytest.approx([1.0, 0.5, 0.05])
+
+
+def test_robust_jerk_keeps_sharp_moves_that_least_squares_bends(scene):
+    """Same jerk sigma, Huber reweighting against plain least squares, from the truth plus 5 mm noise
+    (prior 5 mm, as on a limb result).
+
+    A walk's jerk is concentrated at foot strikes; a quadratic jerk penalty strong enough to remove the
+    noise rounds them off (the result is further from the truth than its input), the Huber weights let
+    them through and the rest is smoothed.
+    """
+    truth = scene.motion.positions_world
+    noisy = _noisy(scene, sigma_m=0.005)
+    lengths = bone_lengths_from_positions(truth)
+    err = {}
+    for k in (0.0, 1.0):
+        res = smooth_motion(noisy, scene.cameras, scene.keypoints, lengths,
+                            SmoothingOptions(jerk_huber_k=k, prior_noise_factor=0, marginals=False))
+        err[k] = _err_mm(res.motion.positions_world, truth)
+    e_in = _err_mm(noisy.positions_world, truth)  # about 8 mm
+    assert err[0.0] > e_in  # measured 10.8 mm
+    assert err[1.0] < 0.85 * e_in  # measured 6.0 mm
+    assert err[1.0] < 0.7 * err[0.0]
+
+
+def test_frame_noise_is_measured_and_sets_the_prior(scene):
+    truth = scene.motion.positions_world
+    assert frame_noise_m(truth) < 0.001  # a walk at 30 fps: its own jerk reads as well under 1 mm
+    for sigma in (0.01, 0.03):
+        assert frame_noise_m(_noisy(scene, sigma_m=sigma).positions_world) == pytest.approx(sigma, rel=0.1)
+    lengths = bone_lengths_from_positions(truth)
+    noisy = _noisy(scene, sigma_m=0.03)
+    d = smooth_motion(noisy, scene.cameras, scene.keypoints, lengths, SmoothingOptions(marginals=False)).diagnostics
+    assert d["prior_sigma_m"] == pytest.approx(2 * d["input_noise_m"]) and 0.05 < d["prior_sigma_m"] < 0.07
+    d = smooth_motion(noisy, scene.cameras, scene.keypoints, lengths,
+                      SmoothingOptions(marginals=False, prior_noise_factor=0)).diagnostics
+    assert d["prior_sigma_m"] == 0.005
+
+
 def test_options_are_checked():
     with pytest.raises(ValueError, match="smoothing"):
         SmoothingOptions(smoothing=-1)
     with pytest.raises(ValueError, match="sigma_px"):
         SmoothingOptions(sigma_px=0)
+    with pytest.raises(ValueError, match="jerk_huber_k"):
+        SmoothingOptions(jerk_huber_k=-1)
+    with pytest.raises(ValueError, match="jerk_reweights"):
+        SmoothingOptions(jerk_reweights=-1)
 
 
 # --- the stage ---------------------------------------------------------------
@@ -221,8 +269,9 @@ def test_defaults_on_a_limb_result_halve_the_jitter_and_keep_the_error(tmp_path)
     limbs = read_motion(run.motion_limbs).positions_world
     smoothed = read_motion(run.motion).positions_world
     e0, e1 = _err_mm(limbs[:, LIMBS], truth[:, LIMBS]), _err_mm(smoothed[:, LIMBS], truth[:, LIMBS])
-    # the benchmark's criterion is "never worse"; the defaults cost 0.2 to 0.8 mm there (docs/smoothing.md)
-    assert e1 < e0 + 2.0
+    # the benchmark's criterion is "never worse" (met there by 0.07 mm or more, docs/smoothing.md); this
+    # short sample is not one of its scenes, so allow a little
+    assert e1 < e0 + 1.0
     assert jitter(smoothed, 30) < 0.5 * jitter(limbs, 30)
 
 
