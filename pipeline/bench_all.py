@@ -489,6 +489,11 @@ def main(argv: list[str] | None = None) -> int:
             timings[name] = time.perf_counter() - t0
         write_text_atomic(SECTION_DIR / f"{name}.md", md.rstrip() + "\n")
         print(f"bench_all: section {name} done in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
+    if not args.render_only and {"figure3", "baselines"} <= set(names):
+        # figure3's text quotes the refined method from the baselines' records, which ran after it:
+        # redraw it from its stored records so that it quotes this run's (a few seconds of plotting)
+        md = run_section("figure3", args.quick, args.seed, render_only=True)
+        write_text_atomic(SECTION_DIR / "figure3.md", md.rstrip() + "\n")
     write_text_atomic(OUT_MD, assemble(args.quick, args.seed, timings, args.jobs))
     print(f"wrote {OUT_MD}", file=sys.stderr)
     return 0

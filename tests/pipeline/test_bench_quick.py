@@ -111,7 +111,10 @@ def test_figure3_records_and_tables(quick_run):
     for x, group, n, med, mean, mm in rows:
         assert group in ("stationary", "moving") and int(n) == 1
         assert float(med) == pytest.approx(float(mean)) and 0 < float(med) < 2 and 10 < float(mm) < 1000
-    assert "Against the paper" in _section(md, "figure3")
+    # quoting this run's baselines (figure3 is redrawn once they exist)
+    base = json.loads((out / "docs" / "bench" / "sections" / "baselines.json").read_text())
+    none = np.mean([r["none"]["rel"] for _, _, r in base["per_scene"]])
+    assert f"gives {none:.3f} (`--prior none`)" in _section(md, "figure3").split("Against the paper", 1)[1]
 
 
 def test_baselines_order_oracle_default_paper(quick_run):
