@@ -21,6 +21,7 @@ import pytest
 
 from pipeline import bench_all, bench_paper
 from pipeline.bench_pool import default_jobs
+from pipeline.report import THREE_DIR
 
 ROOT = Path(__file__).resolve().parents[2]
 SECTION_TITLES = {
@@ -177,6 +178,8 @@ def test_branch_ours_equals_scip_and_certified_optima_beat_the_truth(quick_run):
     assert len(scip) == 2 and len(alone) == len(ours)
 
 
+@pytest.mark.skipif(not (THREE_DIR / "build" / "three.module.js").is_file(),
+                    reason="three.js missing: the report stage needs it (make test installs it with npm ci)")
 def test_pipeline_on_walk_tripod(quick_run):
     out, _ = quick_run
     md = _section((out / "BENCHMARKS.md").read_text(), "pipeline")
