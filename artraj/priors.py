@@ -28,6 +28,11 @@ SHOULDER_EXTENSION_DEG = 65.0
 ELBOW_HYPEREXTENSION_DEG = 15.0
 HEAD_BACKWARD_DEG = 25.0
 HIP_ROTATION_DEG = 40.0  # internal/external rotation turns the knee's hinge axis about the thigh
+#: internal/external rotation of the upper arm turns the elbow's hinge axis about it; 70 degrees is the
+#: clinical range of internal rotation (external reaches about 90). Measured on the six shipped CMU
+#: clips: the true forearm leaves the plane this allows in at most 1% of frames (by under 1 degree at
+#: the 95th percentile); on the limb benchmark it took the default from 63.8 to 61.4 mm.
+HUMERAL_ROTATION_DEG = 70.0
 
 
 class PriorKind(StrEnum):
@@ -101,10 +106,12 @@ def violation(joint: str, rel_body: np.ndarray, parent_bone_body: np.ndarray | N
     if joint.endswith("elbow"):  # shoulder: limited extension (arm behind the body)
         ext = np.arctan2(-u[:, 2], -u[:, 1])
         return _over(ext, SHOULDER_EXTENSION_DEG) * (u[:, 1] < 0.5) * _sagittal(u)
-    if joint.endswith("wrist"):  # elbow: flexion brings the forearm forward while the arm hangs
+    if joint.endswith("wrist"):  # elbow: flexion brings the forearm forward while the arm hangs, in the
+        # hinge plane that the upper arm's rotation allows
         bend = np.einsum("fi,fi->f", np.cross(parent_bone_body, u), np.array([1.0, 0, 0])[None])
         hanging = np.clip(-parent_bone_body[:, 1], 0, 1)
-        return _over(np.arcsin(np.clip(bend, -1, 1)), ELBOW_HYPEREXTENSION_DEG) * hanging
+        hyper = _over(np.arcsin(np.clip(bend, -1, 1)), ELBOW_HYPEREXTENSION_DEG) * hanging
+        return np.hypot(hyper, _out_of_hinge(parent_bone_body, u, HUMERAL_ROTATION_DEG))
     if joint == "head":  # the head point (nose) sits above and in front of the neck
         back = np.arctan2(-u[:, 2], u[:, 1])
         return _over(back, HEAD_BACKWARD_DEG)
