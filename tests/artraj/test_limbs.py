@@ -111,6 +111,23 @@ def test_knee_hinge_plane_prior():
     assert violation("l_ankle", forward, thigh)[0] > np.radians(30)
 
 
+def test_elbow_hinge_plane_prior():
+    from artraj.priors import HUMERAL_ROTATION_DEG, violation
+
+    upper = np.array([[0.0, -1.0, 0.0]])  # the arm hanging; body axes: x left, y up, z forward
+    flexed = np.array([[0.0, -np.cos(1.2), np.sin(1.2)]])  # forearm forward, 69 deg of flexion
+    assert violation("l_wrist", flexed, upper)[0] == 0.0
+    # turned towards the belly by 60 degrees of humeral rotation: within the 70 allowed
+    psi = np.radians(60)
+    across = np.array([[-np.sin(1.2) * np.sin(psi), -np.cos(1.2), np.sin(1.2) * np.cos(psi)]])
+    assert violation("l_wrist", across, upper)[0] == pytest.approx(0.0, abs=1e-12)
+    # straight out sideways (90 degrees of rotation): out of plane by what 70 degrees does not allow
+    sideways = np.array([[np.sin(1.2), -np.cos(1.2), 0.0]])
+    expected = 1.2 - np.arcsin(np.sin(1.2) * np.sin(np.radians(HUMERAL_ROTATION_DEG)))
+    assert violation("l_wrist", sideways, upper)[0] == pytest.approx(expected, rel=1e-9)
+    assert violation("r_wrist", sideways * [[-1, 1, 1]], upper)[0] == pytest.approx(expected, rel=1e-9)
+
+
 @pytest.fixture(scope="module")
 def walk_scene():
     from artraj.synthetic import CameraKind, SceneOptions, make_scene
