@@ -65,6 +65,10 @@ class LimbOptions:
             (default 0 with prior none, else 0.25).
         accel_weight_px: smoothness of the coefficients beyond the program's basis, pixels per
             metre per frame^2 (default 0 with prior none, else 100).
+        length_percentile: a bone length not given is measured from the rays (this percentile
+            of the parent's distance to them, within 0.8 to 1.25 of the anthropometric length;
+            see ``_length_from_rays``) before the branch choice; 0 = the anthropometric length
+            (default 0 with prior none, the paper's method, else 90).
     """
 
     prior: PriorKind = PriorKind.ANATOMICAL
@@ -80,11 +84,13 @@ class LimbOptions:
     max_nodes: int = 1 << 11
     refine_k_fraction: float | None = None
     accel_weight_px: float | None = None
+    length_percentile: float | None = None
 
     def __post_init__(self) -> None:
         # Left as None, these follow the prior: with "none" the paper's pure method (frame-wise
         # program, refinement in the program's own basis, no smoothness term); otherwise the
         # segment program and the larger refinement basis whose extra coefficients are penalised.
+        object.__setattr__(self, "prior", PriorKind(self.prior))  # "none" as well as PriorKind.NONE
         paper = self.prior is PriorKind.NONE
         if self.program is None:
             object.__setattr__(self, "program", Program.FRAMES if paper else Program.SEGMENTS)
@@ -92,6 +98,10 @@ class LimbOptions:
             object.__setattr__(self, "refine_k_fraction", 0.0 if paper else 0.25)
         if self.accel_weight_px is None:
             object.__setattr__(self, "accel_weight_px", 0.0 if paper else 100.0)
+        if self.length_percentile is None:
+            object.__setattr__(self, "length_percentile", 0.0 if paper else 90.0)
+        if not 0.0 <= self.length_percentile <= 100.0:
+            raise ValueError(f"length_percentile={self.length_percentile} but expected 0 to 100 (0 = off)")
 
 
 @dataclass
@@ -276,6 +286,33 @@ def _ridge(opts: LimbOptions, radius: float, theta: np.ndarray) -> float:
 PX_PER_M = 250.0
 
 
+#: a data length is kept within these factors of the anthropometric one
+LENGTH_FROM_RAYS_RANGE = (0.8, 1.25)
+
+
+def _length_from_rays(joint: str, cand: Candidates, anthropometric_m: float, opts: LimbOptions) -> float:
+    """A bone length not given, from the data: a high percentile of the parent's distance to the rays.
+
+    The ray through the keypoint passes at ``cand.radius_needed`` from the parent, at most the bone's
+    length, and equal to it whenever the bone lies across the line of sight; a limb is seen so in a
+    good share of any sequence (an arm hanging, a leg swinging past a side view), so the
+    ``opts.length_percentile`` percentile of the distances measures the length, with the
+    anthropometric one (from the height) as the bounds (``LENGTH_FROM_RAYS_RANGE``). Subject 131 of
+    the CMU clips has upper arms and forearms 16% shorter than Winter's table gives for the height,
+    and a sphere that is too large puts the mirror candidates far apart and wrong (limb benchmark with
+    lengths from the height: 126 mm, 77 mm with this). Not used for the head (neck to nose), which
+    is seldom across the line of sight.
+    """
+    if not opts.length_percentile or joint == "head":
+        return anthropometric_m
+    need = cand.radius_needed[cand.observed]
+    need = need[np.isfinite(need)]
+    if len(need) < 10:
+        return anthropometric_m
+    lo, hi = LENGTH_FROM_RAYS_RANGE
+    return float(np.clip(np.percentile(need, opts.length_percentile), lo * anthropometric_m, hi * anthropometric_m))
+
+
 def reconstruct_limbs(
     cams: CameraTrack,
     keypoints: Keypoints2D,
@@ -317,6 +354,9 @@ def reconstruct_limbs(
             kp = keypoints.joint(joint)
             radius = float(lengths.length(joint))
             cand = ray_sphere_candidates(centers, rays_of[joint], pos[parent], radius)
+            if not known[skeleton.joints.index(joint)]:
+                radius = _length_from_rays(joint, cand, radius, options)
+                cand = ray_sphere_candidates(centers, rays_of[joint], pos[parent], radius)
             grand = PARENTS[parent]
             grand_bone = None if grand is None else pos[parent] - pos[grand]
             child = None
@@ -383,4 +423,5 @@ def _options_dict(o: LimbOptions) -> dict:
         "miss_policy": o.miss_policy.value,
         "refine": o.refine,
         "f_scale_px": o.f_scale_px,
+        "length_percentile": o.length_percentile,
     }

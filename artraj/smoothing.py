@@ -76,7 +76,9 @@ class SmoothingOptions:
     prior_noise_factor: float = 2.0
     min_score: float = 0.05  # keypoints with a lower score are ignored
     max_iterations: int = 100
-    relative_error_tol: float = 1e-3  # stop when the graph error falls by less than this fraction
+    # stop when the graph error falls by less than this fraction; 1e-3 stopped 2 of 3 rounds early on the
+    # rendered tripod sample (limb input at 178 px RMS: reprojection 28 px after, against 4.6 px at 1e-4)
+    relative_error_tol: float = 1e-4
     marginals: bool = True
 
     def __post_init__(self) -> None:

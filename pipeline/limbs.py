@@ -32,10 +32,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--height-m", type=float, default=1.70, help="subject height for unknown bone lengths")
     p.add_argument("--miss-policy", choices=["tangent", "radius"], default="tangent")
     p.add_argument("--no-refine", action="store_true", help="skip the reprojection refinement")
+    p.add_argument("--length-percentile", type=float, default=None,
+                   help="bone lengths not in skeleton.json measured from the rays (this percentile of the parent's "
+                        "distance to them, bounded by the height's); 0 = from the height alone "
+                        "(default 90, 0 with --prior none)")
 
 
 def main(run_dir: Path, *, prior: str = "anatomical", basis_size: int | None = None, height_m: float = 1.70,
-         miss_policy: str = "tangent", refine: bool = True, program: str | None = None) -> Path:
+         miss_policy: str = "tangent", refine: bool = True, program: str | None = None,
+         length_percentile: float | None = None) -> Path:
     """Run the limb stage on a run folder; returns the motion.json written."""
     import numpy as np
     from artraj.candidates import MissPolicy
@@ -78,7 +83,13 @@ def main(run_dir: Path, *, prior: str = "anatomical", basis_size: int | None = N
         raise InputError(f"{run.keypoints2d}: joints: lacks {missing_kp}")
     kp = _reorder(kp)
     extra = {} if program is None else {"program": Program(program)}
-    opts = default_options(PriorKind(prior), k=basis_size, miss_policy=MissPolicy(miss_policy), refine=refine, **extra)
+    if length_percentile is not None:
+        extra["length_percentile"] = length_percentile
+    try:
+        opts = default_options(PriorKind(prior), k=basis_size, miss_policy=MissPolicy(miss_policy), refine=refine,
+                               **extra)
+    except ValueError as e:
+        raise InputError(f"option: {e}") from None
     t0 = time.perf_counter()
     motion, results = reconstruct_limbs(cams, kp, root, skel, opts, height_m=height_m)
     motion.diagnostics["seconds"] = round(time.perf_counter() - t0, 3)
@@ -104,5 +115,6 @@ def _reorder(kp):
 
 def run(args: argparse.Namespace) -> int:
     main(args.run, prior=args.prior, basis_size=args.basis_size, height_m=args.height_m,
-         miss_policy=args.miss_policy, refine=not args.no_refine, program=args.program)
+         miss_policy=args.miss_policy, refine=not args.no_refine, program=args.program,
+         length_percentile=args.length_percentile)
     return 0

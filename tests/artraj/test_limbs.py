@@ -183,3 +183,30 @@ def test_default_beats_the_papers_method_on_mocap(walk_scene):
             assert all(r.diagnostics()["certified"] for r in results)
     assert errs[PriorKind.ANATOMICAL] < 100, errs
     assert errs[PriorKind.ANATOMICAL] < 0.6 * errs[PriorKind.NONE], errs
+
+
+def test_unknown_lengths_are_measured_from_the_rays(walk_scene):
+    """Subject 131's arms are about 16% shorter than the anthropometric table gives for the height;
+    the parent's distance to the rays (90th percentile) measures them within a few per cent."""
+    from artraj.candidates import ray_sphere_candidates
+    from artraj.limbs import _length_from_rays
+    from artraj.skeleton import bone_lengths_from_positions
+
+    X = walk_scene.motion.positions_world
+    true = bone_lengths_from_positions(X)
+    table = Skeleton(lengths_m=np.full(len(JOINTS), np.nan)).filled(1.53)
+    C, rays = walk_scene.cameras.rays_world(walk_scene.keypoints.points_px)
+    opts = LimbOptions()
+    for j in ("l_elbow", "r_elbow", "l_wrist", "r_wrist", "l_knee", "r_ankle"):
+        i, p = JOINTS.index(j), JOINTS.index(PARENTS[j])
+        cand = ray_sphere_candidates(C, rays[:, i], X[:, p], table.length(j))
+        est = _length_from_rays(j, cand, table.length(j), opts)
+        assert abs(est / true[i] - 1) < 0.06, (j, est, true[i], table.length(j))
+        if j.endswith(("elbow", "wrist")):
+            assert abs(table.length(j) / true[i] - 1) > 0.12  # the table alone is far off
+    # the paper's method (prior none) keeps the table's length, and so does the head
+    cand = ray_sphere_candidates(C, rays[:, JOINTS.index("l_wrist")], X[:, JOINTS.index("l_elbow")], 0.22)
+    assert _length_from_rays("l_wrist", cand, 0.22, LimbOptions(prior="none")) == 0.22
+    assert _length_from_rays("head", cand, 0.22, opts) == 0.22
+    with pytest.raises(ValueError, match="length_percentile"):
+        LimbOptions(length_percentile=120)
