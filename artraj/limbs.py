@@ -300,7 +300,7 @@ def _length_from_rays(joint: str, cand: Candidates, anthropometric_m: float, opt
     anthropometric one (from the height) as the bounds (``LENGTH_FROM_RAYS_RANGE``). Subject 131 of
     the CMU clips has upper arms and forearms 16% shorter than Winter's table gives for the height,
     and a sphere that is too large puts the mirror candidates far apart and wrong (limb benchmark with
-    lengths from the height: 126 mm, 77 mm with this). Not used for the head (neck to nose), which
+    lengths from the height: 126 mm, 75 mm with this). Not used for the head (neck to nose), which
     is seldom across the line of sight.
     """
     if not opts.length_percentile or joint == "head":
@@ -355,8 +355,10 @@ def reconstruct_limbs(
             radius = float(lengths.length(joint))
             cand = ray_sphere_candidates(centers, rays_of[joint], pos[parent], radius)
             if not known[skeleton.joints.index(joint)]:
-                radius = _length_from_rays(joint, cand, radius, options)
-                cand = ray_sphere_candidates(centers, rays_of[joint], pos[parent], radius)
+                measured = _length_from_rays(joint, cand, radius, options)
+                if measured != radius:
+                    radius = measured
+                    cand = ray_sphere_candidates(centers, rays_of[joint], pos[parent], radius)
             grand = PARENTS[parent]
             grand_bone = None if grand is None else pos[parent] - pos[grand]
             child = None

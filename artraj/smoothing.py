@@ -353,7 +353,6 @@ def smooth_motion(
     for f, j in zip(*np.nonzero(has_limb)):
         noise = gtsam.noiseModel.Isotropic.Sigma(3, float(sig[f, j]))
         graph.add(gtsam.PriorFactorPoint3(key(f, j), gtsam.Point3(*limbs.positions_world[f, j]), noise))
-    t_build = time.perf_counter() - t0
 
     # Constant acceleration: the third difference, linear in the variables, is an
     # exact quadratic factor (see _third_difference_factor), made robust (Huber on
@@ -382,6 +381,10 @@ def smooth_motion(
                 g.add(_third_difference_factor([key(f + i, j) for i in range(4)], info, zero))
         return g
 
+    def positions(vals) -> np.ndarray:
+        """(F, J, 3) from the values (keys x(f J + j) in order, so frame-major)."""
+        return gtsam.utilities.extractPoint3(vals).reshape(F, J, 3)
+
     graph = with_jerk(None)
     n_smooth = J * (F - 3) if smooth else 0
     t_build = time.perf_counter() - t0
@@ -393,13 +396,13 @@ def smooth_motion(
     result, iterations = values, 0
     for r in range(1 + (options.jerk_reweights if robust else 0)):
         if r:
-            graph = with_jerk(np.array([[result.atPoint3(key(f, j)) for j in range(J)] for f in range(F)]))
+            graph = with_jerk(positions(result))
         optimizer = gtsam.LevenbergMarquardtOptimizer(graph, result, params)
         result = optimizer.optimize()
         iterations += int(optimizer.iterations())
     t_solve = time.perf_counter() - t0 - t_build
 
-    X = np.array([[result.atPoint3(key(f, j)) for j in range(J)] for f in range(F)])
+    X = positions(result)
     sigma = None
     if options.marginals:
         sigma = marginal_sigma_m(graph, result, F, J)

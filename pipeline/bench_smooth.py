@@ -85,6 +85,7 @@ def run(quick: bool = False, seed: int = 0, options: SmoothingOptions = Smoothin
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     ok_err = ok_jit = True
+    ti = [JOINTS.index(j) for j in TORSO]
     for clip, kind, scene in scenes(quick, seed):
         truth = scene.motion.positions_world
         skel = Skeleton(lengths_m=bone_lengths_from_positions(truth))
@@ -98,7 +99,6 @@ def run(quick: bool = False, seed: int = 0, options: SmoothingOptions = Smoothin
         ok_err &= e1 <= e0
         ok_jit &= j1 <= 0.5 * j0
         d = res.diagnostics
-        ti = [JOINTS.index(j) for j in TORSO]
         torso_mm = 1000 * float(np.mean(np.linalg.norm(X[:, ti] - limbs.positions_world[:, ti], axis=-1)))
         lines.append(f"| {clip} | {kind.value} | {e0:.1f} | {e1:.1f} | {j0:.0f} | {j1:.0f} | {j1 / j0:.2f} | "
                      f"{jitter(truth, limbs.fps):.0f} | {d['reprojection_rms_px_before']:.1f} / "

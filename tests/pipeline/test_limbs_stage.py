@@ -1,36 +1,22 @@
 """The limb stage's command: outputs and bad input."""
 
 import json
-import shutil
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from pipeline.cli import main
 from pipeline.formats import RunFolder, read_motion
-
-SAMPLE = Path(__file__).resolve().parents[2] / "data_samples" / "walk_orbit90_synth"
+from tests.pipeline.synth_sample import copy_sample, shorten
 
 
 @pytest.fixture()
 def run_dir(tmp_path):
-    out = tmp_path / "run"
-    shutil.copytree(SAMPLE, out)
-    return out
-
-
-def _shorten(run: Path, n: int) -> None:
-    """Keep the first n frames of every file (a quicker run)."""
-    for name in ("keypoints2d.json", "cameras.json", "root.json", "truth/motion.json", "truth/cameras.json"):
-        p = run / name
-        doc = json.loads(p.read_text())
-        doc["frames"] = doc["frames"][:n]
-        p.write_text(json.dumps(doc))
+    return copy_sample(tmp_path / "run")
 
 
 def test_stage_writes_all_joints_with_diagnostics(run_dir):
-    _shorten(run_dir, 40)
+    shorten(run_dir, 40)
     assert main(["limbs", str(run_dir), "--basis-size", "6"]) == 0
     m = read_motion(RunFolder(run_dir).motion)
     truth = read_motion(RunFolder(run_dir).truth_motion)

@@ -2,7 +2,6 @@
 
 import functools
 import http.server
-import json
 import shutil
 import subprocess
 import threading
@@ -14,9 +13,8 @@ import pytest
 from pipeline.cli import main
 from pipeline.formats import RunFolder
 from pipeline.report import THREE_DIR, THREE_FILES
+from tests.pipeline.synth_sample import copy_sample
 
-ROOT = Path(__file__).resolve().parents[2]
-SAMPLE = ROOT / "data_samples" / "walk_orbit90_synth"
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 FRAMES = 40
 
@@ -28,13 +26,7 @@ needs_chromium = pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="chromiu
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
     """The sample, first 40 frames: limb stage (K = 6), smoothing, export."""
-    out = tmp_path_factory.mktemp("report") / "run"
-    shutil.copytree(SAMPLE, out)
-    for name in ("keypoints2d.json", "cameras.json", "root.json", "truth/motion.json", "truth/cameras.json"):
-        p = out / name
-        doc = json.loads(p.read_text())
-        doc["frames"] = doc["frames"][:FRAMES]
-        p.write_text(json.dumps(doc))
+    out = copy_sample(tmp_path_factory.mktemp("report") / "run", FRAMES)
     assert main(["limbs", str(out), "--basis-size", "6"]) == 0
     assert main(["smooth", str(out)]) == 0
     return out

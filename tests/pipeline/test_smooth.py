@@ -1,7 +1,6 @@
 """The smoothing factor graph (artraj.smoothing) and its stage (artraj smooth)."""
 
 import json
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -9,15 +8,16 @@ import pytest
 
 from artraj.camera import CameraTrack
 from artraj.skeleton import JOINTS, LIMB_JOINTS, bone_lengths_from_positions
-from artraj.smoothing import SmoothingOptions, frame_noise_m, huber_weights, jitter, marginal_sigma_m, smooth_motion, variable_key
+from artraj.smoothing import (SmoothingOptions, frame_noise_m, huber_weights, jitter, marginal_sigma_m, smooth_motion,
+                              variable_key)
 from artraj.synthetic import CameraKind, SceneOptions, make_scene
 from artraj.tracks import Keypoints2D, Motion
 from pipeline.cli import main
 from pipeline.formats import RunFolder, read_motion, write_motion
 from pipeline.mocap import load_mocap
+from tests.pipeline.synth_sample import copy_sample
 
 ROOT = Path(__file__).resolve().parents[2]
-SAMPLE = ROOT / "data_samples" / "walk_orbit90_synth"
 WALK = ROOT / "data_samples" / "mocap" / "cmu131_01_walk_bvh11.bvh"
 LIMBS = [JOINTS.index(j) for j in LIMB_JOINTS]
 #: These tests start from the truth plus noise rather than a limb result: a weak prior, and a jerk sigma
@@ -192,13 +192,7 @@ def test_options_are_checked():
 @pytest.fixture()
 def run_dir(tmp_path):
     """The sample run folder, 60 frames, with the truth plus 3 cm noise as the limb result."""
-    out = tmp_path / "run"
-    shutil.copytree(SAMPLE, out)
-    for name in ("keypoints2d.json", "cameras.json", "root.json", "truth/motion.json", "truth/cameras.json"):
-        p = out / name
-        doc = json.loads(p.read_text())
-        doc["frames"] = doc["frames"][:60]
-        p.write_text(json.dumps(doc))
+    out = copy_sample(tmp_path / "run", 60)
     truth = read_motion(RunFolder(out).truth_motion)
     rng = np.random.default_rng(0)
     noisy = Motion(truth.positions_world + rng.normal(0, 0.03, truth.positions_world.shape), truth.fps,
@@ -255,13 +249,7 @@ def test_bad_input_exits_2_and_writes_nothing(run_dir, capsys):
 
 def test_defaults_on_a_limb_result_halve_the_jitter_and_keep_the_error(tmp_path):
     """The stage's defaults on the sample's real limb result (60 frames, K = 6)."""
-    out = tmp_path / "run"
-    shutil.copytree(SAMPLE, out)
-    for name in ("keypoints2d.json", "cameras.json", "root.json", "truth/motion.json", "truth/cameras.json"):
-        p = out / name
-        doc = json.loads(p.read_text())
-        doc["frames"] = doc["frames"][:60]
-        p.write_text(json.dumps(doc))
+    out = copy_sample(tmp_path / "run", 60)
     assert main(["limbs", str(out), "--basis-size", "6"]) == 0
     assert main(["smooth", str(out)]) == 0
     run = RunFolder(out)
