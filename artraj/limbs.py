@@ -191,10 +191,10 @@ def reconstructibility(
     return num / max(den, 1e-12)
 
 
-#: limbs whose choice also pays for their child's fit: the knee hinge is a reliable cue for the
-#: thigh; the elbow's hinge axis turns with the upper arm, and measured as a cue for the upper
-#: arm it was wrong more often than right, so the elbows are left out.
-CHILD = {"l_knee": "l_ankle", "r_knee": "r_ankle"}
+#: limbs whose choice also pays for the hinge their child's ray leaves below them (see
+#: :func:`artraj.priors.child_costs`): on the limb benchmark, 61.4 -> 50.4 mm with the elbows
+#: added and the ray-miss term dropped from the cost.
+CHILD = {"l_knee": "l_ankle", "r_knee": "r_ankle", "l_elbow": "l_wrist", "r_elbow": "r_wrist"}
 
 
 def _priors(

@@ -128,6 +128,52 @@ def test_elbow_hinge_plane_prior():
     assert violation("r_wrist", sideways * [[-1, 1, 1]], upper)[0] == pytest.approx(expected, rel=1e-9)
 
 
+def test_elbow_hyperextension_follows_the_upper_arm():
+    from artraj.priors import violation
+
+    # arm raised forwards: flexion takes the forearm up, so a forearm dropping 40 degrees below
+    # the upper arm's line is hyperextended by 40 - 15 degrees
+    forward = np.array([[0.0, 0.0, 1.0]])
+    up = np.array([[0.0, np.sin(0.7), np.cos(0.7)]])
+    down = np.array([[0.0, -np.sin(0.7), np.cos(0.7)]])
+    assert violation("l_wrist", up, forward)[0] == 0.0
+    assert violation("l_wrist", down, forward)[0] == pytest.approx(0.7 - np.radians(15), rel=1e-9)
+    # arm held out sideways: the humerus' rotation sets the axis, so no direction is ruled out
+    sideways = np.array([[1.0, 0.0, 0.0]])
+    for lower in (up, down, -forward):
+        assert violation("l_wrist", lower, sideways)[0] == 0.0
+
+
+def test_wrist_hinge_cue_picks_the_elbow_branch_on_mocap(walk_scene):
+    # with the true shoulders, each elbow candidate pays the hinge its wrist's ray leaves below
+    # it: on the decisive frames of this scene the true elbow pays 0.002 m^2 in all, its mirror
+    # 0.69 (measured), and the cue favours the true one in 14 frames against 1
+    from artraj.candidates import ray_sphere_candidates
+    from artraj.priors import body_frames, child_costs
+    from artraj.skeleton import bone_lengths_from_positions
+
+    X = walk_scene.motion.positions_world
+    L = bone_lengths_from_positions(X)
+    C, rays = walk_scene.cameras.rays_world(walk_scene.keypoints.points_px)
+    body = body_frames({j: X[:, JOINTS.index(j)] for j in JOINTS})
+    true_cost = mirror_cost = right = wrong = 0.0
+    for j, c in (("l_elbow", "l_wrist"), ("r_elbow", "r_wrist")):
+        i, p, k = JOINTS.index(j), JOINTS.index(PARENTS[j]), JOINTS.index(c)
+        cand = ray_sphere_candidates(C, rays[:, i], X[:, p], L[i])
+        dp, dm = cand.points(np.ones(60)), cand.points(-np.ones(60))
+        cp, cm = child_costs(j, c, (dp, dm), X[:, p], C, rays[:, k], L[k], body, 20.0)
+        d = X[:, i] - X[:, p]
+        plus = np.linalg.norm(dp - d, axis=1) <= np.linalg.norm(dm - d, axis=1)
+        ct, cw = np.where(plus, cp, cm), np.where(plus, cm, cp)
+        dec = cand.observed & (cand.half > 0.3 * L[i])
+        true_cost += ct[dec].sum()
+        mirror_cost += cw[dec].sum()
+        right += np.sum((ct < cw)[dec])
+        wrong += np.sum((ct > cw)[dec])
+    assert true_cost < 0.05 * mirror_cost
+    assert right >= 5 * max(wrong, 1)
+
+
 @pytest.fixture(scope="module")
 def walk_scene():
     from artraj.synthetic import CameraKind, SceneOptions, make_scene
@@ -167,7 +213,7 @@ def test_knee_hinge_picks_the_ankle_branch_on_mocap(walk_scene):
 
 
 def test_default_beats_the_papers_method_on_mocap(walk_scene):
-    # 60 frames of CMU walking from 5 m, 2 px noise, 5% missing: measured 76 mm (default)
+    # 60 frames of CMU walking from 5 m, 2 px noise, 5% missing: measured 41 mm (default)
     # against 201 mm (prior none, the paper's method) and a per-frame oracle of 22 mm
     from artraj.skeleton import bone_lengths_from_positions
 
@@ -181,8 +227,8 @@ def test_default_beats_the_papers_method_on_mocap(walk_scene):
         errs[prior] = 1000 * np.mean(np.linalg.norm(est.positions_world[:, li] - X[:, li], axis=-1))
         if prior is PriorKind.ANATOMICAL:
             assert all(r.diagnostics()["certified"] for r in results)
-    assert errs[PriorKind.ANATOMICAL] < 100, errs
-    assert errs[PriorKind.ANATOMICAL] < 0.6 * errs[PriorKind.NONE], errs
+    assert errs[PriorKind.ANATOMICAL] < 60, errs
+    assert errs[PriorKind.ANATOMICAL] < 0.3 * errs[PriorKind.NONE], errs
 
 
 def test_unknown_lengths_are_measured_from_the_rays(walk_scene):
