@@ -33,6 +33,21 @@ def laplacian_eigenvalues(n_frames: int, k: int) -> np.ndarray:
     return 4.0 * np.sin(np.pi * np.arange(k) / (2 * n_frames)) ** 2
 
 
+def gap_acceleration_rows(theta: np.ndarray, seen: np.ndarray) -> np.ndarray:
+    """(G, K) second differences of the basis rows at the frames without a keypoint.
+
+    ``rows @ a`` is the acceleration (per frame^2) of the coefficient vector a's trajectory at
+    every unseen frame (at the sequence's ends, at the nearest frame with two neighbours). A
+    term on them lets the basis bridge a gap with the least acceleration: without one, the
+    unpenalised low-frequency coefficients swung a foot by up to 0.6 m through a 25-frame gap.
+    """
+    n = len(theta)
+    if n < 3:
+        return np.zeros((0, theta.shape[1]))
+    centres = np.unique(np.clip(np.flatnonzero(~np.asarray(seen, bool)), 1, n - 2))
+    return theta[centres - 1] - 2.0 * theta[centres] + theta[centres + 1]
+
+
 def residual_outside_basis(x: np.ndarray, theta: np.ndarray, observed: np.ndarray | None = None) -> float:
     """Squared norm of the part of trajectory x (F, D) that the basis cannot fit.
 

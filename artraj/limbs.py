@@ -52,7 +52,10 @@ class LimbOptions:
 
     Attributes:
         prior: "anatomical" (default) or "none" (the paper's pure method).
-        prior_weight: scale of the anatomical costs.
+        prior_weight: scale of the anatomical costs against the segment program's crossing
+            terms (m^2 both); the crossings pick the right sign pair only about 70% of the time
+            at 2 px (measured with true parents), the priors nearly always, so the priors weigh
+            more (limb benchmark: 50.4 mm at 20, 49.5 at 100, no change beyond).
         k: basis size for every limb; None chooses it per limb by cross-validation.
         k_min, k_max_fraction: range searched by cross-validation (K <= F * fraction).
         cv_folds: held-out folds for the cross-validation.
@@ -73,7 +76,7 @@ class LimbOptions:
 
     prior: PriorKind = PriorKind.ANATOMICAL
     program: Program | None = None
-    prior_weight: float = 20.0
+    prior_weight: float = 100.0
     k: int | None = None
     k_min: int = 3
     k_max_fraction: float = 0.1

@@ -17,9 +17,15 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.optimize import least_squares
 
-from .basis import laplacian_eigenvalues
+from .basis import gap_acceleration_rows, laplacian_eigenvalues
 from .camera import CameraTrack, distort
 from .spherical import SphericalTrajectory, from_angles
+
+
+#: weight of the acceleration at frames without a keypoint, relative to ``accel_weight_px``: with
+#: nothing else there, a weak term left 25-frame gaps to the basis (a foot 0.6 m off); on the limb
+#: benchmark 1, 10 and 30 gave 49.5, 49.3 and 49.0 mm, 30 starting to bend the frames beside a gap
+GAP_FACTOR = 10.0
 
 
 @dataclass(frozen=True)
@@ -70,6 +76,7 @@ def refine_level(
     radius_sigma_log: float = 0.15,
     max_nfev: int = 30,
     accel_weight_px: float = 0.0,
+    gap_factor: float = GAP_FACTOR,
 ) -> tuple[list[SphericalTrajectory], list[float]]:
     """Refine the limbs of one level; returns their trajectories and RMS reprojection error (px).
 
@@ -78,7 +85,9 @@ def refine_level(
     Laplacian, so this is ``r |D^2 angle|`` summed over frames), in pixels per metre per frame^2.
     It lets a large basis fill gaps in the keypoints without swinging through them. A term's
     first ``free_k`` coefficients (the paper's basis of the branch choice) are not penalised,
-    so a trajectory inside that basis is recovered without bias.
+    so a trajectory inside that basis is recovered without bias; at the frames without a
+    keypoint the angles' second differences pay ``gap_factor`` times that weight
+    (``r |D^2 angle|``), so a gap is bridged with the least acceleration.
     """
     sizes, x0, rows = [], [], []
     for term in terms:
@@ -89,10 +98,12 @@ def refine_level(
         x0.append(np.concatenate(p))
         sizes.append(len(x0[-1]))
         seen = np.all(np.isfinite(term.keypoints_px), axis=1)
-        rows.append(2 * int(seen.sum()) + (1 if term.refine_radius else 0) + (2 * k if accel_weight_px > 0 else 0))
+        n_gap = len(gap_acceleration_rows(term.basis, seen)) if accel_weight_px > 0 else 0
+        rows.append(2 * int(seen.sum()) + (1 if term.refine_radius else 0) + (2 * (k + n_gap) if accel_weight_px > 0 else 0))
     offs = np.concatenate([[0], np.cumsum(sizes)])
     roffs = np.concatenate([[0], np.cumsum(rows)])
     seen_masks = [np.all(np.isfinite(t.keypoints_px), axis=1) for t in terms]
+    gaps = [gap_acceleration_rows(t.basis, m) for t, m in zip(terms, seen_masks)]
     lams = [laplacian_eigenvalues(t.basis.shape[0], t.basis.shape[1]) for t in terms]
     for lam, t in zip(lams, terms):
         lam[: t.free_k] = 0.0
@@ -115,6 +126,9 @@ def refine_level(
                 w = accel_weight_px * term.init.radius_m * lams[i]
                 out.append(w * traj.a_theta)
                 out.append(w * traj.a_phi)
+                wg = gap_factor * accel_weight_px * term.init.radius_m
+                out.append(wg * (gaps[i] @ traj.a_theta))
+                out.append(wg * (gaps[i] @ traj.a_phi))
         return np.concatenate(out)
 
     def jacobian_one(i: int, p: np.ndarray) -> np.ndarray:
@@ -147,6 +161,11 @@ def refine_level(
                 w = accel_weight_px * term.init.radius_m * lams[i]
                 J[row + np.arange(k), np.arange(k)] = w
                 J[row + k + np.arange(k), k + np.arange(k)] = w
+                row += 2 * k
+                g = len(gaps[i])
+                wg = gap_factor * accel_weight_px * term.init.radius_m
+                J[row : row + g, :k] = wg * gaps[i]
+                J[row + g : row + 2 * g, k : 2 * k] = wg * gaps[i]
         return J
 
     # Limbs of a level share no parameter: each is its own small problem (dense Jacobian,

@@ -72,15 +72,17 @@ class SphericalTrajectory:
 
 
 def fit_spherical(
-    rel: np.ndarray, theta_basis: np.ndarray, radius_m: float, *, accel_ridge: float = 0.0, free_k: int = 0
+    rel: np.ndarray, theta_basis: np.ndarray, radius_m: float, *, accel_ridge: float = 0.0, free_k: int = 0,
+    gap_factor: float = 10.0,
 ) -> SphericalTrajectory:
     """Project a relative trajectory (F, 3; NaN allowed) onto angle coefficients by least squares.
 
     ``accel_ridge`` > 0 adds ``accel_ridge * sum_k lambda_k^2 a_k^2`` (the angles' squared second
     differences, lambda_k the path-Laplacian eigenvalues), so a large basis bridges gaps smoothly;
-    the first ``free_k`` coefficients are left unpenalised.
+    the first ``free_k`` coefficients are left unpenalised, and the frames without data pay
+    ``gap_factor`` times it for their second differences (see :data:`artraj.refine.GAP_FACTOR`).
     """
-    from .basis import laplacian_eigenvalues
+    from .basis import gap_acceleration_rows, laplacian_eigenvalues
 
     R = pole_rotation(rel)
     th, ph = to_angles(rel, R)
@@ -89,9 +91,10 @@ def fit_spherical(
     if accel_ridge > 0:
         lam = laplacian_eigenvalues(*theta_basis.shape)
         lam[:free_k] = 0.0
-        reg = np.diag(np.sqrt(accel_ridge) * lam)
+        # every coefficient beyond free_k pays its acceleration; every frame without data does too
+        reg = np.vstack([np.diag(lam), gap_factor * gap_acceleration_rows(theta_basis, ok)]) * np.sqrt(accel_ridge)
         A = np.vstack([A, reg])
-        zeros = np.zeros(len(lam))
+        zeros = np.zeros(len(reg))
         th_ok, ph_ok = np.concatenate([th[ok], zeros]), np.concatenate([ph[ok], zeros])
     else:
         th_ok, ph_ok = th[ok], ph[ok]
