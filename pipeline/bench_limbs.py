@@ -27,6 +27,24 @@ from .mocap import load_mocap
 
 CLIPS = Path(__file__).resolve().parent.parent / "data_samples" / "mocap"
 DEFAULT_CLIPS = (("cmu131_01_walk_bvh11.bvh", 60), ("cmu131_03_hop_bvh11.bvh", 90))
+SPEED_CLIP, SPEED_FRAMES, SPEED_TARGET_S = "cmu01_01_playground_jumps_mb.bvh", 300, 2.0
+
+
+def stage_cpu_seconds(repeats: int = 3, seed: int = 0) -> float:
+    """Best-of-``repeats`` CPU seconds of the default limb stage on 300 frames x 15 joints
+    (the one shipped clip with 300 frames, orbiting camera, true torso; bone lengths from the
+    height, so the lengths are measured from the rays as for a user). Process time, so a
+    loaded machine hardly changes it; run under ``OPENBLAS_NUM_THREADS=1`` for one core."""
+    rng = np.random.default_rng(seed)
+    scene = make_scene(load_mocap(CLIPS / SPEED_CLIP), rng,
+                       SceneOptions(camera=CameraKind.ORBIT90, n_frames=SPEED_FRAMES))
+    root = scene.motion.subset(TORSO)
+    best = float("inf")
+    for _ in range(repeats):
+        cpu = time.process_time()
+        reconstruct_limbs(scene.cameras, scene.keypoints, root, Skeleton(), default_options(PriorKind.ANATOMICAL))
+        best = min(best, time.process_time() - cpu)
+    return best
 
 
 def oracle(scene, lengths: np.ndarray) -> np.ndarray:
@@ -103,4 +121,8 @@ def run(quick: bool = False, seed: int = 0) -> str:
         f"Mean over scenes: prior none {np.mean(totals['none']):.1f} mm, default {np.mean(totals['anatomical']):.1f} mm, "
         f"oracle {np.mean(totals['oracle']):.1f} mm.",
     ]
+    if not quick:
+        cpu = stage_cpu_seconds()
+        lines += ["", f"Stage speed: {SPEED_FRAMES} frames x 15 joints ({SPEED_CLIP}, orbit90) in {cpu:.2f} s of CPU "
+                      f"(best of 3, process time; target {SPEED_TARGET_S:.0f} s on one core)."]
     return "\n".join(lines)
