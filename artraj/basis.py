@@ -33,6 +33,13 @@ def laplacian_eigenvalues(n_frames: int, k: int) -> np.ndarray:
     return 4.0 * np.sin(np.pi * np.arange(k) / (2 * n_frames)) ** 2
 
 
+#: weight of the acceleration at frames without a keypoint, relative to ``accel_weight_px``: with
+#: nothing else there, no term left 25-frame gaps to the basis (a foot 0.6 m off). Limb benchmark,
+#: mean error with our branches / with the true branches: 0 -> 49.5 / 19.9 mm, 3 -> 49.3 / 19.9,
+#: 10 -> 49.3 / 20.6 (a stronger term starts to bend the frames beside a gap)
+GAP_FACTOR = 3.0
+
+
 def gap_acceleration_rows(theta: np.ndarray, seen: np.ndarray) -> np.ndarray:
     """(G, K) second differences of the basis rows at the frames without a keypoint.
 

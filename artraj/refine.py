@@ -17,15 +17,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.optimize import least_squares
 
-from .basis import gap_acceleration_rows, laplacian_eigenvalues
+from .basis import GAP_FACTOR, gap_acceleration_rows, laplacian_eigenvalues
 from .camera import CameraTrack, distort
 from .spherical import SphericalTrajectory, from_angles
-
-
-#: weight of the acceleration at frames without a keypoint, relative to ``accel_weight_px``: with
-#: nothing else there, a weak term left 25-frame gaps to the basis (a foot 0.6 m off); on the limb
-#: benchmark 1, 10 and 30 gave 49.5, 49.3 and 49.0 mm, 30 starting to bend the frames beside a gap
-GAP_FACTOR = 10.0
 
 
 @dataclass(frozen=True)

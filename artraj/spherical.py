@@ -73,16 +73,18 @@ class SphericalTrajectory:
 
 def fit_spherical(
     rel: np.ndarray, theta_basis: np.ndarray, radius_m: float, *, accel_ridge: float = 0.0, free_k: int = 0,
-    gap_factor: float = 10.0,
+    gap_factor: float | None = None,
 ) -> SphericalTrajectory:
     """Project a relative trajectory (F, 3; NaN allowed) onto angle coefficients by least squares.
 
     ``accel_ridge`` > 0 adds ``accel_ridge * sum_k lambda_k^2 a_k^2`` (the angles' squared second
     differences, lambda_k the path-Laplacian eigenvalues), so a large basis bridges gaps smoothly;
     the first ``free_k`` coefficients are left unpenalised, and the frames without data pay
-    ``gap_factor`` times it for their second differences (see :data:`artraj.refine.GAP_FACTOR`).
+    ``gap_factor`` times it for their second differences (default :data:`artraj.basis.GAP_FACTOR`).
     """
-    from .basis import gap_acceleration_rows, laplacian_eigenvalues
+    from .basis import GAP_FACTOR, gap_acceleration_rows, laplacian_eigenvalues
+
+    gap_factor = GAP_FACTOR if gap_factor is None else gap_factor
 
     R = pole_rotation(rel)
     th, ph = to_angles(rel, R)

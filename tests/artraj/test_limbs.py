@@ -128,6 +128,30 @@ def test_elbow_hinge_plane_prior():
     assert violation("r_wrist", sideways * [[-1, 1, 1]], upper)[0] == pytest.approx(expected, rel=1e-9)
 
 
+def test_a_gap_is_bridged_without_swinging():
+    # a limb swinging at 0.5 Hz, 1 cm noise, a 25-frame gap, a 30-vector basis whose first 12
+    # coefficients are free: without the gap's acceleration term the free coefficients swing the
+    # endpoint 0.42 m off inside the gap (measured); with it 0.08 m, the seen frames unchanged
+    from artraj.basis import dct_basis
+
+    F = 120
+    t = np.arange(F)
+    ang = 0.8 * np.sin(2 * np.pi * t / 60)
+    rel = np.stack([np.sin(ang), -np.cos(ang), 0.1 * np.ones(F)], axis=1)
+    rel *= 0.4 / np.linalg.norm(rel, axis=1, keepdims=True)
+    noisy = rel + np.random.default_rng(0).normal(0, 0.01, rel.shape)
+    noisy[40:65] = np.nan
+    B = dct_basis(F, 30)
+    err = {}
+    for factor in (0.0, None):
+        sph = fit_spherical(noisy, B, 0.4, accel_ridge=1e-2, free_k=12, gap_factor=factor)
+        err[factor] = np.linalg.norm(sph.relative(B) - rel, axis=1)
+    assert err[0.0][40:65].max() > 0.3
+    assert err[None][40:65].max() < 0.15
+    seen = np.isfinite(noisy[:, 0])
+    assert err[None][seen].mean() < 1.05 * err[0.0][seen].mean()
+
+
 def test_elbow_hyperextension_follows_the_upper_arm():
     from artraj.priors import violation
 
