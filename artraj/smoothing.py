@@ -65,7 +65,7 @@ class SmoothingOptions:
     # Robust jerk: Huber on the norm of each third difference, threshold in multiples of the jerk sigma
     # (0 = plain least squares), solved by reweighting (``jerk_reweights`` re-solves after the first).
     jerk_huber_k: float = 1.0
-    jerk_reweights: int = 2
+    jerk_reweights: int = 3
     # Prior to the limb result, metres (used where it has no sigma_m). Not weak: on the limb benchmark a
     # 10 cm prior raises the mean error by up to 6 mm (the limb errors are mirror flips that smoothing
     # cannot undo, and the jerk prior bends correct stretches); with 5 mm the error improves a little while
