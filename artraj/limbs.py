@@ -15,7 +15,7 @@ from enum import StrEnum
 
 import numpy as np
 
-from .basis import dct_basis
+from .basis import GAP_FACTOR, dct_basis, gap_acceleration_rows, laplacian_eigenvalues
 from .branch import build_quadratic, flip_descent, solve_branches, viterbi_incumbent
 from .camera import CameraTrack
 from .candidates import Candidates, MissPolicy, ray_sphere_candidates
@@ -25,7 +25,7 @@ from .priors import (
 from .segments import solve_segments
 from .refine import LimbTerm, project_points, refine_level
 from .skeleton import LIMB_JOINTS, PARENTS, TORSO, Skeleton
-from .spherical import fit_spherical
+from .spherical import fit_spherical, from_angles, pole_rotation, to_angles
 from .tracks import Keypoints2D, Motion
 
 
@@ -57,8 +57,12 @@ class LimbOptions:
             at 2 px (measured with true parents), the priors nearly always, so the priors weigh
             more (limb benchmark: 50.4 mm at 20, 49.5 at 100, no change beyond).
         k: basis size for every limb; None chooses it per limb by cross-validation.
-        k_min, k_max_fraction: range searched by cross-validation (K <= F * fraction).
+        k_min, k_max_fraction: range searched by cross-validation (K <= F * fraction) with the
+            frame program; with the segment program, F * k_max_fraction is the program's basis.
         cv_folds: held-out folds for the cross-validation.
+        free_k_fractions: with the segment program, the unpenalised basis sizes of the refinement
+            (fractions of F) among which cross-validation picks one per limb (limb benchmark: 49.3 mm
+            with the fixed 0.1, 49.1 with this choice).
         miss_policy: how a ray that misses the sphere is handled.
         refine: run the reprojection refinement.
         f_scale_px: robust loss scale (Huber) in pixels.
@@ -81,6 +85,7 @@ class LimbOptions:
     k_min: int = 3
     k_max_fraction: float = 0.1
     cv_folds: int = 5
+    free_k_fractions: tuple[float, ...] = (0.1, 0.15, 0.2, 0.25)
     miss_policy: MissPolicy = MissPolicy.TANGENT
     refine: bool = True
     f_scale_px: float = 3.0
@@ -275,6 +280,48 @@ def _cv_basis_size(
     return best, errors
 
 
+def _cv_free_basis(
+    rel: np.ndarray, observed: np.ndarray, cams: CameraTrack, parent: np.ndarray, kp: np.ndarray, radius: float,
+    theta_fine: np.ndarray, opts: LimbOptions,
+) -> tuple[int, dict[int, float]]:
+    """The unpenalised basis size of the refinement, by cross-validation on held-out frames.
+
+    Each fold hides every ``cv_folds``-th observed frame, fits the angles of the chosen
+    trajectory on the rest as the refinement's initial fit does (:func:`fit_spherical`: the
+    coefficients beyond the candidate size pay their acceleration, the hidden frames theirs) and
+    measures how far the hidden keypoints are from its prediction, in pixels. The angles and the
+    pole are computed once (a fold only drops rows), the two angles solved together.
+    """
+    F, K = theta_fine.shape
+    obs = np.flatnonzero(observed)
+    R = pole_rotation(rel)
+    th, ph = to_angles(rel, R)
+    ridge = _ridge(opts, radius, theta_fine)
+    lam = laplacian_eigenvalues(F, K)
+    ks = sorted({max(opts.k_min, min(int(round(f * F)), K)) for f in opts.free_k_fractions})
+    errors: dict[int, float] = {}
+    for k in ks:
+        lam_k = lam.copy()
+        lam_k[:k] = 0.0
+        errs = []
+        for fold in range(opts.cv_folds):
+            held = obs[fold :: opts.cv_folds]
+            train = observed.copy()
+            train[held] = False
+            reg = np.vstack([np.diag(lam_k), GAP_FACTOR * gap_acceleration_rows(theta_fine, train)]) * np.sqrt(ridge)
+            A = np.vstack([theta_fine[train], reg])
+            b = np.zeros((len(A), 2))
+            b[: train.sum(), 0], b[: train.sum(), 1] = th[train], ph[train]
+            coef, *_ = np.linalg.lstsq(A, b, rcond=None)
+            X = np.full((F, 3), np.nan)
+            X[held] = parent[held] + from_angles(theta_fine[held] @ coef[:, 0], theta_fine[held] @ coef[:, 1], radius, R)
+            uv = project_points(cams, X)[held]
+            errs.append(np.nanmean(np.linalg.norm(uv - kp[held], axis=1)))
+        errors[k] = float(np.mean(errs))
+    best = min(errors, key=lambda k: (errors[k], k))
+    return best, errors
+
+
 def _ridge(opts: LimbOptions, radius: float, theta: np.ndarray) -> float:
     """Acceleration ridge of the initial angle fit, matched to the refinement's smoothness term.
 
@@ -384,6 +431,8 @@ def reconstruct_limbs(
             theta_fine = theta
             if options.refine and options.refine_k_fraction * F > k:
                 theta_fine = dct_basis(F, int(round(options.refine_k_fraction * F)))
+            if options.program is Program.SEGMENTS and options.k is None and options.refine:
+                k, cv = _cv_free_basis(rel, cand.observed, cams, pos[parent], kp, radius, theta_fine, options)
             sph = fit_spherical(rel, theta_fine, radius, accel_ridge=_ridge(options, radius, theta_fine), free_k=k)
             refine_r = not bool(known[skeleton.joints.index(joint)])
             terms.append(LimbTerm(pos[parent], kp, theta_fine, sph, refine_r, radius, free_k=k))

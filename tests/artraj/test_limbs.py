@@ -255,6 +255,25 @@ def test_default_beats_the_papers_method_on_mocap(walk_scene):
     assert errs[PriorKind.ANATOMICAL] < 0.3 * errs[PriorKind.NONE], errs
 
 
+def test_free_basis_size_is_cross_validated_per_limb(walk_scene):
+    # the segment program's limbs pick the refinement's unpenalised basis by held-out keypoints:
+    # every limb records the held-out error of each candidate size (pixels, near the 2 px noise)
+    # and uses the best; --basis-size overrides it
+    from artraj.skeleton import bone_lengths_from_positions
+
+    X = walk_scene.motion.positions_world
+    skel = Skeleton(lengths_m=bone_lengths_from_positions(X))
+    root = walk_scene.motion.subset(TORSO)
+    _, results = reconstruct_limbs(walk_scene.cameras, walk_scene.keypoints, root, skel, LimbOptions())
+    for r in results:
+        cv = r.diagnostics()["cv_reprojection_px"]
+        assert sorted(int(k) for k in cv) == [6, 9, 12, 15], r.joint  # 0.1 to 0.25 of 60 frames
+        assert r.k == int(min(cv, key=cv.get)), (r.joint, cv)
+        assert 1.0 < cv[str(r.k)] < 8.0, (r.joint, cv)
+    _, fixed = reconstruct_limbs(walk_scene.cameras, walk_scene.keypoints, root, skel, LimbOptions(k=8))
+    assert all(r.k == 8 and not r.diagnostics()["cv_reprojection_px"] for r in fixed)
+
+
 def test_unknown_lengths_are_measured_from_the_rays(walk_scene):
     """Subject 131's arms are about 16% shorter than the anthropometric table gives for the height;
     the parent's distance to the rays (90th percentile) measures them within a few per cent."""
