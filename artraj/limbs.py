@@ -20,9 +20,10 @@ from .branch import build_quadratic, flip_descent, solve_branches, viterbi_incum
 from .camera import CameraTrack
 from .candidates import Candidates, MissPolicy, ray_sphere_candidates
 from .priors import (
-    CORE_HALF_DEPTH_M, CORE_WIDTH_FRACTION, PriorKind, body_frames, candidate_costs, child_costs, torso_costs,
+    CORE_HALF_DEPTH_M, CORE_WIDTH_FRACTION, PriorKind, body_frames, candidate_costs, child_costs,
+    child_hinge_costs, child_segment_cost, torso_costs,
 )
-from .segments import solve_segments
+from .segments import TAU_FRACTION, decisive_segments, solve_segments
 from .refine import LimbTerm, project_points, refine_level
 from .skeleton import LIMB_JOINTS, PARENTS, TORSO, Skeleton
 from .spherical import fit_spherical, from_angles, pole_rotation, to_angles
@@ -217,7 +218,7 @@ def _priors(
     dp = cand.points(np.ones(cand.n_frames))
     dm = cand.points(-np.ones(cand.n_frames))
     pp, pm = candidate_costs(joint, (dp, dm), body, grand_bone, radius, opts.prior_weight)
-    if child is not None:
+    if child is not None and opts.program is not Program.SEGMENTS:
         parent, centers, rays, r_child = child
         cp, cm = child_costs(joint, CHILD[joint], (dp, dm), parent, centers, rays, r_child, body, opts.prior_weight)
         pp, pm = pp + cp, pm + cm
@@ -230,6 +231,21 @@ def _priors(
     pp[~cand.observed] = 0
     pm[~cand.observed] = 0
     return pp, pm
+
+
+def _child_segment_costs(joint: str, cand: Candidates, child: tuple, body: np.ndarray, opts: LimbOptions):
+    """The segment program's child term: ``(frames, sign) -> m^2``, the child's hinge below each
+    candidate with one child sign per stretch between the child's grazes (see
+    :func:`artraj.priors.child_segment_cost`)."""
+    parent, centers, rays, r_child = child
+    F = cand.n_frames
+    dp, dm = cand.points(np.ones(F)), cand.points(-np.ones(F))
+    pair = child_hinge_costs(CHILD[joint], (dp, dm), parent, centers, rays, r_child, body, opts.prior_weight)
+    by_sign = {}
+    for s, (costs, child_cand) in zip((1, -1), pair):
+        costs = np.where(cand.observed, costs, 0.0)
+        by_sign[s] = (costs, decisive_segments(child_cand, TAU_FRACTION * r_child))
+    return lambda frames, s: child_segment_cost(by_sign[s][0], by_sign[s][1], frames)
 
 
 def _cv_basis_size(
@@ -424,7 +440,10 @@ def reconstruct_limbs(
                 k, cv = _cv_basis_size(cand, cams, pos[parent], kp, radius, (pp, pm), options)
             theta = dct_basis(F, k)
             if options.program is Program.SEGMENTS:
-                sol = _SegmentAsBranch(solve_segments(cand, k, pp, pm, radius_m=radius))
+                seg_cost = None
+                if child is not None and body is not None:
+                    seg_cost = _child_segment_costs(joint, cand, child, body, options)
+                sol = _SegmentAsBranch(solve_segments(cand, k, pp, pm, radius_m=radius, segment_cost=seg_cost))
             else:
                 sol = solve_branches(cand, theta, pp, pm, max_nodes=options.max_nodes)
             rel = cand.points(sol.sign.astype(float))

@@ -169,6 +169,36 @@ def candidate_costs(
     return out[0], out[1]
 
 
+def child_hinge_costs(
+    child: str,
+    candidates_rel_world: tuple[np.ndarray, np.ndarray],
+    parent_world: np.ndarray,
+    centers_world: np.ndarray,
+    child_rays_world: np.ndarray,
+    child_radius_m: float,
+    body_world: np.ndarray,
+    weight: float = 1.0,
+) -> list[tuple[np.ndarray, "Candidates"]]:
+    """For each candidate of a knee (elbow): the hinge costs of its child's two candidates.
+
+    Returns, per candidate of ``candidates_rel_world``, ``(costs, child_candidates)``: ``costs``
+    (2, F) is :func:`candidate_costs` of the child's + and - candidate around that knee (elbow)
+    candidate, ``child_candidates`` the child's ray-sphere candidates there.
+    """
+    from .candidates import ray_sphere_candidates
+
+    out = []
+    for d in candidates_rel_world:
+        cand = ray_sphere_candidates(centers_world, child_rays_world, parent_world + d, child_radius_m)
+        costs = []
+        for sgn in (1.0, -1.0):
+            c = cand.points(np.full(len(d), sgn))
+            cp, _ = candidate_costs(child, (c, c), body_world, d, child_radius_m, weight)
+            costs.append(np.nan_to_num(cp))
+        out.append((np.stack(costs), cand))
+    return out
+
+
 def child_costs(
     joint: str,
     child: str,
@@ -185,26 +215,44 @@ def child_costs(
     A knee (or elbow) candidate is only as good as the hinge it leaves below it: the child's
     ray meets the sphere of the shank's (forearm's) length around the candidate in two points,
     and the candidate pays the smaller hinge cost of the two (:func:`candidate_costs` of the
-    child with the candidate as its parent bone). Still one cost per frame and candidate.
+    child with the candidate as its parent bone). Still one cost per frame and candidate (the
+    frame program's form; the segment program takes the child's sign per stretch instead, see
+    :func:`child_segment_cost`).
 
     Measured on the limb benchmark's scenes with the true torso, over the decisive segments: this
-    hinge cost favours the true elbow in 872 frames against 75, the true knee in 1074 against 98.
+    hinge cost favours the true elbow in 941 frames against 40, the true knee in 1074 against 98.
     How far the child's ray misses the sphere (once added here) favoured the wrong candidate, 1270
     frames against 274 for the elbows and 483 against 381 for the knees: a candidate nearer the
     camera always lies nearer the child's ray, so the miss measures depth, not truth.
     """
-    from .candidates import ray_sphere_candidates
+    pair = child_hinge_costs(child, candidates_rel_world, parent_world, centers_world, child_rays_world,
+                             child_radius_m, body_world, weight)
+    return tuple(np.minimum(costs[0], costs[1]) for costs, _ in pair)
 
-    out = []
-    for d in candidates_rel_world:
-        cand = ray_sphere_candidates(centers_world, child_rays_world, parent_world + d, child_radius_m)
-        hinge = []
-        for sgn in (1.0, -1.0):
-            c = cand.points(np.full(len(d), sgn))
-            cp, _ = candidate_costs(child, (c, c), body_world, d, child_radius_m, weight)
-            hinge.append(cp)
-        out.append(np.nan_to_num(np.minimum(hinge[0], hinge[1])))
-    return out[0], out[1]
+
+def child_segment_cost(
+    costs: np.ndarray, child_segments: list[tuple[int, int]], frames: np.ndarray
+) -> float:
+    """Hinge cost of a stretch of knee (elbow) frames with one child sign per child segment.
+
+    Inside one of the child's own decisive segments (``child_segments``, the stretches between its
+    grazes around this knee candidate) the child keeps one sign, so the stretch pays the better of
+    its two signs summed there; other frames pay the better per frame. ``frames`` (F,) bool marks
+    the stretch. With the true hips and shoulders this is right more often than the per-frame
+    minimum: 1041 decisive elbow frames against 24 (941 against 40 per frame), knees 1131 against
+    98 (1074 against 98).
+    """
+    used = np.zeros(len(frames), bool)
+    total = 0.0
+    for a, b in child_segments:
+        m = np.zeros(len(frames), bool)
+        m[a:b] = True
+        m &= frames
+        if m.any():
+            total += float(min(costs[0][m].sum(), costs[1][m].sum()))
+            used |= m
+    rest = frames & ~used
+    return total + float(np.minimum(costs[0], costs[1])[rest].sum())
 
 
 #: the torso as an elliptic cylinder between pelvis and neck: half width a fraction of the

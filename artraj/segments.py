@@ -41,6 +41,10 @@ from .basis import dct_basis
 from .candidates import Candidates
 
 
+#: a frame is decisive when its half chord is at least this fraction of the bone length
+TAU_FRACTION = 0.2
+
+
 @dataclass(frozen=True)
 class SegmentSolution:
     """Result of the segment program.
@@ -137,11 +141,12 @@ def solve_segments(
     prior_plus: np.ndarray | None = None,
     prior_minus: np.ndarray | None = None,
     *,
-    tau_fraction: float = 0.2,
+    tau_fraction: float = TAU_FRACTION,
     radius_m: float | None = None,
     window: int = 6,
     smooth_weight: float = 0.0,
     link_weight: float = 1.0,
+    segment_cost=None,
 ) -> SegmentSolution:
     """Choose the branch of every frame through the exact segment chain.
 
@@ -152,6 +157,9 @@ def solve_segments(
         tau_fraction: a frame is decisive when its half chord is at least this fraction of
             the bone length (``radius_m``; by default the largest distance seen).
         window: frames of each segment used for the crossing term.
+        segment_cost: optional ``(frames, sign) -> m^2``, a cost of a whole segment (``frames``
+            (F,) bool, its seen frames) on one sign, added to its prior costs: for a cost that is
+            not a sum over frames (the child's hinge with one child sign per stretch).
     """
     t0 = time.perf_counter()
     F = cand.n_frames
@@ -170,6 +178,10 @@ def solve_segments(
         for i, s in enumerate(signs):
             prior = pp[a:b] if s > 0 else pm[a:b]
             U[g, i] = float(np.sum(prior[seen]))
+            if segment_cost is not None:
+                frames = np.zeros(F, bool)
+                frames[a:b] = seen
+                U[g, i] += segment_cost(frames, s)
             if smooth_weight > 0:
                 U[g, i] += smooth_weight * _outside_basis_seen(pts[s][a:b], seen, kg)
     P = np.zeros((max(S - 1, 0), 2, 2))

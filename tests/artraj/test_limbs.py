@@ -128,6 +128,21 @@ def test_elbow_hinge_plane_prior():
     assert violation("r_wrist", sideways * [[-1, 1, 1]], upper)[0] == pytest.approx(expected, rel=1e-9)
 
 
+def test_child_segment_cost_keeps_one_child_sign_per_child_segment():
+    from artraj.priors import child_segment_cost
+
+    # the child's + candidate is cheap in frames 0-2 and its - candidate in 3-5: per frame the
+    # stretch would pay nothing, but frames 0-5 are one child segment (no graze), so it pays the
+    # better single sign there (3.0); frame 7, outside the child's segments, pays its minimum
+    costs = np.array([[0, 0, 0, 1, 1, 1, 5, 2.0],
+                      [1, 1, 1, 0, 0, 0, 5, 3.0]])
+    frames = np.ones(8, bool)
+    frames[6] = False  # not in the knee's stretch
+    assert child_segment_cost(costs, [(0, 6)], frames) == pytest.approx(3.0 + 2.0)
+    assert child_segment_cost(costs, [(0, 3), (3, 6)], frames) == pytest.approx(0.0 + 2.0)
+    assert child_segment_cost(costs, [], frames) == pytest.approx(2.0)
+
+
 def test_a_gap_is_bridged_without_swinging():
     # a limb swinging at 0.5 Hz, 1 cm noise, a 25-frame gap, a 30-vector basis whose first 12
     # coefficients are free: without the gap's acceleration term the free coefficients swing the
