@@ -76,7 +76,7 @@ class LimbOptions:
         length_percentile: a bone length not given is measured from the rays (this percentile
             of the parent's distance to them, within 0.8 to 1.25 of the anthropometric length;
             see ``_length_from_rays``) before the branch choice; 0 = the anthropometric length
-            (default 0 with prior none, the paper's method, else 90).
+            (default 0 with prior none, the paper's method, else 75).
     """
 
     prior: PriorKind = PriorKind.ANATOMICAL
@@ -108,7 +108,7 @@ class LimbOptions:
         if self.accel_weight_px is None:
             object.__setattr__(self, "accel_weight_px", 0.0 if paper else 100.0)
         if self.length_percentile is None:
-            object.__setattr__(self, "length_percentile", 0.0 if paper else 90.0)
+            object.__setattr__(self, "length_percentile", 0.0 if paper else 75.0)
         if not 0.0 <= self.length_percentile <= 100.0:
             raise ValueError(f"length_percentile={self.length_percentile} but expected 0 to 100 (0 = off)")
 

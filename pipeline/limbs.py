@@ -35,7 +35,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--length-percentile", type=float, default=None,
                    help="bone lengths not in skeleton.json measured from the rays (this percentile of the parent's "
                         "distance to them, bounded by the height's); 0 = from the height alone "
-                        "(default 90, 0 with --prior none)")
+                        "(default 75, 0 with --prior none)")
 
 
 def main(run_dir: Path, *, prior: str = "anatomical", basis_size: int | None = None, height_m: float = 1.70,

@@ -291,7 +291,9 @@ def test_free_basis_size_is_cross_validated_per_limb(walk_scene):
 
 def test_unknown_lengths_are_measured_from_the_rays(walk_scene):
     """Subject 131's arms are about 16% shorter than the anthropometric table gives for the height;
-    the parent's distance to the rays (90th percentile) measures them within a few per cent."""
+    the parent's distance to the rays measures them within a few per cent: the 90th percentile
+    within 3% with the true parents (measured), the default 75th within 9% (it is lower because a
+    real root stage's noisy torso moves the distances up; see docs/limbs.md)."""
     from artraj.candidates import ray_sphere_candidates
     from artraj.limbs import _length_from_rays
     from artraj.skeleton import bone_lengths_from_positions
@@ -304,8 +306,10 @@ def test_unknown_lengths_are_measured_from_the_rays(walk_scene):
     for j in ("l_elbow", "r_elbow", "l_wrist", "r_wrist", "l_knee", "r_ankle"):
         i, p = JOINTS.index(j), JOINTS.index(PARENTS[j])
         cand = ray_sphere_candidates(C, rays[:, i], X[:, p], table.length(j))
+        est = _length_from_rays(j, cand, table.length(j), LimbOptions(length_percentile=90))
+        assert abs(est / true[i] - 1) < 0.04, (j, est, true[i], table.length(j))
         est = _length_from_rays(j, cand, table.length(j), opts)
-        assert abs(est / true[i] - 1) < 0.06, (j, est, true[i], table.length(j))
+        assert abs(est / true[i] - 1) < 0.09, (j, est, true[i], table.length(j))
         if j.endswith(("elbow", "wrist")):
             assert abs(table.length(j) / true[i] - 1) > 0.12  # the table alone is far off
     # the paper's method (prior none) keeps the table's length, and so does the head
