@@ -322,6 +322,8 @@ def _cv_free_basis(
         errs = []
         for fold in range(opts.cv_folds):
             held = obs[fold :: opts.cv_folds]
+            if len(held) == 0 or len(obs) - len(held) < 2:
+                continue
             train = observed.copy()
             train[held] = False
             reg = np.vstack([np.diag(lam_k), GAP_FACTOR * gap_acceleration_rows(theta_fine, train)]) * np.sqrt(ridge)
@@ -332,8 +334,10 @@ def _cv_free_basis(
             X = np.full((F, 3), np.nan)
             X[held] = parent[held] + from_angles(theta_fine[held] @ coef[:, 0], theta_fine[held] @ coef[:, 1], radius, R)
             uv = project_points(cams, X)[held]
-            errs.append(np.nanmean(np.linalg.norm(uv - kp[held], axis=1)))
-        errors[k] = float(np.mean(errs))
+            e = np.linalg.norm(uv - kp[held], axis=1)
+            if np.isfinite(e).any():
+                errs.append(float(np.nanmean(e)))
+        errors[k] = float(np.mean(errs)) if errs else np.inf
     best = min(errors, key=lambda k: (errors[k], k))
     return best, errors
 
