@@ -33,6 +33,13 @@ HIP_ROTATION_DEG = 40.0  # internal/external rotation turns the knee's hinge axi
 #: clips: the true forearm leaves the plane this allows in at most 1% of frames (by under 1 degree at
 #: the 95th percentile); on the limb benchmark it took the default from 63.8 to 61.4 mm.
 HUMERAL_ROTATION_DEG = 70.0
+#: a weak preference inside that range: a forearm turned beyond 40 degrees pays a tenth of the
+#: limit's cost for the excess. Not a limit (the true forearm of the CMU walk and hop clips is
+#: beyond it in 21-27% of frames, by a few degrees at the 95th percentile, at most 44); a
+#: tie-breaker where the limits say nothing, the mirror image being turned further more often
+#: than not. Limb benchmark: 48.1 -> 46.8 mm (seeds 1 and 2: 56.8 -> 51.2, 53.9 -> 53.3).
+HUMERAL_ROTATION_SOFT_DEG = 40.0
+SOFT_WEIGHT = 0.1
 
 
 class PriorKind(StrEnum):
@@ -141,6 +148,14 @@ def violation(joint: str, rel_body: np.ndarray, parent_bone_body: np.ndarray | N
     return np.zeros(len(u))
 
 
+def preference(joint: str, rel_body: np.ndarray, parent_bone_body: np.ndarray | None) -> np.ndarray:
+    """(F,) radians beyond the soft band of a joint's range (zero for joints without one): the
+    forearm's turn out of the unturned hinge plane beyond ``HUMERAL_ROTATION_SOFT_DEG``."""
+    if joint.endswith("wrist") and parent_bone_body is not None:
+        return _out_of_hinge(parent_bone_body, rel_body, HUMERAL_ROTATION_SOFT_DEG)
+    return np.zeros(len(rel_body))
+
+
 def candidate_costs(
     joint: str,
     candidates_rel_world: tuple[np.ndarray, np.ndarray],
@@ -149,7 +164,8 @@ def candidate_costs(
     radius_m: float,
     weight: float = 1.0,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(F,) prior costs of the + and - candidates of every frame, in m^2.
+    """(F,) prior costs of the + and - candidates of every frame, in m^2: the joint limits'
+    violation and, at ``SOFT_WEIGHT``, the soft band's excess (:func:`preference`).
 
     Args:
         candidates_rel_world: (d_plus, d_minus), each (F, 3), relative to the parent.
@@ -164,8 +180,9 @@ def candidate_costs(
     parent_b = None if parent_bone_world is None else to_body(parent_bone_world)
     out = []
     for d in candidates_rel_world:
-        v = violation(joint, to_body(d), parent_b)
-        out.append(np.nan_to_num(weight * radius_m**2 * v**2))
+        u = to_body(d)
+        v2 = violation(joint, u, parent_b) ** 2 + SOFT_WEIGHT * preference(joint, u, parent_b) ** 2
+        out.append(np.nan_to_num(weight * radius_m**2 * v2))
     return out[0], out[1]
 
 

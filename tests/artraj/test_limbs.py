@@ -185,8 +185,9 @@ def test_elbow_hyperextension_follows_the_upper_arm():
 
 def test_wrist_hinge_cue_picks_the_elbow_branch_on_mocap(walk_scene):
     # with the true shoulders, each elbow candidate pays the hinge its wrist's ray leaves below
-    # it: on the decisive frames of this scene the true elbow pays 0.002 m^2 in all, its mirror
-    # 0.69 (measured), and the cue favours the true one in 14 frames against 1
+    # it: on the decisive frames of this scene the true elbow pays 0.014 m^2 in all, its mirror
+    # 0.79 (measured, with the forearm's soft band), and the cue favours the true one in 34
+    # frames against 2
     from artraj.candidates import ray_sphere_candidates
     from artraj.priors import body_frames, child_costs
     from artraj.skeleton import bone_lengths_from_positions
@@ -211,6 +212,22 @@ def test_wrist_hinge_cue_picks_the_elbow_branch_on_mocap(walk_scene):
         wrong += np.sum((ct > cw)[dec])
     assert true_cost < 0.05 * mirror_cost
     assert right >= 5 * max(wrong, 1)
+
+
+def test_forearm_turned_far_pays_a_little():
+    # 60 degrees of humeral rotation is within the 70-degree limit (no violation) but beyond the
+    # soft band's 40: a tenth of the limit's cost for the excess
+    from artraj.priors import SOFT_WEIGHT, candidate_costs, preference, violation
+
+    upper = np.array([[0.0, -1.0, 0.0]])
+    psi = np.radians(60)
+    across = np.array([[-np.sin(1.2) * np.sin(psi), -np.cos(1.2), np.sin(1.2) * np.cos(psi)]])
+    assert violation("l_wrist", across, upper)[0] == pytest.approx(0.0, abs=1e-12)
+    excess = np.arcsin(np.sin(1.2) * np.sin(psi)) - np.arcsin(np.sin(1.2) * np.sin(np.radians(40)))
+    assert preference("l_wrist", across, upper)[0] == pytest.approx(excess, rel=1e-9)
+    assert preference("l_knee", across, upper)[0] == 0.0
+    cp, _ = candidate_costs("l_wrist", (across, across), np.eye(3)[None], upper, 0.25, 100.0)
+    assert cp[0] == pytest.approx(100.0 * 0.25**2 * SOFT_WEIGHT * excess**2, rel=1e-9)
 
 
 @pytest.fixture(scope="module")
@@ -252,7 +269,7 @@ def test_knee_hinge_picks_the_ankle_branch_on_mocap(walk_scene):
 
 
 def test_default_beats_the_papers_method_on_mocap(walk_scene):
-    # 60 frames of CMU walking from 5 m, 2 px noise, 5% missing: measured 41 mm (default)
+    # 60 frames of CMU walking from 5 m, 2 px noise, 5% missing: measured 33 mm (default)
     # against 201 mm (prior none, the paper's method) and a per-frame oracle of 22 mm
     from artraj.skeleton import bone_lengths_from_positions
 
