@@ -39,11 +39,10 @@ HUMERAL_ROTATION_DEG = 70.0
 #: tie-breaker where the limits say nothing, the mirror image being turned further more often
 #: than not. Limb benchmark: 48.1 -> 46.8 mm (seeds 1 and 2: 56.8 -> 51.2, 53.9 -> 53.3).
 HUMERAL_ROTATION_SOFT_DEG = 40.0
-#: likewise for the shank beyond 20 degrees of hip rotation (the true shank of the walk and hop
-#: clips is beyond it in 17-32% of frames, by about 11 degrees at the 95th percentile): limb
-#: benchmark 46.8 -> 46.7 mm, seeds 1 and 2: 51.2 -> 48.6, 53.3 -> 51.0
-HIP_ROTATION_SOFT_DEG = 20.0
 SOFT_WEIGHT = 0.1
+#: (the same band for the shank beyond 20 degrees of hip rotation was tried: the limb benchmark
+#: gained 0.1 mm (2.5 on seeds 1 and 2), but the tripod sample through the whole pipeline lost
+#: 13 mm of W- and PA-MPJPE, the root stage's noisy torso tilting the hip's frame)
 
 
 class PriorKind(StrEnum):
@@ -154,13 +153,9 @@ def violation(joint: str, rel_body: np.ndarray, parent_bone_body: np.ndarray | N
 
 def preference(joint: str, rel_body: np.ndarray, parent_bone_body: np.ndarray | None) -> np.ndarray:
     """(F,) radians beyond the soft band of a joint's range (zero for joints without one): the
-    forearm's (shank's) turn out of the unturned hinge plane beyond ``HUMERAL_ROTATION_SOFT_DEG``
-    (``HIP_ROTATION_SOFT_DEG``)."""
-    if parent_bone_body is not None:
-        if joint.endswith("wrist"):
-            return _out_of_hinge(parent_bone_body, rel_body, HUMERAL_ROTATION_SOFT_DEG)
-        if joint.endswith("ankle"):
-            return _out_of_hinge(parent_bone_body, rel_body, HIP_ROTATION_SOFT_DEG)
+    forearm's turn out of the unturned hinge plane beyond ``HUMERAL_ROTATION_SOFT_DEG``."""
+    if parent_bone_body is not None and joint.endswith("wrist"):
+        return _out_of_hinge(parent_bone_body, rel_body, HUMERAL_ROTATION_SOFT_DEG)
     return np.zeros(len(rel_body))
 
 

@@ -214,7 +214,7 @@ def test_wrist_hinge_cue_picks_the_elbow_branch_on_mocap(walk_scene):
     assert right >= 5 * max(wrong, 1)
 
 
-def test_forearm_or_shank_turned_far_pays_a_little():
+def test_forearm_turned_far_pays_a_little():
     # 60 degrees of humeral rotation is within the 70-degree limit (no violation) but beyond the
     # soft band's 40: a tenth of the limit's cost for the excess
     from artraj.priors import SOFT_WEIGHT, candidate_costs, preference, violation
@@ -226,11 +226,7 @@ def test_forearm_or_shank_turned_far_pays_a_little():
     excess = np.arcsin(np.sin(1.2) * np.sin(psi)) - np.arcsin(np.sin(1.2) * np.sin(np.radians(40)))
     assert preference("l_wrist", across, upper)[0] == pytest.approx(excess, rel=1e-9)
     assert preference("l_knee", across, upper)[0] == 0.0
-    # the shank, 30 degrees of hip rotation (limit 40, soft band 20); flexion 0.8 rad backwards
-    turned = np.array([[np.sin(0.8) * np.sin(np.radians(30)), -np.cos(0.8), -np.sin(0.8) * np.cos(np.radians(30))]])
-    assert violation("l_ankle", turned, upper)[0] == pytest.approx(0.0, abs=1e-12)
-    shank_excess = np.arcsin(np.sin(0.8) * np.sin(np.radians(30))) - np.arcsin(np.sin(0.8) * np.sin(np.radians(20)))
-    assert preference("l_ankle", turned, upper)[0] == pytest.approx(shank_excess, rel=1e-9)
+    assert preference("l_ankle", across, upper)[0] == 0.0  # no band for the shank
     cp, _ = candidate_costs("l_wrist", (across, across), np.eye(3)[None], upper, 0.25, 100.0)
     assert cp[0] == pytest.approx(100.0 * 0.25**2 * SOFT_WEIGHT * excess**2, rel=1e-9)
 
