@@ -15,18 +15,18 @@ from enum import StrEnum
 
 import numpy as np
 
-from .basis import GAP_FACTOR, dct_basis, gap_acceleration_rows, laplacian_eigenvalues
+from .basis import dct_basis
 from .branch import build_quadratic, flip_descent, solve_branches, viterbi_incumbent
 from .camera import CameraTrack
 from .candidates import Candidates, MissPolicy, ray_sphere_candidates
 from .priors import (
-    CORE_HALF_DEPTH_M, CORE_WIDTH_FRACTION, PriorKind, body_frames, candidate_costs, child_costs,
-    child_hinge_costs, child_segment_cost, torso_costs,
+    CORE_HALF_DEPTH_M, CORE_WIDTH_FRACTION, PriorKind, body_frames, candidate_costs, child_hinge_costs,
+    child_segment_cost, torso_costs,
 )
 from .segments import TAU_FRACTION, decisive_segments, solve_segments
 from .refine import LimbTerm, project_points, refine_level
 from .skeleton import LIMB_JOINTS, PARENTS, TORSO, Skeleton
-from .spherical import fit_spherical, from_angles, pole_rotation, to_angles
+from .spherical import fit_angles, fit_spherical, from_angles, pole_rotation, to_angles
 from .tracks import Keypoints2D, Motion
 
 
@@ -201,7 +201,7 @@ def reconstructibility(
 
 
 #: limbs whose choice also pays for the hinge their child's ray leaves below them (see
-#: :func:`artraj.priors.child_costs`): on the limb benchmark, 61.4 -> 50.4 mm with the elbows
+#: :func:`artraj.priors.child_hinge_costs`): on the limb benchmark, 61.4 -> 50.4 mm with the elbows
 #: added and the ray-miss term dropped from the cost.
 CHILD = {"l_knee": "l_ankle", "r_knee": "r_ankle", "l_elbow": "l_wrist", "r_elbow": "r_wrist"}
 
@@ -220,7 +220,8 @@ def _priors(
     pp, pm = candidate_costs(joint, (dp, dm), body, grand_bone, radius, opts.prior_weight)
     if child is not None and opts.program is not Program.SEGMENTS:
         parent, centers, rays, r_child = child
-        cp, cm = child_costs(joint, CHILD[joint], (dp, dm), parent, centers, rays, r_child, body, opts.prior_weight)
+        pair = child_hinge_costs(CHILD[joint], (dp, dm), parent, centers, rays, r_child, body, opts.prior_weight)
+        cp, cm = (np.minimum(costs[0], costs[1]) for costs, _ in pair)
         pp, pm = pp + cp, pm + cm
     if root is not None and parent_world is not None and joint.endswith(("elbow", "wrist")):
         # the arm does not pass through the torso (the hand through a slimmer core)
@@ -306,19 +307,16 @@ def _cv_free_basis(
     trajectory on the rest as the refinement's initial fit does (:func:`fit_spherical`: the
     coefficients beyond the candidate size pay their acceleration, the hidden frames theirs) and
     measures how far the hidden keypoints are from its prediction, in pixels. The angles and the
-    pole are computed once (a fold only drops rows), the two angles solved together.
+    pole are computed once (a fold only drops rows).
     """
     F, K = theta_fine.shape
     obs = np.flatnonzero(observed)
     R = pole_rotation(rel)
     th, ph = to_angles(rel, R)
     ridge = _ridge(opts, radius, theta_fine)
-    lam = laplacian_eigenvalues(F, K)
     ks = sorted({max(opts.k_min, min(int(round(f * F)), K)) for f in opts.free_k_fractions})
     errors: dict[int, float] = {}
     for k in ks:
-        lam_k = lam.copy()
-        lam_k[:k] = 0.0
         errs = []
         for fold in range(opts.cv_folds):
             held = obs[fold :: opts.cv_folds]
@@ -326,13 +324,9 @@ def _cv_free_basis(
                 continue
             train = observed.copy()
             train[held] = False
-            reg = np.vstack([np.diag(lam_k), GAP_FACTOR * gap_acceleration_rows(theta_fine, train)]) * np.sqrt(ridge)
-            A = np.vstack([theta_fine[train], reg])
-            b = np.zeros((len(A), 2))
-            b[: train.sum(), 0], b[: train.sum(), 1] = th[train], ph[train]
-            coef, *_ = np.linalg.lstsq(A, b, rcond=None)
+            a_th, a_ph = fit_angles(theta_fine, th, ph, train, accel_ridge=ridge, free_k=k)
             X = np.full((F, 3), np.nan)
-            X[held] = parent[held] + from_angles(theta_fine[held] @ coef[:, 0], theta_fine[held] @ coef[:, 1], radius, R)
+            X[held] = parent[held] + from_angles(theta_fine[held] @ a_th, theta_fine[held] @ a_ph, radius, R)
             uv = project_points(cams, X)[held]
             e = np.linalg.norm(uv - kp[held], axis=1)
             if np.isfinite(e).any():

@@ -201,9 +201,22 @@ def child_hinge_costs(
 ) -> list[tuple[np.ndarray, "Candidates"]]:
     """For each candidate of a knee (elbow): the hinge costs of its child's two candidates.
 
+    A knee (or elbow) candidate is only as good as the hinge it leaves below it: the child's ray
+    meets the sphere of the shank's (forearm's) length around the candidate in two points, each
+    costed by :func:`candidate_costs` of the child with the candidate as its parent bone. The
+    frame program pays the smaller of the two per frame (linear in the signs); the segment
+    program keeps one child sign per stretch (:func:`child_segment_cost`).
+
     Returns, per candidate of ``candidates_rel_world``, ``(costs, child_candidates)``: ``costs``
-    (2, F) is :func:`candidate_costs` of the child's + and - candidate around that knee (elbow)
-    candidate, ``child_candidates`` the child's ray-sphere candidates there.
+    (2, F) for the child's + and - candidate around that knee (elbow) candidate,
+    ``child_candidates`` the child's ray-sphere candidates there.
+
+    Measured on the limb benchmark's scenes with the true torso, over the decisive segments, the
+    per-frame smaller cost favours the true elbow in 941 frames against 40, the true knee in 1074
+    against 98. How far the child's ray misses the sphere (once added here) favoured the wrong
+    candidate, 1270 frames against 274 for the elbows and 483 against 381 for the knees: a
+    candidate nearer the camera always lies nearer the child's ray, so the miss measures depth,
+    not truth.
     """
     from .candidates import ray_sphere_candidates
 
@@ -217,37 +230,6 @@ def child_hinge_costs(
             costs.append(np.nan_to_num(cp))
         out.append((np.stack(costs), cand))
     return out
-
-
-def child_costs(
-    joint: str,
-    child: str,
-    candidates_rel_world: tuple[np.ndarray, np.ndarray],
-    parent_world: np.ndarray,
-    centers_world: np.ndarray,
-    child_rays_world: np.ndarray,
-    child_radius_m: float,
-    body_world: np.ndarray,
-    weight: float = 1.0,
-) -> tuple[np.ndarray, np.ndarray]:
-    """(F,) costs of the + and - candidates of ``joint`` from its child's keypoint.
-
-    A knee (or elbow) candidate is only as good as the hinge it leaves below it: the child's
-    ray meets the sphere of the shank's (forearm's) length around the candidate in two points,
-    and the candidate pays the smaller hinge cost of the two (:func:`candidate_costs` of the
-    child with the candidate as its parent bone). Still one cost per frame and candidate (the
-    frame program's form; the segment program takes the child's sign per stretch instead, see
-    :func:`child_segment_cost`).
-
-    Measured on the limb benchmark's scenes with the true torso, over the decisive segments: this
-    hinge cost favours the true elbow in 941 frames against 40, the true knee in 1074 against 98.
-    How far the child's ray misses the sphere (once added here) favoured the wrong candidate, 1270
-    frames against 274 for the elbows and 483 against 381 for the knees: a candidate nearer the
-    camera always lies nearer the child's ray, so the miss measures depth, not truth.
-    """
-    pair = child_hinge_costs(child, candidates_rel_world, parent_world, centers_world, child_rays_world,
-                             child_radius_m, body_world, weight)
-    return tuple(np.minimum(costs[0], costs[1]) for costs, _ in pair)
 
 
 def child_segment_cost(

@@ -83,21 +83,19 @@ def refine_level(
     keypoint the angles' second differences pay ``gap_factor`` times that weight
     (``r |D^2 angle|``), so a gap is bridged with the least acceleration.
     """
+    seen_masks = [np.all(np.isfinite(t.keypoints_px), axis=1) for t in terms]
+    gaps = [gap_acceleration_rows(t.basis, m) for t, m in zip(terms, seen_masks)]
     sizes, x0, rows = [], [], []
-    for term in terms:
+    for term, seen, gap in zip(terms, seen_masks, gaps):
         k = term.basis.shape[1]
         p = [term.init.a_theta, term.init.a_phi]
         if term.refine_radius:
             p.append([np.log(term.init.radius_m)])
         x0.append(np.concatenate(p))
         sizes.append(len(x0[-1]))
-        seen = np.all(np.isfinite(term.keypoints_px), axis=1)
-        n_gap = len(gap_acceleration_rows(term.basis, seen)) if accel_weight_px > 0 else 0
-        rows.append(2 * int(seen.sum()) + (1 if term.refine_radius else 0) + (2 * (k + n_gap) if accel_weight_px > 0 else 0))
+        rows.append(2 * int(seen.sum()) + (1 if term.refine_radius else 0) + (2 * (k + len(gap)) if accel_weight_px > 0 else 0))
     offs = np.concatenate([[0], np.cumsum(sizes)])
     roffs = np.concatenate([[0], np.cumsum(rows)])
-    seen_masks = [np.all(np.isfinite(t.keypoints_px), axis=1) for t in terms]
-    gaps = [gap_acceleration_rows(t.basis, m) for t, m in zip(terms, seen_masks)]
     lams = [laplacian_eigenvalues(t.basis.shape[0], t.basis.shape[1]) for t in terms]
     for lam, t in zip(lams, terms):
         lam[: t.free_k] = 0.0

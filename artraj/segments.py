@@ -33,6 +33,7 @@ which follows walking or hopping limbs that a small global basis cannot fit.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -146,7 +147,7 @@ def solve_segments(
     window: int = 6,
     smooth_weight: float = 0.0,
     link_weight: float = 1.0,
-    segment_cost=None,
+    segment_cost: Callable[[np.ndarray, int], float] | None = None,
 ) -> SegmentSolution:
     """Choose the branch of every frame through the exact segment chain.
 

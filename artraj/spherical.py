@@ -75,21 +75,31 @@ def fit_spherical(
     rel: np.ndarray, theta_basis: np.ndarray, radius_m: float, *, accel_ridge: float = 0.0, free_k: int = 0,
     gap_factor: float | None = None,
 ) -> SphericalTrajectory:
-    """Project a relative trajectory (F, 3; NaN allowed) onto angle coefficients by least squares.
+    """Project a relative trajectory (F, 3; NaN allowed) onto angle coefficients by least squares
+    (:func:`fit_angles` on its angles in the pole frame farthest from it)."""
+    R = pole_rotation(rel)
+    th, ph = to_angles(rel, R)
+    ok = np.isfinite(th) & np.isfinite(ph)
+    a_th, a_ph = fit_angles(theta_basis, th, ph, ok, accel_ridge=accel_ridge, free_k=free_k, gap_factor=gap_factor)
+    return SphericalTrajectory(R, a_th, a_ph, float(radius_m))
+
+
+def fit_angles(
+    theta_basis: np.ndarray, th: np.ndarray, ph: np.ndarray, ok: np.ndarray, *, accel_ridge: float = 0.0,
+    free_k: int = 0, gap_factor: float | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Basis coefficients of the angles ``th``, ``ph`` (F,) fitted on the frames ``ok`` (F,) bool.
 
     ``accel_ridge`` > 0 adds ``accel_ridge * sum_k lambda_k^2 a_k^2`` (the angles' squared second
     differences, lambda_k the path-Laplacian eigenvalues), so a large basis bridges gaps smoothly;
-    the first ``free_k`` coefficients are left unpenalised, and the frames without data pay
+    the first ``free_k`` coefficients are left unpenalised, and the frames outside ``ok`` pay
     ``gap_factor`` times it for their second differences (default :data:`artraj.basis.GAP_FACTOR`).
     """
     from .basis import GAP_FACTOR, gap_acceleration_rows, laplacian_eigenvalues
 
     gap_factor = GAP_FACTOR if gap_factor is None else gap_factor
-
-    R = pole_rotation(rel)
-    th, ph = to_angles(rel, R)
-    ok = np.isfinite(th) & np.isfinite(ph)
     A = theta_basis[ok]
+    th_ok, ph_ok = th[ok], ph[ok]
     if accel_ridge > 0:
         lam = laplacian_eigenvalues(*theta_basis.shape)
         lam[:free_k] = 0.0
@@ -97,9 +107,7 @@ def fit_spherical(
         reg = np.vstack([np.diag(lam), gap_factor * gap_acceleration_rows(theta_basis, ok)]) * np.sqrt(accel_ridge)
         A = np.vstack([A, reg])
         zeros = np.zeros(len(reg))
-        th_ok, ph_ok = np.concatenate([th[ok], zeros]), np.concatenate([ph[ok], zeros])
-    else:
-        th_ok, ph_ok = th[ok], ph[ok]
+        th_ok, ph_ok = np.concatenate([th_ok, zeros]), np.concatenate([ph_ok, zeros])
     a_th, *_ = np.linalg.lstsq(A, th_ok, rcond=None)
     a_ph, *_ = np.linalg.lstsq(A, ph_ok, rcond=None)
-    return SphericalTrajectory(R, a_th, a_ph, float(radius_m))
+    return a_th, a_ph

@@ -189,7 +189,7 @@ def test_wrist_hinge_cue_picks_the_elbow_branch_on_mocap(walk_scene):
     # 0.79 (measured, with the forearm's soft band), and the cue favours the true one in 34
     # frames against 2
     from artraj.candidates import ray_sphere_candidates
-    from artraj.priors import body_frames, child_costs
+    from artraj.priors import body_frames, child_hinge_costs
     from artraj.skeleton import bone_lengths_from_positions
 
     X = walk_scene.motion.positions_world
@@ -201,7 +201,8 @@ def test_wrist_hinge_cue_picks_the_elbow_branch_on_mocap(walk_scene):
         i, p, k = JOINTS.index(j), JOINTS.index(PARENTS[j]), JOINTS.index(c)
         cand = ray_sphere_candidates(C, rays[:, i], X[:, p], L[i])
         dp, dm = cand.points(np.ones(60)), cand.points(-np.ones(60))
-        cp, cm = child_costs(j, c, (dp, dm), X[:, p], C, rays[:, k], L[k], body, 20.0)
+        pair = child_hinge_costs(c, (dp, dm), X[:, p], C, rays[:, k], L[k], body, 20.0)
+        cp, cm = (np.minimum(costs[0], costs[1]) for costs, _ in pair)
         d = X[:, i] - X[:, p]
         plus = np.linalg.norm(dp - d, axis=1) <= np.linalg.norm(dm - d, axis=1)
         ct, cw = np.where(plus, cp, cm), np.where(plus, cm, cp)
