@@ -103,6 +103,7 @@ class LimbOptions:
         paper = self.prior is PriorKind.NONE
         if self.program is None:
             object.__setattr__(self, "program", Program.FRAMES if paper else Program.SEGMENTS)
+        object.__setattr__(self, "program", Program(self.program))  # "frames" as well as Program.FRAMES
         if self.refine_k_fraction is None:
             object.__setattr__(self, "refine_k_fraction", 0.0 if paper else 0.25)
         if self.accel_weight_px is None:

@@ -337,3 +337,12 @@ def test_unknown_lengths_are_measured_from_the_rays(walk_scene):
     assert _length_from_rays("head", cand, 0.22, opts) == 0.22
     with pytest.raises(ValueError, match="length_percentile"):
         LimbOptions(length_percentile=120)
+
+
+def test_options_take_names_as_well_as_enums():
+    from artraj.limbs import Program
+
+    opts = LimbOptions(prior="anatomical", program="frames")
+    assert opts.program is Program.FRAMES and opts.prior is PriorKind.ANATOMICAL
+    with pytest.raises(ValueError):
+        LimbOptions(program="viterbi")
