@@ -68,6 +68,22 @@ def _status(dom: str) -> tuple[str, str]:
     return m.group(1), m.group(2)
 
 
+def _viewer_status(tmp_path: Path, url: str, attempts: int = 3) -> tuple[str, str]:
+    """#viewer-status of the page as Chromium leaves it, given up to ``attempts`` launches.
+
+    A launch that dumps the page while it still says "loading" (CI saw this once on a busy machine: a cold
+    first Chromium start ran out its virtual time before the module scripts had run) is tried again; an
+    "error" or "ok" is final. The last launch's stderr is kept for the failure message.
+    """
+    for _ in range(attempts):
+        dom = _chromium(tmp_path, url, "--dump-dom")
+        assert dom.returncode == 0, dom.stderr[-2000:]
+        state, text = _status(dom.stdout)
+        if state != "loading":
+            return state, text
+    return state, text + " | chromium stderr: " + dom.stderr[-1500:]
+
+
 def _view_is_drawn(png: Path) -> tuple[float, float]:
     """(share of the 3D view's pixels unlike its background, their colour spread) of a screenshot."""
     import cv2
@@ -98,17 +114,18 @@ def test_report_with_glb_plays_it_in_webgl_and_draws_something(run_dir, server, 
                     "smooth", "limbs"):
         assert heading in html
 
-    dom = _chromium(tmp_path, f"{server}/report.html", "--dump-dom")
-    assert dom.returncode == 0, dom.stderr[-2000:]
-    state, text = _status(dom.stdout)
+    state, text = _viewer_status(tmp_path, f"{server}/report.html")
     assert state == "ok", text
     assert text.startswith("ok: webgl2, glb (1 animation)"), text
     assert f"{FRAMES} frames" in text
 
     shot = tmp_path / "report.png"
-    res = _chromium(tmp_path, f"{server}/report.html", f"--screenshot={shot}")
-    assert res.returncode == 0 and shot.is_file(), res.stderr[-2000:]
-    drawn, spread = _view_is_drawn(shot)
+    for _ in range(3):  # as for the DOM: a launch that shoots before the first frame is drawn is tried again
+        res = _chromium(tmp_path, f"{server}/report.html", f"--screenshot={shot}")
+        assert res.returncode == 0 and shot.is_file(), res.stderr[-2000:]
+        drawn, spread = _view_is_drawn(shot)
+        if drawn > 0.005:
+            break
     # the grid, the skinned body and the joints cover a few percent of the view; a blank canvas is 0
     assert 0.005 < drawn < 0.9, drawn
     assert spread > 5, spread
@@ -122,8 +139,7 @@ def test_report_without_glb_animates_the_joints(run_dir, server, tmp_path):
     assert main(["report", str(run_dir), "--frames", "2"]) == 0
     html = (RunFolder(run_dir).export_dir / "report.html").read_text()
     assert html.count('src="./report_files/frame_') == 2
-    dom = _chromium(tmp_path, f"{server}/report.html", "--dump-dom")
-    state, text = _status(dom.stdout)
+    state, text = _viewer_status(tmp_path, f"{server}/report.html")
     assert (state, text.split(",")[:2]) == ("ok", ["ok: webgl2", " joints"]), text
 
 
