@@ -5,7 +5,10 @@ grazes the sphere (``l_t = 0``): ``l_t`` is continuous in time, so between two
 grazes the sign is constant. Frames whose half chord is large (``l_t >= tau``)
 therefore split into *decisive segments*, each carrying one binary; frames in
 between (grazing, missed or unseen) hardly depend on the sign (both candidates
-lie within ``tau`` of each other) and are filled in afterwards.
+lie within ``tau`` of each other) and are filled in afterwards. A segment whose
+priors want both signs in two parts is split at the dip of ``l_t`` between them
+(:func:`split_conflicts`): around a reconstructed parent a true crossing need
+not graze.
 
 The program over the segment signs ``sigma_g`` is a chain:
 
@@ -44,6 +47,13 @@ from .candidates import Candidates
 
 #: a frame is decisive when its half chord is at least this fraction of the bone length
 TAU_FRACTION = 0.2
+#: a segment is split at an interior dip of l_t when its two halves, each on its better sign,
+#: pay this much less prior cost (m^2, weighted) than the whole on one sign (None: never split)
+CONFLICT_GAIN = 0.01
+#: ... and only at a dip below this fraction of the bone length, leaving at least CONFLICT_MIN_FRAMES
+#: frames on each side
+CONFLICT_MAX_HALF_FRACTION = 0.5
+CONFLICT_MIN_FRAMES = 3
 
 
 @dataclass(frozen=True)
@@ -105,6 +115,57 @@ def decisive_segments(
     return [(a, b) for a, b in runs]
 
 
+def split_conflicts(
+    cand: Candidates,
+    segs: list[tuple[int, int]],
+    prior_plus: np.ndarray,
+    prior_minus: np.ndarray,
+    *,
+    min_gain: float = CONFLICT_GAIN,
+    max_half_m: float,
+    min_frames: int = CONFLICT_MIN_FRAMES,
+) -> list[tuple[int, int]]:
+    """Split segments whose priors want two signs, at the dip of ``l_t`` that separates them.
+
+    The sign can only change where the ray grazes the sphere of the *true* parent; around a
+    reconstructed parent, off by a few centimetres, a true crossing may leave ``l_t`` dipping to
+    only 0.1-0.3 of the bone length, above the segments' threshold, so one segment holds both
+    signs and pays prior costs on either. Such a segment is split at the interior local minimum
+    of ``l_t`` (below ``max_half_m``) that most lowers the priors' cost when each part takes its
+    better sign, if by more than ``min_gain``; the parts are split again the same way. The split
+    does not choose the signs: the chain does, with the crossing term across the dip.
+
+    Measured on the limb benchmark (seeds 0, 1, 2): 46.8, 51.2, 53.3 mm without, 45.2, 47.7,
+    51.1 mm with. Of the splits with prior cost above 5 m^2 on the unsplit segment, nearly all
+    are at true sign changes; below 1 they are at true changes about half the time (a split
+    only lets the chain switch there).
+    """
+    half = np.nan_to_num(cand.half, nan=0.0)
+    seen = cand.observed
+
+    def cost(a: int, b: int) -> float:
+        m = seen[a:b]
+        return min(float(np.sum(prior_plus[a:b][m])), float(np.sum(prior_minus[a:b][m])))
+
+    out: list[tuple[int, int]] = []
+    work = list(segs)
+    while work:
+        a, b = work.pop(0)
+        whole = cost(a, b)
+        best, cut = whole - min_gain, None
+        for m in range(a + min_frames, b - min_frames):
+            if not seen[m] or half[m] > max_half_m or half[m] > half[m - 1] or half[m] > half[m + 1]:
+                continue
+            split = cost(a, m) + cost(m + 1, b)
+            if split < best:
+                best, cut = split, m
+        if cut is None:
+            out.append((a, b))
+        else:  # the dip frame itself is left between the parts, as a grazing frame is
+            work[:0] = [(a, cut), (cut + 1, b)]
+    return sorted(out)
+
+
 def _outside_basis(x: np.ndarray, k: int) -> float:
     """Squared norm of the part of x (n, 3) outside a k-vector DCT basis over its n frames."""
     n = len(x)
@@ -148,6 +209,7 @@ def solve_segments(
     smooth_weight: float = 0.0,
     link_weight: float = 1.0,
     segment_cost: Callable[[np.ndarray, int], float] | None = None,
+    conflict_gain: float | None = CONFLICT_GAIN,
 ) -> SegmentSolution:
     """Choose the branch of every frame through the exact segment chain.
 
@@ -161,6 +223,7 @@ def solve_segments(
         segment_cost: optional ``(frames, sign) -> m^2``, a cost of a whole segment (``frames``
             (F,) bool, its seen frames) on one sign, added to its prior costs: for a cost that is
             not a sum over frames (the child's hinge with one child sign per stretch).
+        conflict_gain: see :func:`split_conflicts` (None: segments only at grazes).
     """
     t0 = time.perf_counter()
     F = cand.n_frames
@@ -169,6 +232,9 @@ def solve_segments(
     if radius_m is None:
         radius_m = float(np.nanmax(np.hypot(cand.radius_needed, cand.half)))
     segs = decisive_segments(cand, tau_fraction * radius_m)
+    if conflict_gain is not None:
+        segs = split_conflicts(cand, segs, pp, pm, min_gain=conflict_gain,
+                               max_half_m=CONFLICT_MAX_HALF_FRACTION * radius_m)
     pts = {1: cand.points(np.ones(F)), -1: cand.points(-np.ones(F))}
     signs = (1, -1)
     S = len(segs)

@@ -7,7 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
-from artraj.candidates import ray_sphere_candidates
+from artraj.candidates import Candidates, ray_sphere_candidates
 from artraj.segments import _chain_viterbi, decisive_segments, solve_segments
 
 LENGTH_M = 0.3
@@ -87,3 +87,29 @@ def test_prior_on_one_segment_decides_and_noise_free_recovers_truth():
     # grazing frames between segments follow the smooth fit: nearly all on the right side
     rest = ~decided
     assert np.mean(sol.sign[rest] == truth[rest]) >= 0.8
+
+
+def test_a_segment_whose_priors_want_two_signs_is_split_at_its_dip():
+    """A crossing that does not graze (l_t dips to 0.25 r, as around a parent a few cm off) leaves
+    one segment holding both signs; the priors on each part split it at the dip, and the chain
+    then follows them on both sides."""
+    F = 40
+    t = np.arange(F)
+    half = LENGTH_M * (0.25 + 0.6 * np.abs(t - 20) / 20)  # one dip at frame 20, never below tau
+    ray = np.tile([0.0, 0.0, -1.0], (F, 1))
+    mid = np.tile([0.0, -np.sqrt(LENGTH_M**2 - half.min() ** 2), 0.0], (F, 1))
+    truth = np.where(t < 20, 1, -1)
+    cand = Candidates(
+        mid=mid, ray=ray, half=half, observed=np.ones(F, bool), missed=np.zeros(F, bool),
+        radius_needed=np.linalg.norm(mid, axis=1))
+    assert decisive_segments(cand, 0.2 * LENGTH_M) == [(0, F)]
+    pp, pm = np.zeros(F), np.zeros(F)
+    pp[25:30], pm[8:13] = 1.0, 1.0  # the wrong sign pays in a few frames on each side
+    split = solve_segments(cand, 4, pp, pm, radius_m=LENGTH_M)
+    assert split.segments == [(0, 20), (21, F)]
+    assert np.all(split.sign[:20] == truth[:20]) and np.all(split.sign[21:] == truth[21:])
+    whole = solve_segments(cand, 4, pp, pm, radius_m=LENGTH_M, conflict_gain=None)
+    assert whole.segments == [(0, F)] and np.mean(whole.sign == truth) < 0.6
+    # priors that agree on one sign leave the segment whole
+    agree = solve_segments(cand, 4, pp, np.zeros(F), radius_m=LENGTH_M)
+    assert agree.segments == [(0, F)]
