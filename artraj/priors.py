@@ -39,6 +39,14 @@ HUMERAL_ROTATION_DEG = 70.0
 #: tie-breaker where the limits say nothing, the mirror image being turned further more often
 #: than not. Limb benchmark: 48.1 -> 46.8 mm (seeds 1 and 2: 56.8 -> 51.2, 53.9 -> 53.3).
 HUMERAL_ROTATION_SOFT_DEG = 40.0
+#: the same kind of preference for the thigh: adduction (the knee across towards the other leg)
+#: beyond 15 degrees pays a tenth of the limit's cost for the excess. Where neither the hip's
+#: limits nor the shank's hinge decide a knee, its mirror image is adducted further more often
+#: than not. The true thigh of the six CMU clips in ../shared/data/mocap is beyond 15 degrees in at
+#: most 0.5% of frames (at most 15.2 degrees). Limb benchmark seeds 0, 1, 2: 45.2, 47.7, 51.0 -> 40.7, 39.7, 45.3 mm; the playground
+#: jumps clip (another subject, not in the benchmark; 4 windows x 4 cameras): 43.4 -> 37.9 mm
+#: (seed 1: 45.5 -> 40.8).
+HIP_ADDUCTION_SOFT_DEG = 15.0
 SOFT_WEIGHT = 0.1
 #: (the same band for the shank beyond 20 degrees of hip rotation was tried: the limb benchmark
 #: gained 0.1 mm (2.5 on seeds 1 and 2), but the tripod sample through the whole pipeline lost
@@ -153,9 +161,13 @@ def violation(joint: str, rel_body: np.ndarray, parent_bone_body: np.ndarray | N
 
 def preference(joint: str, rel_body: np.ndarray, parent_bone_body: np.ndarray | None) -> np.ndarray:
     """(F,) radians beyond the soft band of a joint's range (zero for joints without one): the
-    forearm's turn out of the unturned hinge plane beyond ``HUMERAL_ROTATION_SOFT_DEG``."""
+    forearm's turn out of the unturned hinge plane beyond ``HUMERAL_ROTATION_SOFT_DEG``, the
+    thigh's adduction beyond ``HIP_ADDUCTION_SOFT_DEG``."""
     if parent_bone_body is not None and joint.endswith("wrist"):
         return _out_of_hinge(parent_bone_body, rel_body, HUMERAL_ROTATION_SOFT_DEG)
+    if joint.endswith("knee"):
+        side = 1.0 if joint.startswith("l_") else -1.0
+        return _over(np.arcsin(np.clip(-side * rel_body[:, 0], -1, 1)), HIP_ADDUCTION_SOFT_DEG)
     return np.zeros(len(rel_body))
 
 

@@ -226,10 +226,27 @@ def test_forearm_turned_far_pays_a_little():
     assert violation("l_wrist", across, upper)[0] == pytest.approx(0.0, abs=1e-12)
     excess = np.arcsin(np.sin(1.2) * np.sin(psi)) - np.arcsin(np.sin(1.2) * np.sin(np.radians(40)))
     assert preference("l_wrist", across, upper)[0] == pytest.approx(excess, rel=1e-9)
-    assert preference("l_knee", across, upper)[0] == 0.0
     assert preference("l_ankle", across, upper)[0] == 0.0  # no band for the shank
     cp, _ = candidate_costs("l_wrist", (across, across), np.eye(3)[None], upper, 0.25, 100.0)
     assert cp[0] == pytest.approx(100.0 * 0.25**2 * SOFT_WEIGHT * excess**2, rel=1e-9)
+
+
+def test_thigh_adducted_beyond_the_soft_band_pays_a_little():
+    # body axes x left, y up, z forward; the left thigh hanging, turned by a degrees towards the
+    # right leg (adduction) or away from it (abduction)
+    from artraj.priors import HIP_ADDUCTION_DEG, HIP_ADDUCTION_SOFT_DEG, preference, violation
+
+    def thigh(add_deg: float) -> np.ndarray:
+        a = np.radians(add_deg)
+        return np.array([[-np.sin(a), -np.cos(a), 0.0]])
+
+    assert preference("l_knee", thigh(HIP_ADDUCTION_SOFT_DEG - 5), None)[0] == 0.0
+    assert preference("l_knee", thigh(-40.0), None)[0] == 0.0  # abduction: no band
+    assert preference("l_knee", thigh(25.0), None)[0] == pytest.approx(np.radians(25.0 - HIP_ADDUCTION_SOFT_DEG))
+    assert violation("l_knee", thigh(25.0), None)[0] == 0.0  # inside the limit: a preference only
+    assert violation("l_knee", thigh(HIP_ADDUCTION_DEG + 5), None)[0] == pytest.approx(np.radians(5))
+    # the right thigh mirrors it: adduction turns it towards +x
+    assert preference("r_knee", thigh(-25.0), None)[0] == pytest.approx(np.radians(25.0 - HIP_ADDUCTION_SOFT_DEG))
 
 
 @pytest.fixture(scope="module")
