@@ -142,23 +142,26 @@ def split_conflicts(
     """
     half = np.nan_to_num(cand.half, nan=0.0)
     seen = cand.observed
+    # cumulative prior costs over seen frames: any stretch's cost in O(1)
+    cp = np.concatenate([[0.0], np.cumsum(np.where(seen, prior_plus, 0.0))])
+    cm = np.concatenate([[0.0], np.cumsum(np.where(seen, prior_minus, 0.0))])
 
     def cost(a: int, b: int) -> float:
-        m = seen[a:b]
-        return min(float(np.sum(prior_plus[a:b][m])), float(np.sum(prior_minus[a:b][m])))
+        return min(cp[b] - cp[a], cm[b] - cm[a])
 
     out: list[tuple[int, int]] = []
     work = list(segs)
     while work:
         a, b = work.pop(0)
-        whole = cost(a, b)
-        best, cut = whole - min_gain, None
-        for m in range(a + min_frames, b - min_frames):
-            if not seen[m] or half[m] > max_half_m or half[m] > half[m - 1] or half[m] > half[m + 1]:
-                continue
-            split = cost(a, m) + cost(m + 1, b)
-            if split < best:
-                best, cut = split, m
+        best, cut = cost(a, b) - min_gain, None
+        if best > 0:
+            m = np.arange(a + min_frames, b - min_frames)
+            h = half[m]
+            dip = seen[m] & (h <= max_half_m) & (h <= half[m - 1]) & (h <= half[m + 1])
+            for m in m[dip].tolist():
+                split = cost(a, m) + cost(m + 1, b)
+                if split < best:
+                    best, cut = split, m
         if cut is None:
             out.append((a, b))
         else:  # the dip frame itself is left between the parts, as a grazing frame is
