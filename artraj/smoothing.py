@@ -60,7 +60,7 @@ class SmoothingOptions:
     # 1.345 (the 1-D textbook value) down-weights a third of good 2-D residuals and cost accuracy here.
     huber_k: float = 4.0
     sigma_bone_m: float = 0.005  # bone-length constancy, metres
-    sigma_jerk_mps3: float = 13.5  # joint jerk (third derivative) at smoothing 1, m/s^3
+    sigma_jerk_mps3: float = 12.5  # joint jerk (third derivative) at smoothing 1, m/s^3
     smoothing: float = 1.0  # user factor: divides sigma_jerk_mps3; 0 = no smoothness factors
     # Robust jerk: Huber on the norm of each third difference, threshold in multiples of the jerk sigma
     # (0 = plain least squares), solved by reweighting (``jerk_reweights`` re-solves after the first).
