@@ -15,6 +15,7 @@ HELP = "benchmarks that print the project's measured figures"
 #: benchmark -> (module, what it measures)
 BENCHMARKS: dict[str, tuple[str, str]] = {
     "limbs": ("pipeline.bench_limbs", "limb accuracy per camera kind: prior none, default, per-frame oracle"),
+    "limbs-heldout": ("pipeline.bench_limbs_heldout", "the limb table on windows of a clip the defaults were not tuned on"),
     "branch": ("pipeline.bench_branch", "the exact branch program against SCIP and alone up to F = 1,000"),
     "root": ("pipeline.bench_root", "torso accuracy and the metric scale"),
     "smooth": ("pipeline.bench_smooth", "smoothing: error and jitter against the limb stage, speed"),

@@ -73,12 +73,18 @@ def relative_error(est: np.ndarray, truth: np.ndarray) -> float:
     return float(np.mean(out))
 
 
-def run(quick: bool = False, seed: int = 0) -> str:
-    clips = DEFAULT_CLIPS[:1] if quick else DEFAULT_CLIPS
+#: windows of a clip that the limb stage's defaults were not tuned on (another subject, another
+#: activity): ``artraj bench limbs-heldout``, a check that the benchmark's figures carry over
+HELDOUT_CLIPS = tuple(("cmu01_01_playground_jumps_mb.bvh", start) for start in (10, 180, 350, 520))
+
+
+def run(quick: bool = False, seed: int = 0, *, clips: tuple[tuple[str, int], ...] = DEFAULT_CLIPS,
+        name: str = "limbs", speed: bool = True) -> str:
+    clips = clips[:1] if quick else clips
     kinds = [CameraKind.STATIONARY_FAR, CameraKind.ORBIT90] if quick else list(CameraKind)
     frames = 60 if quick else 150
     lines = [
-        f"# Limb benchmark (artraj bench limbs{' --quick' if quick else ''}, seed {seed})",
+        f"# Limb benchmark (artraj bench {name}{' --quick' if quick else ''}, seed {seed})",
         "",
         f"{frames} frames at 30 fps, 2 px noise, 5% missing, true cameras, torso and bone lengths.",
         "",
@@ -112,8 +118,9 @@ def run(quick: bool = False, seed: int = 0) -> str:
             for k in ("none", "anatomical"):
                 totals[k].append(row[k])
             totals["oracle"].append(orc)
+            label = clip if len(set(c for c, _ in clips)) == len(clips) else f"{clip} from {start}"
             lines.append(
-                f"| {clip} | {kind.value} | {row['none']:.1f} | {row['anatomical']:.1f} | {orc:.1f} | "
+                f"| {label} | {kind.value} | {row['none']:.1f} | {row['anatomical']:.1f} | {orc:.1f} | "
                 f"{rel['none']:.3f} | {rel['anatomical']:.3f} | {cert}/{len(LIMB_JOINTS)} | {seconds:.1f} |"
             )
     lines += [
@@ -121,7 +128,7 @@ def run(quick: bool = False, seed: int = 0) -> str:
         f"Mean over scenes: prior none {np.mean(totals['none']):.1f} mm, default {np.mean(totals['anatomical']):.1f} mm, "
         f"oracle {np.mean(totals['oracle']):.1f} mm.",
     ]
-    if not quick:
+    if speed and not quick:
         cpu = stage_cpu_seconds()
         lines += ["", f"Stage speed: {SPEED_FRAMES} frames x 15 joints ({SPEED_CLIP}, orbit90) in {cpu:.2f} s of CPU "
                       f"(best of 3, process time; target {SPEED_TARGET_S:.0f} s on one core)."]
