@@ -31,6 +31,18 @@ speed; SCIP is the reference it is checked against):
   space for each fixed frame; one half space at a time has a closed form
   (``lb + viol^2 / a^T N_L^-1 a``), applied for the newest few fixed frames,
   and children inherit their parent's bound (their region is a subset).
+* Envelope bound (``bound="envelope"``, optional): the dropped along-ray term
+  of a free frame, ``min_s (s l_t - y_t)^2`` with ``y_t = a_t^T beta``, is at
+  least its convex envelope ``max(|y_t| - l_t, 0)^2``. The node's least-squares
+  part is exactly ``lb + (beta - beta0)^T N_L (beta - beta0)`` and each hinge
+  lies above its tangent at any ``beta1``, so
+  ``lb + H(beta1) - g^T (beta1 - beta0) - g^T N_L^-1 g / 4`` (``H`` the hinges'
+  sum at ``beta1``, ``g`` its gradient) bounds the node from below for *any*
+  ``beta1``; a few majorise-minimise steps (Hessian ``N_L + A_f^T A_f``, shared
+  by the level's nodes) move ``beta1`` towards the envelope's minimiser, and
+  every iterate's bound is valid. Far stronger at depth than dropping the
+  term, but it costs O(free frames x 3K) per node and step, so it is applied
+  only on levels with many live nodes.
 * Certificate: the returned value and the smallest bound of any pruned node;
   they agree within ``tol`` unless the node cap was hit (fast mode), in which
   case the gap is reported.
@@ -241,7 +253,9 @@ def _incumbent(q: _Quadratic) -> tuple[np.ndarray, float]:
     return best_s, best_e
 
 
-def _branch_and_bound(q: _Quadratic, max_nodes: int, rel_tol: float) -> tuple[np.ndarray, float, float, int, bool]:
+def _branch_and_bound(
+    q: _Quadratic, max_nodes: int, rel_tol: float, envelope_steps: int | None = None, envelope_min_nodes: int = 1000
+) -> tuple[np.ndarray, float, float, int, bool]:
     """Breadth-first branch and bound; returns (signs, value, lower bound, nodes, capped).
 
     A node fixes the signs of the first L frames of :func:`branch_order`; its
@@ -308,6 +322,7 @@ def _branch_and_bound(q: _Quadratic, max_nodes: int, rel_tol: float) -> tuple[np
         last = level == n - 1
         Ninv_level = q.Ninv if last else _inv_psd(N_level)
         lb = c_level - _quad_rows(R, Ninv_level) + fixed_prior + free_prior
+        lb_ls = lb
         nodes += len(lb)
         if last:
             i = int(np.argmin(lb))
@@ -327,6 +342,12 @@ def _branch_and_bound(q: _Quadratic, max_nodes: int, rel_tol: float) -> tuple[np
             cut = np.where(ana > 0, viol**2 / np.where(ana > 0, ana, 1.0), 0.0)
             lb = lb + cut.max(axis=1)
         lb = np.maximum(lb, lb_node)  # a child's region lies inside its parent's
+        if envelope_steps is not None:
+            work = np.flatnonzero(lb < best_e - tol())
+            if len(work) >= envelope_min_nodes:
+                lb[work] = np.maximum(lb[work], _envelope_bounds(
+                    q, A, order[level + 1:], N_level, Ninv_level, R[work], lb_ls[work], envelope_steps,
+                    best_e - tol()))
         # round the best node: free frames take the sign of their predicted along-ray coordinate
         i = int(np.argmin(lb))
         u = A @ (Ninv_level @ R[i])
@@ -357,6 +378,39 @@ def _branch_and_bound(q: _Quadratic, max_nodes: int, rel_tol: float) -> tuple[np
     return best_s, best_e, min(best_e, lb_dropped), nodes, capped
 
 
+def _envelope_bounds(
+    q: _Quadratic, A: np.ndarray, free: np.ndarray, N_level: np.ndarray, Ninv_level: np.ndarray,
+    R: np.ndarray, lb_ls: np.ndarray, steps: int, prune_at: float,
+) -> np.ndarray:
+    """(m,) lower bounds of m nodes with their free frames' along-ray terms replaced by the convex
+    envelope ``max(|a_t^T beta| - l_t, 0)^2`` (see the module docstring): the best of the bounds at
+    ``beta0`` (the least-squares fit) and at ``steps`` majorise-minimise iterates. A node stops
+    iterating once its bound reaches ``prune_at``.
+    """
+    free = free[q.half[free] > 0]
+    out = lb_ls.copy()
+    if len(free) == 0:
+        return out
+    Af, lf = A[free], q.half[free]
+    Hinv = _inv_psd(N_level + Af.T @ Af)  # the hinges' curvature is at most that of a full square
+    idx = np.arange(len(R))
+    B0 = R @ Ninv_level
+    B = B0
+    for step in range(steps + 1):
+        Y = B @ Af.T
+        ex = np.maximum(np.abs(Y) - lf, 0.0)
+        G = (2 * ex * np.sign(Y)) @ Af
+        D = B - B0
+        bound = lb_ls[idx] + np.sum(ex * ex, axis=1) - np.sum(G * D, axis=1) - 0.25 * _quad_rows(G, Ninv_level)
+        out[idx] = np.maximum(out[idx], bound)
+        go = out[idx] < prune_at
+        if step == steps or not go.any():
+            break
+        idx, B, B0, D, G = idx[go], B[go], B0[go], D[go], G[go]
+        B = B - 0.5 * (2 * D @ N_level + G) @ Hinv
+    return out
+
+
 def solve_branches(
     cand: Candidates,
     theta: np.ndarray,
@@ -365,6 +419,9 @@ def solve_branches(
     *,
     max_nodes: int = 1 << 14,
     rel_tol: float = 1e-7,
+    bound: str = "least_squares",
+    envelope_steps: int = 6,
+    envelope_min_nodes: int = 1000,
 ) -> BranchSolution:
     """Solve eq. 10-12 (plus linear priors) to a certified optimum.
 
@@ -376,10 +433,17 @@ def solve_branches(
         max_nodes: live nodes kept per level; beyond it the worst-bounded are
             dropped and their bound caps the certificate (fast mode).
         rel_tol: relative tolerance of the certificate.
+        bound: "least_squares" (the free frames' along-ray terms dropped) or "envelope" (also their
+            convex envelope, on levels with at least ``envelope_min_nodes`` live nodes, by
+            ``envelope_steps`` majorise-minimise steps): F = 300 benchmark instances certified 5 of
+            6 against 2 of 6, at 0.3 to 70 s against 0.3 to 6 s.
     """
+    if bound not in ("least_squares", "envelope"):
+        raise ValueError(f"bound must be 'least_squares' or 'envelope', not {bound!r}")
     t0 = time.perf_counter()
     q, obs = build_quadratic(cand, theta, prior_plus, prior_minus)
-    s, value, lower, nodes, capped = _branch_and_bound(q, max_nodes, rel_tol)
+    s, value, lower, nodes, capped = _branch_and_bound(
+        q, max_nodes, rel_tol, envelope_steps if bound == "envelope" else None, envelope_min_nodes)
     sign = np.zeros(cand.n_frames, np.int8)
     sign[obs] = s.astype(np.int8)
     return BranchSolution(sign, value, lower, nodes, time.perf_counter() - t0, capped)

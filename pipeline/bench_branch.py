@@ -81,11 +81,11 @@ def _row_vs_scip(task: tuple[Candidates, np.ndarray, bool]) -> str:
     )
 
 
-def _row_ours(task: tuple[Candidates, np.ndarray, bool, int, int]) -> str:
+def _row_ours(task: tuple[Candidates, np.ndarray, bool, int, int], bound: str = "least_squares") -> str:
     cand, rel, moving, k, max_nodes = task
     n_frames = cand.n_frames
     theta = dct_basis(n_frames, k)
-    sol = solve_branches(cand, theta, max_nodes=max_nodes)
+    sol = solve_branches(cand, theta, max_nodes=max_nodes, bound=bound)
     truth = np.where(np.einsum("fi,fi->f", rel - cand.mid, cand.ray) >= 0, 1, -1)
     agree = float(np.mean(sol.sign[cand.observed] == truth[cand.observed]))
     return (
@@ -101,6 +101,8 @@ MAX_NODES, MAX_NODES_QUICK = 1 << 14, 1 << 12
 #: default cap too (gap 0.3-0.6 after 20-140 s each, 480 s in all); a quarter of the nodes bounds each
 #: at about a quarter of the time, and its gap and time are reported as they come out
 LONG_F, MAX_NODES_LONG = 600, 1 << 12
+#: the envelope-bound table covers the instances up to this F (beyond it each costs minutes)
+ENVELOPE_MAX_F = 300
 
 
 def _scip_sizes(quick: bool) -> tuple[int, ...]:
@@ -142,8 +144,14 @@ def run(quick: bool, jobs: int = 1) -> str:
             cand, rel = limb_scene(n_frames, rng, moving=moving)
             ours_tasks.append((cand, rel, moving, k, _node_cap(n_frames, quick)))
     # one pool for both tables, the long sequences first (their cost grows with F and the node cap)
-    tasks = [("scip", t) for t in scip_tasks] + [("ours", t) for t in ours_tasks]
+    env_tasks = [t for t in ours_tasks if t[0].n_frames <= ENVELOPE_MAX_F]
+    tasks = ([("scip", t) for t in scip_tasks] + [("ours", t) for t in ours_tasks]
+             + [("envelope", t) for t in env_tasks])
     rows = pool_map(_row, tasks, jobs, cost=_row_cost)
+    n_ours = len(scip_tasks) + len(ours_tasks)
+    env_rows = rows[n_ours:]
+    env_cert = sum("| True |" in r for r in env_rows)
+    ls_cert = sum("| True |" in r for r in rows[len(scip_tasks):n_ours][:len(env_rows)])
     caps = (f"{MAX_NODES_QUICK} throughout in this quick report" if quick else
             f"{MAX_NODES} up to F = {LONG_F - 1}, {MAX_NODES_LONG} from F = {LONG_F} (a cap on time: see below)")
     lines = [
@@ -171,7 +179,19 @@ def run(quick: bool, jobs: int = 1) -> str:
         "",
         "| F | K | camera | s | gap | nodes | certified | agree | E(truth)/E* | node cap |",
         "|---|---|---|---|---|---|---|---|---|---|",
-        *rows[len(scip_tasks):],
+        *rows[len(scip_tasks):n_ours],
+        "",
+        f"## Envelope bound (F <= {ENVELOPE_MAX_F})",
+        "",
+        "The same instances with `solve_branches(..., bound=\"envelope\")`: the free frames' along-ray terms "
+        "enter the bound as their convex envelope (`artraj/branch.py`), on levels with at least 1000 live nodes.",
+        "",
+        "| F | K | camera | s | gap | nodes | certified | agree | E(truth)/E* | node cap |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+        *env_rows,
+        "",
+        f"Certified: {env_cert} of {len(env_rows)} with the envelope bound, {ls_cert} of {len(env_rows)} with "
+        "least squares alone (the default).",
     ]
     if not quick:
         lines += ["", f"Node cap for F >= {LONG_F}: {MAX_NODES_LONG} instead of {MAX_NODES}, to bound the time. "
@@ -184,7 +204,9 @@ def run(quick: bool, jobs: int = 1) -> str:
 
 def _row(task: tuple[str, tuple]) -> str:
     kind, args = task
-    return _row_vs_scip(args) if kind == "scip" else _row_ours(args)
+    if kind == "scip":
+        return _row_vs_scip(args)
+    return _row_ours(args, "envelope" if kind == "envelope" else "least_squares")
 
 
 def _row_cost(task: tuple[str, tuple]) -> float:
@@ -193,7 +215,8 @@ def _row_cost(task: tuple[str, tuple]) -> float:
     if kind == "scip":
         return 1e4 * args[0].n_frames ** 2
     cand, _, _, k, max_nodes = args
-    return float(cand.n_frames * k * max_nodes)
+    # the envelope bound costs about another F per node on its levels
+    return float(cand.n_frames * k * max_nodes) * (cand.n_frames / 30 if kind == "envelope" else 1.0)
 
 
 if __name__ == "__main__":

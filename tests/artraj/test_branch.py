@@ -51,6 +51,46 @@ def test_matches_brute_force(seed: int, moving: bool, with_priors: bool, n_missi
     assert np.all(sol.sign[~cand.observed] == 0)
 
 
+@pytest.mark.parametrize(("seed", "moving", "with_priors", "n_missing"), CASES[::3])
+def test_envelope_bound_matches_brute_force(seed: int, moving: bool, with_priors: bool, n_missing: int) -> None:
+    # the envelope bound on every level (envelope_min_nodes=1): a bound above some node's true
+    # minimum would prune the optimum, and the value would exceed the brute force's
+    rng = np.random.default_rng(seed)
+    n_frames = 16
+    cand = limb_candidates(n_frames, rng, moving=moving, n_missing=n_missing)
+    theta = dct_basis(n_frames, 4)
+    pp, pm = random_priors(n_frames, rng) if with_priors else (None, None)
+    _, e_bf = solve_brute_force(cand, theta, pp, pm)
+    sol = solve_branches(cand, theta, pp, pm, bound="envelope", envelope_min_nodes=1)
+    assert sol.value == pytest.approx(e_bf, rel=1e-9, abs=1e-15)
+    assert sol.lower_bound <= sol.value + 1e-15 and sol.certified()
+
+
+def test_envelope_bound_certifies_f300_where_least_squares_cannot() -> None:
+    # the branch benchmark's F = 300, K = 5 stationary-camera instance: least squares hits the
+    # node cap with a 5% gap; the envelope bound certifies (measured 8.1697 either way)
+    from pipeline.bench_branch import _ours_sizes, _scip_sizes, limb_scene
+
+    rng = np.random.default_rng(2011)
+    for n in _scip_sizes(False):  # draw the instances in the benchmark's order
+        for mv in (True, False):
+            limb_scene(n, rng, moving=mv)
+    for n, _ in _ours_sizes(False)[:2]:
+        for mv in (True, False):
+            limb_scene(n, rng, moving=mv)
+    limb_scene(300, rng, moving=True)
+    cand, _ = limb_scene(300, rng, moving=False)
+    theta = dct_basis(300, 5)
+    ls = solve_branches(cand, theta)
+    env = solve_branches(cand, theta, bound="envelope")
+    assert ls.capped and ls.gap > 0.01 * ls.value
+    assert env.certified() and not env.capped
+    assert env.value == pytest.approx(ls.value, rel=1e-9)  # the incumbent was optimal all along
+    assert ls.lower_bound <= env.value <= ls.value * (1 + 1e-12)
+    with pytest.raises(ValueError, match="bound must be"):
+        solve_branches(cand, theta, bound="sdp")
+
+
 @pytest.mark.parametrize(("n_frames", "moving", "with_priors"), [(20, True, False), (30, False, True), (40, True, True)])
 def test_matches_scip(n_frames: int, moving: bool, with_priors: bool) -> None:
     pytest.importorskip("pyscipopt")
