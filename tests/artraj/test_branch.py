@@ -36,34 +36,22 @@ CASES = [(seed, moving, priors, missing) for seed in range(3) for moving in (Tru
 
 
 @pytest.mark.parametrize(("seed", "moving", "with_priors", "n_missing"), CASES)
-def test_matches_brute_force(seed: int, moving: bool, with_priors: bool, n_missing: int) -> None:
+@pytest.mark.parametrize("bound", ["least_squares", "envelope"])
+def test_matches_brute_force(seed: int, moving: bool, with_priors: bool, n_missing: int, bound: str) -> None:
+    # with the envelope bound on every level (envelope_min_nodes=1): a bound above some node's
+    # true minimum would prune the optimum, and the value would exceed the brute force's
     rng = np.random.default_rng(seed)
     n_frames = 16
     cand = limb_candidates(n_frames, rng, moving=moving, n_missing=n_missing)
     theta = dct_basis(n_frames, 4)
     pp, pm = random_priors(n_frames, rng) if with_priors else (None, None)
     sign_bf, e_bf = solve_brute_force(cand, theta, pp, pm)
-    sol = solve_branches(cand, theta, pp, pm)
+    sol = solve_branches(cand, theta, pp, pm, bound=bound, envelope_min_nodes=1)
     assert sol.value == pytest.approx(e_bf, rel=1e-9, abs=1e-15)
     assert energy(cand, theta, sol.sign, pp, pm) == pytest.approx(sol.value, rel=1e-12, abs=1e-15)
     assert sol.lower_bound <= sol.value + 1e-15
     assert sol.certified() and not sol.capped
     assert np.all(sol.sign[~cand.observed] == 0)
-
-
-@pytest.mark.parametrize(("seed", "moving", "with_priors", "n_missing"), CASES[::3])
-def test_envelope_bound_matches_brute_force(seed: int, moving: bool, with_priors: bool, n_missing: int) -> None:
-    # the envelope bound on every level (envelope_min_nodes=1): a bound above some node's true
-    # minimum would prune the optimum, and the value would exceed the brute force's
-    rng = np.random.default_rng(seed)
-    n_frames = 16
-    cand = limb_candidates(n_frames, rng, moving=moving, n_missing=n_missing)
-    theta = dct_basis(n_frames, 4)
-    pp, pm = random_priors(n_frames, rng) if with_priors else (None, None)
-    _, e_bf = solve_brute_force(cand, theta, pp, pm)
-    sol = solve_branches(cand, theta, pp, pm, bound="envelope", envelope_min_nodes=1)
-    assert sol.value == pytest.approx(e_bf, rel=1e-9, abs=1e-15)
-    assert sol.lower_bound <= sol.value + 1e-15 and sol.certified()
 
 
 def test_envelope_bound_certifies_f300_where_least_squares_cannot() -> None:
