@@ -253,8 +253,14 @@ def _incumbent(q: _Quadratic) -> tuple[np.ndarray, float]:
     return best_s, best_e
 
 
+#: the envelope bound is applied on levels with at least this many live nodes (below, least squares
+#: prunes quickly enough and the envelope's cost per node would dominate)
+ENVELOPE_MIN_NODES = 1000
+
+
 def _branch_and_bound(
-    q: _Quadratic, max_nodes: int, rel_tol: float, envelope_steps: int | None = None, envelope_min_nodes: int = 1000
+    q: _Quadratic, max_nodes: int, rel_tol: float, envelope_steps: int | None = None,
+    envelope_min_nodes: int = ENVELOPE_MIN_NODES,
 ) -> tuple[np.ndarray, float, float, int, bool]:
     """Breadth-first branch and bound; returns (signs, value, lower bound, nodes, capped).
 
@@ -421,7 +427,7 @@ def solve_branches(
     rel_tol: float = 1e-7,
     bound: str = "least_squares",
     envelope_steps: int = 6,
-    envelope_min_nodes: int = 1000,
+    envelope_min_nodes: int = ENVELOPE_MIN_NODES,
 ) -> BranchSolution:
     """Solve eq. 10-12 (plus linear priors) to a certified optimum.
 
@@ -436,7 +442,7 @@ def solve_branches(
         bound: "least_squares" (the free frames' along-ray terms dropped) or "envelope" (also their
             convex envelope, on levels with at least ``envelope_min_nodes`` live nodes, by
             ``envelope_steps`` majorise-minimise steps): F = 300 benchmark instances certified 5 of
-            6 against 2 of 6, at 0.3 to 70 s against 0.3 to 6 s.
+            6 against 2 of 6, at 0.26 to 78 s against 0.28 to 6 s.
     """
     if bound not in ("least_squares", "envelope"):
         raise ValueError(f"bound must be 'least_squares' or 'envelope', not {bound!r}")

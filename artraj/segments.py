@@ -136,7 +136,7 @@ def split_conflicts(
     does not choose the signs: the chain does, with the crossing term across the dip.
 
     Measured on the limb benchmark (seeds 0, 1, 2): 46.8, 51.2, 53.3 mm without, 45.2, 47.7,
-    51.1 mm with. Of the splits with prior cost above 5 m^2 on the unsplit segment, nearly all
+    51.0 mm with. Of the splits with prior cost above 5 m^2 on the unsplit segment, nearly all
     are at true sign changes; below 1 they are at true changes about half the time (a split
     only lets the chain switch there).
     """
@@ -155,10 +155,10 @@ def split_conflicts(
         a, b = work.pop(0)
         best, cut = cost(a, b) - min_gain, None
         if best > 0:
-            m = np.arange(a + min_frames, b - min_frames)
-            h = half[m]
-            dip = seen[m] & (h <= max_half_m) & (h <= half[m - 1]) & (h <= half[m + 1])
-            for m in m[dip].tolist():
+            inner = np.arange(a + min_frames, b - min_frames)
+            h = half[inner]
+            dip = seen[inner] & (h <= max_half_m) & (h <= half[inner - 1]) & (h <= half[inner + 1])
+            for m in inner[dip].tolist():
                 split = cost(a, m) + cost(m + 1, b)
                 if split < best:
                     best, cut = split, m

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from artraj.basis import dct_basis
-from artraj.branch import energy, solve_branches
+from artraj.branch import ENVELOPE_MIN_NODES, energy, solve_branches
 from artraj.candidates import Candidates, ray_sphere_candidates
 
 FPS = 30.0
@@ -144,14 +144,14 @@ def run(quick: bool, jobs: int = 1) -> str:
             cand, rel = limb_scene(n_frames, rng, moving=moving)
             ours_tasks.append((cand, rel, moving, k, _node_cap(n_frames, quick)))
     # one pool for both tables, the long sequences first (their cost grows with F and the node cap)
-    env_tasks = [t for t in ours_tasks if t[0].n_frames <= ENVELOPE_MAX_F]
+    env_of = [i for i, t in enumerate(ours_tasks) if t[0].n_frames <= ENVELOPE_MAX_F]
     tasks = ([("scip", t) for t in scip_tasks] + [("ours", t) for t in ours_tasks]
-             + [("envelope", t) for t in env_tasks])
+             + [("envelope", ours_tasks[i]) for i in env_of])
     rows = pool_map(_row, tasks, jobs, cost=_row_cost)
     n_ours = len(scip_tasks) + len(ours_tasks)
     env_rows = rows[n_ours:]
     env_cert = sum("| True |" in r for r in env_rows)
-    ls_cert = sum("| True |" in r for r in rows[len(scip_tasks):n_ours][:len(env_rows)])
+    ls_cert = sum("| True |" in rows[len(scip_tasks) + i] for i in env_of)
     caps = (f"{MAX_NODES_QUICK} throughout in this quick report" if quick else
             f"{MAX_NODES} up to F = {LONG_F - 1}, {MAX_NODES_LONG} from F = {LONG_F} (a cap on time: see below)")
     lines = [
@@ -184,7 +184,8 @@ def run(quick: bool, jobs: int = 1) -> str:
         f"## Envelope bound (F <= {ENVELOPE_MAX_F})",
         "",
         "The same instances with `solve_branches(..., bound=\"envelope\")`: the free frames' along-ray terms "
-        "enter the bound as their convex envelope (`artraj/branch.py`), on levels with at least 1000 live nodes.",
+        f"enter the bound as their convex envelope (`artraj/branch.py`), on levels with at least {ENVELOPE_MIN_NODES} "
+        "live nodes.",
         "",
         "| F | K | camera | s | gap | nodes | certified | agree | E(truth)/E* | node cap |",
         "|---|---|---|---|---|---|---|---|---|---|",

@@ -92,6 +92,7 @@ def run(quick: bool = False, seed: int = 0, *, clips: tuple[tuple[str, int], ...
         "|---|---|---|---|---|---|---|---|---|",
     ]
     li = [JOINTS.index(j) for j in LIMB_JOINTS]
+    windows = len({c for c, _ in clips}) < len(clips)  # several windows of one clip: name the start
     totals = {"none": [], "anatomical": [], "oracle": []}
     for clip, start in clips:
         motion = load_mocap(CLIPS / clip)
@@ -118,7 +119,7 @@ def run(quick: bool = False, seed: int = 0, *, clips: tuple[tuple[str, int], ...
             for k in ("none", "anatomical"):
                 totals[k].append(row[k])
             totals["oracle"].append(orc)
-            label = clip if len(set(c for c, _ in clips)) == len(clips) else f"{clip} from {start}"
+            label = f"{clip} from {start}" if windows else clip
             lines.append(
                 f"| {label} | {kind.value} | {row['none']:.1f} | {row['anatomical']:.1f} | {orc:.1f} | "
                 f"{rel['none']:.3f} | {rel['anatomical']:.3f} | {cert}/{len(LIMB_JOINTS)} | {seconds:.1f} |"
