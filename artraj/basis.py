@@ -40,19 +40,43 @@ def laplacian_eigenvalues(n_frames: int, k: int) -> np.ndarray:
 GAP_FACTOR = 3.0
 
 
-def gap_acceleration_rows(theta: np.ndarray, seen: np.ndarray) -> np.ndarray:
-    """(G, K) second differences of the basis rows at the frames without a keypoint.
+#: a run of at least this many frames without a keypoint also pays its velocity (below)
+GAP_VELOCITY_MIN_FRAMES = 6
+#: weight of those velocity rows relative to the acceleration rows
+GAP_VELOCITY_FACTOR = 1.0
 
-    ``rows @ a`` is the acceleration (per frame^2) of the coefficient vector a's trajectory at
-    every unseen frame (at the sequence's ends, at the nearest frame with two neighbours). A
-    term on them lets the basis bridge a gap with the least acceleration: without one, the
-    unpenalised low-frequency coefficients swung a foot by up to 0.6 m through a 25-frame gap.
+
+def gap_rows(theta: np.ndarray, seen: np.ndarray) -> np.ndarray:
+    """(G, K) smoothness rows of the basis at the frames without a keypoint.
+
+    ``rows @ a`` holds, for the coefficient vector a's trajectory, the second difference
+    (per frame^2) at every unseen frame (at the sequence's ends, at the nearest frame with two
+    neighbours) and, across every run of at least ``GAP_VELOCITY_MIN_FRAMES`` unseen frames,
+    ``GAP_VELOCITY_FACTOR`` times the first differences into, through and out of it. A term on
+    them lets the basis bridge a gap with the least motion: without one, the unpenalised
+    low-frequency coefficients swung a foot by up to 0.6 m through a 25-frame gap.
+
+    The acceleration alone bridges a short gap as the motion goes on (a dropped frame in a
+    swing), but across a long one it carries the end velocities on, so a limb that turned back
+    unseen is swung out the other way: 477 mm off at a 27-frame gap in a walking ankle, the shank
+    thrown forwards and outwards while the true one hung bent. What a limb does through a long gap
+    is unknown; the velocity rows bring it there by the shortest way. Limb benchmark, mean error
+    at the unseen frames, seeds 0, 1, 2: 108, 89, 94 mm with the acceleration alone, 78, 72, 64 mm
+    with both; all frames 40.7, 39.7, 45.3 -> 39.9, 39.1, 43.2 mm. Velocity rows at every unseen
+    frame instead measured 40.4, 39.1, 44.1 (they stop the motion through a single dropped frame).
     """
     n = len(theta)
     if n < 3:
         return np.zeros((0, theta.shape[1]))
-    centres = np.unique(np.clip(np.flatnonzero(~np.asarray(seen, bool)), 1, n - 2))
-    return theta[centres - 1] - 2.0 * theta[centres] + theta[centres + 1]
+    unseen = ~np.asarray(seen, bool)
+    centres = np.unique(np.clip(np.flatnonzero(unseen), 1, n - 2))
+    rows = [theta[centres - 1] - 2.0 * theta[centres] + theta[centres + 1]]
+    edges = np.diff(np.concatenate([[0], unseen.astype(np.int8), [0]]))
+    for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
+        if b - a >= GAP_VELOCITY_MIN_FRAMES:
+            c = np.arange(max(a, 1), min(b + 1, n))  # differences c-1 -> c into, across and out of the run
+            rows.append(GAP_VELOCITY_FACTOR * (theta[c] - theta[c - 1]))
+    return np.vstack(rows)
 
 
 def residual_outside_basis(x: np.ndarray, theta: np.ndarray, observed: np.ndarray | None = None) -> float:

@@ -17,7 +17,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.optimize import least_squares
 
-from .basis import GAP_FACTOR, gap_acceleration_rows, laplacian_eigenvalues
+from .basis import GAP_FACTOR, gap_rows, laplacian_eigenvalues
 from .camera import CameraTrack, distort
 from .spherical import SphericalTrajectory, from_angles
 
@@ -80,11 +80,12 @@ def refine_level(
     It lets a large basis fill gaps in the keypoints without swinging through them. A term's
     first ``free_k`` coefficients (the paper's basis of the branch choice) are not penalised,
     so a trajectory inside that basis is recovered without bias; at the frames without a
-    keypoint the angles' second differences pay ``gap_factor`` times that weight
-    (``r |D^2 angle|``), so a gap is bridged with the least acceleration.
+    keypoint the angles' second differences (and, across a long gap, first differences) pay
+    ``gap_factor`` times that weight (``r |D angle|``, :func:`artraj.basis.gap_rows`), so a gap
+    is bridged with the least motion.
     """
     seen_masks = [np.all(np.isfinite(t.keypoints_px), axis=1) for t in terms]
-    gaps = [gap_acceleration_rows(t.basis, m) for t, m in zip(terms, seen_masks)]
+    gaps = [gap_rows(t.basis, m) for t, m in zip(terms, seen_masks)]
     sizes, x0, rows = [], [], []
     for term, seen, gap in zip(terms, seen_masks, gaps):
         k = term.basis.shape[1]

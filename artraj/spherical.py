@@ -93,9 +93,10 @@ def fit_angles(
     ``accel_ridge`` > 0 adds ``accel_ridge * sum_k lambda_k^2 a_k^2`` (the angles' squared second
     differences, lambda_k the path-Laplacian eigenvalues), so a large basis bridges gaps smoothly;
     the first ``free_k`` coefficients are left unpenalised, and the frames outside ``ok`` pay
-    ``gap_factor`` times it for their second differences (default :data:`artraj.basis.GAP_FACTOR`).
+    ``gap_factor`` times it for their second differences, across long gaps also their first
+    (:func:`artraj.basis.gap_rows`; default factor :data:`artraj.basis.GAP_FACTOR`).
     """
-    from .basis import GAP_FACTOR, gap_acceleration_rows, laplacian_eigenvalues
+    from .basis import GAP_FACTOR, gap_rows, laplacian_eigenvalues
 
     gap_factor = GAP_FACTOR if gap_factor is None else gap_factor
     A = theta_basis[ok]
@@ -104,7 +105,7 @@ def fit_angles(
         lam = laplacian_eigenvalues(*theta_basis.shape)
         lam[:free_k] = 0.0
         # every coefficient beyond free_k pays its acceleration; every frame without data does too
-        reg = np.vstack([np.diag(lam), gap_factor * gap_acceleration_rows(theta_basis, ok)]) * np.sqrt(accel_ridge)
+        reg = np.vstack([np.diag(lam), gap_factor * gap_rows(theta_basis, ok)]) * np.sqrt(accel_ridge)
         A = np.vstack([A, reg])
         zeros = np.zeros(len(reg))
         th_ok, ph_ok = np.concatenate([th_ok, zeros]), np.concatenate([ph_ok, zeros])

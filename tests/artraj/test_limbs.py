@@ -145,8 +145,10 @@ def test_child_segment_cost_keeps_one_child_sign_per_child_segment():
 
 def test_a_gap_is_bridged_without_swinging():
     # a limb swinging at 0.5 Hz, 1 cm noise, a 25-frame gap, a 30-vector basis whose first 12
-    # coefficients are free: without the gap's acceleration term the free coefficients swing the
-    # endpoint 0.42 m off inside the gap (measured); with it 0.08 m, the seen frames unchanged
+    # coefficients are free: without the gap's terms the free coefficients swing the endpoint
+    # 0.42 m off inside the gap (measured); with them 0.18 m, the seen frames unchanged (0.08 m with
+    # the acceleration alone, which a sinusoid suits: it carries the swing on through the gap; see
+    # the next test for the walking ankle it throws out)
     from artraj.basis import dct_basis
 
     F = 120
@@ -162,9 +164,55 @@ def test_a_gap_is_bridged_without_swinging():
         sph = fit_spherical(noisy, B, 0.4, accel_ridge=1e-2, free_k=12, gap_factor=factor)
         err[factor] = np.linalg.norm(sph.relative(B) - rel, axis=1)
     assert err[0.0][40:65].max() > 0.3
-    assert err[None][40:65].max() < 0.15
+    assert err[None][40:65].max() < 0.21
     seen = np.isfinite(noisy[:, 0])
     assert err[None][seen].mean() < 1.05 * err[0.0][seen].mean()
+
+
+def test_a_long_gap_is_bridged_by_the_shortest_way(monkeypatch):
+    # the walk-by scene of the limb benchmark (CMU 131_01): the right ankle is unseen for 28-29
+    # frames while the shank swings forwards and back. With the acceleration rows alone the
+    # refinement carries the end velocities on and throws the shank out the other way (432 mm
+    # mean error in the gap, measured); with the long gap's velocity rows 90 mm, the seen frames
+    # unchanged (27 -> 29 mm)
+    import artraj.basis as basis
+    from artraj.skeleton import JOINTS, TORSO, Skeleton, bone_lengths_from_positions
+    from artraj.synthetic import CameraKind, SceneOptions, make_scene
+    from pipeline.bench_limbs import CLIPS
+    from pipeline.mocap import load_mocap
+
+    scene = make_scene(load_mocap(CLIPS / "cmu131_01_walk_bvh11.bvh"), np.random.default_rng(3),
+                       SceneOptions(camera=CameraKind.WALKBY, n_frames=150, start_frame=60))
+    truth = scene.motion.positions_world
+    unseen = ~np.all(np.isfinite(scene.keypoints.joint("r_ankle")), axis=1)
+    assert unseen[25:54].all() and unseen.sum() < 40  # one long gap
+    err = {}
+    for factor in (0.0, basis.GAP_VELOCITY_FACTOR):
+        monkeypatch.setattr(basis, "GAP_VELOCITY_FACTOR", factor)
+        motion, _ = reconstruct_limbs(scene.cameras, scene.keypoints, scene.motion.subset(TORSO),
+                                      Skeleton(lengths_m=bone_lengths_from_positions(truth)), LimbOptions())
+        i = JOINTS.index("r_ankle")
+        err[factor] = np.linalg.norm(motion.positions_world[:, i] - truth[:, i], axis=1)
+    no_velocity, ours = err[0.0], err[basis.GAP_VELOCITY_FACTOR]
+    assert no_velocity[25:54].mean() > 0.3
+    assert ours[25:54].mean() < 0.15
+    assert ours[~unseen].mean() < 1.15 * no_velocity[~unseen].mean()
+
+
+def test_gap_rows_add_velocity_only_across_long_gaps():
+    from artraj.basis import GAP_VELOCITY_MIN_FRAMES, dct_basis, gap_rows
+
+    F, n = 60, GAP_VELOCITY_MIN_FRAMES
+    B = dct_basis(F, F)
+    seen = np.ones(F, bool)
+    seen[[5, 9]] = False  # two dropped frames: their accelerations only
+    assert gap_rows(B, seen).shape == (2, F)
+    seen[30 : 30 + n] = False  # a long run: its n accelerations and n + 1 velocities
+    rows = gap_rows(B, seen)
+    assert rows.shape == (2 + n + n + 1, F)
+    ramp = B.T @ np.arange(F, dtype=float)  # a ramp of slope 1 (the full basis spans it)
+    np.testing.assert_allclose((rows @ ramp)[-(n + 1) :], 1.0, atol=1e-9)
+    np.testing.assert_allclose((rows @ ramp)[: 2 + n], 0.0, atol=1e-9)
 
 
 def test_elbow_hyperextension_follows_the_upper_arm():
