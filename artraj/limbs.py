@@ -21,7 +21,7 @@ from .camera import CameraTrack
 from .candidates import Candidates, MissPolicy, ray_sphere_candidates
 from .priors import (
     CORE_HALF_DEPTH_M, CORE_WIDTH_FRACTION, PriorKind, body_frames, candidate_costs, child_hinge_costs,
-    child_segment_cost, torso_costs,
+    child_segment_choice, torso_costs,
 )
 from .segments import TAU_FRACTION, decisive_segments, solve_segments
 from .refine import LimbTerm, project_points, refine_level
@@ -73,6 +73,11 @@ class LimbOptions:
             (default 0 with prior none, else 0.25).
         accel_weight_px: smoothness of the coefficients beyond the program's basis, pixels per
             metre per frame^2 (default 0 with prior none, else 100).
+        parent_choice_weight: with the segment program, a wrist (ankle) candidate farther than its
+            mirror image from the wrist its elbow's (knee's) program chose pays this times r^2
+            (see :func:`_implied_costs`; 0 = off). Limb benchmark seeds 0, 1, 2: 39.9, 39.1, 43.2
+            -> 37.8, 36.9, 42.9 mm (0.01: 39.3, 38.1, 43.2; 1: 38.0, 37.4, 43.5); held-out
+            playground jumps 37.9 -> 35.4 mm.
         length_percentile: a bone length not given is measured from the rays (this percentile
             of the parent's distance to them, within 0.8 to 1.25 of the anthropometric length;
             see ``_length_from_rays``) before the branch choice; 0 = the anthropometric length
@@ -93,6 +98,7 @@ class LimbOptions:
     max_nodes: int = 1 << 11
     refine_k_fraction: float | None = None
     accel_weight_px: float | None = None
+    parent_choice_weight: float = 0.1
     length_percentile: float | None = None
 
     def __post_init__(self) -> None:
@@ -235,19 +241,67 @@ def _priors(
     return pp, pm
 
 
-def _child_segment_costs(joint: str, cand: Candidates, child: tuple, body: np.ndarray, opts: LimbOptions):
-    """The segment program's child term: ``(frames, sign) -> m^2``, the child's hinge below each
-    candidate with one child sign per stretch between the child's grazes (see
-    :func:`artraj.priors.child_segment_cost`)."""
-    parent, centers, rays, r_child = child
+class _ChildHinge:
+    """The segment program's child term for a knee (elbow), and where its choice puts the child.
+
+    ``cost(frames, sign)`` (m^2) is the child's hinge below each knee candidate with one child
+    sign per stretch between the child's grazes (:func:`artraj.priors.child_segment_choice`);
+    :meth:`implied_child` is the ankle (wrist) point that the knee's chosen signs and those child
+    signs give, per frame.
+    """
+
+    def __init__(self, joint: str, cand: Candidates, child: tuple, body: np.ndarray, opts: LimbOptions) -> None:
+        parent, centers, rays, r_child = child
+        F = cand.n_frames
+        self.parent, self.cand = parent, cand
+        self.rel = {1: cand.points(np.ones(F)), -1: cand.points(-np.ones(F))}
+        pair = child_hinge_costs(CHILD[joint], (self.rel[1], self.rel[-1]), parent, centers, rays, r_child, body,
+                                 opts.prior_weight)
+        self.by_sign = {}
+        for s, (costs, child_cand) in zip((1, -1), pair):
+            costs = np.where(cand.observed, costs, 0.0)
+            self.by_sign[s] = (costs, decisive_segments(child_cand, TAU_FRACTION * r_child), child_cand)
+
+    def cost(self, frames: np.ndarray, s: int) -> float:
+        costs, segs, _ = self.by_sign[s]
+        return child_segment_choice(costs, segs, frames)[0]
+
+    def implied_child(self, segments: list[tuple[int, int]], segment_sign: np.ndarray) -> np.ndarray:
+        """(F, 3) world points of the child that the chosen knee (elbow) segments imply; NaN on
+        frames outside them."""
+        F = self.cand.n_frames
+        out = np.full((F, 3), np.nan)
+        for (a, b), s in zip(segments, segment_sign.tolist()):
+            frames = np.zeros(F, bool)
+            frames[a:b] = self.cand.observed[a:b]
+            costs, segs, child_cand = self.by_sign[s]
+            _, child_sign = child_segment_choice(costs, segs, frames)
+            out[frames] = (self.parent + self.rel[s] + child_cand.points(child_sign.astype(float)))[frames]
+        return out
+
+
+def _implied_costs(cand: Candidates, parent_world: np.ndarray, implied_world: np.ndarray, radius: float,
+                   weight: float) -> tuple[np.ndarray, np.ndarray]:
+    """(F,) costs of the + and - candidates of a wrist (ankle): ``weight * r^2`` for the one farther
+    from the point its elbow's (knee's) segment program chose with the elbow (:class:`_ChildHinge`).
+
+    The elbow's program weighs the wrist's hinge below each elbow candidate, with one wrist sign per
+    stretch of the wrist's own segments, so it has chosen a wrist as well as an elbow; the wrist's
+    own program, around the refined elbow a few centimetres away, sees a hinge that tells its two
+    candidates apart less well, and its silent segments are coin flips. Measured over the decisive
+    wrist and ankle frames of the limb benchmark (seeds 0, 1; the candidates more than 2 cm apart):
+    the elbow's (knee's) choice is wrong in 568 of 2619, the wrist's (ankle's) own in 648. The cost
+    is a small one, the size of a 1.8 degree joint-limit violation at the default prior weight, so
+    the child's own limits still rule where they speak.
+    """
     F = cand.n_frames
-    dp, dm = cand.points(np.ones(F)), cand.points(-np.ones(F))
-    pair = child_hinge_costs(CHILD[joint], (dp, dm), parent, centers, rays, r_child, body, opts.prior_weight)
-    by_sign = {}
-    for s, (costs, child_cand) in zip((1, -1), pair):
-        costs = np.where(cand.observed, costs, 0.0)
-        by_sign[s] = (costs, decisive_segments(child_cand, TAU_FRACTION * r_child))
-    return lambda frames, s: child_segment_cost(by_sign[s][0], by_sign[s][1], frames)
+    ok = cand.observed & np.all(np.isfinite(implied_world), axis=1)
+    target = implied_world - parent_world
+    dp = np.linalg.norm(cand.points(np.ones(F)) - target, axis=1)
+    dm = np.linalg.norm(cand.points(-np.ones(F)) - target, axis=1)
+    c = weight * radius**2
+    with np.errstate(invalid="ignore"):
+        return np.where(ok & (dp > dm), c, 0.0), np.where(ok & (dm > dp), c, 0.0)
 
 
 def _cv_basis_size(
@@ -411,6 +465,7 @@ def reconstruct_limbs(
     centers, rays_all = cams.rays_world(keypoints.points_px)
     rays_of = {j: rays_all[:, keypoints.joints.index(j)] for j in LIMB_JOINTS}
     results: dict[str, LimbResult] = {}
+    implied: dict[str, np.ndarray] = {}  # wrist (ankle) points chosen by the elbow's (knee's) program
     levels = [[j for j in LIMB_JOINTS if PARENTS[j] in TORSO], [j for j in LIMB_JOINTS if PARENTS[j] not in TORSO]]
     for level in levels:
         terms, level_results = [], []
@@ -431,6 +486,9 @@ def reconstruct_limbs(
                 child = (pos[parent], centers, rays_of[CHILD[joint]], float(lengths.length(CHILD[joint])))
             pp, pm = _priors(joint, cand, body, grand_bone, radius, options, child, {j: pos[j] for j in TORSO},
                              pos[parent])
+            if joint in implied and pp is not None and options.parent_choice_weight > 0:
+                ip, im = _implied_costs(cand, pos[parent], implied[joint], radius, options.parent_choice_weight)
+                pp, pm = pp + ip, pm + im
             if options.k is not None:
                 k, cv = min(options.k, F), {}
             elif options.program is Program.SEGMENTS:
@@ -439,10 +497,13 @@ def reconstruct_limbs(
                 k, cv = _cv_basis_size(cand, cams, pos[parent], kp, radius, (pp, pm), options)
             theta = dct_basis(F, k)
             if options.program is Program.SEGMENTS:
-                seg_cost = None
+                hinge = None
                 if child is not None and body is not None:
-                    seg_cost = _child_segment_costs(joint, cand, child, body, options)
-                sol = _SegmentAsBranch(solve_segments(cand, k, pp, pm, radius_m=radius, segment_cost=seg_cost))
+                    hinge = _ChildHinge(joint, cand, child, body, options)
+                seg = solve_segments(cand, k, pp, pm, radius_m=radius, segment_cost=None if hinge is None else hinge.cost)
+                if hinge is not None:
+                    implied[CHILD[joint]] = hinge.implied_child(seg.segments, seg.segment_sign)
+                sol = _SegmentAsBranch(seg)
             else:
                 sol = solve_branches(cand, theta, pp, pm, max_nodes=options.max_nodes)
             rel = cand.points(sol.sign.astype(float))
@@ -495,5 +556,6 @@ def _options_dict(o: LimbOptions) -> dict:
         "miss_policy": o.miss_policy.value,
         "refine": o.refine,
         "f_scale_px": o.f_scale_px,
+        "parent_choice_weight": o.parent_choice_weight,
         "length_percentile": o.length_percentile,
     }

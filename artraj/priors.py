@@ -244,10 +244,11 @@ def child_hinge_costs(
     return out
 
 
-def child_segment_cost(
+def child_segment_choice(
     costs: np.ndarray, child_segments: list[tuple[int, int]], frames: np.ndarray
-) -> float:
-    """Hinge cost of a stretch of knee (elbow) frames with one child sign per child segment.
+) -> tuple[float, np.ndarray]:
+    """Hinge cost of a stretch of knee (elbow) frames with one child sign per child segment, and
+    those signs.
 
     Inside one of the child's own decisive segments (``child_segments``, the stretches between its
     grazes around this knee candidate) the child keeps one sign, so the stretch pays the better of
@@ -255,18 +256,31 @@ def child_segment_cost(
     the stretch. With the true hips and shoulders this is right more often than the per-frame
     minimum: 1041 decisive elbow frames against 24 (941 against 40 per frame), knees 1131 against
     98 (1074 against 98).
+
+    Returns ``(cost, child_sign)``: ``child_sign`` (F,) int8, the child's better sign (+1 for
+    ``costs[0]``, -1 for ``costs[1]``) on ``frames``, 0 elsewhere.
     """
-    used = np.zeros(len(frames), bool)
+    F = len(frames)
+    sign = np.zeros(F, np.int8)
+    used = np.zeros(F, bool)
     total = 0.0
     for a, b in child_segments:
-        m = np.zeros(len(frames), bool)
+        m = np.zeros(F, bool)
         m[a:b] = True
         m &= frames
         if m.any():
-            total += float(min(costs[0][m].sum(), costs[1][m].sum()))
+            plus, minus = float(costs[0][m].sum()), float(costs[1][m].sum())
+            total += min(plus, minus)
+            sign[m] = 1 if plus <= minus else -1
             used |= m
     rest = frames & ~used
-    return total + float(np.minimum(costs[0], costs[1])[rest].sum())
+    sign[rest] = np.where(costs[0][rest] <= costs[1][rest], 1, -1)
+    return total + float(np.minimum(costs[0], costs[1])[rest].sum()), sign
+
+
+def child_segment_cost(costs: np.ndarray, child_segments: list[tuple[int, int]], frames: np.ndarray) -> float:
+    """The cost of :func:`child_segment_choice` alone."""
+    return child_segment_choice(costs, child_segments, frames)[0]
 
 
 #: the torso as an elliptic cylinder between pelvis and neck: half width a fraction of the

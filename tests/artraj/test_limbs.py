@@ -199,6 +199,33 @@ def test_a_long_gap_is_bridged_by_the_shortest_way(monkeypatch):
     assert ours[~unseen].mean() < 1.15 * no_velocity[~unseen].mean()
 
 
+def test_the_elbows_and_knees_choice_guides_their_childs():
+    # the hop clip seen by the orbiting camera of the limb benchmark (seed 0): the wrists' and
+    # ankles' mean error is 59 mm when they decide alone, 46 mm when the candidate farther from
+    # the point the elbow's (knee's) program chose pays the small cost (measured); the elbows and
+    # knees, decided before, are the same either way
+    from artraj.skeleton import JOINTS, TORSO, Skeleton, bone_lengths_from_positions
+    from artraj.synthetic import CameraKind, SceneOptions, make_scene
+    from pipeline.bench_limbs import CLIPS
+    from pipeline.mocap import load_mocap
+
+    scene = make_scene(load_mocap(CLIPS / "cmu131_03_hop_bvh11.bvh"), np.random.default_rng(0),
+                       SceneOptions(camera=CameraKind.ORBIT90, n_frames=150, start_frame=90))
+    truth = scene.motion.positions_world
+    skeleton = Skeleton(lengths_m=bone_lengths_from_positions(truth))
+    err = {}
+    for w in (0.0, LimbOptions().parent_choice_weight):
+        motion, _ = reconstruct_limbs(scene.cameras, scene.keypoints, scene.motion.subset(TORSO), skeleton,
+                                      LimbOptions(parent_choice_weight=w))
+        err[w] = {j: np.linalg.norm(motion.positions_world[:, JOINTS.index(j)] - truth[:, JOINTS.index(j)], axis=1)
+                  for j in LIMB_JOINTS}
+    alone, guided = err[0.0], err[LimbOptions().parent_choice_weight]
+    ends = ("l_wrist", "r_wrist", "l_ankle", "r_ankle")
+    assert np.mean([guided[j].mean() for j in ends]) < 0.85 * np.mean([alone[j].mean() for j in ends])
+    for j in ("l_elbow", "r_elbow", "l_knee", "r_knee", "head"):
+        np.testing.assert_array_equal(guided[j], alone[j])
+
+
 def test_gap_rows_add_velocity_only_across_long_gaps():
     from artraj.basis import GAP_VELOCITY_MIN_FRAMES, dct_basis, gap_rows
 
