@@ -403,11 +403,14 @@ def _envelope_bounds(
     B0 = R @ Ninv_level
     B = B0
     for step in range(steps + 1):
+        # the signed excess beyond the chord, sign(y) max(|y| - l, 0) = y - clip(y, -l, l), in place:
+        # these (nodes x free frames) passes are the envelope's cost
         Y = B @ Af.T
-        ex = np.maximum(np.abs(Y) - lf, 0.0)
-        G = (2 * ex * np.sign(Y)) @ Af
+        Y -= np.clip(Y, -lf, lf)
+        G = 2.0 * (Y @ Af)
         D = B - B0
-        bound = lb_ls[idx] + np.sum(ex * ex, axis=1) - np.sum(G * D, axis=1) - 0.25 * _quad_rows(G, Ninv_level)
+        bound = (lb_ls[idx] + np.einsum("ij,ij->i", Y, Y) - np.einsum("ij,ij->i", G, D)
+                 - 0.25 * _quad_rows(G, Ninv_level))
         out[idx] = np.maximum(out[idx], bound)
         go = out[idx] < prune_at
         if step == steps or not go.any():
