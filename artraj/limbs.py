@@ -116,6 +116,8 @@ class LimbOptions:
             object.__setattr__(self, "accel_weight_px", 0.0 if paper else 100.0)
         if self.length_percentile is None:
             object.__setattr__(self, "length_percentile", 0.0 if paper else 75.0)
+        if self.parent_choice_weight < 0:
+            raise ValueError(f"parent_choice_weight={self.parent_choice_weight} but expected >= 0 (0 = off)")
         if not 0.0 <= self.length_percentile <= 100.0:
             raise ValueError(f"length_percentile={self.length_percentile} but expected 0 to 100 (0 = off)")
 

@@ -217,7 +217,7 @@ def child_hinge_costs(
     meets the sphere of the shank's (forearm's) length around the candidate in two points, each
     costed by :func:`candidate_costs` of the child with the candidate as its parent bone. The
     frame program pays the smaller of the two per frame (linear in the signs); the segment
-    program keeps one child sign per stretch (:func:`child_segment_cost`).
+    program keeps one child sign per stretch (:func:`child_segment_choice`).
 
     Returns, per candidate of ``candidates_rel_world``, ``(costs, child_candidates)``: ``costs``
     (2, F) for the child's + and - candidate around that knee (elbow) candidate,
@@ -276,11 +276,6 @@ def child_segment_choice(
     rest = frames & ~used
     sign[rest] = np.where(costs[0][rest] <= costs[1][rest], 1, -1)
     return total + float(np.minimum(costs[0], costs[1])[rest].sum()), sign
-
-
-def child_segment_cost(costs: np.ndarray, child_segments: list[tuple[int, int]], frames: np.ndarray) -> float:
-    """The cost of :func:`child_segment_choice` alone."""
-    return child_segment_choice(costs, child_segments, frames)[0]
 
 
 #: the torso as an elliptic cylinder between pelvis and neck: half width a fraction of the

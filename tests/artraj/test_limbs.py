@@ -128,8 +128,8 @@ def test_elbow_hinge_plane_prior():
     assert violation("r_wrist", sideways * [[-1, 1, 1]], upper)[0] == pytest.approx(expected, rel=1e-9)
 
 
-def test_child_segment_cost_keeps_one_child_sign_per_child_segment():
-    from artraj.priors import child_segment_cost
+def test_child_segment_choice_keeps_one_child_sign_per_child_segment():
+    from artraj.priors import child_segment_choice
 
     # the child's + candidate is cheap in frames 0-2 and its - candidate in 3-5: per frame the
     # stretch would pay nothing, but frames 0-5 are one child segment (no graze), so it pays the
@@ -138,9 +138,15 @@ def test_child_segment_cost_keeps_one_child_sign_per_child_segment():
                       [1, 1, 1, 0, 0, 0, 5, 3.0]])
     frames = np.ones(8, bool)
     frames[6] = False  # not in the knee's stretch
-    assert child_segment_cost(costs, [(0, 6)], frames) == pytest.approx(3.0 + 2.0)
-    assert child_segment_cost(costs, [(0, 3), (3, 6)], frames) == pytest.approx(0.0 + 2.0)
-    assert child_segment_cost(costs, [], frames) == pytest.approx(2.0)
+    cost, sign = child_segment_choice(costs, [(0, 6)], frames)
+    assert cost == pytest.approx(3.0 + 2.0)
+    np.testing.assert_array_equal(sign, [1, 1, 1, 1, 1, 1, 0, 1])  # a tie keeps +
+    cost, sign = child_segment_choice(costs, [(0, 3), (3, 6)], frames)
+    assert cost == pytest.approx(0.0 + 2.0)
+    np.testing.assert_array_equal(sign, [1, 1, 1, -1, -1, -1, 0, 1])
+    cost, sign = child_segment_choice(costs, [], frames)
+    assert cost == pytest.approx(2.0)
+    np.testing.assert_array_equal(sign, [1, 1, 1, -1, -1, -1, 0, 1])
 
 
 def test_a_gap_is_bridged_without_swinging():
@@ -429,6 +435,8 @@ def test_unknown_lengths_are_measured_from_the_rays(walk_scene):
     assert _length_from_rays("head", cand, 0.22, opts) == 0.22
     with pytest.raises(ValueError, match="length_percentile"):
         LimbOptions(length_percentile=120)
+    with pytest.raises(ValueError, match="parent_choice_weight"):
+        LimbOptions(parent_choice_weight=-0.1)
 
 
 def test_options_take_names_as_well_as_enums():
