@@ -445,7 +445,7 @@ def solve_branches(
         bound: "least_squares" (the free frames' along-ray terms dropped) or "envelope" (also their
             convex envelope, on levels with at least ``envelope_min_nodes`` live nodes, by
             ``envelope_steps`` majorise-minimise steps): F = 300 benchmark instances certified 5 of
-            6 against 2 of 6, at 0.26 to 78 s against 0.28 to 6 s.
+            6 against 2 of 6, at 0.26 to 57 s against 0.30 to 6 s.
     """
     if bound not in ("least_squares", "envelope"):
         raise ValueError(f"bound must be 'least_squares' or 'envelope', not {bound!r}")
