@@ -76,8 +76,8 @@ class LimbOptions:
         parent_choice_weight: with the segment program, a wrist (ankle) candidate farther than its
             mirror image from the wrist its elbow's (knee's) program chose pays this times r^2
             (see :func:`_implied_costs`; 0 = off). Limb benchmark seeds 0, 1, 2: 39.9, 39.1, 43.2
-            -> 37.8, 36.9, 42.9 mm (0.01: 39.3, 38.1, 43.2; 1: 38.0, 37.4, 43.5); held-out
-            playground jumps 37.9 -> 35.4 mm.
+            -> 38.5, 38.6, 43.2 mm (0.03: 39.0, 38.5, 43.3; 0.3: 38.6, 38.6, 44.0; 1: 38.8, 38.6,
+            44.4); held-out playground jumps, seeds 0 and 1: 37.9, 40.8 -> 37.4, 41.0 mm.
         length_percentile: a bone length not given is measured from the rays (this percentile
             of the parent's distance to them, within 0.8 to 1.25 of the anthropometric length;
             see ``_length_from_rays``) before the branch choice; 0 = the anthropometric length
@@ -270,7 +270,7 @@ class _ChildHinge:
 
     def implied_child(self, segments: list[tuple[int, int]], segment_sign: np.ndarray) -> np.ndarray:
         """(F, 3) world points of the child that the chosen knee (elbow) segments imply; NaN on
-        frames outside them."""
+        frames outside them and where the child's two candidates cost the same."""
         F = self.cand.n_frames
         out = np.full((F, 3), np.nan)
         for (a, b), s in zip(segments, segment_sign.tolist()):
@@ -278,7 +278,8 @@ class _ChildHinge:
             frames[a:b] = self.cand.observed[a:b]
             costs, segs, child_cand = self.by_sign[s]
             _, child_sign = child_segment_choice(costs, segs, frames)
-            out[frames] = (self.parent + self.rel[s] + child_cand.points(child_sign.astype(float)))[frames]
+            chosen = frames & (child_sign != 0)  # where the hinge chose a side
+            out[chosen] = (self.parent + self.rel[s] + child_cand.points(child_sign.astype(float)))[chosen]
         return out
 
 
@@ -290,11 +291,21 @@ def _implied_costs(cand: Candidates, parent_world: np.ndarray, implied_world: np
     The elbow's program weighs the wrist's hinge below each elbow candidate, with one wrist sign per
     stretch of the wrist's own segments, so it has chosen a wrist as well as an elbow; the wrist's
     own program, around the refined elbow a few centimetres away, sees a hinge that tells its two
-    candidates apart less well, and its silent segments are coin flips. Measured over the decisive
-    wrist and ankle frames of the limb benchmark (seeds 0, 1; the candidates more than 2 cm apart):
-    the elbow's (knee's) choice is wrong in 568 of 2619, the wrist's (ankle's) own in 648. The cost
-    is a small one, the size of a 1.8 degree joint-limit violation at the default prior weight, so
-    the child's own limits still rule where they speak.
+    candidates apart less well. Measured over the decisive wrist and ankle frames of the limb
+    benchmark where the elbow's (knee's) program chose a side (seeds 0, 1; the candidates more than
+    2 cm apart), each deciding alone: the parent's choice is wrong in 379 of 2109 frames, the
+    wrist's (ankle's) own in 401; they disagree in 134. The cost is a small one, the size of a 1.8
+    degree joint-limit violation at the default prior weight, so the child's own limits still rule
+    where they speak.
+
+    Where the child's two candidates cost the parent's program the same, it has not chosen, and
+    nothing is implied (:func:`artraj.priors.child_segment_choice`). An earlier version took the
+    farther candidate there; that default alone was worth more than the choice (limb benchmark
+    39.2 mm over seeds 0 to 2 against 40.1 now), because with the camera above a joint the farther
+    candidate is the lower one and limbs hang more often than not: a posture prior, not an
+    anatomical one, so it is not used (a lower-candidate preference measured the same way: 38.5 mm
+    on the benchmark, 30.2 on the playground-jumps clip, no change on the rendered samples through
+    the whole pipeline).
     """
     F = cand.n_frames
     ok = cand.observed & np.all(np.isfinite(implied_world), axis=1)

@@ -258,8 +258,15 @@ def child_segment_choice(
     98 (1074 against 98).
 
     Returns ``(cost, child_sign)``: ``child_sign`` (F,) int8, the child's better sign (+1 for
-    ``costs[0]``, -1 for ``costs[1]``) on ``frames``, 0 elsewhere.
+    ``costs[0]``, -1 for ``costs[1]``) on ``frames``; 0 where the two cost the same (the hinge
+    does not choose: a default there would be a preference of its own, see
+    :func:`artraj.limbs._implied_costs`) and outside ``frames``.
     """
+
+    def better(plus: np.ndarray | float, minus: np.ndarray | float) -> np.ndarray:
+        tie = np.abs(np.subtract(plus, minus)) <= CHOICE_TIE_M2
+        return np.where(tie, 0, np.where(np.less(plus, minus), 1, -1)).astype(np.int8)
+
     F = len(frames)
     sign = np.zeros(F, np.int8)
     used = np.zeros(F, bool)
@@ -271,11 +278,15 @@ def child_segment_choice(
         if m.any():
             plus, minus = float(costs[0][m].sum()), float(costs[1][m].sum())
             total += min(plus, minus)
-            sign[m] = 1 if plus <= minus else -1
+            sign[m] = better(plus, minus)
             used |= m
     rest = frames & ~used
-    sign[rest] = np.where(costs[0][rest] <= costs[1][rest], 1, -1)
+    sign[rest] = better(costs[0][rest], costs[1][rest])
     return total + float(np.minimum(costs[0], costs[1])[rest].sum()), sign
+
+
+#: two child costs closer than this (m^2, weighted) are a tie in :func:`child_segment_choice`
+CHOICE_TIE_M2 = 1e-12
 
 
 #: the torso as an elliptic cylinder between pelvis and neck: half width a fraction of the

@@ -140,7 +140,7 @@ def test_child_segment_choice_keeps_one_child_sign_per_child_segment():
     frames[6] = False  # not in the knee's stretch
     cost, sign = child_segment_choice(costs, [(0, 6)], frames)
     assert cost == pytest.approx(3.0 + 2.0)
-    np.testing.assert_array_equal(sign, [1, 1, 1, 1, 1, 1, 0, 1])  # a tie keeps +
+    np.testing.assert_array_equal(sign, [0, 0, 0, 0, 0, 0, 0, 1])  # 3 against 3: the hinge does not choose
     cost, sign = child_segment_choice(costs, [(0, 3), (3, 6)], frames)
     assert cost == pytest.approx(0.0 + 2.0)
     np.testing.assert_array_equal(sign, [1, 1, 1, -1, -1, -1, 0, 1])
@@ -207,9 +207,9 @@ def test_a_long_gap_is_bridged_by_the_shortest_way(monkeypatch):
 
 def test_the_elbows_and_knees_choice_guides_their_childs():
     # the hop clip seen by the orbiting camera of the limb benchmark (seed 0): the wrists' and
-    # ankles' mean error is 59 mm when they decide alone, 46 mm when the candidate farther from
-    # the point the elbow's (knee's) program chose pays the small cost (measured); the elbows and
-    # knees, decided before, are the same either way
+    # ankles' mean error is 59 mm when they decide alone, 50 mm when the candidate farther from
+    # the point the elbow's (knee's) program chose pays the small cost (measured; the left wrist
+    # 48 -> 21 mm); the elbows and knees, decided before, are the same either way
     from artraj.skeleton import JOINTS, TORSO, Skeleton, bone_lengths_from_positions
     from artraj.synthetic import CameraKind, SceneOptions, make_scene
     from pipeline.bench_limbs import CLIPS
@@ -227,7 +227,8 @@ def test_the_elbows_and_knees_choice_guides_their_childs():
                   for j in LIMB_JOINTS}
     alone, guided = err[0.0], err[LimbOptions().parent_choice_weight]
     ends = ("l_wrist", "r_wrist", "l_ankle", "r_ankle")
-    assert np.mean([guided[j].mean() for j in ends]) < 0.85 * np.mean([alone[j].mean() for j in ends])
+    assert np.mean([guided[j].mean() for j in ends]) < 0.9 * np.mean([alone[j].mean() for j in ends])
+    assert guided["l_wrist"].mean() < 0.6 * alone["l_wrist"].mean()
     for j in ("l_elbow", "r_elbow", "l_knee", "r_knee", "head"):
         np.testing.assert_array_equal(guided[j], alone[j])
 
