@@ -244,6 +244,10 @@ def child_hinge_costs(
     return out
 
 
+#: two child costs closer than this (m^2, weighted) are a tie in :func:`child_segment_choice`
+CHOICE_TIE_M2 = 1e-12
+
+
 def child_segment_choice(
     costs: np.ndarray, child_segments: list[tuple[int, int]], frames: np.ndarray
 ) -> tuple[float, np.ndarray]:
@@ -283,10 +287,6 @@ def child_segment_choice(
     rest = frames & ~used
     sign[rest] = better(costs[0][rest], costs[1][rest])
     return total + float(np.minimum(costs[0], costs[1])[rest].sum()), sign
-
-
-#: two child costs closer than this (m^2, weighted) are a tie in :func:`child_segment_choice`
-CHOICE_TIE_M2 = 1e-12
 
 
 #: the torso as an elliptic cylinder between pelvis and neck: half width a fraction of the
