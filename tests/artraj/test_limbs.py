@@ -175,6 +175,27 @@ def test_a_gap_is_bridged_without_swinging():
     assert err[None][seen].mean() < 1.05 * err[0.0][seen].mean()
 
 
+def _benchmark_scene(clip: str, camera: str, seed: int, n_frames: int, start_frame: int):
+    """A scene as the limb benchmark draws it (a shipped CMU clip, 2 px noise, 5% missing)."""
+    from artraj.synthetic import CameraKind, SceneOptions, make_scene
+    from pipeline.bench_limbs import CLIPS
+    from pipeline.mocap import load_mocap
+
+    return make_scene(load_mocap(CLIPS / clip), np.random.default_rng(seed),
+                      SceneOptions(camera=CameraKind(camera), n_frames=n_frames, start_frame=start_frame))
+
+
+def _joint_errors(scene, options: LimbOptions) -> dict[str, np.ndarray]:
+    """Per limb joint, (F,) metres from the truth of the limb stage with the true torso and lengths."""
+    from artraj.skeleton import bone_lengths_from_positions
+
+    truth = scene.motion.positions_world
+    motion, _ = reconstruct_limbs(scene.cameras, scene.keypoints, scene.motion.subset(TORSO),
+                                  Skeleton(lengths_m=bone_lengths_from_positions(truth)), options)
+    return {j: np.linalg.norm(motion.positions_world[:, JOINTS.index(j)] - truth[:, JOINTS.index(j)], axis=1)
+            for j in LIMB_JOINTS}
+
+
 def test_a_long_gap_is_bridged_by_the_shortest_way(monkeypatch):
     # the walk-by scene of the limb benchmark (CMU 131_01): the right ankle is unseen for 28-29
     # frames while the shank swings forwards and back. With the acceleration rows alone the
@@ -182,23 +203,14 @@ def test_a_long_gap_is_bridged_by_the_shortest_way(monkeypatch):
     # mean error in the gap, measured); with the long gap's velocity rows 90 mm, the seen frames
     # unchanged (27 -> 29 mm)
     import artraj.basis as basis
-    from artraj.skeleton import JOINTS, TORSO, Skeleton, bone_lengths_from_positions
-    from artraj.synthetic import CameraKind, SceneOptions, make_scene
-    from pipeline.bench_limbs import CLIPS
-    from pipeline.mocap import load_mocap
 
-    scene = make_scene(load_mocap(CLIPS / "cmu131_01_walk_bvh11.bvh"), np.random.default_rng(3),
-                       SceneOptions(camera=CameraKind.WALKBY, n_frames=150, start_frame=60))
-    truth = scene.motion.positions_world
+    scene = _benchmark_scene("cmu131_01_walk_bvh11.bvh", "walkby", 3, 150, 60)
     unseen = ~np.all(np.isfinite(scene.keypoints.joint("r_ankle")), axis=1)
     assert unseen[25:54].all() and unseen.sum() < 40  # one long gap
     err = {}
     for factor in (0.0, basis.GAP_VELOCITY_FACTOR):
         monkeypatch.setattr(basis, "GAP_VELOCITY_FACTOR", factor)
-        motion, _ = reconstruct_limbs(scene.cameras, scene.keypoints, scene.motion.subset(TORSO),
-                                      Skeleton(lengths_m=bone_lengths_from_positions(truth)), LimbOptions())
-        i = JOINTS.index("r_ankle")
-        err[factor] = np.linalg.norm(motion.positions_world[:, i] - truth[:, i], axis=1)
+        err[factor] = _joint_errors(scene, LimbOptions())["r_ankle"]
     no_velocity, ours = err[0.0], err[basis.GAP_VELOCITY_FACTOR]
     assert no_velocity[25:54].mean() > 0.3
     assert ours[25:54].mean() < 0.15
@@ -210,22 +222,10 @@ def test_the_elbows_and_knees_choice_guides_their_childs():
     # ankles' mean error is 59 mm when they decide alone, 50 mm when the candidate farther from
     # the point the elbow's (knee's) program chose pays the small cost (measured; the left wrist
     # 48 -> 21 mm); the elbows and knees, decided before, are the same either way
-    from artraj.skeleton import JOINTS, TORSO, Skeleton, bone_lengths_from_positions
-    from artraj.synthetic import CameraKind, SceneOptions, make_scene
-    from pipeline.bench_limbs import CLIPS
-    from pipeline.mocap import load_mocap
-
-    scene = make_scene(load_mocap(CLIPS / "cmu131_03_hop_bvh11.bvh"), np.random.default_rng(0),
-                       SceneOptions(camera=CameraKind.ORBIT90, n_frames=150, start_frame=90))
-    truth = scene.motion.positions_world
-    skeleton = Skeleton(lengths_m=bone_lengths_from_positions(truth))
-    err = {}
-    for w in (0.0, LimbOptions().parent_choice_weight):
-        motion, _ = reconstruct_limbs(scene.cameras, scene.keypoints, scene.motion.subset(TORSO), skeleton,
-                                      LimbOptions(parent_choice_weight=w))
-        err[w] = {j: np.linalg.norm(motion.positions_world[:, JOINTS.index(j)] - truth[:, JOINTS.index(j)], axis=1)
-                  for j in LIMB_JOINTS}
-    alone, guided = err[0.0], err[LimbOptions().parent_choice_weight]
+    scene = _benchmark_scene("cmu131_03_hop_bvh11.bvh", "orbit90", 0, 150, 90)
+    alone = _joint_errors(scene, LimbOptions(parent_choice_weight=0.0))
+    guided = _joint_errors(scene, LimbOptions())
+    assert LimbOptions().parent_choice_weight > 0
     ends = ("l_wrist", "r_wrist", "l_ankle", "r_ankle")
     assert np.mean([guided[j].mean() for j in ends]) < 0.9 * np.mean([alone[j].mean() for j in ends])
     assert guided["l_wrist"].mean() < 0.6 * alone["l_wrist"].mean()
@@ -333,13 +333,7 @@ def test_thigh_adducted_beyond_the_soft_band_pays_a_little():
 
 @pytest.fixture(scope="module")
 def walk_scene():
-    from artraj.synthetic import CameraKind, SceneOptions, make_scene
-    from pipeline.mocap import load_mocap
-    from pipeline.bench_limbs import CLIPS
-
-    motion = load_mocap(CLIPS / "cmu131_01_walk_bvh11.bvh")
-    return make_scene(motion, np.random.default_rng(0),
-                      SceneOptions(camera=CameraKind.STATIONARY_FAR, n_frames=60, start_frame=60))
+    return _benchmark_scene("cmu131_01_walk_bvh11.bvh", "stationary_far", 0, 60, 60)
 
 
 def test_knee_hinge_picks_the_ankle_branch_on_mocap(walk_scene):
