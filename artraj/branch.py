@@ -16,20 +16,33 @@ speed; SCIP is the reference it is checked against):
 
 * Incumbent: Viterbi over the chain surrogate ``sum |d_t - d_t'|^2`` (first
   differences: the DCT vectors are eigenvectors of the path Laplacian), then
-  single-flip descent on the exact E.
-* Bound: branch and bound over frames in a fixed order. A node fixes the signs
-  of the first L frames; the free frames keep only the part of their residual
+  single-flip descent on the exact E. That starts 1.09-1.67x above the
+  optimum on the F = 300 benchmark instances, so a first pass of the branch
+  and bound below keeps only ``BEAM`` live nodes per level (a beam search);
+  its best leaf is the incumbent of the second, full pass (if the first was
+  not already exact).
+* Bound: breadth-first branch and bound over frames. A node fixes the signs
+  of some frames; the free frames keep only the part of their residual
   perpendicular to their ray (m_t is perpendicular to v_t, so this drops
   exactly the one non-convex term), giving a linear least-squares lower bound.
-  All nodes of a level share the matrix N_L, so a level costs one small
-  Cholesky inverse plus one matrix product for all nodes. Tangent frames
-  (l_t = 0) are fixed first: their along-ray term is sign-free and convex.
+  All nodes of a level branch on the same frame, so they share the matrix
+  N_L; fixing frame t to sign s raises a node's bound by exactly
+  ``(y_t - s l_t)^2 / (1 + q_t)`` (``y_t = a_t^T N_L^-1 R``,
+  ``q_t = a_t^T N_L^-1 a_t``), so a node costs O(3K), not O(9K^2): its fit
+  and predicted along-ray coordinates are updated by rank one and recomputed
+  exactly every ``REFRESH_LEVELS`` levels. Tangent frames (l_t = 0) are fixed
+  first: their along-ray term is sign-free and convex.
+* Branching frame: strong branching per level (:func:`_choose_frame`): the
+  free frame whose children leave the fewest sampled live nodes under the
+  incumbent. Against the greedy fixed order it replaced (most informative
+  along-ray frame first), it certifies all six F = 300 benchmark instances
+  where that order certified two.
 * Dominance cuts: some optimal pair (s, beta) has every s_t a best response to
   beta (flipping a non-best s_t at fixed beta cannot raise the energy), i.e.
   ``s_t (a_t^T beta - tau_t) >= 0`` with ``a_t = G_t^T v_t`` and
   ``tau_t = (p_t(+) - p_t(-)) / 4 l_t``. A node may therefore add that half
   space for each fixed frame; one half space at a time has a closed form
-  (``lb + viol^2 / a^T N_L^-1 a``), applied for the newest few fixed frames,
+  (``lb + viol^2 / a^T N_L^-1 a``), applied for the newest ``N_CUTS`` fixed frames,
   and children inherit their parent's bound (their region is a subset).
 * Envelope bound (``bound="envelope"``, optional): the dropped along-ray term
   of a free frame, ``min_s (s l_t - y_t)^2`` with ``y_t = a_t^T beta``, is at
@@ -216,32 +229,6 @@ def flip_descent(q: _Quadratic, s: np.ndarray, max_iter: int = 10_000) -> np.nda
     return s
 
 
-def branch_order(q: _Quadratic) -> np.ndarray:
-    """Order of branching: most informative along-ray frames first.
-
-    Greedy: the next frame maximises ``l_t^2 q_t / (1 + q_t)``, where q_t is the
-    variance of its along-ray coordinate under the current fit; decisive
-    frames that pin the trajectory come first, grazing ones (l_t ~ 0) last.
-    """
-    n = len(q.half)
-    A = np.einsum("nci,nc->ni", q.G, q.ray)  # along-ray rows a_t
-    P = q.N - np.einsum("ni,nj->ij", A, A)  # perpendicular-only normal matrix
-    scale = np.trace(q.N) / len(q.N)
-    Minv = np.linalg.inv(P + 1e-6 * scale * np.eye(len(P)))
-    order = np.empty(n, int)
-    free = np.ones(n, bool)
-    h2 = q.half**2
-    for k in range(n):
-        var = _quad_rows(A, Minv)
-        score = np.where(free, h2 * var / (1 + var), -np.inf)
-        t = int(np.argmax(score))
-        order[k] = t
-        free[t] = False
-        u = Minv @ A[t]
-        Minv -= np.outer(u, u) / (1 + A[t] @ u)
-    return order
-
-
 def _incumbent(q: _Quadratic) -> tuple[np.ndarray, float]:
     n = len(q.half)
     best_s, best_e = np.ones(n), np.inf
@@ -258,127 +245,228 @@ def _incumbent(q: _Quadratic) -> tuple[np.ndarray, float]:
 ENVELOPE_MIN_NODES = 1000
 
 
+def _inv_psd_checked(N: np.ndarray) -> tuple[np.ndarray, bool]:
+    """(inverse, well conditioned): :func:`_inv_psd` and whether Cholesky took it (no pseudo-inverse)."""
+    try:
+        L = np.linalg.cholesky(N)
+    except np.linalg.LinAlgError:
+        return _pinv_psd(N), False
+    d = np.diag(L)
+    if d.min() ** 2 <= d.max() ** 2 * 1e-10:
+        return _pinv_psd(N), False
+    Li = np.linalg.inv(L)
+    return Li.T @ Li, True
+
+
+#: levels between exact recomputations of the nodes' fits (between them a fit is updated by the
+#: rank-one formula, which accumulates rounding)
+REFRESH_LEVELS = 16
+#: live nodes sampled to choose a level's branching frame
+CHOICE_SAMPLE = 128
+#: live nodes per level of the first, capped pass, whose best leaf is the second pass's incumbent
+#: (Viterbi plus flips starts 1.09-1.67x above the optimum on the F = 300 benchmark instances)
+BEAM = 64
+#: newest branched frames whose dominance cuts a node keeps
+N_CUTS = 24
+#: levels between roundings of the best node into a candidate incumbent
+ROUND_EVERY = 4
+
+
+def _choose_frame(
+    R: np.ndarray, base: np.ndarray, ub: float, NA: np.ndarray, qv: np.ndarray, free: np.ndarray,
+    q: _Quadratic, prior_min: np.ndarray,
+) -> int:
+    """The frame all live nodes of a level branch on: strong branching on a sample of them.
+
+    A child fixing frame t to sign s raises its parent's least-squares bound by
+    ``(y_t - s l_t)^2 / (1 + q_t)`` (y_t = a_t^T N_L^-1 R, q_t = a_t^T N_L^-1 a_t). The chosen
+    frame leaves the fewest sampled children under ``ub``; ties go to the larger sum of the
+    smaller raises. (The greedy fixed order this replaced left 4 of 6 F = 300 benchmark
+    instances uncertified at the node cap; this choice certifies them with 3-10x fewer nodes.)
+    """
+    if len(R) > CHOICE_SAMPLE:
+        sel = np.random.default_rng(len(R)).choice(len(R), CHOICE_SAMPLE, replace=False)
+        R, base = R[sel], base[sel]
+    Yf = R @ NA[:, free]
+    qf, l = qv[free], q.half[free]
+    inc_p = (Yf - l) ** 2 / (1 + qf) + (q.prior_plus - prior_min)[free]
+    inc_m = (Yf + l) ** 2 / (1 + qf) + (q.prior_minus - prior_min)[free]
+    surv = (base[:, None] + inc_p < ub).sum(0) + (base[:, None] + inc_m < ub).sum(0)
+    gain = np.minimum(inc_p, inc_m).sum(0)
+    key = surv - 0.5 * gain / max(float(gain.max()), 1e-300)
+    return int(free[np.argmin(key)])
+
+
 def _branch_and_bound(
     q: _Quadratic, max_nodes: int, rel_tol: float, envelope_steps: int | None = None,
-    envelope_min_nodes: int = ENVELOPE_MIN_NODES,
+    envelope_min_nodes: int = ENVELOPE_MIN_NODES, incumbent: tuple[np.ndarray, float] | None = None,
 ) -> tuple[np.ndarray, float, float, int, bool]:
     """Breadth-first branch and bound; returns (signs, value, lower bound, nodes, capped).
 
-    A node fixes the signs of the first L frames of :func:`branch_order`; its
-    bound fits all frames with the free frames' along-ray terms dropped.
+    All live nodes of a level branch on the same frame (chosen by :func:`_choose_frame`), so they
+    share N_L; a node carries R = r0 + W s over its fixed frames, its fit c_L - R^T N_L^-1 R and
+    the predicted along-ray coordinates of the newest branched frames (for the dominance cuts),
+    all updated by rank one per level and recomputed exactly every ``REFRESH_LEVELS`` levels.
     """
     n = len(q.half)
-    best_s, best_e = _incumbent(q)
+    best_s, best_e = _incumbent(q) if incumbent is None else incumbent
 
     def tol() -> float:
         return rel_tol * max(abs(best_e), 1e-12) + 1e-14 * max(q.c, 1.0)
 
-    order = branch_order(q)
-    # tangent frames (l_t = 0) do not branch; their along-ray term is convex, so fix them first
-    order = np.concatenate([order[q.half[order] == 0], order[q.half[order] > 0]])
-    A = np.einsum("nci,nc->ni", q.G, q.ray)
+    A = np.einsum("nci,nc->ni", q.G, q.ray)  # along-ray rows a_t; W[:, t] = l_t a_t
     N_level = q.N - np.einsum("ni,nj->ij", A, A)
+    Ninv, exact = _inv_psd_checked(N_level)
     c_level = float(np.sum(q.mid * q.mid))
     prior_min = np.minimum(q.prior_plus, q.prior_minus)
     free_prior = float(prior_min.sum())
     with np.errstate(divide="ignore", invalid="ignore"):
         tau = np.where(q.half > 0, (q.prior_plus - q.prior_minus) / (4 * q.half), 0.0)
-    R = q.r0[None].copy()  # (nodes, 3K)
-    # The live nodes' signs are kept as a tree, not as an (nodes, n) array copied at every level
-    # (that copy cost more than the bounds at F = 300): per finished level, each kept node's
-    # parent index and its sign; the newest branched frames' signs also as columns, for the cuts.
-    parent = np.zeros(1, np.int64)
-    sgn = np.zeros(1, np.int8)
-    hist: list[tuple[int, np.ndarray, np.ndarray]] = []
-    s_recent = np.zeros((1, 0), np.int8)
+    R = q.r0[None].copy()
+    fit = c_level - _quad_rows(R, Ninv)
+    NA = Ninv @ A.T  # N_L^-1 a_t of every frame, and a_t^T N_L^-1 a_t, for the branching choice
+    qv_all = np.einsum("in,ni->n", NA, A)
+    recent: list[int] = []  # the newest branched frames, whose dominance cuts are kept
+    Y = np.zeros((1, 0))  # their predicted along-ray coordinates a_j^T N_L^-1 R
+    S = np.zeros((1, 0))  # and their signs
     fixed_prior = np.zeros(1)
     lb_node = np.full(1, -np.inf)  # best bound known for each live node (children inherit it)
+    # the live nodes' signs as a tree: per finished level, (frame, each node's parent, its sign)
+    hist: list[tuple[int, np.ndarray, np.ndarray]] = []
     lb_dropped = np.inf
-    branched: list[int] = []
-    n_cuts = 8
     nodes, capped = 1, False
+    free_mask = np.ones(n, bool)
+    tangent = [int(t) for t in np.flatnonzero(q.half == 0)]
+    since_refresh = 0
 
-    def signs_of(i: int, t: int) -> np.ndarray:
-        """(n,) signs fixed so far at live node i of the current level (0 = free)."""
+    def signs_of(t: int, par_i: int, sg_i: int) -> np.ndarray:
+        """(n,) signs of a child (parent par_i, sign sg_i at frame t); 0 = free."""
         out = np.zeros(n, np.int8)
-        out[t] = sgn[i]
-        j = parent[i]
+        out[t] = sg_i
+        j = par_i
         for tt, par, sg in reversed(hist):
             out[tt] = sg[j]
             j = par[j]
         return out
 
-    for level, t in enumerate(order):
-        N_level = N_level + np.outer(A[t], A[t])
-        c_level += float(q.half[t] ** 2)
+    for level in range(n):
+        ub = best_e - tol()
+        if tangent:  # the ray touches the sphere (l_t = 0): no branch, its along-ray term is convex
+            t = tangent.pop()
+        elif len(R) >= 2 and exact:
+            base = np.maximum(fit + fixed_prior + free_prior, lb_node)
+            t = _choose_frame(R, base, ub, NA, qv_all, np.flatnonzero(free_mask), q, prior_min)
+        else:  # one live node, or N_L near singular: the widest pair of candidates
+            free = np.flatnonzero(free_mask)
+            t = int(free[np.argmax(q.half[free])])
+        free_mask[t] = False
+        a, l = A[t], float(q.half[t])
+        u = NA[:, t].copy() if exact else Ninv @ a
+        qv = float(a @ u)
+        y = R @ u
+        Au = A[recent] @ u
         free_prior -= float(prior_min[t])
-        w = q.W[:, t]
-        m = len(R)
-        if q.half[t] > 0:
-            R = np.concatenate([R + w, R - w])
-            parent = np.concatenate([np.arange(m), np.arange(m)])
-            sgn = np.concatenate([np.ones(m, np.int8), -np.ones(m, np.int8)])
-            s_recent = np.concatenate([np.concatenate([s_recent, s_recent]), sgn[:, None]], axis=1)[:, -n_cuts:]
-            fixed_prior = np.concatenate([fixed_prior + q.prior_plus[t], fixed_prior + q.prior_minus[t]])
-            lb_node = np.concatenate([lb_node, lb_node])
-        else:  # the ray touches the sphere: both signs give the same point
-            parent = np.arange(m)
-            sgn = np.full(m, 1 if q.prior_plus[t] <= q.prior_minus[t] else -1, np.int8)
-            fixed_prior = fixed_prior + prior_min[t]
+        c_level += l**2
+        N_level = N_level + np.outer(a, a)
         last = level == n - 1
-        Ninv_level = q.Ninv if last else _inv_psd(N_level)
-        lb = c_level - _quad_rows(R, Ninv_level) + fixed_prior + free_prior
-        lb_ls = lb
+        m = len(R)
+        # children: sign +1 then -1 (one child, the cheaper prior, at a tangent frame)
+        signs = (1, -1) if l > 0 else (1 if q.prior_plus[t] <= q.prior_minus[t] else -1,)
+        par = np.tile(np.arange(m), len(signs))
+        sg = np.repeat(np.array(signs, np.int8), m)
+        w_t = q.W[:, t] if l > 0 else np.zeros(R.shape[1])
+        # rank-one update: R' = R + s w, N' = N + a a^T, fit' = fit + (y - s l)^2 / (1 + q)
+        coef = np.concatenate([(sgn * l - y) / (1 + qv) for sgn in signs])
+        fit_c = np.tile(fit, len(signs)) + coef**2 * (1 + qv)
+        prior_c = np.concatenate([fixed_prior + (q.prior_plus[t] if sgn > 0 else q.prior_minus[t]) for sgn in signs])
+        exact_before = exact
+        if last:
+            Ninv, exact = q.Ninv, True
+        elif exact and since_refresh + 1 < REFRESH_LEVELS:
+            Ninv = Ninv - np.outer(u, u) / (1 + qv)
+            Au_all = A @ u
+            NA -= np.outer(u, Au_all / (1 + qv))
+            qv_all -= Au_all**2 / (1 + qv)
+            since_refresh += 1
+        else:  # exactly, now and then: the rank-one updates accumulate rounding
+            Ninv, exact = _inv_psd_checked(N_level)
+            NA = Ninv @ A.T
+            qv_all = np.einsum("in,ni->n", NA, A)
+            since_refresh = 0
+        R_all = None
+        if not exact_before or since_refresh == 0:
+            R_all = R[par] + sg[:, None] * w_t
+            fit_c = c_level - _quad_rows(R_all, Ninv)
+        lb = fit_c + prior_c + free_prior
         nodes += len(lb)
         if last:
             i = int(np.argmin(lb))
-            if lb[i] < best_e:
-                best_e, best_s = float(lb[i]), signs_of(i, t).astype(float)
+            s_i = signs_of(t, int(par[i]), int(sg[i])).astype(float)
+            e_i = float(q.energy(s_i[None])[0])
+            if e_i < best_e:
+                best_e, best_s = e_i, s_i
             break
-        if q.half[t] > 0:
-            branched.append(t)
-        # dominance cuts: each fixed s_j must be the best response to beta (one cut at a time,
-        # closed form; the newest frame and a few recent ones)
-        recent = np.array(branched[-n_cuts:], int)
-        if len(recent):
-            NA = Ninv_level @ A[recent].T  # (3K, m)
-            ana = np.einsum("im,mi->m", NA, A[recent])
-            U = R @ NA - tau[recent]
-            viol = np.maximum(0.0, -s_recent * U)
-            cut = np.where(ana > 0, viol**2 / np.where(ana > 0, ana, 1.0), 0.0)
-            lb = lb + cut.max(axis=1)
-        lb = np.maximum(lb, lb_node)  # a child's region lies inside its parent's
+        lb_ls = lb
+        lb = np.maximum(lb, lb_node[par])
+        # only the children the least-squares bound keeps get cuts, state and R
+        c = np.flatnonzero(lb < ub)
+        if len(c) < len(lb):
+            lb_dropped = min(lb_dropped, float(np.delete(lb, c).min()))
+        par, sg, coef, fit_c, prior_c, lb, lb_ls = par[c], sg[c], coef[c], fit_c[c], prior_c[c], lb[c], lb_ls[c]
+        if l > 0:
+            recent = recent + [t]
+        if R_all is not None:
+            R_all = R_all[c]
+            Y_c = R_all @ (Ninv @ A[recent].T)
+            S_c = np.concatenate([S[par], sg[:, None].astype(float)], axis=1) if l > 0 else S[par]
+        elif l > 0:
+            Y_c = np.concatenate([Y[par] + coef[:, None] * Au, (y[par] + coef * qv)[:, None]], axis=1)
+            S_c = np.concatenate([S[par], sg[:, None].astype(float)], axis=1)
+        else:
+            Y_c, S_c = Y[par] + coef[:, None] * Au, S[par]
+        if len(recent) > N_CUTS:
+            recent, Y_c, S_c = recent[1:], Y_c[:, 1:], S_c[:, 1:]
+        if recent and len(c):  # dominance cuts: each fixed s_j is the best response to beta
+            r = np.array(recent)
+            ana = _quad_rows(A[r], Ninv)
+            inv_ana = np.where(ana > 0, 1.0 / np.where(ana > 0, ana, 1.0), 0.0)
+            viol = np.maximum(0.0, S_c * (tau[r] - Y_c))
+            lb = np.maximum(lb, lb_ls + (viol * viol * inv_ana).max(axis=1))
+
+        def child_R(ix: np.ndarray) -> np.ndarray:
+            return R_all[ix] if R_all is not None else R[par[ix]] + sg[ix, None] * w_t
+
+        keep = lb < ub
         if envelope_steps is not None:
-            work = np.flatnonzero(lb < best_e - tol())
+            work = np.flatnonzero(keep)
             if len(work) >= envelope_min_nodes:
                 lb[work] = np.maximum(lb[work], _envelope_bounds(
-                    q, A, order[level + 1:], N_level, Ninv_level, R[work], lb_ls[work], envelope_steps,
-                    best_e - tol()))
-        # round the best node: free frames take the sign of their predicted along-ray coordinate
-        i = int(np.argmin(lb))
-        u = A @ (Ninv_level @ R[i])
-        s_i = signs_of(i, t)
-        s_try = np.where(s_i != 0, s_i, np.where(u >= 0, 1, -1)).astype(float)
-        e_try = float(q.energy(s_try[None])[0])
-        if e_try < best_e * (1 + 0.05):  # close to the incumbent: polish it
-            s_try = flip_descent(q, s_try)
+                    q, A, np.flatnonzero(free_mask), N_level, Ninv, child_R(work), lb_ls[work], envelope_steps, ub))
+                keep = lb < ub
+        if keep.any() and level % ROUND_EVERY == 0:
+            # round the best node: free frames take the sign of their predicted along-ray coordinate
+            i = int(np.argmin(np.where(keep, lb, np.inf)))
+            s_i = signs_of(t, int(par[i]), int(sg[i]))
+            u_i = A @ (Ninv @ child_R(np.array([i]))[0])
+            s_try = np.where(s_i != 0, s_i, np.where(u_i >= 0, 1, -1)).astype(float)
             e_try = float(q.energy(s_try[None])[0])
-        if e_try < best_e:
-            best_e, best_s = e_try, s_try
-        keep = lb < best_e - tol()
-
-        if np.any(~keep):
+            if e_try < best_e * (1 + 0.05):  # close to the incumbent: polish it
+                s_try = flip_descent(q, s_try)
+                e_try = float(q.energy(s_try[None])[0])
+            if e_try < best_e:
+                best_e, best_s = e_try, s_try
+                keep = lb < best_e - tol()
+        if not keep.all():
             lb_dropped = min(lb_dropped, float(lb[~keep].min()))
-        if keep.sum() > max_nodes:
+        k = np.flatnonzero(keep)
+        if len(k) > max_nodes:
             capped = True
-            idx = np.flatnonzero(keep)
-            part = np.argpartition(lb[idx], max_nodes)
-            lb_dropped = min(lb_dropped, float(lb[idx[part[max_nodes:]]].min()))
-            keep = np.zeros_like(keep)
-            keep[idx[part[:max_nodes]]] = True
-        R, fixed_prior, lb_node = R[keep], fixed_prior[keep], lb[keep]
-        parent, sgn, s_recent = parent[keep], sgn[keep], s_recent[keep]
-        hist.append((int(t), parent, sgn))
+            part = np.argpartition(lb[k], max_nodes)
+            lb_dropped = min(lb_dropped, float(lb[k[part[max_nodes:]]].min()))
+            k = np.sort(k[part[:max_nodes]])
+        R = child_R(k)
+        fit, Y, S, fixed_prior, lb_node = fit_c[k], Y_c[k], S_c[k], prior_c[k], lb[k]
+        hist.append((int(t), par[k], sg[k]))
         if len(R) == 0:
             break
     return best_s, best_e, min(best_e, lb_dropped), nodes, capped
@@ -426,7 +514,7 @@ def solve_branches(
     prior_plus: np.ndarray | None = None,
     prior_minus: np.ndarray | None = None,
     *,
-    max_nodes: int = 1 << 14,
+    max_nodes: int = 1 << 16,
     rel_tol: float = 1e-7,
     bound: str = "least_squares",
     envelope_steps: int = 6,
@@ -451,8 +539,12 @@ def solve_branches(
         raise ValueError(f"bound must be 'least_squares' or 'envelope', not {bound!r}")
     t0 = time.perf_counter()
     q, obs = build_quadratic(cand, theta, prior_plus, prior_minus)
-    s, value, lower, nodes, capped = _branch_and_bound(
-        q, max_nodes, rel_tol, envelope_steps if bound == "envelope" else None, envelope_min_nodes)
+    steps = envelope_steps if bound == "envelope" else None
+    s, value, lower, nodes, capped = _branch_and_bound(q, min(BEAM, max_nodes), rel_tol, steps, envelope_min_nodes)
+    if capped and BEAM < max_nodes:
+        s, value, lower, more, capped = _branch_and_bound(
+            q, max_nodes, rel_tol, steps, envelope_min_nodes, incumbent=(s, value))
+        nodes += more
     sign = np.zeros(cand.n_frames, np.int8)
     sign[obs] = s.astype(np.int8)
     return BranchSolution(sign, value, lower, nodes, time.perf_counter() - t0, capped)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from artraj.basis import dct_basis
+from artraj import branch
 from artraj.branch import energy, solve_branches, solve_brute_force
 from artraj.candidates import Candidates, ray_sphere_candidates
 
@@ -35,9 +36,25 @@ def random_priors(n_frames: int, rng: np.random.Generator) -> tuple[np.ndarray, 
 CASES = [(seed, moving, priors, missing) for seed in range(3) for moving in (True, False) for priors in (False, True) for missing in (0, 3)]
 
 
+@pytest.fixture(params=["default", "small"])
+def solver_knobs(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
+    """The solver as shipped, and with knobs so small that at F = 16 every path runs: the capped
+    first pass and the second from its incumbent, exact refreshes between rank-one updates, the
+    cut window sliding, rounding at every level."""
+    if request.param == "small":
+        monkeypatch.setattr(branch, "BEAM", 2)
+        monkeypatch.setattr(branch, "REFRESH_LEVELS", 3)
+        monkeypatch.setattr(branch, "N_CUTS", 2)
+        monkeypatch.setattr(branch, "ROUND_EVERY", 1)
+        monkeypatch.setattr(branch, "CHOICE_SAMPLE", 3)
+    return request.param
+
+
 @pytest.mark.parametrize(("seed", "moving", "with_priors", "n_missing"), CASES)
 @pytest.mark.parametrize("bound", ["least_squares", "envelope"])
-def test_matches_brute_force(seed: int, moving: bool, with_priors: bool, n_missing: int, bound: str) -> None:
+def test_matches_brute_force(
+    seed: int, moving: bool, with_priors: bool, n_missing: int, bound: str, solver_knobs: str
+) -> None:
     # with the envelope bound on every level (envelope_min_nodes=1): a bound above some node's
     # true minimum would prune the optimum, and the value would exceed the brute force's
     rng = np.random.default_rng(seed)
@@ -54,9 +71,10 @@ def test_matches_brute_force(seed: int, moving: bool, with_priors: bool, n_missi
     assert np.all(sol.sign[~cand.observed] == 0)
 
 
-def test_envelope_bound_certifies_f300_where_least_squares_cannot() -> None:
-    # the branch benchmark's F = 300, K = 5 stationary-camera instance: least squares hits the
-    # node cap with a 5% gap; the envelope bound certifies (measured 8.1697 either way)
+def test_f300_certified_with_either_bound() -> None:
+    # the branch benchmark's F = 300, K = 5 stationary-camera instance: the solver of 2026-12-13
+    # (a fixed branching order, one pass) hit the node cap there with a gap of 5%; the level-wise
+    # strong branching certifies it with the least-squares bound, and the envelope bound agrees
     from pipeline.bench_branch import _ours_sizes, _scip_sizes, limb_scene
 
     rng = np.random.default_rng(2011)
@@ -71,10 +89,13 @@ def test_envelope_bound_certifies_f300_where_least_squares_cannot() -> None:
     theta = dct_basis(300, 5)
     ls = solve_branches(cand, theta)
     env = solve_branches(cand, theta, bound="envelope")
-    assert ls.capped and ls.gap > 0.01 * ls.value
+    assert ls.certified() and not ls.capped
     assert env.certified() and not env.capped
-    assert env.value == pytest.approx(ls.value, rel=1e-9)  # the incumbent was optimal all along
-    assert ls.lower_bound <= env.value <= ls.value * (1 + 1e-12)
+    assert env.value == pytest.approx(ls.value, rel=1e-7)
+    # fast mode on the same instance: a gap, reported, around the certified optimum
+    fast = solve_branches(cand, theta, max_nodes=256)
+    assert fast.capped and fast.gap > 1e-4 * fast.value
+    assert fast.lower_bound <= ls.value * (1 + 1e-7) <= fast.value * (1 + 1e-7)
     with pytest.raises(ValueError, match="bound must be"):
         solve_branches(cand, theta, bound="sdp")
 
