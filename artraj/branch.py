@@ -532,8 +532,8 @@ def solve_branches(
         rel_tol: relative tolerance of the certificate.
         bound: "least_squares" (the free frames' along-ray terms dropped) or "envelope" (also their
             convex envelope, on levels with at least ``envelope_min_nodes`` live nodes, by
-            ``envelope_steps`` majorise-minimise steps): F = 300 benchmark instances certified 5 of
-            6 against 2 of 6, at 0.26 to 57 s against 0.30 to 6 s.
+            ``envelope_steps`` majorise-minimise steps). On the F = 300 benchmark instances both
+            certify all six; least squares in 0.34 to 1.2 s, the envelope in 0.34 to 18 s.
     """
     if bound not in ("least_squares", "envelope"):
         raise ValueError(f"bound must be 'least_squares' or 'envelope', not {bound!r}")

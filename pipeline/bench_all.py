@@ -179,9 +179,12 @@ def _branch_discussion(md: str) -> str:
         cert = [r for r in ours if r["certified"]]
         unc = [r for r in ours if not r["certified"]]
         if cert:
-            big = max(cert, key=lambda r: r["F"])
-            parts.append(f"Alone, ours certifies up to F = {big['F']} (K = {big['K']}, {big['camera']} camera, "
-                         f"{big['s']:.1f} s).")
+            f_big = max(r["F"] for r in cert)
+            at_big = [r for r in ours if r["F"] == f_big]
+            ok = [r for r in at_big if r["certified"]]
+            parts.append(f"Alone, ours certifies up to F = {f_big}: {len(ok)} of {len(at_big)} instances there, in "
+                         f"{min(r['s'] for r in ok):.2f} to {max(r['s'] for r in ok):.2f} s "
+                         f"({sum(r['s'] < 1.0 for r in ok)} under 1 s).")
         by_f = sorted(cert, key=lambda r: r["F"])
         if len(by_f) >= 2 and by_f[-1]["F"] > by_f[0]["F"]:
             slope = np.polyfit(np.log([r["F"] for r in by_f]), np.log([max(r["s"], 1e-6) for r in by_f]), 1)[0]

@@ -96,7 +96,7 @@ def _row_ours(task: tuple[Candidates, np.ndarray, bool, int, int], bound: str = 
 
 
 #: live nodes per level: the solver's default; the quick report's long sequences use a quarter
-MAX_NODES, MAX_NODES_QUICK = 1 << 14, 1 << 12
+MAX_NODES, MAX_NODES_QUICK = 1 << 16, 1 << 12
 #: F >= LONG_F keeps MAX_NODES_LONG live nodes per level: a cap on time. Every such instance hit the
 #: default cap too (gap 0.3-0.6 after 20-140 s each, 480 s in all); a quarter of the nodes bounds each
 #: at about a quarter of the time, and its gap and time are reported as they come out
@@ -196,7 +196,7 @@ def run(quick: bool, jobs: int = 1) -> str:
     ]
     if not quick:
         lines += ["", f"Node cap for F >= {LONG_F}: {MAX_NODES_LONG} instead of {MAX_NODES}, to bound the time. "
-                  f"With {MAX_NODES} (the full run of 2026-12-13 at commit 24caba7) every one of these instances hit "
+                  f"With 16384 (the default then; the full run of 2026-12-13 at commit 24caba7) every one of these instances hit "
                   "the cap as well, with gaps of 0.3 to 0.6, after 20 to 140 s each: 480 s of that section's 545 s. With a quarter of the nodes the time per "
                   "instance falls about fourfold and the gap is what this cap leaves, reported as is."]
     lines += ["", f"Total wall time {time.perf_counter() - t0:.1f} s."]
