@@ -326,9 +326,13 @@ def _branch_and_bound(
     fit = c_level - _quad_rows(R, Ninv)
     NA = Ninv @ A.T  # N_L^-1 a_t of every frame, and a_t^T N_L^-1 a_t, for the branching choice
     qv_all = np.einsum("in,ni->n", NA, A)
-    recent: list[int] = []  # the newest branched frames, whose dominance cuts are kept
-    Y = np.zeros((1, 0))  # their predicted along-ray coordinates a_j^T N_L^-1 R
-    S = np.zeros((1, 0))  # and their signs
+    # the newest N_CUTS branched frames, whose dominance cuts are kept, as a ring of slots (an empty
+    # slot has sign 0 and cuts nothing): per node their predicted along-ray coordinates
+    # a_j^T N_L^-1 R and their signs
+    ring = np.zeros(N_CUTS, int)
+    n_branched = 0
+    Y = np.zeros((1, N_CUTS))
+    S = np.zeros((1, N_CUTS))
     fixed_prior = np.zeros(1)
     lb_node = np.full(1, -np.inf)  # best bound known for each live node (children inherit it)
     # the live nodes' signs as a tree: per finished level, (frame, each node's parent, its sign)
@@ -364,7 +368,7 @@ def _branch_and_bound(
         u = NA[:, t].copy() if exact else Ninv @ a
         qv = float(a @ u)
         y = R @ u
-        Au = A[recent] @ u
+        Au = A[ring] @ u
         free_prior -= float(prior_min[t])
         c_level += l**2
         N_level = N_level + np.outer(a, a)
@@ -413,21 +417,20 @@ def _branch_and_bound(
         if len(c) < len(lb):
             lb_dropped = min(lb_dropped, float(np.delete(lb, c).min()))
         par, sg, coef, fit_c, prior_c, lb, lb_ls = par[c], sg[c], coef[c], fit_c[c], prior_c[c], lb[c], lb_ls[c]
-        if l > 0:
-            recent = recent + [t]
         if R_all is not None:
             R_all = R_all[c]
-            Y_c = R_all @ (Ninv @ A[recent].T)
-            S_c = np.concatenate([S[par], sg[:, None].astype(float)], axis=1) if l > 0 else S[par]
-        elif l > 0:
-            Y_c = np.concatenate([Y[par] + coef[:, None] * Au, (y[par] + coef * qv)[:, None]], axis=1)
-            S_c = np.concatenate([S[par], sg[:, None].astype(float)], axis=1)
-        else:
-            Y_c, S_c = Y[par] + coef[:, None] * Au, S[par]
-        if len(recent) > N_CUTS:
-            recent, Y_c, S_c = recent[1:], Y_c[:, 1:], S_c[:, 1:]
-        if recent and len(c):  # dominance cuts: each fixed s_j is the best response to beta
-            r = np.array(recent)
+        Y_c = Y[par] + coef[:, None] * Au
+        S_c = S[par]
+        if l > 0:  # the new frame takes the oldest slot
+            pos = n_branched % N_CUTS
+            ring[pos] = t
+            n_branched += 1
+            Y_c[:, pos] = y[par] + coef * qv
+            S_c[:, pos] = sg
+        if R_all is not None:
+            Y_c = R_all @ (Ninv @ A[ring].T)
+        if n_branched and len(c):  # dominance cuts: each fixed s_j is the best response to beta
+            r = ring
             ana = _quad_rows(A[r], Ninv)
             inv_ana = np.where(ana > 0, 1.0 / np.where(ana > 0, ana, 1.0), 0.0)
             viol = np.maximum(0.0, S_c * (tau[r] - Y_c))
