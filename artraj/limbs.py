@@ -67,7 +67,9 @@ class LimbOptions:
         miss_policy: how a ray that misses the sphere is handled.
         refine: run the reprojection refinement.
         f_scale_px: robust loss scale (Huber) in pixels.
-        max_nodes: branch-and-bound node cap (fast mode beyond it).
+        max_nodes: the frame program's node cap (fast mode beyond it). Limb benchmark, seed 0,
+            ``--prior none``: 31 of 72 limbs certified at 2048, 55 at 16384, 63 at 65536, every
+            one with the same signs (184.2 mm), at 28, 42 and 57 s of CPU for the 8 scenes.
         program: "segments" or "frames" (default: frames with prior none, else segments).
         refine_k_fraction: refinement basis K = F * fraction when larger than the program's
             (default 0 with prior none, else 0.25).
@@ -95,7 +97,7 @@ class LimbOptions:
     miss_policy: MissPolicy = MissPolicy.TANGENT
     refine: bool = True
     f_scale_px: float = 3.0
-    max_nodes: int = 1 << 11
+    max_nodes: int = 1 << 14
     refine_k_fraction: float | None = None
     accel_weight_px: float | None = None
     parent_choice_weight: float = 0.1
