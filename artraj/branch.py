@@ -327,11 +327,11 @@ def _branch_and_bound(
     NA = Ninv @ A.T  # N_L^-1 a_t of every frame, and a_t^T N_L^-1 a_t, for the branching choice
     qv_all = np.einsum("in,ni->n", NA, A)
     # the newest N_CUTS branched frames, whose dominance cuts are kept, as a ring of slots (an empty
-    # slot has sign 0 and cuts nothing): per node their predicted along-ray coordinates
-    # a_j^T N_L^-1 R and their signs
+    # slot has sign 0 and cuts nothing): per node their signs s_j and slacks
+    # Z_j = s_j (tau_j - a_j^T N_L^-1 R), positive where the cut bites
     ring = np.zeros(N_CUTS, int)
     n_branched = 0
-    Y = np.zeros((1, N_CUTS))
+    Z = np.zeros((1, N_CUTS))
     S = np.zeros((1, N_CUTS))
     fixed_prior = np.zeros(1)
     lb_node = np.full(1, -np.inf)  # best bound known for each live node (children inherit it)
@@ -419,22 +419,21 @@ def _branch_and_bound(
         par, sg, coef, fit_c, prior_c, lb, lb_ls = par[c], sg[c], coef[c], fit_c[c], prior_c[c], lb[c], lb_ls[c]
         if R_all is not None:
             R_all = R_all[c]
-        Y_c = Y[par] + coef[:, None] * Au
         S_c = S[par]
+        Z_c = Z[par] - coef[:, None] * (S_c * Au)  # a_j^T N^-1 R moves by coef a_j^T N^-1 a_t
         if l > 0:  # the new frame takes the oldest slot
             pos = n_branched % N_CUTS
             ring[pos] = t
             n_branched += 1
-            Y_c[:, pos] = y[par] + coef * qv
             S_c[:, pos] = sg
+            Z_c[:, pos] = sg * (tau[t] - (y[par] + coef * qv))
         if R_all is not None:
-            Y_c = R_all @ (Ninv @ A[ring].T)
+            Z_c = S_c * (tau[ring] - R_all @ (Ninv @ A[ring].T))
         if n_branched and len(c):  # dominance cuts: each fixed s_j is the best response to beta
-            r = ring
-            ana = _quad_rows(A[r], Ninv)
-            inv_ana = np.where(ana > 0, 1.0 / np.where(ana > 0, ana, 1.0), 0.0)
-            viol = np.maximum(0.0, S_c * (tau[r] - Y_c))
-            lb = np.maximum(lb, lb_ls + (viol * viol * inv_ana).max(axis=1))
+            ana = _quad_rows(A[ring], Ninv)
+            root_inv = np.sqrt(np.where(ana > 0, 1.0 / np.where(ana > 0, ana, 1.0), 0.0))
+            worst = np.maximum((Z_c * root_inv).max(axis=1), 0.0)  # the largest slack^2 / a^T N^-1 a
+            lb = np.maximum(lb, lb_ls + worst * worst)
 
         def child_R(ix: np.ndarray) -> np.ndarray:
             return R_all[ix] if R_all is not None else R[par[ix]] + sg[ix, None] * w_t
@@ -468,7 +467,7 @@ def _branch_and_bound(
             lb_dropped = min(lb_dropped, float(lb[k[part[max_nodes:]]].min()))
             k = np.sort(k[part[:max_nodes]])
         R = child_R(k)
-        fit, Y, S, fixed_prior, lb_node = fit_c[k], Y_c[k], S_c[k], prior_c[k], lb[k]
+        fit, Z, S, fixed_prior, lb_node = fit_c[k], Z_c[k], S_c[k], prior_c[k], lb[k]
         hist.append((int(t), par[k], sg[k]))
         if len(R) == 0:
             break
