@@ -420,7 +420,10 @@ def _branch_and_bound(
         if R_all is not None:
             R_all = R_all[c]
         S_c = S[par]
-        Z_c = Z[par] - coef[:, None] * (S_c * Au)  # a_j^T N^-1 R moves by coef a_j^T N^-1 a_t
+        step = S_c * Au  # a_j^T N^-1 R moves by coef a_j^T N^-1 a_t
+        step *= coef[:, None]
+        Z_c = Z[par]
+        Z_c -= step
         if l > 0:  # the new frame takes the oldest slot
             pos = n_branched % N_CUTS
             ring[pos] = t
@@ -436,7 +439,14 @@ def _branch_and_bound(
             lb = np.maximum(lb, lb_ls + worst * worst)
 
         def child_R(ix: np.ndarray) -> np.ndarray:
-            return R_all[ix] if R_all is not None else R[par[ix]] + sg[ix, None] * w_t
+            """R of the children ix (sorted, so the + children come first)."""
+            if R_all is not None:
+                return R_all[ix]
+            out = R[par[ix]]
+            n_plus = int(np.searchsorted(-sg[ix], 0))  # sg[ix] is +1 ... +1, -1 ... -1
+            out[:n_plus] += w_t
+            out[n_plus:] -= w_t
+            return out
 
         keep = lb < ub
         if envelope_steps is not None:
