@@ -274,7 +274,7 @@ ROUND_EVERY = 4
 
 def _choose_frame(
     R: np.ndarray, base: np.ndarray, ub: float, NA: np.ndarray, qv: np.ndarray, free: np.ndarray,
-    q: _Quadratic, prior_min: np.ndarray,
+    q: _Quadratic, excess: tuple[np.ndarray, np.ndarray],
 ) -> int:
     """The frame all live nodes of a level branch on: strong branching on a sample of them.
 
@@ -289,8 +289,8 @@ def _choose_frame(
         R, base = R[sel], base[sel]
     Yf = R @ NA[:, free]
     qf, l = qv[free], q.half[free]
-    inc_p = (Yf - l) ** 2 / (1 + qf) + (q.prior_plus - prior_min)[free]
-    inc_m = (Yf + l) ** 2 / (1 + qf) + (q.prior_minus - prior_min)[free]
+    inc_p = (Yf - l) ** 2 / (1 + qf) + excess[0][free]
+    inc_m = (Yf + l) ** 2 / (1 + qf) + excess[1][free]
     surv = (base[:, None] + inc_p < ub).sum(0) + (base[:, None] + inc_m < ub).sum(0)
     gain = np.minimum(inc_p, inc_m).sum(0)
     key = surv - 0.5 * gain / max(float(gain.max()), 1e-300)
@@ -319,6 +319,7 @@ def _branch_and_bound(
     Ninv, exact = _inv_psd_checked(N_level)
     c_level = float(np.sum(q.mid * q.mid))
     prior_min = np.minimum(q.prior_plus, q.prior_minus)
+    excess = (q.prior_plus - prior_min, q.prior_minus - prior_min)  # each sign's prior above the cheaper
     free_prior = float(prior_min.sum())
     with np.errstate(divide="ignore", invalid="ignore"):
         tau = np.where(q.half > 0, (q.prior_plus - q.prior_minus) / (4 * q.half), 0.0)
@@ -359,7 +360,7 @@ def _branch_and_bound(
             t = tangent.pop()
         elif len(R) >= 2 and exact:
             base = np.maximum(fit + fixed_prior + free_prior, lb_node)
-            t = _choose_frame(R, base, ub, NA, qv_all, np.flatnonzero(free_mask), q, prior_min)
+            t = _choose_frame(R, base, ub, NA, qv_all, np.flatnonzero(free_mask), q, excess)
         else:  # one live node, or N_L near singular: the widest pair of candidates
             free = np.flatnonzero(free_mask)
             t = int(free[np.argmax(q.half[free])])
@@ -433,7 +434,7 @@ def _branch_and_bound(
         if R_all is not None:
             Z_c = S_c * (tau[ring] - R_all @ (Ninv @ A[ring].T))
         if n_branched and len(c):  # dominance cuts: each fixed s_j is the best response to beta
-            ana = _quad_rows(A[ring], Ninv)
+            ana = qv_all[ring]  # a_j^T N_L^-1 a_j
             root_inv = np.sqrt(np.where(ana > 0, 1.0 / np.where(ana > 0, ana, 1.0), 0.0))
             worst = np.maximum((Z_c * root_inv).max(axis=1), 0.0)  # the largest slack^2 / a^T N^-1 a
             lb = np.maximum(lb, lb_ls + worst * worst)
