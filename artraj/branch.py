@@ -268,7 +268,9 @@ CHOICE_SAMPLE = 128
 BEAM = 64
 #: newest branched frames whose dominance cuts a node keeps
 N_CUTS = 24
-#: levels between roundings of the best node into a candidate incumbent
+#: levels between roundings of the best node into a candidate incumbent, in the full pass (the
+#: beam pass does not round: its leaves are its incumbent, and rounding there cost more than it
+#: found: F = 300 benchmark instances 0.31-0.96 s with it, 0.30-0.71 s without)
 ROUND_EVERY = 4
 
 
@@ -300,6 +302,7 @@ def _choose_frame(
 def _branch_and_bound(
     q: _Quadratic, max_nodes: int, rel_tol: float, envelope_steps: int | None = None,
     envelope_min_nodes: int = ENVELOPE_MIN_NODES, incumbent: tuple[np.ndarray, float] | None = None,
+    round_every: int = 0,
 ) -> tuple[np.ndarray, float, float, int, bool]:
     """Breadth-first branch and bound; returns (signs, value, lower bound, nodes, capped).
 
@@ -307,6 +310,7 @@ def _branch_and_bound(
     share N_L; a node carries R = r0 + W s over its fixed frames, its fit c_L - R^T N_L^-1 R and
     the predicted along-ray coordinates of the newest branched frames (for the dominance cuts),
     all updated by rank one per level and recomputed exactly every ``REFRESH_LEVELS`` levels.
+    Every ``round_every`` levels (0: never) the best node is rounded into a candidate incumbent.
     """
     n = len(q.half)
     best_s, best_e = _incumbent(q) if incumbent is None else incumbent
@@ -456,7 +460,7 @@ def _branch_and_bound(
                 lb[work] = np.maximum(lb[work], _envelope_bounds(
                     q, A, np.flatnonzero(free_mask), N_level, Ninv, child_R(work), lb_ls[work], envelope_steps, ub))
                 keep = lb < ub
-        if keep.any() and level % ROUND_EVERY == 0:
+        if keep.any() and round_every and level % round_every == 0:
             # round the best node: free frames take the sign of their predicted along-ray coordinate
             i = int(np.argmin(np.where(keep, lb, np.inf)))
             s_i = signs_of(t, int(par[i]), int(sg[i]))
@@ -556,7 +560,7 @@ def solve_branches(
     s, value, lower, nodes, capped = _branch_and_bound(q, min(BEAM, max_nodes), rel_tol, steps, envelope_min_nodes)
     if capped and BEAM < max_nodes:
         s, value, lower, more, capped = _branch_and_bound(
-            q, max_nodes, rel_tol, steps, envelope_min_nodes, incumbent=(s, value))
+            q, max_nodes, rel_tol, steps, envelope_min_nodes, incumbent=(s, value), round_every=ROUND_EVERY)
         nodes += more
     sign = np.zeros(cand.n_frames, np.int8)
     sign[obs] = s.astype(np.int8)
