@@ -550,7 +550,7 @@ def solve_branches(
         bound: "least_squares" (the free frames' along-ray terms dropped) or "envelope" (also their
             convex envelope, on levels with at least ``envelope_min_nodes`` live nodes, by
             ``envelope_steps`` majorise-minimise steps). On the F = 300 benchmark instances both
-            certify all six; least squares in 0.32 to 1.1 s, the envelope in 0.32 to 17 s.
+            certify all six; least squares in 0.30 to 0.72 s, the envelope in 0.30 to 12 s.
     """
     if bound not in ("least_squares", "envelope"):
         raise ValueError(f"bound must be 'least_squares' or 'envelope', not {bound!r}")
