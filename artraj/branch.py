@@ -29,7 +29,7 @@ speed; SCIP is the reference it is checked against):
   N_L; fixing frame t to sign s raises a node's bound by exactly
   ``(y_t - s l_t)^2 / (1 + q_t)`` (``y_t = a_t^T N_L^-1 R``,
   ``q_t = a_t^T N_L^-1 a_t``), so a node costs O(3K), not O(9K^2): its fit
-  and predicted along-ray coordinates are updated by rank one and recomputed
+  and the slacks of its dominance cuts are updated by rank one and recomputed
   exactly every ``REFRESH_LEVELS`` levels. Tangent frames (l_t = 0) are fixed
   first: their along-ray term is sign-free and convex.
 * Branching frame: strong branching per level (:func:`_choose_frame`): the
@@ -147,15 +147,20 @@ def _inv_psd(N: np.ndarray) -> np.ndarray:
     (Threaded LAPACK ``eigh`` on a 30 x 30 matrix can cost milliseconds under
     load, so the common well-conditioned case avoids it.)
     """
+    return _inv_psd_checked(N)[0]
+
+
+def _inv_psd_checked(N: np.ndarray) -> tuple[np.ndarray, bool]:
+    """(inverse, well conditioned): :func:`_inv_psd`, and whether Cholesky took it (no pseudo-inverse)."""
     try:
         L = np.linalg.cholesky(N)
     except np.linalg.LinAlgError:
-        return _pinv_psd(N)
+        return _pinv_psd(N), False
     d = np.diag(L)
     if d.min() ** 2 <= d.max() ** 2 * 1e-10:
-        return _pinv_psd(N)
+        return _pinv_psd(N), False
     Li = np.linalg.inv(L)
-    return Li.T @ Li
+    return Li.T @ Li, True
 
 
 def _pinv_psd(N: np.ndarray) -> np.ndarray:
@@ -245,19 +250,6 @@ def _incumbent(q: _Quadratic) -> tuple[np.ndarray, float]:
 ENVELOPE_MIN_NODES = 1000
 
 
-def _inv_psd_checked(N: np.ndarray) -> tuple[np.ndarray, bool]:
-    """(inverse, well conditioned): :func:`_inv_psd` and whether Cholesky took it (no pseudo-inverse)."""
-    try:
-        L = np.linalg.cholesky(N)
-    except np.linalg.LinAlgError:
-        return _pinv_psd(N), False
-    d = np.diag(L)
-    if d.min() ** 2 <= d.max() ** 2 * 1e-10:
-        return _pinv_psd(N), False
-    Li = np.linalg.inv(L)
-    return Li.T @ Li, True
-
-
 #: levels between exact recomputations of the nodes' fits (between them a fit is updated by the
 #: rank-one formula, which accumulates rounding)
 REFRESH_LEVELS = 16
@@ -308,8 +300,8 @@ def _branch_and_bound(
 
     All live nodes of a level branch on the same frame (chosen by :func:`_choose_frame`), so they
     share N_L; a node carries R = r0 + W s over its fixed frames, its fit c_L - R^T N_L^-1 R and
-    the predicted along-ray coordinates of the newest branched frames (for the dominance cuts),
-    all updated by rank one per level and recomputed exactly every ``REFRESH_LEVELS`` levels.
+    the slacks of the dominance cuts of the newest branched frames, all updated by rank one per
+    level and recomputed exactly every ``REFRESH_LEVELS`` levels.
     Every ``round_every`` levels (0: never) the best node is rounded into a candidate incumbent.
     """
     n = len(q.half)
@@ -340,7 +332,8 @@ def _branch_and_bound(
     S = np.zeros((1, N_CUTS))
     fixed_prior = np.zeros(1)
     lb_node = np.full(1, -np.inf)  # best bound known for each live node (children inherit it)
-    # the live nodes' signs as a tree: per finished level, (frame, each node's parent, its sign)
+    # the live nodes' signs as a tree, not an (nodes, n) array copied every level (that copy cost
+    # more than the bounds at F = 300): per finished level, (frame, each node's parent, its sign)
     hist: list[tuple[int, np.ndarray, np.ndarray]] = []
     lb_dropped = np.inf
     nodes, capped = 1, False
@@ -416,7 +409,7 @@ def _branch_and_bound(
                 best_e, best_s = e_i, s_i
             break
         lb_ls = lb
-        lb = np.maximum(lb, lb_node[par])
+        lb = np.maximum(lb, lb_node[par])  # a child's region lies inside its parent's
         # only the children the least-squares bound keeps get cuts, state and R
         c = np.flatnonzero(lb < ub)
         if len(c) < len(lb):
