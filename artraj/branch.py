@@ -363,7 +363,7 @@ def _branch_and_bound(
             t = int(free[np.argmax(q.half[free])])
         free_mask[t] = False
         a, l = A[t], float(q.half[t])
-        u = NA[:, t].copy() if exact else Ninv @ a
+        u = NA[:, t].copy()  # N_L^-1 a_t
         qv = float(a @ u)
         y = R @ u
         Au = A[ring] @ u
@@ -376,7 +376,7 @@ def _branch_and_bound(
         signs = (1, -1) if l > 0 else (1 if q.prior_plus[t] <= q.prior_minus[t] else -1,)
         par = np.tile(np.arange(m), len(signs))
         sg = np.repeat(np.array(signs, np.int8), m)
-        w_t = q.W[:, t] if l > 0 else np.zeros(R.shape[1])
+        w_t = q.W[:, t]  # l_t a_t: zero at a tangent frame
         # rank-one update: R' = R + s w, N' = N + a a^T, fit' = fit + (y - s l)^2 / (1 + q)
         coef = np.concatenate([(sgn * l - y) / (1 + qv) for sgn in signs])
         fit_c = np.tile(fit, len(signs)) + coef**2 * (1 + qv)

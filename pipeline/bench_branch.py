@@ -95,11 +95,11 @@ def _row_ours(task: tuple[Candidates, np.ndarray, bool, int, int], bound: str = 
     )
 
 
-#: live nodes per level: the solver's default; the quick report's long sequences use a quarter
+#: live nodes per level: the solver's default; the quick report uses a sixteenth throughout
 MAX_NODES, MAX_NODES_QUICK = 1 << 16, 1 << 12
 #: F >= LONG_F keeps MAX_NODES_LONG live nodes per level: a cap on time. Every such instance hit the
-#: default cap too (gap 0.3-0.6 after 20-140 s each, 480 s in all); a quarter of the nodes bounds each
-#: at about a quarter of the time, and its gap and time are reported as they come out
+#: default cap of the time, 16384, too (gap 0.3-0.6 after 20-140 s each, 480 s in all); a quarter of
+#: those nodes bounds each at about a quarter of the time, and its gap and time are reported as they come out
 LONG_F, MAX_NODES_LONG = 600, 1 << 12
 #: the envelope-bound table covers the instances up to this F (beyond it each costs minutes)
 ENVELOPE_MAX_F = 300
