@@ -141,8 +141,12 @@ def read_keypoints2d(path: PathLike) -> Keypoints2D:
     return _parse_keypoints2d(*J.load_document(path))
 
 
-def write_keypoints2d(path: PathLike, kp: Keypoints2D) -> Path:
-    """Write ``keypoints2d.json``; a joint with a NaN coordinate is written as null."""
+def write_keypoints2d(path: PathLike, kp: Keypoints2D, detector: dict[str, Any] | None = None) -> Path:
+    """Write ``keypoints2d.json``; a joint with a NaN coordinate is written as null.
+
+    ``detector``, when given, is written as the file's ``detector`` object
+    (what ``artraj detect`` ran and found; readers ignore it).
+    """
     where = J.Where(os.fspath(path))
     px = J.rounded(kp.points_px, decimals=3)
     scores = J.rounded(kp.scores, decimals=4)
@@ -158,7 +162,10 @@ def write_keypoints2d(path: PathLike, kp: Keypoints2D) -> Path:
             entries.append([*px[f][j], scores[f][j]] if seen[f, j] else None)
         frames.append({"index": f, "points": entries})
     doc = {"format": KEYPOINTS2D_FORMAT, "image_size": list(kp.image_size), "fps": float(kp.fps),
-           "joints": list(kp.joints), "frames": frames}
+           "joints": list(kp.joints)}
+    if detector is not None:
+        doc["detector"] = J.plain(where, detector, "detector")
+    doc["frames"] = frames
     return _write(where, doc, _parse_keypoints2d)
 
 

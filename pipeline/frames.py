@@ -62,15 +62,62 @@ def list_frames(frames_dir: Path) -> list[tuple[int, Path]]:
     return out
 
 
-def extract_frames(video: Path, frames_dir: Path, *, stride: int = 1, max_size: int | None = None,
-                   jpeg_quality: int = 95, progress: bool | None = None) -> list[tuple[int, Path]]:
-    """Decode ``video`` with OpenCV and write every ``stride``-th frame into ``frames_dir`` (replaced whole).
+#: a container's frame count can exceed what decodes by a frame or two at the very end
+COUNT_SLACK = 2
 
-    Returns (video frame index, path) of the frames written. Raises
-    InputError for an unreadable video, no frames, or bad arguments.
+
+def iter_video(video: Path, *, desc: str = "frames", progress: bool | None = None):
+    """Yield ``(index, BGR image)`` for every frame of ``video``, with a progress bar.
+
+    Raises InputError when OpenCV cannot open the video, reads no frame, a
+    frame changes size, or decoding stops more than ``COUNT_SLACK`` frames
+    before the count the container states (naming the frame where it broke):
+    a video is never silently cut short.
     """
     import cv2
     from tqdm import tqdm
+    from .errors import InputError
+
+    if not Path(video).is_file():
+        raise InputError(f"{video}: no such video file")
+    cap = cv2.VideoCapture(str(video))
+    if not cap.isOpened():
+        raise InputError(f"{video}: OpenCV cannot open it as a video")
+    total = max(int(cap.get(cv2.CAP_PROP_FRAME_COUNT)), 0) or None
+    size = None
+    index = 0
+    try:
+        with tqdm(total=total, desc=desc, unit="frame", disable=None if progress is None else not progress) as bar:
+            while True:
+                ok, image = cap.read()
+                if not ok:
+                    break
+                h, w = image.shape[:2]
+                if size is None:
+                    size = (w, h)
+                elif size != (w, h):
+                    raise InputError(f"{video}: frame {index} is {w}x{h}, frame 0 was {size[0]}x{size[1]}")
+                yield index, image
+                index += 1
+                bar.update(1)
+    finally:
+        cap.release()
+    if index == 0:
+        raise InputError(f"{video}: OpenCV read no frames from it (unreadable or empty video)")
+    if total is not None and index < total - COUNT_SLACK:
+        raise InputError(f"{video}: decoding stopped at frame {index} of the {total} the video states "
+                         f"(frame {index} is damaged or missing); re-encode the video, or cut it before "
+                         f"frame {index}")
+
+
+def extract_frames(video: Path, frames_dir: Path, *, stride: int = 1, max_size: int | None = None,
+                   jpeg_quality: int = 95, progress: bool | None = None) -> list[tuple[int, Path]]:
+    """Decode ``video`` with OpenCV (:func:`iter_video`) and write every ``stride``-th frame into ``frames_dir`` (replaced whole).
+
+    Returns (video frame index, path) of the frames written. Raises
+    InputError for an unreadable or damaged video, no frames, or bad arguments.
+    """
+    import cv2
     from .atomic import temp_path_for
     from .errors import InputError
 
@@ -78,47 +125,27 @@ def extract_frames(video: Path, frames_dir: Path, *, stride: int = 1, max_size: 
         raise InputError(f"--stride {stride}: expected a positive integer")
     if max_size is not None and max_size < 16:
         raise InputError(f"--max-size {max_size}: expected at least 16 pixels")
-    if not Path(video).is_file():
-        raise InputError(f"{video}: no such video file")
-    cap = cv2.VideoCapture(str(video))
-    if not cap.isOpened():
-        raise InputError(f"{video}: OpenCV cannot open it as a video")
-    total = int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) or None
     tmp = temp_path_for(frames_dir)
     tmp.mkdir(parents=True)
     written: list[tuple[int, str]] = []
-    size = None
+    index = -1
     try:
-        with tqdm(total=total, desc="frames", unit="frame", disable=None if progress is None else not progress) as bar:
-            index = 0
-            while True:
-                ok, image = cap.read()
-                if not ok:
-                    break
-                if index % stride == 0:
-                    h, w = image.shape[:2]
-                    if size is None:
-                        size = (w, h)
-                    elif size != (w, h):
-                        raise InputError(f"{video}: frame {index} is {w}x{h}, frame 0 was {size[0]}x{size[1]}")
-                    s = 1.0 if max_size is None else min(1.0, max_size / max(w, h))
-                    if s < 1.0:
-                        image = cv2.resize(image, (round(w * s), round(h * s)), interpolation=cv2.INTER_AREA)
-                    name = f"{index:06d}.jpg"
-                    if not cv2.imwrite(str(tmp / name), image, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)]):
-                        raise OSError(f"could not write {tmp / name}")
-                    written.append((index, name))
-                index += 1
-                bar.update(1)
-        cap.release()
-        if not written:
-            raise InputError(f"{video}: OpenCV read no frames from it (unreadable or empty video)")
+        for index, image in iter_video(video, progress=progress):
+            if index % stride:
+                continue
+            h, w = image.shape[:2]
+            s = 1.0 if max_size is None else min(1.0, max_size / max(w, h))
+            if s < 1.0:
+                image = cv2.resize(image, (round(w * s), round(h * s)), interpolation=cv2.INTER_AREA)
+            name = f"{index:06d}.jpg"
+            if not cv2.imwrite(str(tmp / name), image, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)]):
+                raise OSError(f"could not write {tmp / name}")
+            written.append((index, name))
         _replace_dir(tmp, Path(frames_dir))
     except BaseException:
-        cap.release()
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    log.info("frames: wrote %d of %d frames (stride %d%s) to %s", len(written), index, stride,
+    log.info("frames: wrote %d of %d frames (stride %d%s) to %s", len(written), index + 1, stride,
              "" if max_size is None else f", at most {max_size} px", frames_dir)
     return [(i, Path(frames_dir) / name) for i, name in written]
 

@@ -6,7 +6,8 @@ the same alone or chained). The runner:
 
 - prepares RUN from INPUT (never modifying INPUT): copies the video or the
   image frames, intrinsics.json, skeleton.json and cameras.json when given,
-  and converts the 2D keypoints found in INPUT to keypoints2d.json;
+  and converts the 2D keypoints found in INPUT to keypoints2d.json; when
+  INPUT holds no keypoints, the ``detect`` stage makes them from the video;
 - gives each stage a *stamp*: a hash of the stage's name, its resolved
   options, artraj's version and the previous stage's stamp (the first stamp hashes the INPUT
   files' contents). A stage whose stamp and outputs are recorded in
@@ -31,6 +32,7 @@ import argparse
 import functools
 import hashlib
 import json
+import math
 import logging
 import shutil
 import time
@@ -63,7 +65,8 @@ class Stage:
 
 #: the stages in order; ``prepare`` is the runner's own (INPUT -> RUN).
 STAGES: tuple[Stage, ...] = (
-    Stage("prepare", ("keypoints2d.json",), ("keypoints2d.json",)),
+    Stage("prepare", ("keypoints2d.json",), ("keypoints2d.json",)),  # outputs nothing of these when detect runs
+    Stage("detect", ("keypoints2d.json",), ("keypoints2d.json",)),
     Stage("frames", ("frames",)),
     Stage("cameras", ("cameras.json",)),  # root rewrites it in metres: existence only
     Stage("root", ("root.json",), ("root.json",)),
@@ -243,13 +246,9 @@ def find_inputs(input_path: Path) -> InputFiles:
         if (found.folder / name).is_file():
             found.extras[name] = found.folder / name
     found.keypoints = find_keypoints(found.folder)
-    if found.keypoints is None:
-        raise InputError(f"{found.folder}: no 2D keypoints found (keypoints2d.json, OpenPose, COCO, MediaPipe or "
-                         f"CSV; see docs/keypoints.md). artraj does not detect people itself: run a 2D detector "
-                         f"and put its output beside the video")
     if found.video is None and found.frames is None:
         raise InputError(f"{found.folder}: no video and no frames/ folder of images")
-    return found
+    return found  # without keypoints, the detect stage makes them
 
 
 def prepare(found: InputFiles, run_dir: Path) -> None:
@@ -267,6 +266,8 @@ def prepare(found: InputFiles, run_dir: Path) -> None:
         tmp.rename(run_dir / "frames")
     if found.video is not None and found.frames is None:
         copy_atomic(found.video, run_dir / ("video" + found.video.suffix.lower()))
+    if found.keypoints is None:
+        return
     path, fmt = found.keypoints
     if fmt == "artraj":
         copy_atomic(path, run_dir / "keypoints2d.json")
@@ -323,6 +324,8 @@ def applicable(stage: str, run_dir: Path, found: InputFiles) -> str | None:
 
     if stage != "prepare" and stage not in available_commands():
         return "not in this version"
+    if stage == "detect" and found.keypoints is not None:
+        return "keypoints given"
     if stage == "frames" and (found.video is None or found.frames is not None):
         return "frames given"
     if stage == "cameras" and "cameras.json" in found.extras:
@@ -354,7 +357,10 @@ def run_pipeline(input_path: Path, run_dir: Path, cfg: dict[str, dict[str, Any]]
         stamp = _stamp(stage.name, opts, previous, _version())
         previous = stamp
         done = state.get(stage.name, {})
-        outputs_there = all((run_dir / o).exists() for o in stage.outputs) and all(
+        outputs, owned = stage.outputs, stage.owned
+        if stage.name == "prepare" and found.keypoints is None:
+            outputs, owned = (), ()  # the detect stage writes keypoints2d.json
+        outputs_there = all((run_dir / o).exists() for o in outputs) and all(
             _file_sha(run_dir / o) == h for o, h in done.get("owned", {}).items())
         wanted = (only is None or only == stage.name)
         if not wanted:
@@ -377,7 +383,7 @@ def run_pipeline(input_path: Path, run_dir: Path, cfg: dict[str, dict[str, Any]]
                                               f"are kept in {run_dir}; fix it and run again to resume here")
         seconds = time.perf_counter() - t0
         state[stage.name] = {"stamp": stamp, "seconds": round(seconds, 3),
-                             "owned": {o: _file_sha(run_dir / o) for o in stage.owned}}
+                             "owned": {o: _file_sha(run_dir / o) for o in owned}}
         _save_state(run_dir, state)
         record_stage(run_dir, stage.name, seconds)
         rows.append({"name": stage.name, "status": "ran", "seconds": seconds})
@@ -390,6 +396,9 @@ def key_numbers(run_dir: Path) -> list[str]:
 
     out = []
     run_dir = Path(run_dir)
+    line = detector_summary(run_dir)
+    if line:
+        out.append(line)
     try:
         cams = json.loads((run_dir / "cameras.json").read_text())
         n = len(cams["frames"])
@@ -397,6 +406,9 @@ def key_numbers(run_dir: Path) -> list[str]:
         out.append(f"cameras: {placed}/{n} frames placed, units {cams['units']}")
     except (OSError, KeyError, json.JSONDecodeError):
         pass
+    line = focal_summary(run_dir)
+    if line:
+        out.append(line)
     try:
         d = json.loads((run_dir / "root.json").read_text())["diagnostics"]
         out.append(f"root: scale {d['scale']['value']:.4g} m per camera unit by {d['scale']['method']}, torso "
@@ -417,3 +429,45 @@ def key_numbers(run_dir: Path) -> list[str]:
         except (OSError, KeyError, TypeError, ValueError, json.JSONDecodeError):
             continue
     return out
+
+
+def detector_summary(run_dir: Path) -> str | None:
+    """What ``artraj detect`` found (keypoints2d.json's ``detector`` record), as one line; None if it did not run."""
+    try:
+        d = json.loads((Path(run_dir) / "keypoints2d.json").read_text()).get("detector")
+        if not isinstance(d, dict):
+            return None
+        line = (f"detect: {d['backend']} ({d['model']}, person {d['person']}) found the person in "
+                f"{d['frames_with_person']}/{d['frames']} frames")
+        if d.get("frames_without_person"):
+            line += f"; no person in frames {d['frames_without_person']}"
+        if d.get("swaps_repaired") is not None:
+            line += f"; left/right swaps repaired in {d['swaps_repaired']} frames"
+        if d.get("jump_frames"):
+            line += f"; the detector disagrees with itself (jumps) in frames {d['jump_frames']}"
+        return line
+    except (OSError, KeyError, TypeError, AttributeError, json.JSONDecodeError):
+        return None
+
+
+def focal_summary(run_dir: Path) -> str | None:
+    """Where the focal length came from, when no intrinsics.json was given; None when it was given."""
+    run_dir = Path(run_dir)
+    if (run_dir / "intrinsics.json").is_file():
+        return None
+    try:
+        cams = json.loads((run_dir / "cameras.json").read_text())
+        K = cams["intrinsics"]["K"]
+        how = (cams.get("diagnostics") or {}).get("intrinsics")
+        w, h = cams["intrinsics"]["width"], cams["intrinsics"]["height"]
+    except (OSError, KeyError, TypeError, json.JSONDecodeError):
+        return None
+    f = float(K[0][0])
+    if how == "estimated":
+        return (f"focal length: no intrinsics.json, so estimated by structure from motion: {f:.0f} px "
+                f"({f / max(w, h):.2f} x the longer side); give intrinsics.json if you know it")
+    if how in ("prior", None):
+        return (f"focal length: no intrinsics.json, so ASSUMED {f:.0f} px ({f / max(w, h):.2f} x the longer side, "
+                f"about {2 * math.degrees(math.atan(w / 2 / f)):.0f} degrees across); a wrong focal length "
+                f"scales depth: give intrinsics.json if you know it")
+    return None
