@@ -274,16 +274,19 @@ def prepare(found: InputFiles, run_dir: Path) -> None:
     else:
         code = cli_main(["keypoints", str(path), "--format", fmt, "--out", str(run_dir)])
         if code:
-            raise StageFailed("prepare", f"converting {path} ({fmt}) failed (exit {code})")
+            raise StageFailed("prepare", f"converting {path} ({fmt}) failed (exit {code})", code)
 
 
 # --- running ----------------------------------------------------------------
 
 
 class StageFailed(Exception):
-    def __init__(self, stage: str, why: str):
+    """A stage exited non-zero; ``code`` is its exit status (2: bad input)."""
+
+    def __init__(self, stage: str, why: str, code: int = 1):
         super().__init__(f"stage {stage} failed: {why}")
         self.stage = stage
+        self.code = code
 
 
 def _version() -> str:
@@ -380,7 +383,7 @@ def run_pipeline(input_path: Path, run_dir: Path, cfg: dict[str, dict[str, Any]]
             code = cli_main(stage_argv(stage.name, run_dir, opts))
             if code:
                 raise StageFailed(stage.name, f"exit {code} (its message is above); outputs of earlier stages "
-                                              f"are kept in {run_dir}; fix it and run again to resume here")
+                                              f"are kept in {run_dir}; fix it and run again to resume here", code)
         seconds = time.perf_counter() - t0
         state[stage.name] = {"stamp": stamp, "seconds": round(seconds, 3),
                              "owned": {o: _file_sha(run_dir / o) for o in owned}}

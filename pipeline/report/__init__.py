@@ -182,11 +182,18 @@ def _render(run, files: Path, n_overlays: int) -> str:
         plots.error_over_time(truth, curves, files / "error.png")
         truth_html = f'<section><h2>Against the ground truth</h2>{fig("error.png", "error")}</section>'
 
+    # What the user should know about the input: the detector's findings, an assumed focal length.
+    from ..runner import detector_summary, focal_summary
+
+    notes = [line for line in (detector_summary(run.root), focal_summary(run.root)) if line]
+    inputs = ("" if not notes else
+              "<section><h2>Inputs</h2><ul>" + "".join(f"<li>{esc(n)}</li>" for n in notes) + "</ul></section>")
+
     summary = (f"{motion.n_frames} frames at {motion.fps:g} fps, {len(motion.joints)} joints, units {motion.units}; "
                f"{'smoothed' if smoothed else 'not smoothed'}; {'motion.glb' if glb else 'no motion.glb'}")
     template = Template((HERE / "template.html").read_text(encoding="utf-8"))
     return template.substitute(
-        title=esc(Path(run.root).resolve().name), summary=esc(summary), viewer_note=viewer_note,
+        title=esc(Path(run.root).resolve().name), summary=esc(summary), inputs=inputs, viewer_note=viewer_note,
         export_dir=esc(str(run.export_dir)), overlays="\n".join(overlays), frames_note=esc(frames_note),
         camera_plot=camera_plot, limb_table=limb_table, smoothing=smoothing, timings=timings, truth=truth_html,
         motion_data=motion_data)

@@ -123,6 +123,8 @@ def test_run_on_a_video_alone_detects(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "detect: mediapipe" in printed and "focal length: no intrinsics.json, so ASSUMED" in printed
     assert (out / "motion.json").is_file()
+    report = (out / "export" / "report.html").read_text()
+    assert "found the person in 100/100 frames" in report and "so ASSUMED" in report
     assert sorted(p.name for p in folder.iterdir()) == ["clip.mp4"]  # INPUT untouched
 
 

@@ -86,7 +86,7 @@ def test_failing_stage_names_itself_and_keeps_earlier_outputs(rendered, tmp_path
 
     monkeypatch.setattr(pipeline.limbs, "run", fails)
     capsys.readouterr()
-    assert main(["run", str(rendered), "--out", str(out), "--from", "limbs"]) == 1
+    assert main(["run", str(rendered), "--out", str(out), "--from", "limbs"]) == 2  # a stage's input error is the run's (exit 2)
     err = capsys.readouterr().err
     assert "stage limbs failed" in err and "something is wrong with the limbs" in err
     assert (out / "root.json").read_bytes() == root_before
@@ -110,12 +110,15 @@ def test_config_file_and_overrides(tmp_path, capsys):
         resolve_config(None, ["nosuch.x=1"])
 
 
-def test_input_without_keypoints_is_a_clear_error(tmp_path, capsys):
+def test_input_without_keypoints_goes_to_the_detector(tmp_path, capsys):
+    """No keypoint file: the detect stage runs on the frames; an unreadable frame is its clear error, exit 2."""
     d = tmp_path / "in"
     (d / "frames").mkdir(parents=True)
     (d / "frames" / "000000.jpg").write_bytes(b"")
     assert main(["run", str(d), "--out", str(tmp_path / "run")]) == 2
-    assert "no 2D keypoints found" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "000000.jpg: cannot read this image (frame 0)" in err and "stage detect failed" in err
+    assert not (tmp_path / "run" / "keypoints2d.json").exists()
 
 
 def test_stage_scripts_are_the_commands():
