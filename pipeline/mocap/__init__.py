@@ -22,6 +22,10 @@ give ``units=`` then).
 All the shipped clips are Y-up as stored (the CC rig's root turns its Z-up
 rig to Y-up), so no axis change is applied.
 
+A BVH with the cgspeed Daz figure (scheme ``daz``, :mod:`pipeline.mocap.daz`) is read in
+centimetres whatever it was rescaled by (the figure is recognised), and its limbs are re-aimed
+to the subject's directions.
+
 Clip 01_01: the BVH (cgspeed) has an added T-pose frame 0 (``drop_tpose``).
 After it, the BVH and the AMC agree on hips, knees and ankles to 0.005 mm;
 the BVH conversion leaves out the length of the ASF ``thorax`` bone (its neck
@@ -44,6 +48,7 @@ from ..errors import InputError
 from .artraj15 import SCHEMES, detect_scheme, to_artraj15
 from .asf_amc import AMC, ASF, read_amc, read_asf
 from .bvh import BVH, looks_like_added_tpose, parse_bvh, read_bvh
+from .daz import prepare_daz
 
 __all__ = [
     "AMC", "ASF", "BVH", "SCHEMES", "UNIT_SCALES_M", "add_mocap_arguments", "detect_scheme", "find_asf",
@@ -91,12 +96,16 @@ def _height_units(X: np.ndarray) -> float:
     return float(np.median(legs + d("pelvis", "neck") + d("neck", "head")) / _HEIGHT_FRACTION)
 
 
-def _unit_scale(units: str, X: np.ndarray, asf: ASF | None) -> tuple[float, str, str]:
+def _unit_scale(units: str, X: np.ndarray, asf: ASF | None, daz_cm_per_unit: float | None = None,
+                ) -> tuple[float, str, str]:
     """(metres per unit, unit name, how it was chosen)."""
     if units != "auto":
         if units not in UNIT_SCALES_M:
             raise InputError(f"units={units!r} but expected 'auto' or one of {', '.join(UNIT_SCALES_M)}")
         return UNIT_SCALES_M[units], units, "given"
+    if daz_cm_per_unit is not None:
+        name = "cm" if abs(daz_cm_per_unit - 1.0) < 1e-3 else f"{daz_cm_per_unit / 100:.4g} m"
+        return 0.01 * daz_cm_per_unit, name, f"auto: the cgspeed Daz figure, {daz_cm_per_unit:.4g} cm per file unit"
     if asf is not None and asf.length_unit_inv_inch:
         scale = 0.0254 / asf.length_unit_inv_inch
         return scale, f"asf length {asf.length_unit_inv_inch:g}", f"ASF :units length {asf.length_unit_inv_inch:g}"
@@ -123,7 +132,7 @@ def load_mocap(path: str | Path, *, asf: str | Path | None = None, units: str = 
         units: "auto" (see the module docstring), "m", "cm", "cmu", "inch".
         fps: frame rate override; default the BVH frame time, 120 for AMC.
         drop_tpose: drop a BVH frame 0 that :func:`looks_like_added_tpose`
-            (01_01's cgspeed BVH); a no-op for other files, recorded in the
+            (the cgspeed BVH, MotionBuilder- and Daz-friendly); a no-op for other files, recorded in the
             diagnostics either way.
 
     Returns:
@@ -132,14 +141,15 @@ def load_mocap(path: str | Path, *, asf: str | Path | None = None, units: str = 
         ``scheme`` (a key of SCHEMES), ``unit`` and ``unit_scale_m`` (metres
         per file unit) and ``unit_rule``, ``height_m`` (estimate),
         ``fps_source``, ``frames_in_file``, ``tpose_frame0`` (suspected),
-        ``tpose_dropped``.
+        ``tpose_dropped``; for a Daz-named BVH also those of
+        :func:`pipeline.mocap.daz.prepare_daz`.
     """
     p = Path(path)
     suffix = p.suffix.lower()
     skel: ASF | None = None
     diag: dict = {"source": str(p)}
     if suffix == ".bvh":
-        bvh = read_bvh(p)
+        bvh, daz = prepare_daz(read_bvh(p))
         scheme = detect_scheme(bvh.names, p.name)
         X = to_artraj15(bvh.positions(), bvh.names, scheme)
         tpose = looks_like_added_tpose(bvh)
@@ -147,7 +157,7 @@ def load_mocap(path: str | Path, *, asf: str | Path | None = None, units: str = 
             X = X[1:]
         rate, fps_source = _snap_fps(bvh.fps), f"BVH Frame Time {bvh.frame_time_s:g} s"
         diag |= {"asf": None, "format": "bvh", "frames_in_file": bvh.n_frames,
-                 "tpose_frame0": tpose, "tpose_dropped": bool(drop_tpose and tpose)}
+                 "tpose_frame0": tpose, "tpose_dropped": bool(drop_tpose and tpose)} | daz
     elif suffix == ".amc":
         asf_path = Path(asf) if asf is not None else find_asf(p)
         skel = read_asf(asf_path)
@@ -164,7 +174,7 @@ def load_mocap(path: str | Path, *, asf: str | Path | None = None, units: str = 
         if not fps > 0:
             raise InputError(f"fps={fps} but expected a positive frame rate")
         rate, fps_source = float(fps), "given"
-    scale, unit, rule = _unit_scale(units, X, skel)
+    scale, unit, rule = _unit_scale(units, X, skel, diag.get("daz_cm_per_unit"))
     X = X * scale
     diag |= {"scheme": scheme, "unit": unit, "unit_scale_m": scale, "unit_rule": rule,
              "height_m": _height_units(X), "fps_source": fps_source}

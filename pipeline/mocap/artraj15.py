@@ -17,6 +17,10 @@ Schemes, checked against each other on clip 01_01 (BVH and ASF/AMC):
   *_Foot, *_Upperarm, *_Forearm, *_Hand; it has no head end joint, so head
   is the midpoint of the two eye joints (a point fixed on the head, near the
   nose that the 2D detectors report).
+- ``daz``: the "Daz-friendly" BVH (cgspeed), e.g. 60_*, 94_*, 135_*: lThigh, lShin,
+  lFoot, lShldr (the humerus start; the clavicle is lCollar), lForeArm, lHand; head =
+  ``head_end``, which :func:`pipeline.mocap.daz.prepare_daz` adds above the head joint
+  (and it re-aims the limbs of the cgspeed figure; see that module).
 - ``cmu_asf``: the CMU ASF bones, a joint named after the bone starting
   there: lfemur (hip), ltibia (knee), lfoot (ankle), lhumerus (shoulder),
   lradius (elbow), lwrist (wrist); head = end of the head bone.
@@ -58,6 +62,8 @@ SCHEMES: dict[str, dict[str, tuple[str, ...]]] = {
         {k: (f"CC_Base_R_{v}",) for k, v in {"hip": "Thigh", "knee": "Calf", "ankle": "Foot", "shoulder": "Upperarm",
                                              "elbow": "Forearm", "wrist": "Hand"}.items()},
         ("CC_Base_L_Eye", "CC_Base_R_Eye")),
+    "daz": _cmu("l", "r", {"hip": "Thigh", "knee": "Shin", "ankle": "Foot", "shoulder": "Shldr", "elbow": "ForeArm",
+                           "wrist": "Hand"}, "head_end"),
     "cmu_asf": _cmu("l", "r", {"hip": "femur", "knee": "tibia", "ankle": "foot", "shoulder": "humerus",
                                "elbow": "radius", "wrist": "wrist"}, "head_end"),
 }

@@ -287,17 +287,28 @@ def read_bvh(path: str | Path) -> BVH:
 
 
 def looks_like_added_tpose(bvh: BVH) -> bool:
-    """True when frame 0 looks like a T-pose added by a converter.
+    """True when frame 0 looks like a rest pose added by a converter.
 
-    The cgspeed conversions of CMU clips (01_01 here) prepend a frame whose
-    root position equals frame 1's and whose rotations are all whole degrees
-    (mostly 0, a few +-5 or +-17), which the original AMC does not have.
+    Two kinds, both from the cgspeed conversions of CMU clips (the original AMC has one frame
+    fewer):
+
+    - MotionBuilder-friendly (01_01 here, every clip of that release): frame 0's root
+      position equals frame 1's and its rotations are all whole degrees (mostly 0, a few
+      +-5 or +-17).
+    - Daz-friendly (10_04, 13_11, ...): frame 0's root rotation is exactly zero (frame 1's
+      is not), the figure's rest pose, with every rotation within 15 degrees (measured at
+      most 10.3); the root stands elsewhere than in frame 1.
     """
     if bvh.n_frames < 2:
         return False
-    rot_cols = np.concatenate([c[[n.endswith("rotation") for n in ch]]
-                               for ch, c in zip(bvh.channels, bvh.channel_columns()) if ch])
+    is_rot = [np.asarray([n.endswith("rotation") for n in ch], dtype=bool) for ch in bvh.channels]
+    cols = bvh.channel_columns()
+    rot_cols = np.concatenate([c[r] for c, r in zip(cols, is_rot) if r.size])
     pos_cols = np.setdiff1d(np.arange(bvh.motion.shape[1]), rot_cols)
     r0 = bvh.motion[0, rot_cols]
     same_place = np.allclose(bvh.motion[0, pos_cols], bvh.motion[1, pos_cols], atol=1e-3)
-    return bool(same_place and np.all(r0 == np.round(r0)) and np.count_nonzero(r0) <= 0.2 * r0.size)
+    if same_place and np.all(r0 == np.round(r0)) and np.count_nonzero(r0) <= 0.2 * r0.size:
+        return True
+    root_rot = cols[0][is_rot[0]] if is_rot[0].size else np.array([], dtype=int)
+    return bool(root_rot.size and np.all(bvh.motion[0, root_rot] == 0) and np.any(bvh.motion[1, root_rot] != 0)
+                and np.abs(r0).max() <= 15.0)
