@@ -111,6 +111,48 @@ def _square(centre: np.ndarray, side: float, size: tuple[int, int]) -> tuple[int
     return x0, y0, x1, y1
 
 
+#: MediaPipe Pose's torso landmarks: shoulders and hips
+_TORSO_33 = tuple(MEDIAPIPE_33.index(n) for n in ("left_shoulder", "right_shoulder", "left_hip", "right_hip"))
+
+
+def torso_histogram(image_bgr: np.ndarray, raw: np.ndarray) -> np.ndarray | None:
+    """A normalised hue-saturation histogram (16 x 8) of the box between the shoulders and hips; None if unseen."""
+    import cv2
+
+    pts = raw[list(_TORSO_33), :2]
+    if not np.isfinite(pts).all():
+        return None
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    pad = 0.15 * (hi - lo)  # the inner part of the box: less background at the sides
+    (x0, y0), (x1, y1) = np.floor(lo + pad).astype(int), np.ceil(hi - pad).astype(int)
+    h, w = image_bgr.shape[:2]
+    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
+    if x1 - x0 < 4 or y1 - y0 < 4:
+        return None
+    hsv = cv2.cvtColor(image_bgr[y0:y1, x0:x1], cv2.COLOR_BGR2HSV)
+    hist = cv2.calcHist([hsv], [0, 1], None, [16, 8], [0, 180, 0, 256]).astype(np.float32)
+    return hist / max(float(hist.sum()), 1.0)
+
+
+def histogram_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """Bhattacharyya distance of two normalised histograms: 0 the same, 1 disjoint."""
+    import cv2
+
+    return float(cv2.compareHist(a, b, cv2.HISTCMP_BHATTACHARYYA))
+
+
+def _hide(crop: np.ndarray, raw: np.ndarray, origin: tuple[int, int], threshold: float) -> None:
+    """Paint the box around a detected person (pixels of the whole image) grey in ``crop``, in place."""
+    box = person_box(raw, threshold)
+    if box is None:
+        return
+    pad = 0.1 * (box[2:] - box[:2])
+    x0, y0 = np.floor(box[:2] - pad - origin).astype(int)
+    x1, y1 = np.ceil(box[2:] + pad - origin).astype(int)
+    h, w = crop.shape[:2]
+    crop[max(y0, 0):min(y1, h), max(x0, 0):min(x1, w)] = 128
+
+
 class MediaPipeFollower:
     """MediaPipe on a crop that follows one chosen person.
 
@@ -118,13 +160,23 @@ class MediaPipeFollower:
     first frame where anyone does (found on squares of shrinking size around
     the point, so that a larger person nearby is cut out). Each later frame
     is cropped to a square 1.6 times the person's last box around its last
-    centre; a detection whose box overlaps that box by less than
-    ``MIN_IOU`` is someone else, and is dropped. Lost for a frame, the crop
-    grows by a quarter each frame until the person is found again.
+    centre. A detection is someone else, and is dropped, when its box
+    overlaps the person's last box by less than ``MIN_IOU``, or when its
+    torso's colours (a hue-saturation histogram) differ from the person's by
+    more than ``MAX_LOOK``: two people who cross in the image overlap, but
+    rarely dress alike. Lost, the crop stays where the person was for
+    ``HOLD`` frames (they are often just occluded), then grows by a quarter
+    per frame until they are found again. When someone else takes the crop
+    (MediaPipe finds one person, the most prominent), they are painted over
+    and the crop is searched again.
     """
 
     CROP_MARGIN = 1.6
     MIN_IOU = 0.2
+    MAX_LOOK = 0.5
+    LOOK_GAIN = 0.1  # the reference histogram follows slow changes of light
+    HOLD = 10
+    HIDE_TRIES = 2
     GROW = 1.25
     SEARCH_SIDES = (1.0, 0.75, 0.55, 0.4)
 
@@ -135,7 +187,9 @@ class MediaPipeFollower:
         self.point = np.asarray(point, dtype=float)
         self.threshold = threshold
         self.box: np.ndarray | None = None
+        self.look: np.ndarray | None = None
         self.side = 0.0
+        self.lost = 0
 
     def close(self) -> None:
         self._static.close()
@@ -155,29 +209,51 @@ class MediaPipeFollower:
         return []
 
     def __call__(self, image: np.ndarray) -> list[Person]:
-        from .tracking import iou
-
         h, w = image.shape[:2]
         if self.box is None:
             found = self._acquire(image)
             if found:
-                self._keep(found[0])
+                self._keep(image, found[0])
             return found
         centre = (self.box[:2] + self.box[2:]) / 2
         x0, y0, x1, y1 = _square(centre, self.side, (w, h))
-        found = self._stream(image[y0:y1, x0:x1], (x0, y0))
-        box = person_box(found[0].raw, self.threshold) if found else None
-        if box is None or iou(box[None], self.box[None])[0, 0] < self.MIN_IOU:
+        crop = image[y0:y1, x0:x1]
+        found = self._stream(crop, (x0, y0))
+        if found and not self._is_them(image, found[0]):
+            # someone else took the crop: hide them and look again, a still image at a time
             self._stream.reset()
-            self.side = min(self.side * self.GROW, float(max(w, h)))
+            crop = crop.copy()
+            for _ in range(self.HIDE_TRIES):
+                _hide(crop, found[0].raw, (x0, y0), self.threshold)
+                found = self._static(crop, (x0, y0))
+                if not found or self._is_them(image, found[0]):
+                    break
+        if not found or not self._is_them(image, found[0]):
+            self._stream.reset()
+            self.lost += 1
+            if self.lost > self.HOLD:
+                self.side = min(self.side * self.GROW, float(max(w, h)))
             return []
-        self._keep(found[0])
+        self._keep(image, found[0])
         return found
 
-    def _keep(self, person: Person) -> None:
+    def _is_them(self, image: np.ndarray, person: Person) -> bool:
+        from .tracking import iou
+
+        box = person_box(person.raw, self.threshold)
+        if box is None or iou(box[None], self.box[None])[0, 0] < self.MIN_IOU:
+            return False
+        look = torso_histogram(image, person.raw) if self.look is not None else None
+        return look is None or histogram_distance(look, self.look) <= self.MAX_LOOK
+
+    def _keep(self, image: np.ndarray, person: Person) -> None:
         box = person_box(person.raw, self.threshold)
         self.box = box
         self.side = self.CROP_MARGIN * float(max(box[2] - box[0], box[3] - box[1]))
+        self.lost = 0
+        look = torso_histogram(image, person.raw)
+        if look is not None:
+            self.look = look if self.look is None else (1 - self.LOOK_GAIN) * self.look + self.LOOK_GAIN * look
 
 
 class RTMPose:
