@@ -1,0 +1,532 @@
+"""``artraj bench prior``: the limb stage's branch choice tested on subjects it never saw.
+
+Issue 19, items 3 and 5. The corpus (:mod:`pipeline.corpus`; ``--corpus DIR``, default
+``$ARTRAJ_CORPUS``, else the shipped ``data_samples/mocap``, a smoke set only) is split by
+subject:
+
+- ``--split dev``: the development subjects :data:`DEV_SUBJECTS` (05: dance and a walk, as
+  MotionBuilder BVH; 55: dance, ASF/AMC; 131: walk and hop, the subject of the limb
+  benchmark's own clips) are the test set and every other subject trains. Settings may be
+  chosen on this split, and only on it.
+- ``--split report`` (the reported figure): the other subjects in ``--folds`` K folds
+  (default 4), round robin in order of subject number, the salsa partners 60 and 61 (the
+  same sessions) always in one fold; each fold is tested with a prior trained on every
+  subject not in it, the development subjects included.
+
+Test scenes are built exactly as ``artraj bench limbs`` builds them (``make_scene`` with
+:class:`artraj.synthetic.SceneOptions`): :data:`WINDOW_FRAMES` frames at 30 fps, every camera
+kind, 2 px noise, 5% missing, true torso, cameras and bone lengths. Each test clip gives one
+window (centred), or two (at a third and two thirds) when it holds 450 frames or more; at
+most ``windows_per_family`` windows per family and fold are kept, taken round robin over
+the fold's subjects and spread over each subject's clips. Clips shorter than a window only
+train.
+
+Methods: ``none`` (the paper's method, ``--prior none``), ``anatomical`` (the current
+default rules), ``learned`` (:class:`artraj.pose_prior.PosePrior` fitted on the fold's
+training clips, ``default_options(PriorKind.LEARNED, pose_prior=...)``; left out with a note
+when that module is not there) and the per-frame ``oracle`` (the candidate nearest the truth,
+:func:`pipeline.bench_limbs.oracle`). Error: mean 3D error of the limb joints (head, elbows,
+wrists, knees, ankles), mm.
+
+How the figures are averaged: a family's figure is the mean over the folds that test it of
+the fold's mean over that family's scenes; ``all`` is the mean of the family figures (each
+family weighs the same, whatever its number of scenes); a camera group's figure is the mean
+over families of the same fold-averaged figure restricted to the group. The limb
+benchmark's own clips (:data:`pipeline.bench_limbs.DEFAULT_CLIPS`, subject 131, read from
+``data_samples/mocap`` with that benchmark's seeds) are one row beside the table, with the
+learned prior trained on every subject but the development ones: a reference, not the target.
+
+    python -m pipeline.bench_prior [--split dev|report] [--corpus DIR] [--folds 4] [--jobs 2]
+                                   [--methods none,anatomical,learned,oracle] [--quick] [--out FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import importlib
+import importlib.util
+import os
+import pickle
+import tempfile
+import time
+import zlib
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from artraj.limbs import default_options, reconstruct_limbs
+from artraj.priors import PriorKind
+from artraj.skeleton import JOINTS, LIMB_JOINTS, TORSO, Skeleton, bone_lengths_from_positions
+from artraj.synthetic import CameraKind, SceneOptions, make_scene
+from artraj.tracks import Motion
+
+from .bench_limbs import CLIPS as SHIPPED_CLIPS
+from .bench_limbs import DEFAULT_CLIPS, oracle
+from .bench_pool import default_jobs, pool_map
+from .corpus import FAMILIES, Clip, Corpus, load_corpus, subject_key
+from .errors import InputError
+from .mocap import load_mocap
+
+#: development subjects: settings may be chosen on these (``--split dev``), never on the others
+DEV_SUBJECTS = ("05", "55", "131")
+#: subjects that always share a fold: the salsa partners, captured dancing together
+SUBJECT_GROUPS = (("60", "61"),)
+K_FOLDS = 4
+WINDOW_FRAMES = 150
+QUICK_FRAMES = 60
+#: a clip this long gives two windows (at a third and two thirds), shorter ones one (centred)
+TWO_WINDOWS_FRAMES = 450
+#: windows kept per family and fold: the report split (4 folds) runs in about 15 minutes on
+#: two cores with the four methods
+WINDOWS_PER_FAMILY = 4
+METHODS = ("none", "anatomical", "learned", "oracle")
+CAMERA_GROUPS: dict[str, tuple[CameraKind, ...]] = {
+    "moving": (CameraKind.ORBIT90, CameraKind.WALKBY),
+    "stationary": (CameraKind.STATIONARY_NEAR, CameraKind.STATIONARY_FAR),
+}
+QUICK_KINDS = (CameraKind.STATIONARY_FAR, CameraKind.ORBIT90)
+ENV_CORPUS = "ARTRAJ_CORPUS"
+
+
+# ---- the split ---------------------------------------------------------------------------------
+
+
+def subject_units(subjects: Sequence[str]) -> list[tuple[str, ...]]:
+    """The subjects as units that go to one fold together (:data:`SUBJECT_GROUPS`), in order of
+    their first subject's number."""
+    have = set(subjects)
+    units, grouped = [], set()
+    for group in SUBJECT_GROUPS:
+        members = tuple(s for s in group if s in have)
+        if members:
+            units.append(members)
+            grouped |= set(members)
+    units += [(s,) for s in have - grouped]
+    return sorted(units, key=lambda u: subject_key(u[0]))
+
+
+def fold_subjects(subjects: Sequence[str], k: int = K_FOLDS,
+                  dev: Sequence[str] = DEV_SUBJECTS) -> list[tuple[str, ...]]:
+    """The report split's test folds: the non-development subjects' units, round robin by number.
+
+    Deterministic (depends on the set of subjects only) and subject-disjoint; with fewer units
+    than ``k``, one fold per unit.
+    """
+    if k < 1:
+        raise ValueError(f"k={k} but expected >= 1 folds")
+    units = subject_units([s for s in subjects if s not in set(dev)])
+    if not units:
+        raise InputError(f"no subjects outside the development set {', '.join(dev)} to test on")
+    k = min(k, len(units))
+    folds = [[] for _ in range(k)]
+    for i, unit in enumerate(units):
+        folds[i % k] += unit
+    return [tuple(sorted(f, key=subject_key)) for f in folds]
+
+
+@dataclass(frozen=True)
+class Fold:
+    """Test subjects and the subjects whose clips train the prior."""
+
+    name: str
+    test: tuple[str, ...]
+    train: tuple[str, ...]
+
+
+def make_folds(subjects: Sequence[str], split: str, k: int = K_FOLDS) -> list[Fold]:
+    """The folds of ``split`` ("dev" or "report") over the corpus's subjects."""
+    subjects = sorted(set(subjects), key=subject_key)
+    if split == "dev":
+        test = tuple(s for s in subjects if s in DEV_SUBJECTS)
+        if not test:
+            raise InputError(f"the corpus has none of the development subjects {', '.join(DEV_SUBJECTS)}")
+        return [Fold("dev", test, tuple(s for s in subjects if s not in test))]
+    if split == "report":
+        out = []
+        for i, test in enumerate(fold_subjects(subjects, k)):
+            out.append(Fold(f"fold {i + 1}", test, tuple(s for s in subjects if s not in test)))
+        return out
+    raise ValueError(f"split={split!r} but expected 'dev' or 'report'")
+
+
+# ---- test windows ------------------------------------------------------------------------------
+
+
+def window_starts(n_frames: int, frames: int = WINDOW_FRAMES) -> list[int]:
+    """Start frames of a clip's test windows (none if the clip is shorter than one)."""
+    if n_frames < frames:
+        return []
+    if n_frames >= max(TWO_WINDOWS_FRAMES, 2 * frames):
+        return [int(round(n_frames * q - frames / 2)) for q in (1 / 3, 2 / 3)]
+    return [(n_frames - frames) // 2]
+
+
+def _spread(n: int) -> list[int]:
+    """0..n-1 in an order whose first picks spread over the range: 0, n/2, n/4, 3n/4, ...
+    (the base-2 van der Corput sequence scaled to n, repeats skipped)."""
+    order, seen, k = [], set(), 0
+    while len(order) < n:
+        x, denom, i = 0.0, 1.0, k
+        while i:
+            denom *= 2
+            x += (i & 1) / denom
+            i >>= 1
+        j = int(x * n)
+        if j not in seen:
+            seen.add(j)
+            order.append(j)
+        k += 1
+    return order
+
+
+@dataclass(frozen=True)
+class Window:
+    clip: str
+    subject: str
+    family: str
+    start: int
+
+
+def select_windows(clips: Sequence[Clip], frames: int, cap: int | None) -> list[Window]:
+    """Test windows of ``clips`` (one fold's), at most ``cap`` per family (None: all).
+
+    Per family: round robin over subjects (by number); within a subject its windows (clips by
+    trial, each clip's first window before any second one) in :func:`_spread` order.
+    """
+    out = []
+    for family in sorted({c.family for c in clips}, key=_family_order):
+        queues = []
+        for subject in sorted({c.subject for c in clips if c.family == family}, key=subject_key):
+            mine = sorted((c for c in clips if c.family == family and c.subject == subject), key=lambda c: c.trial)
+            queue = []
+            for k in range(2):  # every clip's first window, spread over the clips, then second ones
+                wins = [(c, starts[k]) for c in mine if len(starts := window_starts(c.n_frames, frames)) > k]
+                queue += [Window(wins[i][0].name, subject, family, wins[i][1]) for i in _spread(len(wins))]
+            queues.append(queue)
+        picked: list[Window] = []
+        while any(queues) and (cap is None or len(picked) < cap):
+            for q in queues:
+                if q and (cap is None or len(picked) < cap):
+                    picked.append(q.pop(0))
+        out += picked
+    return out
+
+
+def _family_order(family: str) -> tuple[int, str]:
+    return (FAMILIES.index(family) if family in FAMILIES else len(FAMILIES), family)
+
+
+# ---- one scene ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ScenePoint:
+    """One scene to reconstruct: a window of motion, a camera kind, a seed, the methods."""
+
+    fold: str
+    family: str
+    clip: str
+    start: int  # the window's first frame in the clip, at 30 fps
+    kind: CameraKind
+    positions_world: np.ndarray  # the motion the scene is cut from, (F, 15, 3) m
+    fps: float
+    frames: int
+    start_frame: int  # make_scene's, in positions_world (0 when it holds the window alone)
+    seed: int | tuple[int, ...]
+    methods: tuple[str, ...]
+    prior_path: str | None  # pickled PosePrior for "learned"
+
+
+@functools.lru_cache(maxsize=8)
+def _load_prior(path: str):
+    with open(path, "rb") as f:
+        return pickle.load(f)
+
+
+def _options(method: str, prior_path: str | None):
+    if method == "none":
+        return default_options(PriorKind.NONE)
+    if method == "anatomical":
+        return default_options(PriorKind.ANATOMICAL)
+    if method == "learned":
+        return default_options(PriorKind("learned"), pose_prior=_load_prior(prior_path))
+    raise ValueError(f"method={method!r} but expected one of {', '.join(METHODS)}")
+
+
+def run_point(p: ScenePoint) -> dict:
+    """Mean limb error (mm) and CPU seconds of every method on one scene."""
+    motion = Motion(p.positions_world, p.fps)
+    rng = np.random.default_rng(p.seed)
+    scene = make_scene(motion, rng, SceneOptions(camera=p.kind, n_frames=p.frames, start_frame=p.start_frame))
+    truth = scene.motion.positions_world
+    lengths = bone_lengths_from_positions(truth)
+    skel = Skeleton(lengths_m=lengths)
+    root = scene.motion.subset(TORSO)
+    li = [JOINTS.index(j) for j in LIMB_JOINTS]
+    errors, seconds = {}, {}
+    for method in p.methods:
+        t0 = time.process_time()
+        if method == "oracle":
+            errors[method] = 1000 * float(np.nanmean(oracle(scene, lengths)[:, li]))
+        else:
+            est, _ = reconstruct_limbs(scene.cameras, scene.keypoints, root, skel, _options(method, p.prior_path))
+            errors[method] = 1000 * float(np.mean(np.linalg.norm(est.positions_world[:, li] - truth[:, li], axis=-1)))
+        seconds[method] = time.process_time() - t0
+    return {"fold": p.fold, "family": p.family, "clip": p.clip, "start": p.start, "kind": p.kind.value,
+            "errors": errors, "seconds": seconds}
+
+
+def _seed(seed: int, clip: str, start: int, kind: CameraKind) -> tuple[int, ...]:
+    return (seed, zlib.crc32(clip.encode()), start, list(CameraKind).index(kind))
+
+
+# ---- the learned prior -------------------------------------------------------------------------
+
+
+def learned_status() -> str | None:
+    """None when the learned prior can be used, else why not."""
+    if importlib.util.find_spec("artraj.pose_prior") is None:
+        return "artraj.pose_prior is not there yet"
+    if "learned" not in {k.value for k in PriorKind}:
+        return "PriorKind has no LEARNED yet"
+    module = importlib.import_module("artraj.pose_prior")
+    if not hasattr(module, "PosePrior") or not hasattr(module.PosePrior, "fit"):
+        return "artraj.pose_prior has no PosePrior.fit yet"
+    return None
+
+
+def fit_prior(clips: Sequence[Clip]):
+    """A PosePrior fitted on ``clips``' positions (every frame at the corpus rate)."""
+    from artraj.pose_prior import PosePrior
+
+    return PosePrior.fit([c.positions_world for c in clips])
+
+
+# ---- the run -----------------------------------------------------------------------------------
+
+
+def _corpus_dir(corpus: str | Path | None) -> tuple[Path, str | None]:
+    if corpus is not None:
+        return Path(corpus), None
+    env = os.environ.get(ENV_CORPUS)
+    if env:
+        return Path(env), None
+    return SHIPPED_CLIPS, (f"no corpus given (--corpus or ${ENV_CORPUS}): the shipped clips of data_samples/mocap, "
+                           f"a smoke set only (three subjects, no dance), not a measurement")
+
+
+def run(quick: bool = False, seed: int = 0, *, corpus: str | Path | None = None, split: str | None = None,
+        folds: int = K_FOLDS, jobs: int | None = None, methods: Sequence[str] | None = None,
+        windows_per_family: int | None = None, cache_dir: str | Path | None = None) -> str:
+    """The benchmark's Markdown report (module docstring).
+
+    ``quick``: the first fold only, one 60-frame window, two cameras (stationary_far, orbit90),
+    no benchmark-clips row; the split defaults to ``dev`` then (on the shipped clips: test 131,
+    train 01 and 02), else to ``report``.
+    """
+    t_start = time.perf_counter()
+    root, note = _corpus_dir(corpus)
+    split = split or ("dev" if quick else "report")
+    jobs = default_jobs() if jobs is None else jobs
+    methods = tuple(methods or METHODS)
+    bad = [m for m in methods if m not in METHODS]
+    if bad:
+        raise ValueError(f"methods {bad} but expected some of {', '.join(METHODS)}")
+    notes = [note] if note else []
+    if "learned" in methods:
+        why = learned_status()
+        if why:
+            notes.append(f"learned prior left out: {why}")
+            methods = tuple(m for m in methods if m != "learned")
+    data = load_corpus(root, cache_dir=cache_dir)
+    if not data.clips:
+        raise InputError(f"corpus {root}: no clip could be loaded ({len(data.failures)} failed)")
+    fold_list = make_folds(data.subjects(), split, folds)
+    if quick:
+        fold_list = fold_list[:1]
+    frames = QUICK_FRAMES if quick else WINDOW_FRAMES
+    kinds = QUICK_KINDS if quick else tuple(CameraKind)
+    cap = 1 if quick else (WINDOWS_PER_FAMILY if windows_per_family is None else windows_per_family)
+    by_name = {c.name: c for c in data.clips}
+    with tempfile.TemporaryDirectory(prefix="artraj-bench-prior-") as tmp:
+        points, fits, windows, fitted = [], {}, {}, {}
+        for fold in fold_list:
+            test_clips = [c for c in data.clips if c.subject in fold.test]
+            wins = select_windows(test_clips, frames, cap)
+            if quick:
+                wins = wins[:1]
+            windows[fold.name] = wins
+            prior_path = None
+            if "learned" in methods:
+                prior_path, fits[fold.name] = _fit_to_file(data, fold.train, Path(tmp) / f"{len(fits)}.pkl", fitted)
+            for w in wins:
+                X = by_name[w.clip].positions_world[w.start:w.start + frames]
+                for kind in kinds:
+                    points.append(ScenePoint(fold.name, w.family, w.clip, w.start, kind, X, data.fps, frames, 0,
+                                             _seed(seed, w.clip, w.start, kind), methods, prior_path))
+        bench_points = [] if quick else _benchmark_points(data, methods, seed, Path(tmp), fits, fitted)
+        records = pool_map(run_point, points + bench_points, jobs, cost=lambda p: p.frames * len(p.methods))
+    corpus_records, bench_records = records[:len(points)], records[len(points):]
+    wall = time.perf_counter() - t_start
+    return _report(data, split, fold_list, windows, corpus_records, bench_records, methods, notes, fits,
+                   quick=quick, seed=seed, jobs=jobs, frames=frames, cap=cap, wall_s=wall, kinds=kinds)
+
+
+def _fit_to_file(data: Corpus, train: Sequence[str], path: Path, done: dict) -> tuple[str, dict]:
+    """Fit a prior on the ``train`` subjects' clips and pickle it to ``path`` (once per training set)."""
+    key = tuple(sorted(train, key=subject_key))
+    if key in done:
+        return done[key]
+    clips = [c for c in data.clips if c.subject in set(train)]
+    t0 = time.perf_counter()
+    prior = fit_prior(clips)
+    path.write_bytes(pickle.dumps(prior))
+    done[key] = str(path), {"seconds": time.perf_counter() - t0, "clips": len(clips),
+                            "frames": sum(c.n_frames for c in clips), "bytes": path.stat().st_size}
+    return done[key]
+
+
+def _benchmark_points(data: Corpus, methods: tuple[str, ...], seed: int, tmp: Path, fits: dict,
+                      fitted: dict) -> list[ScenePoint]:
+    """The limb benchmark's own scenes (its clips, windows and seed), as ``artraj bench limbs``."""
+    prior_path = None
+    if "learned" in methods:
+        train = [s for s in data.subjects() if s not in DEV_SUBJECTS]
+        prior_path, fits["benchmark clips"] = _fit_to_file(data, train, tmp / "bench.pkl", fitted)
+    out = []
+    for clip, start in DEFAULT_CLIPS:
+        motion = load_mocap(SHIPPED_CLIPS / clip)
+        for kind in CameraKind:
+            out.append(ScenePoint("benchmark clips", "benchmark", clip, start, kind, motion.positions_world,
+                                  motion.fps, WINDOW_FRAMES, start, seed, methods, prior_path))
+    return out
+
+
+# ---- the tables --------------------------------------------------------------------------------
+
+
+def _fold_mean(records: list[dict], method: str, keep) -> float:
+    per_fold = {}
+    for r in records:
+        if keep(r):
+            per_fold.setdefault(r["fold"], []).append(r["errors"][method])
+    return float(np.mean([np.mean(v) for v in per_fold.values()])) if per_fold else float("nan")
+
+
+def _group_of(kind: str) -> str:
+    return next(g for g, kinds in CAMERA_GROUPS.items() if CameraKind(kind) in kinds)
+
+
+def figures(records: list[dict], methods: Sequence[str]) -> dict[str, dict[str, float]]:
+    """row -> method -> mm: each family, ``all``, each camera group and kind (module docstring)."""
+    families = sorted({r["family"] for r in records}, key=_family_order)
+    out: dict[str, dict[str, float]] = {}
+    for m in methods:
+        fam = {f: _fold_mean(records, m, lambda r, f=f: r["family"] == f) for f in families}
+        for f, v in fam.items():
+            out.setdefault(f, {})[m] = v
+        out.setdefault("all", {})[m] = float(np.mean(list(fam.values())))
+        for label, test in [(g, lambda r, g=g: _group_of(r["kind"]) == g) for g in CAMERA_GROUPS] + \
+                [(k.value, lambda r, k=k: r["kind"] == k.value) for k in CameraKind]:
+            vals = [_fold_mean(records, m, lambda r, f=f, test=test: r["family"] == f and test(r)) for f in families]
+            vals = [v for v in vals if np.isfinite(v)]
+            out.setdefault(label, {})[m] = float(np.mean(vals)) if vals else float("nan")
+    return out
+
+
+def _cell(v: float) -> str:
+    return f"{v:.1f}" if np.isfinite(v) else "-"
+
+
+def _report(data: Corpus, split: str, fold_list: list[Fold], windows: dict, records: list[dict],
+            bench: list[dict], methods: tuple[str, ...], notes: list[str], fits: dict, *, quick: bool, seed: int,
+            jobs: int, frames: int, cap: int, wall_s: float, kinds: Sequence[CameraKind]) -> str:
+    fig = figures(records, methods)
+    families = [f for f in sorted({r["family"] for r in records}, key=_family_order)]
+    scenes = {f: sum(r["family"] == f for r in records) for f in families}
+    cmd = f"artraj bench prior{' --quick' if quick else ''} --split {split}"
+    lines = [f"# Leave-subjects-out limb benchmark ({cmd}, seed {seed})", ""]
+    lines += [f"Corpus `{data.root}`: {data.summary()}."]
+    lines += [f"Note: {n}." for n in notes]
+    lines += ["", f"{frames} frames at {data.fps:g} fps, cameras {', '.join(k.value for k in kinds)}, 2 px noise, "
+              f"5% missing, true torso, cameras and bone lengths; at most {cap} window{'s' if cap != 1 else ''} per family and fold. "
+              f"Mean limb error (head, elbows, wrists, knees, ankles), mm; a family's figure is the mean over the folds "
+              f"that test it, `all` the mean of the families.", ""]
+    heads = " | ".join(f"{m} mm" for m in methods)
+    lines += [f"| family | {heads} | scenes |", "|---|" + "---|" * len(methods) + "---|"]
+    for f in families + ["all"]:
+        n = scenes[f] if f in scenes else len(records)
+        label = f"**{f}**" if f == "all" else f
+        lines.append(f"| {label} | " + " | ".join(_cell(fig[f][m]) for m in methods) + f" | {n} |")
+    if bench:
+        lines.append("| limb benchmark's own clips (131_01, 131_03; reference, not the target) | "
+                     + " | ".join(_cell(np.mean([r["errors"][m] for r in bench])) for m in methods)
+                     + f" | {len(bench)} |")
+    lines += ["", "By camera (families weighted equally):", "",
+              f"| camera | {heads} |", "|---|" + "---|" * len(methods)]
+    for g, ks in CAMERA_GROUPS.items():
+        lines.append(f"| **{g}** | " + " | ".join(_cell(fig[g][m]) for m in methods) + " |")
+        for k in ks:
+            if k in kinds:
+                lines.append(f"| {k.value} | " + " | ".join(_cell(fig[k.value][m]) for m in methods) + " |")
+    if "oracle" in methods:
+        others = [m for m in methods if m != "oracle"]
+        lines += ["", "Gap to the per-frame oracle, mm (method minus oracle):", "",
+                  "| family | " + " | ".join(others) + " |", "|---|" + "---|" * len(others)]
+        for f in families + ["all", *CAMERA_GROUPS]:
+            lines.append(f"| {f} | " + " | ".join(_cell(fig[f][m] - fig[f]["oracle"]) for m in others) + " |")
+    lines += ["", "Folds:", "", f"| fold | test subjects | scenes | {heads} | prior fit s |",
+              "|---|---|---|" + "---|" * len(methods) + "---|"]
+    for fold in fold_list:
+        rs = [r for r in records if r["fold"] == fold.name]
+        means = " | ".join(_cell(np.mean([r["errors"][m] for r in rs]) if rs else np.nan) for m in methods)
+        fit = fits.get(fold.name)
+        lines.append(f"| {fold.name} | {' '.join(fold.test)} | {len(rs)} | {means} | "
+                     f"{_cell(fit['seconds']) if fit else '-'} |")
+    cpu = {m: sum(r["seconds"][m] for r in records + bench) for m in methods}
+    lines += ["", f"Time: {wall_s:.0f} s wall on {jobs} worker process{'es' if jobs > 1 else ''} "
+              f"({len(records) + len(bench)} scenes); CPU s per method: "
+              + ", ".join(f"{m} {cpu[m]:.0f}" for m in methods) + "."]
+    for name, fit in fits.items():
+        lines.append(f"Prior of {name}: {fit['clips']} clips, {fit['frames']} frames, fitted in {fit['seconds']:.1f} s, "
+                     f"{fit['bytes'] / 1e6:.2f} MB pickled.")
+    if data.failures:
+        lines += ["", f"Files that failed to load ({len(data.failures)}):"]
+        lines += [f"- `{f}`: {e}" for f, e in data.failures]
+    lines += ["", "Test windows (clip@start frame):"]
+    for fold in fold_list:
+        lines.append(f"- {fold.name}: " + ", ".join(f"{w.clip}@{w.start}" for w in windows[fold.name]))
+    lines += ["", f"Clips used ({len(data.clips)}), by subject:"]
+    for s in data.subjects():
+        lines.append(f"- {s}: " + " ".join(c.trial for c in data.clips if c.subject == s))
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m pipeline.bench_prior", description=__doc__.split("\n\n")[0])
+    p.add_argument("--split", choices=["dev", "report"], default=None,
+                   help="dev: the development subjects; report: K folds over the others (default; dev with --quick)")
+    p.add_argument("--corpus", type=Path, default=None, help=f"corpus directory (default ${ENV_CORPUS}, else the shipped clips)")
+    p.add_argument("--folds", type=int, default=K_FOLDS)
+    p.add_argument("--jobs", type=int, default=None, help="worker processes (default 2)")
+    p.add_argument("--methods", default=",".join(METHODS), help="comma-separated, of " + ", ".join(METHODS))
+    p.add_argument("--windows-per-family", type=int, default=None)
+    p.add_argument("--cache-dir", type=Path, default=None)
+    p.add_argument("--quick", action="store_true")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, default=None, help="also write the report to this file")
+    a = p.parse_args(argv)
+    text = run(a.quick, a.seed, corpus=a.corpus, split=a.split, folds=a.folds, jobs=a.jobs,
+               methods=[m for m in a.methods.split(",") if m], windows_per_family=a.windows_per_family,
+               cache_dir=a.cache_dir)
+    print(text)
+    if a.out:
+        a.out.write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

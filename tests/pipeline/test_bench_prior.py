@@ -1,0 +1,84 @@
+"""``artraj bench prior``: the subject split and the quick table on the shipped clips."""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipeline import bench_prior
+from pipeline.bench_prior import DEV_SUBJECTS, fold_subjects, make_folds, select_windows, window_starts
+
+#: the subjects of the CMU corpus gathered for issue 19
+CORPUS_SUBJECTS = ["01", "02", "03", "05", "06", "07", "08", "09", "10", "12", "13", "14", "16", "49", "55",
+                   "60", "61", "93", "94", "131", "135"]
+
+
+def test_folds_are_deterministic_and_subject_disjoint() -> None:
+    folds = fold_subjects(CORPUS_SUBJECTS, 4)
+    assert folds == fold_subjects(list(reversed(CORPUS_SUBJECTS)), 4)  # the order given does not matter
+    assert len(folds) == 4
+    tested = [s for f in folds for s in f]
+    assert len(tested) == len(set(tested))  # each subject in one fold
+    assert set(tested) == set(CORPUS_SUBJECTS) - set(DEV_SUBJECTS)
+    assert any({"60", "61"} <= set(f) for f in folds)  # the salsa partners together
+    assert max(map(len, folds)) - min(map(len, folds)) <= 2
+    for fold in make_folds(CORPUS_SUBJECTS, "report"):
+        assert not set(fold.test) & set(fold.train)
+        assert set(fold.test) | set(fold.train) == set(CORPUS_SUBJECTS)
+        assert set(DEV_SUBJECTS) <= set(fold.train)
+    (dev,) = make_folds(CORPUS_SUBJECTS, "dev")
+    assert dev.test == ("05", "55", "131") and not set(dev.test) & set(dev.train)
+
+
+def test_fewer_subjects_than_folds() -> None:
+    assert fold_subjects(["01", "02", "131"], 4) == [("01",), ("02",)]
+
+
+@dataclass(frozen=True)
+class FakeClip:
+    subject: str
+    trial: str
+    family: str
+    n_frames: int
+
+    @property
+    def name(self) -> str:
+        return f"{self.subject}_{self.trial}"
+
+
+def test_windows_capped_per_family_and_spread_over_subjects() -> None:
+    assert window_starts(149) == [] and window_starts(150) == [0] and window_starts(300) == [75]
+    assert window_starts(600) == [125, 325]
+    clips = [FakeClip("60", f"{t:02d}", "dance", 600) for t in range(1, 15)] + \
+            [FakeClip("61", f"{t:02d}", "dance", 600) for t in range(1, 15)] + [FakeClip("13", "10", "everyday", 200)]
+    wins = select_windows(clips, 150, cap=4)
+    dance = [w for w in wins if w.family == "dance"]
+    assert len(dance) == 4 and [w.subject for w in dance] == ["60", "61", "60", "61"]
+    assert len({w.clip for w in dance}) == 4  # first windows of different clips before any second one
+    assert [w.clip for w in wins if w.family == "everyday"] == ["13_10"]
+    assert select_windows(clips, 150, cap=4) == wins
+
+
+def test_quick_run_prints_every_method_with_finite_numbers(tmp_path, monkeypatch) -> None:
+    monkeypatch.delenv(bench_prior.ENV_CORPUS, raising=False)
+    text = bench_prior.run(quick=True, jobs=1, cache_dir=tmp_path, methods=("none", "anatomical", "oracle"))
+    assert "a smoke set only" in text and "--split dev" in text
+    header = next(line for line in text.splitlines() if line.startswith("| family |"))
+    assert header.split("|")[2:5] == [" none mm ", " anatomical mm ", " oracle mm "]
+    row = next(line for line in text.splitlines() if line.startswith("| **all** |"))
+    none, anatomical, oracle = (float(x) for x in row.split("|")[2:5])
+    assert all(np.isfinite([none, anatomical, oracle]))
+    assert oracle < anatomical < none  # measured 17.5, 40.6, 234.1 mm
+    assert "| stationary_far |" in text and "| orbit90 |" in text
+    assert re.search(r"\| dev \| 131 \| 2 \|", text)  # one window of subject 131, two cameras
+    assert "- 131: 01 03" in text  # the clips used
+
+
+def test_learned_column_left_out_with_a_note_when_the_prior_is_missing(tmp_path, monkeypatch) -> None:
+    monkeypatch.setattr(bench_prior, "learned_status", lambda: "artraj.pose_prior is not there yet")
+    text = bench_prior.run(quick=True, jobs=1, cache_dir=tmp_path, methods=("anatomical", "learned", "oracle"))
+    assert "Note: learned prior left out: artraj.pose_prior is not there yet." in text
+    header = next(line for line in text.splitlines() if line.startswith("| family |"))
+    assert "learned" not in header and "anatomical mm" in header
