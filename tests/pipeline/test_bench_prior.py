@@ -82,3 +82,14 @@ def test_learned_column_left_out_with_a_note_when_the_prior_is_missing(tmp_path,
     assert "Note: learned prior left out: artraj.pose_prior is not there yet." in text
     header = next(line for line in text.splitlines() if line.startswith("| family |"))
     assert "learned" not in header and "anatomical mm" in header
+
+
+def test_cli(tmp_path, monkeypatch, capsys) -> None:
+    from pipeline.cli import main
+
+    monkeypatch.delenv(bench_prior.ENV_CORPUS, raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))  # the shipped clips' cache goes to the user cache
+    assert main(["bench", "prior", "--quick", "--jobs", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "artraj bench prior --quick --split dev" in out and "| **all** |" in out
+    assert list(tmp_path.glob("artraj/corpus/*/*.npz"))
