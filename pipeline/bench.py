@@ -26,6 +26,7 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
     "cameras": ("pipeline.bench_cameras", "the camera stage on rendered videos against the true cameras"),
     "render": ("pipeline.bench_render", "renderer speed and texture"),
     "keypoints": ("pipeline.bench_keypoints", "keypoint import: following one person in a crowd"),
+    "real": ("pipeline.bench_real", "real video: each Pose2Sim view alone against a four-view reference"),
     "detect": ("pipeline.bench_detect", "the detect stage on real 1088x1920 video: frames/s, memory, person found"),
 }
 

@@ -11,6 +11,10 @@ Sections, in the order they appear:
    (:mod:`pipeline.bench_branch`), with a plot of the time against F.
 4. ``pipeline``: ``artraj run`` on the embedded samples, per-stage time, peak
    memory, W-MPJPE and PA-MPJPE against the rendered truth.
+5. ``real``: the development check on real video (issue 18): Pose2Sim's four calibrated views,
+   a multi-view reference, each view alone through ``artraj run``, PA-/WA-MPJPE beside the
+   reference's mean pose held still (:mod:`pipeline.bench_real`); skipped without
+   ``../shared/data/real``.
 
 Each section is written to ``docs/bench/sections/<name>.md`` when it finishes
 and ``BENCHMARKS.md`` is assembled from those files (atomically), so
@@ -22,7 +26,7 @@ The points of figure3, baselines and branch are independent (each carries its ow
 ``--out DIR`` writes ``BENCHMARKS.md``, ``docs/bench/*.png`` and ``docs/bench/sections/`` under DIR
 instead of the repository (what the test suite's smoke check does with ``--quick``).
 
-    python -m pipeline.bench_all [--quick] [--only figure3,baselines,branch,pipeline] [--seed 0]
+    python -m pipeline.bench_all [--quick] [--only figure3,baselines,branch,pipeline,real] [--seed 0]
                                  [--jobs 2] [--out DIR]
 """
 
@@ -49,7 +53,7 @@ from .atomic import write_bytes_atomic, write_text_atomic  # noqa: E402
 from .bench_pool import default_jobs  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
-SECTIONS = ("figure3", "baselines", "branch", "pipeline")
+SECTIONS = ("figure3", "baselines", "branch", "pipeline", "real")
 SAMPLES = ("walk_orbit90", "walk_tripod")
 #: --quick runs the pipeline on the still-camera sample alone: about 10 s (the orbit's SfM takes 90 s)
 QUICK_SAMPLES = ("walk_tripod",)
@@ -395,6 +399,15 @@ def run_section(name: str, quick: bool, seed: int, render_only: bool = False,
         if render_only:
             return render_pipeline(json.loads((SECTION_DIR / "pipeline.json").read_text()))
         return section_pipeline(quick, seed, samples)
+    if name == "real":
+        from . import bench_real
+
+        data_path = SECTION_DIR / "real.json"
+        if render_only:
+            return bench_real.render(json.loads(data_path.read_text()), _command(quick, seed, name))
+        data = bench_real.compute(quick=quick)
+        write_text_atomic(data_path, json.dumps(data, indent=1) + "\n")
+        return bench_real.render(data, _command(quick, seed, name))
     raise ValueError(f"unknown section {name!r}; expected one of {', '.join(SECTIONS)}")
 
 
@@ -483,7 +496,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--only {args.only}: unknown section(s) {bad}; expected some of {', '.join(SECTIONS)}")
     timings = {}
     for name in names:
-        if args.render_only and name not in ("figure3", "baselines", "branch", "pipeline"):
+        if args.render_only and name not in ("figure3", "baselines", "branch", "pipeline", "real"):
             continue  # nothing stored to re-render from: keep the section's last text
         t0 = time.perf_counter()
         print(f"bench_all: section {name} ...", file=sys.stderr, flush=True)

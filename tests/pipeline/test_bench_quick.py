@@ -29,6 +29,7 @@ SECTION_TITLES = {
     "baselines": "## 2. Baselines",
     "branch": "## 3. The binary program",
     "pipeline": "## 4. The pipeline on the embedded samples",
+    "real": "## 5. Real video: Pose2Sim's four calibrated views",
 }
 
 
