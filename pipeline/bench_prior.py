@@ -23,8 +23,9 @@ train.
 
 Methods: ``none`` (the paper's method, ``--prior none``), ``anatomical`` (the current
 default rules), ``learned`` (:class:`artraj.pose_prior.PosePrior` fitted on the fold's
-training clips, ``default_options(PriorKind.LEARNED, pose_prior=...)``; left out with a note
-when that module is not there) and the per-frame ``oracle`` (the candidate nearest the truth,
+training clips at the corpus rate, ``default_options(PriorKind.LEARNED, pose_prior=...)``;
+fitted once per training set in a worker, pickled to a temporary file that the scene workers
+load once each; left out with a note when that module is not there) and the per-frame ``oracle`` (the candidate nearest the truth,
 :func:`pipeline.bench_limbs.oracle`). Error: mean 3D error of the limb joints (head, elbows,
 wrists, knees, ankles), mm.
 
@@ -79,8 +80,10 @@ WINDOW_FRAMES = 150
 QUICK_FRAMES = 60
 #: a clip this long gives two windows (at a third and two thirds), shorter ones one (centred)
 TWO_WINDOWS_FRAMES = 450
-#: windows kept per family and fold: the report split (4 folds) runs in about 15 minutes on
-#: two cores with the four methods
+#: windows kept per family and fold. The report split (4 folds: 46 windows, 184 scenes, and the
+#: 8 of the benchmark clips) took 13 min on the 2 cores with none, anatomical and oracle (CPU s:
+#: none 601, anatomical 119; the machine shared); learned costs about what anatomical does a
+#: scene, plus its five fits (about 40 s each, two at a time)
 WINDOWS_PER_FAMILY = 4
 METHODS = ("none", "anatomical", "learned", "oracle")
 CAMERA_GROUPS: dict[str, tuple[CameraKind, ...]] = {
@@ -351,23 +354,25 @@ def run(quick: bool = False, seed: int = 0, *, corpus: str | Path | None = None,
     kinds = QUICK_KINDS if quick else tuple(CameraKind)
     cap = 1 if quick else (WINDOWS_PER_FAMILY if windows_per_family is None else windows_per_family)
     by_name = {c.name: c for c in data.clips}
+    windows = {}
+    for fold in fold_list:
+        wins = select_windows([c for c in data.clips if c.subject in fold.test], frames, cap)
+        windows[fold.name] = wins[:1] if quick else wins
+    # the training set of each fold, and of the benchmark clips' row (every non-development subject)
+    trains = {fold.name: fold.train for fold in fold_list}
+    if not quick:
+        trains[BENCH_ROW] = tuple(s for s in data.subjects() if s not in DEV_SUBJECTS)
     with tempfile.TemporaryDirectory(prefix="artraj-bench-prior-") as tmp:
-        points, fits, windows, fitted = [], {}, {}, {}
+        fits = _fit_priors(data, trains, Path(tmp), jobs) if "learned" in methods else {}
+        points = []
         for fold in fold_list:
-            test_clips = [c for c in data.clips if c.subject in fold.test]
-            wins = select_windows(test_clips, frames, cap)
-            if quick:
-                wins = wins[:1]
-            windows[fold.name] = wins
-            prior_path = None
-            if "learned" in methods:
-                prior_path, fits[fold.name] = _fit_to_file(data, fold.train, Path(tmp) / f"{len(fits)}.pkl", fitted)
-            for w in wins:
+            prior_path = fits[fold.name]["path"] if fits else None
+            for w in windows[fold.name]:
                 X = by_name[w.clip].positions_world[w.start:w.start + frames]
                 for kind in kinds:
                     points.append(ScenePoint(fold.name, w.family, w.clip, w.start, kind, X, data.fps, frames, 0,
                                              _seed(seed, w.clip, w.start, kind), methods, prior_path))
-        bench_points = [] if quick else _benchmark_points(data, methods, seed, Path(tmp), fits, fitted)
+        bench_points = [] if quick else _benchmark_points(methods, seed, fits[BENCH_ROW]["path"] if fits else None)
         records = pool_map(run_point, points + bench_points, jobs, cost=lambda p: p.frames * len(p.methods))
     corpus_records, bench_records = records[:len(points)], records[len(points):]
     wall = time.perf_counter() - t_start
@@ -375,32 +380,46 @@ def run(quick: bool = False, seed: int = 0, *, corpus: str | Path | None = None,
                    quick=quick, seed=seed, jobs=jobs, frames=frames, cap=cap, wall_s=wall, kinds=kinds)
 
 
-def _fit_to_file(data: Corpus, train: Sequence[str], path: Path, done: dict) -> tuple[str, dict]:
-    """Fit a prior on the ``train`` subjects' clips and pickle it to ``path`` (once per training set)."""
-    key = tuple(sorted(train, key=subject_key))
-    if key in done:
-        return done[key]
-    clips = [c for c in data.clips if c.subject in set(train)]
+BENCH_ROW = "benchmark clips"
+
+
+@dataclass(frozen=True)
+class FitJob:
+    """Fit a prior on some subjects of a (cached) corpus and pickle it to ``path``."""
+
+    root: Path
+    cache_dir: Path
+    fps: float
+    train: tuple[str, ...]
+    path: Path
+
+
+def run_fit(job: FitJob) -> dict:
+    """Worker: load the training clips (from the cache), fit, pickle; what it fitted on."""
+    data = load_corpus(job.root, fps=job.fps, cache_dir=job.cache_dir, subjects=set(job.train))
     t0 = time.perf_counter()
-    prior = fit_prior(clips)
-    path.write_bytes(pickle.dumps(prior))
-    done[key] = str(path), {"seconds": time.perf_counter() - t0, "clips": len(clips),
-                            "frames": sum(c.n_frames for c in clips), "bytes": path.stat().st_size}
-    return done[key]
+    prior = fit_prior(data.clips)
+    seconds = time.perf_counter() - t0
+    job.path.write_bytes(pickle.dumps(prior))
+    return {"path": str(job.path), "seconds": seconds, "clips": len(data.clips),
+            "frames": sum(c.n_frames for c in data.clips), "bytes": job.path.stat().st_size}
 
 
-def _benchmark_points(data: Corpus, methods: tuple[str, ...], seed: int, tmp: Path, fits: dict,
-                      fitted: dict) -> list[ScenePoint]:
+def _fit_priors(data: Corpus, trains: dict[str, tuple[str, ...]], tmp: Path, jobs: int) -> dict[str, dict]:
+    """name -> fit record (with ``path``), one fit per distinct training set, on ``jobs`` processes."""
+    distinct = sorted({tuple(sorted(t, key=subject_key)) for t in trains.values()})
+    fit_jobs = [FitJob(data.root, data.cache_dir, data.fps, t, tmp / f"prior{i}.pkl") for i, t in enumerate(distinct)]
+    done = dict(zip(distinct, pool_map(run_fit, fit_jobs, jobs)))
+    return {name: done[tuple(sorted(t, key=subject_key))] for name, t in trains.items()}
+
+
+def _benchmark_points(methods: tuple[str, ...], seed: int, prior_path: str | None) -> list[ScenePoint]:
     """The limb benchmark's own scenes (its clips, windows and seed), as ``artraj bench limbs``."""
-    prior_path = None
-    if "learned" in methods:
-        train = [s for s in data.subjects() if s not in DEV_SUBJECTS]
-        prior_path, fits["benchmark clips"] = _fit_to_file(data, train, tmp / "bench.pkl", fitted)
     out = []
     for clip, start in DEFAULT_CLIPS:
         motion = load_mocap(SHIPPED_CLIPS / clip)
         for kind in CameraKind:
-            out.append(ScenePoint("benchmark clips", "benchmark", clip, start, kind, motion.positions_world,
+            out.append(ScenePoint(BENCH_ROW, "benchmark", clip, start, kind, motion.positions_world,
                                   motion.fps, WINDOW_FRAMES, start, seed, methods, prior_path))
     return out
 
@@ -490,9 +509,11 @@ def _report(data: Corpus, split: str, fold_list: list[Fold], windows: dict, reco
     lines += ["", f"Time: {wall_s:.0f} s wall on {jobs} worker process{'es' if jobs > 1 else ''} "
               f"({len(records) + len(bench)} scenes); CPU s per method: "
               + ", ".join(f"{m} {cpu[m]:.0f}" for m in methods) + "."]
-    for name, fit in fits.items():
-        lines.append(f"Prior of {name}: {fit['clips']} clips, {fit['frames']} frames, fitted in {fit['seconds']:.1f} s, "
-                     f"{fit['bytes'] / 1e6:.2f} MB pickled.")
+    for path in dict.fromkeys(f["path"] for f in fits.values()):
+        names = [n for n, f in fits.items() if f["path"] == path]
+        fit = fits[names[0]]
+        lines.append(f"Prior of {', '.join(names)}: {fit['clips']} clips, {fit['frames']} frames, fitted in "
+                     f"{fit['seconds']:.1f} s, {fit['bytes'] / 1e6:.2f} MB pickled.")
     if data.failures:
         lines += ["", f"Files that failed to load ({len(data.failures)}):"]
         lines += [f"- `{f}`: {e}" for f, e in data.failures]
