@@ -84,6 +84,9 @@ class LimbOptions:
             of the parent's distance to them, within 0.8 to 1.25 of the anthropometric length;
             see ``_length_from_rays``) before the branch choice; 0 = the anthropometric length
             (default 0 with prior none, the paper's method, else 75).
+        pose_prior: with ``prior="learned"``, the :class:`artraj.pose_prior.PosePrior`.
+        learned_weight: scale of the learned prior's cost (m^2 per nat per m^2 of bone length).
+        learned_limits: with the learned prior, also the hand-set joint limits.
     """
 
     prior: PriorKind = PriorKind.ANATOMICAL
@@ -102,6 +105,9 @@ class LimbOptions:
     accel_weight_px: float | None = None
     parent_choice_weight: float = 0.1
     length_percentile: float | None = None
+    pose_prior: object | None = None
+    learned_weight: float = 0.03
+    learned_limits: bool = False
 
     def __post_init__(self) -> None:
         # Left as None, these follow the prior: with "none" the paper's pure method (frame-wise
@@ -120,6 +126,8 @@ class LimbOptions:
             object.__setattr__(self, "length_percentile", 0.0 if paper else 75.0)
         if self.parent_choice_weight < 0:
             raise ValueError(f"parent_choice_weight={self.parent_choice_weight} but expected >= 0 (0 = off)")
+        if self.prior is PriorKind.LEARNED and self.pose_prior is None:
+            raise ValueError("prior='learned' needs a pose_prior (artraj.pose_prior.PosePrior)")
         if not 0.0 <= self.length_percentile <= 100.0:
             raise ValueError(f"length_percentile={self.length_percentile} but expected 0 to 100 (0 = off)")
 
@@ -221,6 +229,7 @@ def _priors(
     joint: str, cand: Candidates, body: np.ndarray | None, grand_bone: np.ndarray | None, radius: float,
     opts: LimbOptions, child: tuple[np.ndarray, np.ndarray, np.ndarray, float] | None = None,
     root: dict[str, np.ndarray] | None = None, parent_world: np.ndarray | None = None,
+    up_world: np.ndarray | None = None,
 ) -> tuple[np.ndarray | None, np.ndarray | None]:
     """Prior costs of both candidates; ``child`` = (parent, centres, child rays, child length);
     ``root`` = the torso joints and ``parent_world`` (F, 3) the parent, for the arms' torso term."""
@@ -228,10 +237,11 @@ def _priors(
         return None, None
     dp = cand.points(np.ones(cand.n_frames))
     dm = cand.points(-np.ones(cand.n_frames))
-    pp, pm = candidate_costs(joint, (dp, dm), body, grand_bone, radius, opts.prior_weight)
+    pp, pm = candidate_costs(joint, (dp, dm), body, grand_bone, radius, opts.prior_weight, **_model(opts, up_world))
     if child is not None and opts.program is not Program.SEGMENTS:
         parent, centers, rays, r_child = child
-        pair = child_hinge_costs(CHILD[joint], (dp, dm), parent, centers, rays, r_child, body, opts.prior_weight)
+        pair = child_hinge_costs(CHILD[joint], (dp, dm), parent, centers, rays, r_child, body, opts.prior_weight,
+                                 **_model(opts, up_world))
         cp, cm = (np.minimum(costs[0], costs[1]) for costs, _ in pair)
         pp, pm = pp + cp, pm + cm
     if root is not None and parent_world is not None and joint.endswith(("elbow", "wrist")):
@@ -245,6 +255,14 @@ def _priors(
     return pp, pm
 
 
+def _model(opts: LimbOptions, up_world: np.ndarray | None = None) -> dict:
+    """The learned prior's arguments of :func:`artraj.priors.candidate_costs` (none without it)."""
+    if opts.prior is not PriorKind.LEARNED:
+        return {}
+    return {"model": opts.pose_prior, "model_weight": opts.learned_weight, "limits": opts.learned_limits,
+            "up_world": up_world}
+
+
 class _ChildHinge:
     """The segment program's child term for a knee (elbow), and where its choice puts the child.
 
@@ -254,13 +272,14 @@ class _ChildHinge:
     signs give, per frame.
     """
 
-    def __init__(self, joint: str, cand: Candidates, child: tuple, body: np.ndarray, opts: LimbOptions) -> None:
+    def __init__(self, joint: str, cand: Candidates, child: tuple, body: np.ndarray, opts: LimbOptions,
+                 up_world: np.ndarray | None = None) -> None:
         parent, centers, rays, r_child = child
         F = cand.n_frames
         self.parent, self.cand = parent, cand
         self.rel = {1: cand.points(np.ones(F)), -1: cand.points(-np.ones(F))}
         pair = child_hinge_costs(CHILD[joint], (self.rel[1], self.rel[-1]), parent, centers, rays, r_child, body,
-                                 opts.prior_weight)
+                                 opts.prior_weight, **_model(opts, up_world))
         self.by_sign = {}
         for s, (costs, child_cand) in zip((1, -1), pair):
             costs = np.where(cand.observed, costs, 0.0)
@@ -475,7 +494,7 @@ def reconstruct_limbs(
     missing_root = [j for j in TORSO if j not in pos]
     if missing_root:
         raise ValueError(f"the root part lacks {missing_root}")
-    body = body_frames(pos) if options.prior is PriorKind.ANATOMICAL else None
+    body = body_frames(pos) if options.prior is not PriorKind.NONE else None
     # every joint's rays once: a limb's own and, for a knee, its child's
     centers, rays_all = cams.rays_world(keypoints.points_px)
     rays_of = {j: rays_all[:, keypoints.joints.index(j)] for j in LIMB_JOINTS}
@@ -500,7 +519,7 @@ def reconstruct_limbs(
             if joint in CHILD:
                 child = (pos[parent], centers, rays_of[CHILD[joint]], float(lengths.length(CHILD[joint])))
             pp, pm = _priors(joint, cand, body, grand_bone, radius, options, child, {j: pos[j] for j in TORSO},
-                             pos[parent])
+                             pos[parent], cams.up_world)
             if joint in implied and pp is not None and options.parent_choice_weight > 0:
                 ip, im = _implied_costs(cand, pos[parent], implied[joint], radius, options.parent_choice_weight)
                 pp, pm = pp + ip, pm + im
@@ -514,7 +533,7 @@ def reconstruct_limbs(
             if options.program is Program.SEGMENTS:
                 hinge = None
                 if child is not None and body is not None:
-                    hinge = _ChildHinge(joint, cand, child, body, options)
+                    hinge = _ChildHinge(joint, cand, child, body, options, cams.up_world)
                 seg = solve_segments(cand, k, pp, pm, radius_m=radius, segment_cost=None if hinge is None else hinge.cost)
                 if hinge is not None:
                     implied[CHILD[joint]] = hinge.implied_child(seg.segments, seg.segment_sign)
@@ -573,4 +592,7 @@ def _options_dict(o: LimbOptions) -> dict:
         "f_scale_px": o.f_scale_px,
         "parent_choice_weight": o.parent_choice_weight,
         "length_percentile": o.length_percentile,
+        **({"learned_weight": o.learned_weight, "learned_limits": o.learned_limits,
+            "pose_prior": getattr(o.pose_prior, "source", {}).get("name")}
+           if o.prior is PriorKind.LEARNED else {}),
     }

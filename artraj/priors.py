@@ -56,6 +56,12 @@ SOFT_WEIGHT = 0.1
 class PriorKind(StrEnum):
     NONE = "none"  # the paper's pure method
     ANATOMICAL = "anatomical"  # joint-angle limits (default)
+    LEARNED = "learned"  # bone-direction densities learned from motion capture (artraj.pose_prior)
+
+
+#: the learned prior's cost is capped at this many nats above the bone's most likely direction:
+#: beyond it the table's floor speaks, not the data
+NLL_CAP = 12.0
 
 
 def body_frames(root_world: dict[str, np.ndarray]) -> np.ndarray:
@@ -178,14 +184,23 @@ def candidate_costs(
     parent_bone_world: np.ndarray | None,
     radius_m: float,
     weight: float = 1.0,
+    *,
+    model=None,
+    model_weight: float = 1.0,
+    limits: bool = True,
+    up_world: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(F,) prior costs of the + and - candidates of every frame, in m^2: the joint limits'
-    violation and, at ``SOFT_WEIGHT``, the soft band's excess (:func:`preference`).
+    violation and, at ``SOFT_WEIGHT``, the soft band's excess (:func:`preference`); with a
+    learned ``model``, ``model_weight * r^2`` times its -log density above the bone's most
+    likely direction (capped at ``NLL_CAP``), and the limits only if ``limits``.
 
     Args:
         candidates_rel_world: (d_plus, d_minus), each (F, 3), relative to the parent.
         body_world: (F, 3, 3) from :func:`body_frames`.
         parent_bone_world: (F, 3) grandparent -> parent vectors, or None.
+        model: an :class:`artraj.pose_prior.PosePrior`, or None.
+        up_world: (3,) the world's up, for the model (None: unknown).
     """
 
     def to_body(v: np.ndarray) -> np.ndarray:
@@ -193,11 +208,18 @@ def candidate_costs(
         return b / np.linalg.norm(b, axis=1, keepdims=True)
 
     parent_b = None if parent_bone_world is None else to_body(parent_bone_world)
+    up_b = None if up_world is None else np.einsum("fij,j->fi", body_world, np.asarray(up_world, dtype=float))
     out = []
     for d in candidates_rel_world:
         u = to_body(d)
-        v2 = violation(joint, u, parent_b) ** 2 + SOFT_WEIGHT * preference(joint, u, parent_b) ** 2
-        out.append(np.nan_to_num(weight * radius_m**2 * v2))
+        cost = np.zeros(len(u))
+        if model is None or limits:
+            v2 = violation(joint, u, parent_b) ** 2 + SOFT_WEIGHT * preference(joint, u, parent_b) ** 2
+            cost += weight * radius_m**2 * v2
+        if model is not None:
+            excess = np.clip(model.nll(joint, u, parent_b, up_b) - model.nll_floor(joint), 0.0, NLL_CAP)
+            cost += model_weight * radius_m**2 * excess
+        out.append(np.nan_to_num(cost))
     return out[0], out[1]
 
 
@@ -210,6 +232,7 @@ def child_hinge_costs(
     child_radius_m: float,
     body_world: np.ndarray,
     weight: float = 1.0,
+    **model,
 ) -> list[tuple[np.ndarray, "Candidates"]]:
     """For each candidate of a knee (elbow): the hinge costs of its child's two candidates.
 
@@ -218,6 +241,8 @@ def child_hinge_costs(
     costed by :func:`candidate_costs` of the child with the candidate as its parent bone. The
     frame program pays the smaller of the two per frame (linear in the signs); the segment
     program keeps one child sign per stretch (:func:`child_segment_choice`).
+
+    ``model`` (``model``, ``model_weight``, ``limits``) is passed on to :func:`candidate_costs`.
 
     Returns, per candidate of ``candidates_rel_world``, ``(costs, child_candidates)``: ``costs``
     (2, F) for the child's + and - candidate around that knee (elbow) candidate,
@@ -238,7 +263,7 @@ def child_hinge_costs(
         costs = []
         for sgn in (1.0, -1.0):
             c = cand.points(np.full(len(d), sgn))
-            cp, _ = candidate_costs(child, (c, c), body_world, d, child_radius_m, weight)
+            cp, _ = candidate_costs(child, (c, c), body_world, d, child_radius_m, weight, **model)
             costs.append(np.nan_to_num(cp))
         out.append((np.stack(costs), cand))
     return out

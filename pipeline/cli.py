@@ -38,6 +38,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "export": ("pipeline.export", "write BVH and glTF (GLB) files"),
     "report": ("pipeline.report", "write an HTML report of a run"),
     "config": ("pipeline.config", "show the resolved configuration"),
+    "prior": ("pipeline.prior", "build (or show) the learned pose prior from a CMU motion-capture corpus"),
     "render": ("pipeline.render", "render a synthetic video with ground truth from motion capture"),
     "synth": ("pipeline.synth", "write a synthetic run folder (with ground truth) from motion capture"),
     "demo": ("pipeline.demo", "run the most complete pipeline on the embedded sample"),

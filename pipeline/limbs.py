@@ -23,8 +23,12 @@ log = logging.getLogger(__name__)
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("run", type=Path, help="run folder")
-    p.add_argument("--prior", choices=["anatomical", "none"], default="anatomical",
-                   help="anatomical joint limits (default) or the paper's pure method")
+    p.add_argument("--prior", choices=["learned", "anatomical", "none"], default="learned",
+                   help="learned: bone-direction densities from CMU motion capture (default, docs/prior.md); "
+                        "anatomical: hand-set joint limits; none: the paper's pure method")
+    p.add_argument("--prior-file", type=Path, default=None, metavar="PRIOR",
+                   help="the learned prior (default: the one shipped, artraj/data/pose_prior.npz; "
+                        "`artraj prior build` makes one)")
     p.add_argument("--program", choices=["segments", "frames"], default=None,
                    help="branch program: one sign per segment between grazes (default with the anatomical prior) "
                         "or per frame, eq. 10-12 (the paper's; default with --prior none)")
@@ -38,9 +42,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "(default 75, 0 with --prior none)")
 
 
-def main(run_dir: Path, *, prior: str = "anatomical", basis_size: int | None = None, height_m: float = 1.70,
+def main(run_dir: Path, *, prior: str = "learned", basis_size: int | None = None, height_m: float = 1.70,
          miss_policy: str = "tangent", refine: bool = True, program: str | None = None,
-         length_percentile: float | None = None) -> Path:
+         length_percentile: float | None = None, prior_file: Path | None = None) -> Path:
     """Run the limb stage on a run folder; returns the motion.json written."""
     import numpy as np
     from artraj.candidates import MissPolicy
@@ -83,6 +87,10 @@ def main(run_dir: Path, *, prior: str = "anatomical", basis_size: int | None = N
         raise InputError(f"{run.keypoints2d}: joints: lacks {missing_kp}")
     kp = _reorder(kp)
     extra = {} if program is None else {"program": Program(program)}
+    if prior == "learned":
+        from .prior import load_prior
+
+        extra["pose_prior"] = load_prior(prior_file)
     if length_percentile is not None:
         extra["length_percentile"] = length_percentile
     try:
@@ -116,5 +124,5 @@ def _reorder(kp):
 def run(args: argparse.Namespace) -> int:
     main(args.run, prior=args.prior, basis_size=args.basis_size, height_m=args.height_m,
          miss_policy=args.miss_policy, refine=not args.no_refine, program=args.program,
-         length_percentile=args.length_percentile)
+         length_percentile=args.length_percentile, prior_file=args.prior_file)
     return 0
