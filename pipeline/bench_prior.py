@@ -5,8 +5,10 @@ Issue 19, items 3 and 5. The corpus (:mod:`pipeline.corpus`; ``--corpus DIR``, d
 subject:
 
 - ``--split dev``: the development subjects :data:`DEV_SUBJECTS` (05: dance and a walk, as
-  MotionBuilder BVH; 55: dance, ASF/AMC; 131: walk and hop, the subject of the limb
-  benchmark's own clips) are the test set and every other subject trains. Settings may be
+  MotionBuilder BVH; 07: walks; 13: everyday actions and sports, ASF/AMC and Daz BVH; 55:
+  dance, ASF/AMC; 131: walk and hop, the subject of the limb benchmark's own clips) are the
+  test set and every other subject trains. The learned prior's settings were chosen with
+  05, 07, 13 and 55 held out (docs/prior.md). Settings may be
   chosen on this split, and only on it.
 - ``--split report`` (the reported figure): the other subjects in ``--folds`` K folds
   (default 4), round robin in order of subject number, the salsa partners 60 and 61 (the
@@ -23,7 +25,7 @@ train.
 
 Methods: ``none`` (the paper's method, ``--prior none``), ``anatomical`` (the current
 default rules), ``learned`` (:class:`artraj.pose_prior.PosePrior` fitted on the fold's
-training clips at the corpus rate, ``default_options(PriorKind.LEARNED, pose_prior=...)``;
+training clips as `artraj prior build` fits them, ``default_options(PriorKind.LEARNED, pose_prior=...)``;
 fitted once per training set in a worker, pickled to a temporary file that the scene workers
 load once each; left out with a note when that module is not there) and the per-frame ``oracle`` (the candidate nearest the truth,
 :func:`pipeline.bench_limbs.oracle`). Error: mean 3D error of the limb joints (head, elbows,
@@ -72,7 +74,7 @@ from .errors import InputError
 from .mocap import load_mocap
 
 #: development subjects: settings may be chosen on these (``--split dev``), never on the others
-DEV_SUBJECTS = ("05", "55", "131")
+DEV_SUBJECTS = ("05", "07", "13", "55", "131")
 #: subjects that always share a fold: the salsa partners, captured dancing together
 SUBJECT_GROUPS = (("60", "61"),)
 K_FOLDS = 4
@@ -302,10 +304,13 @@ def learned_status() -> str | None:
 
 
 def fit_prior(clips: Sequence[Clip]):
-    """A PosePrior fitted on ``clips``' positions (every frame at the corpus rate)."""
+    """A PosePrior fitted on ``clips``' positions as ``artraj prior build`` fits it (one frame in
+    :data:`pipeline.prior.DEFAULT_STEP`)."""
     from artraj.pose_prior import PosePrior
 
-    return PosePrior.fit([c.positions_world for c in clips])
+    from .prior import DEFAULT_STEP
+
+    return PosePrior.fit([c.positions_world[::DEFAULT_STEP] for c in clips])
 
 
 # ---- the run -----------------------------------------------------------------------------------

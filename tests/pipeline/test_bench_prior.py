@@ -29,7 +29,7 @@ def test_folds_are_deterministic_and_subject_disjoint() -> None:
         assert set(fold.test) | set(fold.train) == set(CORPUS_SUBJECTS)
         assert set(DEV_SUBJECTS) <= set(fold.train)
     (dev,) = make_folds(CORPUS_SUBJECTS, "dev")
-    assert dev.test == ("05", "55", "131") and not set(dev.test) & set(dev.train)
+    assert dev.test == ("05", "07", "13", "55", "131") and not set(dev.test) & set(dev.train)
 
 
 def test_fewer_subjects_than_folds() -> None:
