@@ -15,6 +15,9 @@ Sections, in the order they appear:
    a multi-view reference, each view alone through ``artraj run``, PA-/WA-MPJPE beside the
    reference's mean pose held still (:mod:`pipeline.bench_real`); skipped without
    ``../shared/data/real``.
+6. ``prior``: the limb stage's branch choice on CMU subjects the prior never saw
+   (:mod:`pipeline.bench_prior`, ``--split report``; the corpus from ``$ARTRAJ_CORPUS``, else
+   the shipped clips as a smoke set, which the section then says).
 
 Each section is written to ``docs/bench/sections/<name>.md`` when it finishes
 and ``BENCHMARKS.md`` is assembled from those files (atomically), so
@@ -26,7 +29,7 @@ The points of figure3, baselines and branch are independent (each carries its ow
 ``--out DIR`` writes ``BENCHMARKS.md``, ``docs/bench/*.png`` and ``docs/bench/sections/`` under DIR
 instead of the repository (what the test suite's smoke check does with ``--quick``).
 
-    python -m pipeline.bench_all [--quick] [--only figure3,baselines,branch,pipeline,real] [--seed 0]
+    python -m pipeline.bench_all [--quick] [--only figure3,baselines,branch,pipeline,real,prior] [--seed 0]
                                  [--jobs 2] [--out DIR]
 """
 
@@ -53,7 +56,8 @@ from .atomic import write_bytes_atomic, write_text_atomic  # noqa: E402
 from .bench_pool import default_jobs  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
-SECTIONS = ("figure3", "baselines", "branch", "pipeline", "real")
+SECTIONS = ("figure3", "baselines", "branch", "pipeline", "real", "prior")
+PRIOR_TITLE = "## 6. The learned prior, leave subjects out"
 SAMPLES = ("walk_orbit90", "walk_tripod")
 #: --quick runs the pipeline on the still-camera sample alone: about 10 s (the orbit's SfM takes 90 s)
 QUICK_SAMPLES = ("walk_tripod",)
@@ -408,7 +412,37 @@ def run_section(name: str, quick: bool, seed: int, render_only: bool = False,
         data = bench_real.compute(quick=quick)
         write_text_atomic(data_path, json.dumps(data, indent=1) + "\n")
         return bench_real.render(data, _command(quick, seed, name))
+    if name == "prior":
+        from . import bench_prior
+
+        body = bench_prior.run(quick=quick, seed=seed, jobs=jobs).split("\n", 1)[1]  # its own title replaced
+        return (f"{PRIOR_TITLE}\n\nCommand: `{_command(quick, seed, name)}` with `ARTRAJ_CORPUS` set to the "
+                f"corpus.\n{body}\n{_prior_discussion(body)}\n")
     raise ValueError(f"unknown section {name!r}; expected one of {', '.join(SECTIONS)}")
+
+
+def _prior_discussion(body: str) -> str:
+    """What the prior section shows and where it fails, from its own family table."""
+    header = next((line for line in body.splitlines() if line.startswith("| family |")), "")
+    cols = [c.strip() for c in header.strip("|").split("|")]
+    rows = {}
+    for line in body.splitlines():
+        cells = [c.strip().strip("*") for c in line.strip("|").split("|")]
+        if line.startswith("| ") and len(cells) == len(cols) and cells[0] not in ("family", "---"):
+            rows.setdefault(cells[0], dict(zip(cols, cells)))
+    parts = ["**What it shows.** The limb stage's branch choice on CMU subjects that neither the learned prior "
+             "nor any setting was chosen on, with the true torso and cameras: the paper's method, the hand-set "
+             "rules, the learned prior and the per-frame oracle side by side."]
+    try:
+        gaps = {f: float(r["learned mm"]) - float(r["oracle mm"]) for f, r in rows.items()
+                if f not in ("all",) and "learned mm" in r and not f.startswith("limb benchmark")}
+        parts.append("**Where it fails.** Families more than 12 mm above the oracle: "
+                     + (", ".join(f"{f} ({g:.1f} mm)" for f, g in gaps.items() if g > 12) or "none")
+                     + ". The corpus lacks real acrobatics (flips, cartwheels): that family is subject 01's "
+                     "playground clips alone.")
+    except (KeyError, ValueError):
+        parts.append("**Where it fails.** The learned column is missing (see the note above).")
+    return " ".join(parts)
 
 
 def assemble(quick: bool, seed: int, timings: dict[str, float], jobs: int = 1) -> str:

@@ -289,6 +289,50 @@ def mean_pose(X: np.ndarray, iterations: int = 5) -> np.ndarray:
     return M
 
 
+# --- the limb stage alone ------------------------------------------------------------------------
+
+
+def limbs_on_reference(camera, keypoints: Keypoints2D, ref: Reference, fps: float = 60.0) -> dict:
+    """The limb stage alone on one view's detections, with the reference's torso and bone lengths and
+    the calibrated camera (world up known): PA-/WA-MPJPE per prior. It tells the limb stage's branch
+    choice (issue 19) apart from the root stage's torso (issue 20), which the full runs compound."""
+    from artraj.camera import CameraTrack, Intrinsics
+    from artraj.limbs import default_options, reconstruct_limbs
+    from artraj.priors import PriorKind
+    from artraj.skeleton import TORSO, Skeleton
+    from artraj.tracks import Motion
+
+    from .prior import load_prior
+
+    X = ref.points_world
+    F = X.shape[0]
+    filled = X.copy()
+    for j in range(X.shape[1]):  # the torso's gaps, bridged in time (the limb stage needs it every frame)
+        for d in range(3):
+            ok = np.isfinite(X[:, j, d])
+            if ok.sum() >= 2:
+                filled[:, j, d] = np.interp(np.arange(F), np.flatnonzero(ok), X[ok, j, d])
+    lengths = np.array([np.nan if PARENTS[n] is None else
+                        np.nanmedian(np.linalg.norm(X[:, j] - X[:, JOINTS.index(PARENTS[n])], axis=-1))
+                        for j, n in enumerate(JOINTS)])
+    K = camera.intrinsics.K
+    und = camera.normalised(keypoints.points_px)  # the limb stage's camera is a pinhole
+    px = np.stack([und[..., 0] * K[0, 0] + K[0, 1] * und[..., 1] + K[0, 2], und[..., 1] * K[1, 1] + K[1, 2]], -1)
+    kp = Keypoints2D(px, keypoints.scores, keypoints.image_size, keypoints.fps, keypoints.joints)
+    idx = [kp.joints.index(j) for j in JOINTS]
+    kp = Keypoints2D(kp.points_px[:, idx], kp.scores[:, idx], kp.image_size, kp.fps, JOINTS)
+    cams = CameraTrack(Intrinsics(camera.intrinsics.width, camera.intrinsics.height, K),
+                       np.broadcast_to(camera.T_cam_world, (F, 4, 4)).copy(), units="m",
+                       up_world=np.array([0.0, 0.0, 1.0]))  # Qualisys: z up
+    root = Motion(filled, fps, JOINTS, "m", {}).subset(TORSO)
+    out = {}
+    for name, prior in (("learned", PriorKind.LEARNED), ("anatomical", PriorKind.ANATOMICAL)):
+        extra = {"pose_prior": load_prior()} if prior is PriorKind.LEARNED else {}
+        est, _ = reconstruct_limbs(cams, kp, root, Skeleton(lengths_m=lengths), default_options(prior, **extra))
+        out[name] = mpjpe_mm(est.positions_world, X)
+    return out
+
+
 # --- one view ----------------------------------------------------------------------------------
 
 
@@ -352,6 +396,8 @@ def compute(quick: bool = False, views: tuple[str, ...] | None = None, detector:
             warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN slices of joints nobody saw
             ref = build_reference([by_name[v] for v in VIEWS], [d.keypoints for d in dets])
         results = [run_view(v, by_name[v], dets[VIEWS.index(v)], ref, work) for v in views]
+        for r in results:
+            r["limbs_alone"] = limbs_on_reference(by_name[r["view"]], dets[VIEWS.index(r["view"])].keypoints, ref)
     used = ref.used
     err_used = np.where(used, ref.errors_px, np.nan)
     with warnings.catch_warnings():
@@ -431,6 +477,19 @@ def render(data: dict, command: str | None = None) -> str:
               "the average posture: a strong trivial answer), held still. Ratio: artraj over the constant pose "
               "(below 1: better than standing still). The run's exit is non-zero when a stage after smoothing "
               "(the report needs three.js) failed; the motion is scored once smoothing finished.", ""]
+    alone = [r for r in data["results"] if "limbs_alone" in r]
+    if alone:
+        lines += ["The limb stage alone, on the same detections, given the reference's torso and bone lengths and "
+                  "the calibrated camera (world up known): what the branch choice does when the torso is right. "
+                  "The torso joints are then the reference's own, so these figures flatter; compare the two priors. "
+                  "The full runs above add the root stage's torso (its depth, tilt and up).", "",
+                  "| view | learned prior PA / WA mm | anatomical rules PA / WA mm | constant pose PA / WA mm |",
+                  "|---|---|---|---|"]
+        for r in alone:
+            a, n, c = r["limbs_alone"]["learned"], r["limbs_alone"]["anatomical"], r.get("constant")
+            lines.append(f"| {r['view']} | {a['pa_mm']:.0f} / {a['wa_mm']:.0f} | {n['pa_mm']:.0f} / {n['wa_mm']:.0f} "
+                         f"| " + (f"{c['pa_mm']:.0f} / {c['wa_mm']:.0f}" if c else "-") + " |")
+        lines.append("")
     for r in data["results"]:
         if "artraj" not in r:
             lines += [f"{r['view']}: no smoothed motion (exit {r['code']}); last lines of its log:", "", "```",

@@ -30,6 +30,7 @@ SECTION_TITLES = {
     "branch": "## 3. The binary program",
     "pipeline": "## 4. The pipeline on the embedded samples",
     "real": "## 5. Real video: Pose2Sim's four calibrated views",
+    "prior": "## 6. The learned prior, leave subjects out",
 }
 
 
