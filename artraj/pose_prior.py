@@ -11,7 +11,9 @@ modelled *given* the direction of its upper bone:
   (:func:`artraj.priors.body_frames`: x to the subject's left, y up the
   spine, z forward);
 - lower bones (forearm, shank): ``p(v | u)``, the density of the lower bone's
-  direction ``v`` in the same frame given the upper bone's ``u``.
+  direction ``v`` in the same frame given the upper bone's ``u``, times
+  ``p(v | up) / p(v)`` where the up is known (gravity again, combined as if
+  independent of the upper bone given ``v``).
 
 Both are tables over directions: kernel density estimates with a von
 Mises-Fisher kernel, evaluated on a Fibonacci lattice of the sphere (for
@@ -131,7 +133,7 @@ class PosePrior:
     def fit(cls, motions: list[np.ndarray], joints: tuple[str, ...] | None = None, *, n_grid: int = 1000,
             n_parent: int = 300, n_up: int = 200, kappa: float = 40.0, kappa_parent: float = 25.0,
             kappa_up: float = 25.0, floor: float = 0.01, prior_samples: float = 5.0,
-            source: dict | None = None) -> "PosePrior":
+            lower_up: bool = True, source: dict | None = None) -> "PosePrior":
         """Fit the tables to motion capture.
 
         Args:
@@ -145,6 +147,9 @@ class PosePrior:
             floor: share of the uniform density mixed in, so no direction is impossible.
             prior_samples: kernel mass of the lower bone's marginal added to each conditional, so
                 that an upper-bone direction seen rarely does not decide alone.
+            lower_up: also tabulate the lower bones given the up (``log_upper["forearm_given_up"]``,
+                ``["shank_given_up"]``), combined with the table given the upper bone as if the two
+                were independent given the lower bone: ``p(v|u) p(v|up) / p(v)``.
         """
         from .skeleton import JOINTS
 
@@ -186,8 +191,16 @@ class PosePrior:
             marginal = joint_counts.sum(axis=0)
             marginal = marginal / marginal.sum()
             log_lower[name] = density(joint_counts + prior_samples * marginal[None, :])
+            if lower_up:  # the lower bone given the up as well, combined as if independent given the bone
+                up = np.concatenate([stacked["up"] * (np.array([-1.0, 1.0, 1.0]) if b[2] else 1.0)
+                                     for c, b in BONES.items() if b[0] == name])
+                okk = ok & np.isfinite(up).all(axis=1)
+                cu = _chunked_joint_sum(ugrid, up[okk], kappa_up, grid, v[okk], kappa)
+                m2 = cu.sum(axis=0)
+                log_upper[name + "_given_up"] = density(np.vstack([cu + prior_samples * (m2 / m2.sum())[None, :],
+                                                                   m2[None, :]]))
         settings = dict(n_grid=n_grid, n_parent=n_parent, n_up=n_up, kappa=kappa, kappa_parent=kappa_parent,
-                        kappa_up=kappa_up, floor=floor, prior_samples=prior_samples, samples=int(sum(len(X) for X in motions)))
+                        kappa_up=kappa_up, floor=floor, prior_samples=prior_samples, lower_up=lower_up, samples=int(sum(len(X) for X in motions)))
         return cls(grid, pgrid, ugrid, log_upper, log_lower, settings, dict(source or {}))
 
     # --- evaluation --------------------------------------------------------
@@ -220,6 +233,11 @@ class PosePrior:
                 raise ValueError(f"{joint}: the prior of a lower bone needs the upper bone's direction")
             m = nearest(self.parent_grid, _unit(parent_bone_body) * flip)
             out = -self.log_lower[name][np.maximum(m, 0), np.maximum(i, 0)]
+            extra = self.log_upper.get(name + "_given_up")
+            if extra is not None and up_body is not None:
+                gi = nearest(self.up_grid, _unit(np.broadcast_to(up_body, v.shape)) * flip)
+                ok = gi >= 0
+                out = out - np.where(ok, extra[np.maximum(gi, 0), np.maximum(i, 0)] - extra[-1, np.maximum(i, 0)], 0.0)
             i = np.where(m < 0, -1, i)
         return np.where(i < 0, np.nan, out)
 
