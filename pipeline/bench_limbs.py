@@ -30,7 +30,7 @@ DEFAULT_CLIPS = (("cmu131_01_walk_bvh11.bvh", 60), ("cmu131_03_hop_bvh11.bvh", 9
 SPEED_CLIP, SPEED_FRAMES, SPEED_TARGET_S = "cmu01_01_playground_jumps_mb.bvh", 300, 2.0
 
 
-def stage_cpu_seconds(repeats: int = 3, seed: int = 0) -> float:
+def stage_cpu_seconds(repeats: int = 3, seed: int = 0, prior: PriorKind = PriorKind.LEARNED) -> float:
     """Best-of-``repeats`` CPU seconds of the default limb stage on 300 frames x 15 joints
     (the one shipped clip with 300 frames, orbiting camera, true torso; bone lengths from the
     height, so the lengths are measured from the rays as for a user). Process time, so a
@@ -39,10 +39,15 @@ def stage_cpu_seconds(repeats: int = 3, seed: int = 0) -> float:
     scene = make_scene(load_mocap(CLIPS / SPEED_CLIP), rng,
                        SceneOptions(camera=CameraKind.ORBIT90, n_frames=SPEED_FRAMES))
     root = scene.motion.subset(TORSO)
+    extra = {}
+    if prior is PriorKind.LEARNED:  # the stage's default, with the shipped prior
+        from .prior import load_prior
+
+        extra["pose_prior"] = load_prior()
     best = float("inf")
     for _ in range(repeats):
         cpu = time.process_time()
-        reconstruct_limbs(scene.cameras, scene.keypoints, root, Skeleton(), default_options(PriorKind.ANATOMICAL))
+        reconstruct_limbs(scene.cameras, scene.keypoints, root, Skeleton(), default_options(prior, **extra))
         best = min(best, time.process_time() - cpu)
     return best
 
@@ -132,5 +137,6 @@ def run(quick: bool = False, seed: int = 0, *, clips: tuple[tuple[str, int], ...
     if speed and not quick:
         cpu = stage_cpu_seconds()
         lines += ["", f"Stage speed: {SPEED_FRAMES} frames x 15 joints ({SPEED_CLIP}, orbit90) in {cpu:.2f} s of CPU "
-                      f"(best of 3, process time; target {SPEED_TARGET_S:.0f} s on one core)."]
+                      f"with the learned prior (the stage's default), {stage_cpu_seconds(prior=PriorKind.ANATOMICAL):.2f} s "
+                      f"with the hand-set rules (best of 3, process time; target {SPEED_TARGET_S:.0f} s on one core)."]
     return "\n".join(lines)
