@@ -176,33 +176,29 @@ def _choose(people, n, layout, backend, point, threshold):
     """(N, K, 3) the followed person's raw keypoints per frame (NaN where absent), and a summary."""
     import numpy as np
 
-    from .keypoints.tracking import Candidate, follow
-
     out = np.full((n, layout.size, 3), np.nan)
     if backend == "mediapipe":  # one person a frame, already the one followed
         for f, found in people.items():
             out[f] = found[0]
         return out, "auto" if point is None else f"following the person at {point[0]:g},{point[1]:g}"
-    from .keypoints.detectors import person_box
+    # several people a frame: follow one as `artraj keypoints` does (largest first, or the one under the point)
+    from .keypoints.convert import _choose as follow_one
+    from .keypoints.detections import Detections
+    from .keypoints.mapping import seen_mask
+    from .keypoints.tracking import keypoint_box
 
-    candidates: list[list[Candidate]] = [[] for _ in range(n)]
+    det = Detections(layout)
     for f, found in people.items():
-        for i, raw in enumerate(found):
-            box = person_box(raw, threshold)
-            if box is not None:
-                candidates[f].append(Candidate(i, box, float(np.nanmean(raw[:, 2]))))
+        for raw in found:
+            det.add(f, raw)
     rank = 0
-    if point is not None:
-        first = next((c for c in candidates if c), [])
-        ranked = sorted(first, key=lambda c: -float(np.prod(c.box[2:] - c.box[:2])))
-        inside = [r for r, c in enumerate(ranked)
-                  if np.all(np.asarray(point) >= c.box[:2]) and np.all(np.asarray(point) <= c.box[2:])]
+    if point is not None and people:
+        boxes = [b for b in (keypoint_box(r[:, :2], seen_mask(r, threshold)) for r in people[min(people)])
+                 if b is not None]
+        boxes.sort(key=lambda b: -float(np.prod(b[2:] - b[:2])))
+        inside = [r for r, b in enumerate(boxes) if np.all(point >= b[:2]) and np.all(point <= b[2:])]
         rank = inside[0] if inside else 0
-    picked, summary = follow(candidates, rank)
-    for f, i in enumerate(picked):
-        if i is not None:
-            out[f] = people[f][i]
-    return out, summary
+    return follow_one(det, n, threshold, rank, min_iou=0.1, max_gap=30), "following by box overlap"
 
 
 def _ranges(frames) -> str:
