@@ -65,6 +65,7 @@ def main(run_dir: Path, *, mode: str = "auto", stride: int = 1, max_size: int | 
     from artraj.camera import CameraTrack
     from sfm.colmap import SfmOptions
     from sfm.stationary import StationaryOptions
+    from . import checks
     from .atomic import temp_path_for
     from .errors import InputError
     from .formats import RunFolder, write_cameras
@@ -83,11 +84,14 @@ def main(run_dir: Path, *, mode: str = "auto", stride: int = 1, max_size: int | 
     if not run.root.is_dir():
         raise InputError(f"{run.root}: no such run folder")
     kp, intr_given = _read_inputs(run)
+    if kp is not None and intr_given is not None:
+        checks.intrinsics_image(run.intrinsics, intr_given, run.keypoints2d, kp.image_size)
     frames = _frames(run, stride, max_size)
     n_frames = kp.n_frames if kp is not None else frames[-1][0] + 1
     beyond = [i for i, _ in frames if i >= n_frames]
     if beyond:
         raise InputError(f"{run.frames_dir}: frame {beyond[0]} but {run.keypoints2d} has {n_frames} frames (0..{n_frames - 1})")
+    checks.frames_cover(run.frames_dir, [i for i, _ in frames], run.keypoints2d, n_frames)
     frame_size = _check_sizes(frames)
     out_size = kp.image_size if kp is not None else frame_size
     _check_aspect(frame_size, out_size, run)

@@ -28,6 +28,7 @@ from artraj.skeleton import JOINTS, Skeleton
 from artraj.tracks import Keypoints2D, Motion
 
 from . import _json as J
+from . import ranges as R
 from .atomic import write_text_atomic
 from .errors import InputError
 
@@ -113,27 +114,43 @@ def _parse_keypoints2d(where: J.Where, doc: Any) -> Keypoints2D:
     J.check_format(where, doc, KEYPOINTS2D_FORMAT)
     size = J.member(where, doc, "image_size", "image_size", "[width, height] in pixels")
     size = J.json_list(where, size, "image_size", 2, "[width, height] in pixels")
-    width = J.positive_int(where, size[0], "image_size[0]")
-    height = J.positive_int(where, size[1], "image_size[1]")
-    fps = J.positive_number(where, J.member(where, doc, "fps", "fps", "frames per second"), "fps")
+    width = _image_side(where, size[0], "image_size[0]")
+    height = _image_side(where, size[1], "image_size[1]")
+    fps = _fps(where, J.member(where, doc, "fps", "fps", "frames per second"), "fps")
     joints = J.joint_names(where, J.member(where, doc, "joints", "joints", "a list of joint names"), "joints", JOINTS)
     frames = J.frame_list(where, doc)
     points = np.full((len(frames), len(joints), 3), np.nan)
+    # a keypoint may be a detector's guess outside the image, but not further than the margin
+    margin = R.KEYPOINT_MARGIN * max(width, height)
+    box = ((-margin, width + margin), (-margin, height + margin))
     for f, frame in enumerate(frames):
         name = f"frames[{f}].points"
         entries = J.json_list(where, J.member(where, frame, "points", name, "one entry per joint"), name,
                               len(joints), "one [x_px, y_px, score] or null per joint in `joints`")
         for j, entry in enumerate(entries):
             if entry is not None:
-                points[f, j] = _keypoint(where, entry, f"{name}[{j}]", joints[j])
+                points[f, j] = _keypoint(where, entry, f"{name}[{j}]", joints[j], box)
     return Keypoints2D(points[..., :2], points[..., 2], (width, height), fps, joints)
 
 
-def _keypoint(where: J.Where, entry: Any, field_: str, joint: str) -> np.ndarray:
+def _keypoint(where: J.Where, entry: Any, field_: str, joint: str, box: tuple) -> np.ndarray:
     xys = J.vector(where, entry, field_, 3, "numbers [x_px, y_px, score], or null", joint)
     if not 0.0 <= xys[2] <= 1.0:
         raise where.error(J.named(f"{field_}[2]", joint), f"score {xys[2]:g}, expected a score in [0, 1]")
+    for axis, (lo, hi) in enumerate(box):
+        if not lo <= xys[axis] <= hi:
+            raise where.error(J.named(f"{field_}[{axis}]", joint),
+                              f"{'xy'[axis]} = {xys[axis]:g} px, expected {lo:g} to {hi:g} px (the image, "
+                              f"{R.KEYPOINT_MARGIN:g} x its longer side beyond each edge)")
     return xys
+
+
+def _image_side(where: J.Where, value: Any, field_: str) -> int:
+    return int(R.in_range(where, J.positive_int(where, value, field_), field_, *R.IMAGE_SIDE_PX, " px"))
+
+
+def _fps(where: J.Where, value: Any, field_: str) -> float:
+    return R.in_range(where, J.positive_number(where, value, field_), field_, *R.FPS, " fps")
 
 
 def read_keypoints2d(path: PathLike) -> Keypoints2D:
@@ -174,20 +191,34 @@ def write_keypoints2d(path: PathLike, kp: Keypoints2D, detector: dict[str, Any] 
 
 def _intrinsics(where: J.Where, value: Any, field_: str) -> Intrinsics:
     obj = J.json_object(where, value, field_)
-    width = J.positive_int(where, J.member(where, obj, "width", f"{field_}.width", "pixels"), f"{field_}.width")
-    height = J.positive_int(where, J.member(where, obj, "height", f"{field_}.height", "pixels"), f"{field_}.height")
-    K = _K(where, J.member(where, obj, "K", f"{field_}.K", "a 3x3 matrix"), f"{field_}.K")
+    width = _image_side(where, J.member(where, obj, "width", f"{field_}.width", "pixels"), f"{field_}.width")
+    height = _image_side(where, J.member(where, obj, "height", f"{field_}.height", "pixels"), f"{field_}.height")
+    K = _K(where, J.member(where, obj, "K", f"{field_}.K", "a 3x3 matrix"), f"{field_}.K", (width, height))
     dist = obj.get("dist", [0, 0, 0, 0, 0])
     dist = J.vector(where, dist, f"{field_}.dist", 5, "numbers (k1, k2, p1, p2, k3)")
+    for i, d in enumerate(dist):
+        R.in_range(where, d, f"{field_}.dist[{i}]", -R.DISTORTION_ABS, R.DISTORTION_ABS)
     return Intrinsics(width, height, K, dist)
 
 
-def _K(where: J.Where, value: Any, field_: str) -> np.ndarray:
+def _K(where: J.Where, value: Any, field_: str, size: tuple[int, int]) -> np.ndarray:
+    """A 3x3 camera matrix whose focal lengths and principal point are plausible for an image of ``size``."""
     K = J.matrix(where, value, field_, 3, 3)
     if not np.allclose(K[2], [0, 0, 1], atol=1e-9):
         raise where.error(field_, f"last row {K[2].tolist()}, expected [0, 0, 1]")
     if not (K[0, 0] > 0 and K[1, 1] > 0):
         raise where.error(field_, f"focal lengths fx={K[0, 0]:g}, fy={K[1, 1]:g}, expected positive pixels")
+    side = max(size)
+    lo, hi = (r * side for r in R.FOCAL_PER_SIDE)
+    for name, f in (("fx", K[0, 0]), ("fy", K[1, 1])):
+        if not lo <= f <= hi:
+            raise where.error(field_, f"{name} = {f:g} px, expected {lo:g} to {hi:g} px for a {size[0]}x{size[1]} "
+                              f"image ({R.FOCAL_PER_SIDE[0]:g} to {R.FOCAL_PER_SIDE[1]:g} x its longer side)")
+    for name, c, n in (("cx", K[0, 2], size[0]), ("cy", K[1, 2], size[1])):
+        lo, hi = (r * n for r in R.PRINCIPAL_PER_SIDE)
+        if not lo <= c <= hi:
+            raise where.error(field_, f"{name} = {c:g} px, expected {lo:g} to {hi:g} px for a {size[0]}x{size[1]} "
+                              "image (the principal point near the image)")
     return K
 
 
@@ -237,8 +268,11 @@ def _parse_cameras(where: J.Where, doc: Any) -> CameraTrack:
             why = check_rigid(T[f])
             if why is not None:
                 raise where.error(name, f"{why} (not a rigid transform [[R, t], [0, 0, 0, 1]])")
+            for i in range(3):
+                R.in_range(where, T[f, i, 3], f"{name}[{i}][3]", -R.POSITION_ABS, R.POSITION_ABS,
+                           f" {units}" if units == "m" else "")
         if frame.get("K") is not None:
-            K[f] = _K(where, frame["K"], f"frames[{f}].K")
+            K[f] = _K(where, frame["K"], f"frames[{f}].K", (intr.width, intr.height))
             own_K = True
     return CameraTrack(intr, T, units, K if own_K else None, up)
 
@@ -321,7 +355,7 @@ def _parse_skeleton(where: J.Where, doc: Any) -> Skeleton:
 def _length(where: J.Where, value: Any, field_: str) -> float:
     if value is None:
         return float("nan")
-    return J.positive_number(where, value, field_)
+    return R.in_range(where, J.positive_number(where, value, field_), field_, *R.BONE_LENGTH_M, " m")
 
 
 def _topological(where: J.Where, parent: dict[str, str | None]) -> tuple[str, ...]:
@@ -359,7 +393,7 @@ def write_skeleton(path: PathLike, skel: Skeleton) -> Path:
 def _parse_motion(where: J.Where, doc: Any) -> Motion:
     J.check_format(where, doc, MOTION_FORMAT)
     units = J.choice(where, J.member(where, doc, "units", "units", "'m' or 'unknown'"), "units", UNITS)
-    fps = J.positive_number(where, J.member(where, doc, "fps", "fps", "frames per second"), "fps")
+    fps = _fps(where, J.member(where, doc, "fps", "fps", "frames per second"), "fps")
     joints = J.joint_names(where, J.member(where, doc, "joints", "joints", "a list of joint names"), "joints", JOINTS)
     diagnostics = J.json_object(where, doc.get("diagnostics") or {}, "diagnostics")
     frames = J.frame_list(where, doc)
@@ -372,6 +406,9 @@ def _parse_motion(where: J.Where, doc: Any) -> Motion:
         for j, entry in enumerate(entries):
             if entry is not None:
                 X[f, j] = J.vector(where, entry, f"{name}[{j}]", 3, "numbers [x, y, z], or null", joints[j])
+                for i in range(3):
+                    R.in_range(where, X[f, j, i], J.named(f"{name}[{j}][{i}]", joints[j]), -R.POSITION_ABS,
+                               R.POSITION_ABS, f" {units}" if units == "m" else "")
         if frame.get("sigma_m") is not None:
             sigma[f] = _sigmas(where, frame["sigma_m"], f"frames[{f}].sigma_m", joints)
     has_sigma = any(frame.get("sigma_m") is not None for frame in frames)
@@ -384,8 +421,9 @@ def _sigmas(where: J.Where, value: Any, field_: str, joints: tuple[str, ...]) ->
     for j, s in enumerate(entries):
         if s is not None:
             out[j] = J.number(where, s, f"{field_}[{j}] ({joints[j]})")
-            if out[j] < 0:
-                raise where.error(f"{field_}[{j}] ({joints[j]})", f"{s!r}, expected a standard deviation >= 0")
+            if not 0 <= out[j] <= R.SIGMA_M_MAX:
+                raise where.error(f"{field_}[{j}] ({joints[j]})",
+                                  f"{s!r}, expected a standard deviation >= 0 and at most {R.SIGMA_M_MAX:g} m")
     return out
 
 

@@ -51,10 +51,15 @@ def main(run_dir: Path, *, prior: str = "learned", basis_size: int | None = None
     from artraj.limbs import Program, default_options, reconstruct_limbs
     from artraj.priors import PriorKind
     from artraj.skeleton import JOINTS, TORSO
+    from . import checks
     from .errors import InputError
     from .formats import RunFolder, check_same_frames, read_cameras, read_keypoints2d, read_root, read_skeleton, write_motion
+    from .ranges import check_height_m
 
     run = RunFolder(run_dir)
+    check_height_m(height_m)
+    if length_percentile is not None and not 0 <= length_percentile <= 100:
+        raise InputError(f"--length-percentile {length_percentile:g}: expected a percentile, 0 to 100")
     for path in (run.keypoints2d, run.cameras, run.root_json, run.skeleton):
         if not path.exists():
             raise InputError(f"{path}: missing (the limb stage needs keypoints2d, cameras, root and skeleton)")
@@ -85,6 +90,7 @@ def main(run_dir: Path, *, prior: str = "learned", basis_size: int | None = None
     missing_kp = [j for j in JOINTS if j not in kp.joints]
     if missing_kp:
         raise InputError(f"{run.keypoints2d}: joints: lacks {missing_kp}")
+    checks.limb_inputs(run, kp, cams, root, tuple(j for j in JOINTS if j not in TORSO))
     kp = _reorder(kp)
     extra = {} if program is None else {"program": Program(program)}
     if prior == "learned":

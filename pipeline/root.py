@@ -75,6 +75,9 @@ def scene_points(run_dir: Path):
 
 def main(run_dir: Path, *, height_m: float = 1.70, floor: str = "auto") -> Path:
     """Run the root stage on a run folder; returns the root.json written."""
+    from .checks import root_stage
+
+    root_stage(run_dir, height_m)  # ranges and files that disagree (pipeline/checks.py), before anything is read
     import numpy as np
     from artraj.camera import CameraTrack
     from artraj.root import RootOptions, reconstruct_root

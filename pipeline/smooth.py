@@ -61,6 +61,7 @@ def main(run_dir: Path, options=None) -> Path:
     from .errors import InputError
     from .formats import RunFolder, check_same_frames, read_cameras, read_keypoints2d, read_motion, read_skeleton
     from .formats import write_motion
+    from .checks import smooth_inputs
     from .timings import record_stage
 
     t0 = time.perf_counter()
@@ -85,6 +86,7 @@ def main(run_dir: Path, options=None) -> Path:
     cams = read_cameras(run.cameras)
     check_same_frames(str(run.motion_limbs), limbs.n_frames, str(run.keypoints2d), kp.n_frames)
     check_same_frames(str(run.motion_limbs), limbs.n_frames, str(run.cameras), cams.n_frames)
+    smooth_inputs(run, kp, cams)
     if limbs.units != "m" or cams.units != "m":
         raise InputError(f"{run.motion_limbs}: units {limbs.units!r}, {run.cameras}: units {cams.units!r}; "
                          "expected 'm' for both (the smoothing sigmas are in metres)")
@@ -118,10 +120,13 @@ def main(run_dir: Path, options=None) -> Path:
     seconds = time.perf_counter() - t0
     record_stage(run.root, "smooth", seconds)
     d = result.diagnostics
-    log.info("smoothed %d frames x %d joints in %d iterations: reprojection %.2f -> %.2f px, "
-             "jitter %.0f -> %.0f m/s^3, %d bridged frames", limbs.n_frames, len(limbs.joints), d["iterations"],
-             d["reprojection_rms_px_before"], d["reprojection_rms_px_after"], d["jitter_mps3_before"],
-             d["jitter_mps3_after"], d["bridged_frames"])
+    # a figure is None when nothing was measured (no keypoint in any frame: no reprojection)
+    fig = {k: "n/a" if d[k] is None else f"{d[k]:.{p}f}" for k, p in (
+        ("reprojection_rms_px_before", 2), ("reprojection_rms_px_after", 2), ("jitter_mps3_before", 0),
+        ("jitter_mps3_after", 0))}
+    log.info("smoothed %d frames x %d joints in %d iterations: reprojection %s -> %s px, "
+             "jitter %s -> %s m/s^3, %d bridged frames", limbs.n_frames, len(limbs.joints), d["iterations"],
+             *fig.values(), d["bridged_frames"])
     log.info("wrote %s in %.1f s", out, seconds)
     return out
 

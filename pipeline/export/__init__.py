@@ -120,6 +120,7 @@ def main(run_dir: Path, *, formats: tuple[str, ...] = FORMATS, motion_path: Path
     from artraj.skeleton import JOINTS, PARENTS
     from ..errors import InputError
     from ..formats import RunFolder, read_motion, read_skeleton
+    from ..ranges import check_height_m
     from .bvh import write_bvh
     from .gltf import write_glb
 
@@ -134,6 +135,7 @@ def main(run_dir: Path, *, formats: tuple[str, ...] = FORMATS, motion_path: Path
         raise InputError(f"--units {units!r}: expected one of {', '.join(UNIT_SCALE)}")
     if not stretch_tol_mm > 0:
         raise InputError(f"--stretch-tol-mm {stretch_tol_mm}: expected a positive number of millimetres")
+    check_height_m(height_m)
     for path, what in ((motion_path, "motion"), (skeleton_path, "skeleton")):
         if not path.exists():
             raise InputError(f"{path}: file not found (the export needs the {what})")

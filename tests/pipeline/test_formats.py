@@ -113,7 +113,8 @@ def test_intrinsics_round_trip(tmp_path: Path) -> None:
 
 
 def test_intrinsics_dist_defaults_to_zero(tmp_path: Path) -> None:
-    doc = {"format": "artraj.intrinsics/1", "intrinsics": {"width": 4, "height": 3, "K": np.eye(3).tolist()}}
+    K = [[500.0, 0, 319.5], [0, 500.0, 239.5], [0, 0, 1]]
+    doc = {"format": "artraj.intrinsics/1", "intrinsics": {"width": 640, "height": 480, "K": K}}
     (tmp_path / "i.json").write_text(json.dumps(doc))
     assert fm.read_intrinsics(tmp_path / "i.json").dist.tolist() == [0.0] * 5
 
@@ -296,6 +297,25 @@ CASES: list[tuple[str, str, Mutate, tuple[str, ...]]] = [
     ("cycle", "skeleton", set_in(("joints", 1, "parent"), "l_knee"), ("joints", "cycle", "l_hip")),
     ("root length", "skeleton", set_in(("joints", 0, "length_m"), 0.3), ("joints[0].length_m (pelvis)", "null")),
     ("bone length", "skeleton", set_in(("joints", 7, "length_m"), -0.3), ("joints[7].length_m (l_elbow)", "positive")),
+    # plausible ranges (pipeline/ranges.py): values that parse but no camera or person produces
+    ("keypoint far outside", "keypoints2d", lambda d: d["frames"][2]["points"][first_seen(d, 2)].__setitem__(0, -5000.0),
+     ("frames[2].points[", "][0] (", "x = -5000 px", "-640 to 1280 px")),
+    ("keypoint at 1e300", "keypoints2d", lambda d: d["frames"][1]["points"][first_seen(d, 1)].__setitem__(1, 1e300),
+     ("frames[1].points[", "][1] (", "y = 1e+300 px")),
+    ("tiny image", "keypoints2d", set_in(("image_size",), [4, 3]), ("image_size[0]", "4 px", "16 px to 65536 px")),
+    ("fps 1e12", "keypoints2d", set_in(("fps",), 1e12), ("fps", "1e+12 fps", "0.1 fps to 10000 fps")),
+    ("focal 1e12", "intrinsics", set_in(("intrinsics", "K", 0, 0), 1e12), ("intrinsics.K", "fx = 1e+12 px", "64000 px")),
+    ("principal point", "intrinsics", set_in(("intrinsics", "K", 1, 2), 1e5), ("intrinsics.K", "cy = 100000 px")),
+    ("distortion", "intrinsics", set_in(("intrinsics", "dist", 0), 1e9), ("intrinsics.dist[0]", "1e+09", "-100 to 100")),
+    ("frame focal", "cameras", lambda d: d["frames"][3].__setitem__("K", [[1e-3, 0, 320], [0, 1e-3, 240], [0, 0, 1]]),
+     ("frames[3].K", "fx = 0.001 px", "32 to 64000 px")),
+    ("translation 1e300", "cameras", lambda d: d["frames"][2]["T_cam_world"][1].__setitem__(3, 1e300),
+     ("frames[2].T_cam_world[1][3]", "1e+300", "-100000 to 100000")),
+    ("position 1e300", "motion", set_in(("frames", 3, "positions_world", 0), [0.0, 1e300, 0.0]),
+     ("frames[3].positions_world[0][1] (pelvis)", "1e+300 m", "-100000 m to 100000 m")),
+    ("sigma 1e300", "motion", set_in(("frames", 3, "sigma_m", 0), 1e300), ("frames[3].sigma_m[0] (pelvis)", "at most 1000 m")),
+    ("bone 1e-300", "skeleton", set_in(("joints", 7, "length_m"), 1e-300), ("joints[7].length_m (l_elbow)", "1e-300 m", "0.02 m to 1.5 m")),
+    ("bone 1e300", "skeleton", set_in(("joints", 9, "length_m"), 1e300), ("joints[9].length_m (l_wrist)", "1e+300 m", "0.02 m to 1.5 m")),
     ("skeleton joint", "skeleton", set_in(("joints", 7, "name"), "l_elbw"), ("joints[7].name", "unknown joint")),
     ("skeleton duplicate", "skeleton", set_in(("joints", 8, "name"), "l_elbow"), ("joints[8].name", "twice")),
 ]
