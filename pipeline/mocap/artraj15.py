@@ -28,7 +28,7 @@ Schemes, checked against each other on clip 01_01 (BVH and ASF/AMC):
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -73,17 +73,23 @@ def _missing(scheme: dict[str, tuple[str, ...]], names: set[str]) -> list[str]:
     return [f"{j} ({s})" for j, src in scheme.items() for s in src if s not in names]
 
 
+def find_scheme(names: Sequence[str]) -> str | None:
+    """The first scheme whose source joints are all present in ``names``, else None."""
+    have = set(names)
+    return next((k for k, v in SCHEMES.items() if not _missing(v, have)), None)
+
+
 def detect_scheme(names: Sequence[str], source: str = "skeleton") -> str:
     """The scheme whose source joints are all present in ``names``.
 
     Raises InputError naming, for the closest scheme, the artraj15 joints
     whose source joints are missing.
     """
+    found = find_scheme(names)
+    if found is not None:
+        return found
     have = set(names)
     misses = {k: _missing(v, have) for k, v in SCHEMES.items()}
-    for k, m in misses.items():
-        if not m:
-            return k
     best = min(misses, key=lambda k: len(misses[k]))
     raise InputError(
         f"{source}: cannot map the skeleton to artraj15; closest scheme {best!r} misses "
@@ -103,15 +109,30 @@ def to_artraj15(positions: np.ndarray, names: Sequence[str], scheme: str) -> np.
     """
     if scheme not in SCHEMES:
         raise ValueError(f"{scheme=} but expected one of {', '.join(SCHEMES)}")
+    missing = _missing(SCHEMES[scheme], set(names))
+    if missing:
+        raise InputError(f"skeleton lacks joints of scheme {scheme!r}: {', '.join(missing)}")
+    return map_positions(positions, names, SCHEMES[scheme])
+
+
+def map_positions(positions: np.ndarray, names: Sequence[str], sources: Mapping[str, Sequence[str]]) -> np.ndarray:
+    """artraj15 positions from a rig's, given each artraj15 joint's source joints (their mean).
+
+    Args:
+        positions: (F, N, 3) positions of the rig joints ``names``, any unit.
+        names: (N,) rig joint names.
+        sources: artraj15 joint -> rig joint names, for all of JOINTS except perhaps
+            ``pelvis`` and ``neck``, which default to the hips' and shoulders' midpoints.
+
+    Returns:
+        (F, 15, 3) positions in :data:`artraj.skeleton.JOINTS` order, same unit.
+    """
     X = np.asarray(positions, dtype=float)
     if X.ndim != 3 or X.shape[1:] != (len(names), 3):
         raise ValueError(f"{X.shape=} but expected (F, {len(names)}, 3)")
     index = {n: i for i, n in enumerate(names)}
-    m = SCHEMES[scheme]
-    missing = _missing(m, set(index))
-    if missing:
-        raise InputError(f"skeleton lacks joints of scheme {scheme!r}: {', '.join(missing)}")
-    out: dict[str, np.ndarray] = {j: X[:, [index[s] for s in src]].mean(axis=1) for j, src in m.items()}
+    out: dict[str, np.ndarray] = {j: X[:, [index[s] for s in src]].mean(axis=1) for j, src in sources.items()}
     for j, (a, b) in _DERIVED.items():
-        out[j] = 0.5 * (out[a] + out[b])
+        if j not in out:
+            out[j] = 0.5 * (out[a] + out[b])
     return np.stack([out[j] for j in JOINTS], axis=1)

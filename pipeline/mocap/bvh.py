@@ -8,6 +8,14 @@ ends. Semantics, as in the common readers (Blender, bvhio):
 - A joint's local frame is ``T = Trans(OFFSET + position channels) @ Rot``,
   with ``Rot`` the product of its rotation channels in the order listed
   (intrinsic; see :mod:`artraj.kinematics`). Angles are degrees.
+- Readers disagree on position channels beside a non-zero OFFSET: three.js
+  adds them to it (as above), Blender and bvhio replace it with them. A file
+  whose joints below the root repeat their OFFSET in their position channels
+  (the Bandai Namco dataset: six channels on every joint) means the second:
+  read by adding, every bone would be twice its length. So when most of the
+  non-root joints with position channels hold their OFFSET in frame 0
+  (:func:`position_channels_replace_offset`), ``T = Trans(position channels)
+  @ Rot`` for every joint with position channels (``BVH.positions_replace``).
 - An end site has its OFFSET and no channels; it is named
   ``"<parent>_end"`` (``_end2``, ... if a joint has several).
 
@@ -44,6 +52,8 @@ class BVH:
         offsets: (N, 3) OFFSET of each joint in its parent's frame, file units.
         channels: per joint, its channel names in file order (() for end sites).
         end_site: per joint, True for an End Site.
+        positions_replace: position channels replace the joint's OFFSET
+            instead of adding to it (see the module docstring).
         frame_time_s: seconds per frame.
         motion: (F, C) channel values in file order; degrees and file units.
     """
@@ -56,6 +66,7 @@ class BVH:
     frame_time_s: float
     motion: np.ndarray
     end_site: tuple[bool, ...]
+    positions_replace: bool = False
 
     @property
     def n_frames(self) -> int:
@@ -93,7 +104,11 @@ class BVH:
                 by_order.setdefault(order, []).append((j, np.asarray(rcols)))
             for name, c in zip(ch, cols):
                 if name.endswith("position"):
-                    off[:, j, "XYZ".index(name[0])] += self.motion[:, c]
+                    axis = "XYZ".index(name[0])
+                    if self.positions_replace:
+                        off[:, j, axis] = self.motion[:, c]
+                    else:
+                        off[:, j, axis] += self.motion[:, c]
         # One scipy call per distinct channel order, over all frames and joints.
         for order, items in by_order.items():
             joints = [j for j, _ in items]
@@ -260,6 +275,28 @@ def _parse_motion(lines: list[str], start: int, n_channels: int, path: str) -> t
     return frame_time, values.reshape(n_frames, n_channels)
 
 
+def position_channels_replace_offset(parents: tuple[int, ...] | list[int], offsets: np.ndarray,
+                                     channels: tuple[tuple[str, ...], ...] | list[tuple[str, ...]],
+                                     motion: np.ndarray) -> bool:
+    """True when most non-root joints with three position channels hold their OFFSET in frame 0.
+
+    Such a file stores each joint's whole offset in its channels (Blender and bvhio read every
+    file that way); a joint that really moves (the Bandai ``Hips`` under ``joint_Root``) is
+    outvoted by the bones that do not. Tolerance: 1e-4 of the longest OFFSET.
+    """
+    if motion.shape[0] == 0:
+        return False
+    size = float(np.abs(offsets).max()) if offsets.size else 0.0
+    votes, start = [], 0
+    for j, ch in enumerate(channels):
+        cols = {name[0]: start + k for k, name in enumerate(ch) if name.endswith("position")}
+        start += len(ch)
+        if parents[j] >= 0 and len(cols) == 3:
+            values = motion[0, [cols["X"], cols["Y"], cols["Z"]]]
+            votes.append(bool(np.abs(values - offsets[j]).max() <= 1e-4 * size))
+    return bool(votes) and 2 * sum(votes) > len(votes) and size > 0
+
+
 def parse_bvh(text: str, path: str = "<string>") -> BVH:
     """Parse BVH text; raises InputError naming the file and line of any fault."""
     lines = text.splitlines()
@@ -272,8 +309,10 @@ def parse_bvh(text: str, path: str = "<string>") -> BVH:
         raise InputError(f"{Path(path).name}:{len(lines)}: no MOTION section, expected 'MOTION' after the hierarchy")
     n_channels = sum(len(c) for c in channels)
     frame_time, motion = _parse_motion(lines, tk.motion_line, n_channels, path)
-    return BVH(str(path), tuple(names), tuple(parents), np.array(offsets, dtype=float),
-               tuple(channels), frame_time, motion, tuple(ends))
+    offsets_arr = np.array(offsets, dtype=float)
+    replace = position_channels_replace_offset(parents, offsets_arr, channels, motion)
+    return BVH(str(path), tuple(names), tuple(parents), offsets_arr,
+               tuple(channels), frame_time, motion, tuple(ends), replace)
 
 
 def read_bvh(path: str | Path) -> BVH:
