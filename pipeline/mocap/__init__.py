@@ -153,7 +153,7 @@ def _joint_map(joint_map: str | Path | JointMap | None) -> tuple[dict[str, tuple
 
 def _unmapped(source: str, names: Sequence[str], missing: Mapping[str, str], where: str) -> InputError:
     """The error for a rig that cannot be mapped: the joints still missing, why, the rig's names."""
-    chain = sorted({why for why in missing.values() if not why.startswith("no joint named")})
+    chain = sorted({why for why in missing.values() if "not below" in why})
     hints = [f"{j}: {why}" for j, why in missing.items() if why.startswith("no joint named")][:2]
     after = f" after the joint map {where}" if where else ""
     return InputError(

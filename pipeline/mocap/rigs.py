@@ -148,8 +148,9 @@ def _chain(names: Sequence[str], parsed: list[NameParts], parents: Sequence[int]
     """The best-ranked chain of ``roles`` on one side whose joints descend one from the other."""
     cands = {r: _candidates(parsed, parents, side, r) for r in roles}
     absent = {f"{side}_{r}": f"no joint named like {_hint(side, r)}" for r in roles if not cands[r]}
-    if absent:  # still return the roles that were found, for the joint map's partial use
-        return {r: cands[r][0] for r in roles if cands[r]}, absent
+    if absent:  # a part of a chain is not trusted: Mixamo's clavicle would pass for an armless shoulder
+        lacks = f"the rest of its chain ({', '.join(absent)}) is missing"
+        return {}, {f"{side}_{r}": absent.get(f"{side}_{r}", lacks) for r in roles}
     a, b, c = roles
     for i in cands[a]:
         for j in cands[b]:
