@@ -36,7 +36,7 @@ from scipy.spatial.transform import Rotation
 
 from .basis import dct_basis
 from .camera import CameraTrack, undistort
-from .skeleton import JOINTS, TORSO, Skeleton, anthropometric_lengths
+from .skeleton import JOINTS, LENGTH_FRACTION_OF_HEIGHT, TORSO, Skeleton, anthropometric_lengths
 from .tracks import Keypoints2D, Motion
 
 log = logging.getLogger(__name__)
@@ -67,6 +67,14 @@ class RootOptions:
         pelvis_height_fraction: pelvis height above the floor as a fraction of
             the leg length (hip to knee to ankle plus the ankle height) when a
             floor plane is used.
+        definition: where the keypoints sit on the body (a key of
+            :data:`DEFINITIONS`): "joint-centres" for motion capture and
+            synthetic scenes, "mediapipe" or "coco" for detectors.
+        head_sigma_m: spread of the head keypoint about its usual place in
+            the torso frame, metres.
+        rigid_sigma_m: spread of the torso keypoints about the rigid template,
+            metres, on top of one pixel of detector noise: 0 for motion
+            capture's joint centres, a few centimetres for a detector's.
     """
 
     height_m: float = 1.70
@@ -77,18 +85,64 @@ class RootOptions:
     accel_sigma_m: float = float("inf")
     scale_basis_sizes: tuple[int, ...] | None = None
     pelvis_height_fraction: float = 0.95
+    definition: str = "joint-centres"
+    head_sigma_m: float = 0.06
+    rigid_sigma_m: float = 0.0
 
 
-def torso_template(skeleton: Skeleton | None, height_m: float = 1.70) -> np.ndarray:
+@dataclass(frozen=True)
+class KeypointDefinition:
+    """Where a keypoint source puts the torso's points and the head, as fractions of the height.
+
+    A 2D detector does not mark motion capture's joint centres: MediaPipe's
+    hips sit wider and higher, and its "head" is the nose. The torso template
+    (and so the torso's depth and turn) follows the source's own definition.
+
+    Attributes:
+        name: "joint-centres" (motion capture, synthetic scenes), "mediapipe"
+            or "coco".
+        hip_half, shoulder_half: half the hip and shoulder widths.
+        spine: pelvis (mid-hips) to neck (mid-shoulders).
+        head: the head keypoint from the neck in the body frame (x to the
+            subject's left, y up the spine, z forward).
+    """
+
+    name: str
+    hip_half: float
+    shoulder_half: float
+    spine: float
+    head: tuple[float, float, float]
+
+
+#: Motion capture's joint centres: the anthropometric table of artraj.skeleton; the head joint sits
+#: about on the spine's line (CMU rigs put it 0-0.11 m forward, measured on the shipped clips).
+JOINT_CENTRES = KeypointDefinition("joint-centres", LENGTH_FRACTION_OF_HEIGHT["l_hip"],
+                                   LENGTH_FRACTION_OF_HEIGHT["l_shoulder"], LENGTH_FRACTION_OF_HEIGHT["neck"],
+                                   (0.0, LENGTH_FRACTION_OF_HEIGHT["head"], 0.012))
+#: MediaPipe BlazePose's own 3D landmarks (its ``pose_world_landmarks``, GHUM-based, metres) on the
+#: 400 frames of Pose2Sim's single-person demo (docs/root.md), in units of its leg length (hip to knee
+#: to ankle) taken as 0.491 of the height, as in the anthropometric table. Its spine is 23% longer
+#: than the joint centres' and its hips 31% wider; the nose is 0.18 m in front of the shoulders.
+MEDIAPIPE = KeypointDefinition("mediapipe", 0.0657, 0.1093, 0.3249, (0.0, 0.087, 0.116))
+#: COCO-style detectors (RTMPose, OpenPose): not measured; their hips and shoulders are marked on the
+#: body's outline like MediaPipe's, so MediaPipe's table stands in, with the nose as the head.
+COCO = KeypointDefinition("coco", MEDIAPIPE.hip_half, MEDIAPIPE.shoulder_half, MEDIAPIPE.spine, MEDIAPIPE.head)
+DEFINITIONS = {d.name: d for d in (JOINT_CENTRES, MEDIAPIPE, COCO)}
+
+
+def torso_template(skeleton: Skeleton | None, height_m: float = 1.70,
+                   definition: KeypointDefinition = JOINT_CENTRES) -> np.ndarray:
     """(6, 3) torso points in the body frame: x to the subject's left, y up, z forward.
 
     The pelvis is the midpoint of the hips and the neck the midpoint of the
     shoulders (FORMATS.md), so with the spine at right angles to the hip and
     shoulder axes the lengths fix the template completely; it is planar. The
     bundle adjustment then moves the points out of the plane where the images
-    say so.
+    say so. Lengths not in ``skeleton`` come from ``definition`` times the height.
     """
-    lengths = anthropometric_lengths(height_m)
+    d = definition
+    lengths = np.array([{"l_hip": d.hip_half, "r_hip": d.hip_half, "neck": d.spine, "l_shoulder": d.shoulder_half,
+                         "r_shoulder": d.shoulder_half}.get(j, np.nan) * height_m for j in JOINTS])
     if skeleton is not None:
         given = np.array([skeleton.length(j) if j in skeleton.joints else np.nan for j in JOINTS])
         lengths = np.where(np.isfinite(given), given, lengths)
@@ -107,13 +161,19 @@ def torso_template(skeleton: Skeleton | None, height_m: float = 1.70) -> np.ndar
     return np.array([pts[j] for j in TORSO_JOINTS])
 
 
-def normalized_keypoints(cams: CameraTrack, kp: Keypoints2D) -> tuple[np.ndarray, np.ndarray]:
-    """Torso keypoints as undistorted normalised image coordinates.
+def head_point(template: np.ndarray, definition: KeypointDefinition, height_m: float) -> np.ndarray:
+    """(3,) the head keypoint's usual place in the body frame of ``template``."""
+    return template[TORSO_JOINTS.index("neck")] + np.asarray(definition.head) * height_m
 
-    Returns (F, 6, 2) coordinates (NaN where unseen) and (F,) the mean focal
+
+def normalized_keypoints(cams: CameraTrack, kp: Keypoints2D, joints: tuple[str, ...] = TORSO_JOINTS
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """Keypoints (the torso's by default) as undistorted normalised image coordinates.
+
+    Returns (F, J, 2) coordinates (NaN where unseen) and (F,) the mean focal
     length in pixels, which turns normalised residuals back into pixels.
     """
-    idx = [kp.joints.index(j) for j in TORSO_JOINTS]
+    idx = [kp.joints.index(j) for j in joints]
     uv = kp.points_px[:, idx]
     K = cams.K()
     Kinv = np.linalg.inv(K)
@@ -129,19 +189,29 @@ def _project(X_cam: np.ndarray) -> np.ndarray:
 
 
 def pnp_poses(template: np.ndarray, xn: np.ndarray, R_cam_world: np.ndarray | None = None, *,
-              min_points: int = 4, turn_cost: float = 2.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+              min_points: int = 4, focal_px: np.ndarray | float = 1000.0, head_body: np.ndarray | None = None,
+              head_xn: np.ndarray | None = None, sigma_px: float = 5.0, head_sigma_m: float = 0.06,
+              turn_sigma_rad: float = 0.05, rigid_sigma_m: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per-frame torso pose in camera coordinates from the 2D keypoints.
 
     A planar object seen in perspective has two PnP solutions that can both
-    fit the points (the plane tilted towards or away from the camera). Both
-    are kept (OpenCV's IPPE) and a Viterbi pass picks the sequence that fits
-    best while the torso turns least in the world between frames (the
-    camera's own rotation ``R_cam_world`` is taken out when given):
-    ``turn_cost`` is the cost of one radian of turn per frame in units of
-    1e-4 squared normalised reprojection error (about one pixel squared at
-    f = 100 px). Seen edge-on (a side view) the torso's points are nearly
-    collinear and PnP has no solution in front of the camera; such frames are
-    left for :func:`bundle_adjust` to start from their neighbours.
+    fit the points: the plane turned towards the camera one way or the other
+    (the "planar flip"). Both are kept (OpenCV's IPPE) and a Viterbi pass
+    picks the sequence with the least cost, a sum of negative log-likelihoods:
+
+    - the torso's reprojection error over its spread, ``sigma_px`` and
+      ``rigid_sigma_m`` at the torso's depth (truncated at 3 sigma); on real
+      detections both solutions usually fit within the noise;
+    - where the head keypoint is seen (``head_xn``), its distance in metres
+      from where ``head_body`` puts it, over ``head_sigma_m`` (truncated): the
+      nose, or the head, is in front of the torso's plane, so it tells the two
+      solutions apart even when the points cannot;
+    - between frames, the torso's turn in the world (the camera's own
+      rotation ``R_cam_world`` taken out) over ``turn_sigma_rad`` per frame.
+
+    Seen edge-on (a side view) the torso's points are nearly collinear and PnP
+    has no solution in front of the camera; such frames are left for
+    :func:`bundle_adjust` to start from their neighbours.
 
     Returns R (F, 3, 3), t (F, 3) and ok (F,) for frames with a solution;
     frames without are NaN.
@@ -149,6 +219,8 @@ def pnp_poses(template: np.ndarray, xn: np.ndarray, R_cam_world: np.ndarray | No
     F = xn.shape[0]
     seen = np.all(np.isfinite(xn), axis=-1)
     Rc = np.broadcast_to(np.eye(3), (F, 3, 3)) if R_cam_world is None else R_cam_world
+    focal = np.broadcast_to(np.asarray(focal_px, dtype=float), (F,))
+    use_head = head_body is not None and head_xn is not None
     sols_R = np.full((F, 2, 3, 3), np.nan)
     sols_t = np.full((F, 2, 3), np.nan)
     cost = np.full((F, 2), np.inf)
@@ -169,9 +241,16 @@ def pnp_poses(template: np.ndarray, xn: np.ndarray, R_cam_world: np.ndarray | No
             Xc = obj @ R.T + t
             if np.any(Xc[:, 2] <= 0):
                 continue
-            r = _project(Xc) - img
+            sigma = np.hypot(sigma_px, rigid_sigma_m * focal[f] / t[2])
+            r = (_project(Xc) - img) * focal[f] / sigma
+            c = float(np.sum(np.minimum(np.sum(r**2, axis=-1), 9.0)))
+            if use_head and np.all(np.isfinite(head_xn[f])):
+                H = R @ head_body + t
+                if H[2] > 0:
+                    e_m = float(np.linalg.norm(_project(H) - head_xn[f])) * H[2]
+                    c += min((e_m / head_sigma_m) ** 2, 9.0)
             sols_R[f, k], sols_t[f, k] = R, t
-            cost[f, k] = 1e4 * float(np.sum(r**2))
+            cost[f, k] = c
     ok = np.isfinite(cost).any(axis=1)
     frames = np.flatnonzero(ok)
     R_out = np.full((F, 3, 3), np.nan)
@@ -189,7 +268,7 @@ def pnp_poses(template: np.ndarray, xn: np.ndarray, R_cam_world: np.ndarray | No
                 if np.isfinite(cost[a, p]) and np.isfinite(cost[b, q]):
                     dR = Rw[a, p].T @ Rw[b, q]
                     angle = np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1))
-                    trans[p, q] = turn_cost * 1e4 * angle / max(b - a, 1)
+                    trans[p, q] = (angle / (turn_sigma_rad * max(b - a, 1))) ** 2
         tot = acc[:, None] + trans
         back[i] = np.argmin(tot, axis=0)
         acc = tot[back[i], [0, 1]] + cost[b]
@@ -256,7 +335,8 @@ def _initial_poses(template: np.ndarray, xn: np.ndarray, Rc: np.ndarray, R0: np.
 
 
 def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0: np.ndarray, t0: np.ndarray,
-                  options: RootOptions = RootOptions(), R_cam_world: np.ndarray | None = None) -> TorsoFit:
+                  options: RootOptions = RootOptions(), R_cam_world: np.ndarray | None = None, *,
+                  head_body: np.ndarray | None = None, head_xn: np.ndarray | None = None) -> TorsoFit:
     """Refine the torso shape and every pose together by minimising reprojection error.
 
     Residuals, all dimensionless or in pixels:
@@ -270,7 +350,12 @@ def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0
       difference of its world-oriented offset from the camera over
       ``accel_sigma_m`` per frame squared: weak smoothness that carries the
       pose through side views, where the torso is seen edge-on and a single
-      frame cannot fix its turn.
+      frame cannot fix its turn;
+    - where the head keypoint is seen (``head_xn``), its distance from where
+      ``head_body`` puts it in the torso frame, in metres at its depth, over
+      ``options.head_sigma_m``: seen from the front the torso's own points
+      hardly tell its turn (a width shrinks with the cosine of the turn),
+      while the head, in front of them, moves sideways with its sine.
 
     Frames PnP could not place start from :func:`_initial_poses`; frames
     with fewer than 3 torso points stay unposed.
@@ -284,9 +369,31 @@ def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0
     if n == 0:
         nan = np.full((F, 3, 3), np.nan)
         return TorsoFit(template.copy(), nan, np.full((F, 3), np.nan), posed, float("nan"), float("nan"))
+    # a torso point's spread: the detector's pixels and, in metres, how far the body's surface points
+    # move about the rigid template (shrugs, breathing, the detector's drift on skin and cloth), at the
+    # frame's starting depth
+    z0 = np.maximum(t0[frames][:, 2], 1e-3)
     obs_f, obs_j = np.nonzero(seen[frames])
+    if head_body is not None and head_xn is not None:
+        head_f = np.flatnonzero(np.isfinite(head_xn[frames]).all(axis=-1))
+        head_target = head_xn[frames][head_f]
+        head_b = np.asarray(head_body, dtype=float)
+        f_head = focal_px[frames][head_f]
+        # only the head's offset across the image spine: it carries the turn, while its distance along
+        # the spine would be one more cue to the depth, which the head's own size does not fix
+        spine_img = xn[frames][head_f, TORSO_JOINTS.index("neck")] - xn[frames][head_f, TORSO_JOINTS.index("pelvis")]
+        keep = np.isfinite(spine_img).all(axis=-1)
+        head_f, head_target, f_head, spine_img = head_f[keep], head_target[keep], f_head[keep], spine_img[keep]
+        spine_img = spine_img / np.maximum(np.linalg.norm(spine_img, axis=-1, keepdims=True), 1e-12)
+        head_perp = np.stack([-spine_img[:, 1], spine_img[:, 0]], axis=-1)
+        head_scale = (f_head / np.sqrt(1.0 + (options.head_sigma_m * f_head / z0[head_f]) ** 2))[:, None]
+    else:
+        head_f, head_target, head_b, head_scale = np.zeros(0, int), np.zeros((0, 2)), np.zeros(3), np.zeros((0, 1))
+        head_perp = np.zeros((0, 2))
     target = xn[frames][obs_f, obs_j]
-    scale = focal_px[frames][obs_f][:, None]
+    f_obs = focal_px[frames][obs_f]
+    sigma_obs = np.sqrt(1.0 + (options.rigid_sigma_m * f_obs / z0[obs_f]) ** 2)
+    scale = (f_obs / sigma_obs)[:, None]
     n_obs = len(obs_f)
     n_par = 6 * n + 18
     Rcf = np.ascontiguousarray(Rc[frames])
@@ -315,9 +422,11 @@ def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0
         turn = (Rw[pair].inv() * Rw[pair + 1]).as_rotvec() * turn_w
         D = np.einsum("fji,fj->fi", Rcf, tt)
         acc = (D[trip] - 2 * D[trip + 1] + D[trip + 2]) * acc_w
-        return np.concatenate([r.ravel(), prior, turn.ravel(), acc.ravel()])
+        Hc = np.einsum("fij,j->fi", R[head_f], head_b) + tt[head_f]
+        head = np.sum((_project(Hc) - head_target) * head_perp, axis=-1, keepdims=True) * head_scale
+        return np.concatenate([r.ravel(), prior, turn.ravel(), acc.ravel(), head.ravel()])
 
-    n_rows = 2 * n_obs + 18 + 3 * len(pair) + 3 * len(trip)
+    n_rows = 2 * n_obs + 18 + 3 * len(pair) + 3 * len(trip) + len(head_f)
     sparsity = lil_matrix((n_rows, n_par), dtype=np.int8)
     rows = np.arange(n_obs)
     for c in range(3):
@@ -335,6 +444,10 @@ def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0
     for i, f in enumerate(trip):
         for c in range(3):
             sparsity[base + 3 * i + c, 3 * n + 3 * f: 3 * n + 3 * f + 9] = 1
+    base += 3 * len(trip)
+    for i, f in enumerate(head_f):
+        sparsity[base + i, 3 * f: 3 * f + 3] = 1
+        sparsity[base + i, 3 * n + 3 * f: 3 * n + 3 * f + 3] = 1
     x0 = np.concatenate([Rotation.from_matrix(R0[frames]).as_rotvec().ravel(), t0[frames].ravel(), template.ravel()])
     # Huber (in pixels) acts on every row; the prior and smoothness rows are
     # in units of their sigmas and stay well inside the threshold.
@@ -345,7 +458,7 @@ def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0
     t = np.full((F, 3), np.nan)
     R[frames] = Rotation.from_rotvec(rv).as_matrix()
     t[frames] = tt
-    r = sol.fun[: 2 * n_obs].reshape(-1, 2)
+    r = sol.fun[: 2 * n_obs].reshape(-1, 2) * sigma_obs[:, None]  # back to pixels
     e = np.linalg.norm(r, axis=1)
     rms = float(np.sqrt(np.mean(e**2)))
     inl = e < 3 * options.huber_px
@@ -534,12 +647,20 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
     BENCHMARKS.md), else from the trajectory-basis search; both are reported.
     """
     F = kp.n_frames
-    template = torso_template(skeleton, options.height_m)
+    if options.definition not in DEFINITIONS:
+        raise ValueError(f"definition {options.definition!r}: expected one of {sorted(DEFINITIONS)}")
+    definition = DEFINITIONS[options.definition]
+    template = torso_template(skeleton, options.height_m, definition)
     xn, focal = normalized_keypoints(cams, kp)
     xn[~cams.valid] = np.nan
+    head_xn = normalized_keypoints(cams, kp, ("head",))[0][:, 0] if "head" in kp.joints else None
     Rc = np.where(cams.valid[:, None, None], cams.T_cam_world[:, :3, :3], np.eye(3))
-    R0, t0, _ = pnp_poses(template, xn, Rc, min_points=options.min_points)
-    fit = bundle_adjust(template, xn, focal, R0, t0, options, Rc)
+    head_body = head_point(template, definition, options.height_m)
+    R0, t0, _ = pnp_poses(template, xn, Rc, min_points=options.min_points, focal_px=focal,
+                          head_body=head_body, head_xn=head_xn,
+                          head_sigma_m=options.head_sigma_m, turn_sigma_rad=options.turn_sigma_rad,
+                          rigid_sigma_m=options.rigid_sigma_m)
+    fit = bundle_adjust(template, xn, focal, R0, t0, options, Rc, head_body=head_body, head_xn=head_xn)
     posed = fit.posed & cams.valid
     frames = np.flatnonzero(posed)
     if len(frames) < 2:

@@ -346,7 +346,8 @@ def run_view(view: str, camera, detections: ViewDetections, ref: Reference, work
     inp.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(DATA / "videos" / f"{view}.mp4", inp / "video.mp4")
     write_intrinsics_json(inp / "intrinsics.json", camera)
-    write_keypoints2d(inp / "keypoints2d.json", detections.keypoints)
+    # both detectors here are MediaPipe's: recorded, so the root stage uses its keypoint definitions
+    write_keypoints2d(inp / "keypoints2d.json", detections.keypoints, detector={"backend": "mediapipe"})
     cmd = [sys.executable, "-m", "pipeline.cli", "run", str(inp), "--out", str(out)]
     t0 = time.perf_counter()
     log_path = work / f"run_{view}.log"

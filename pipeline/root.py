@@ -32,6 +32,7 @@ import argparse
 import hashlib
 import logging
 import time
+from dataclasses import replace
 from pathlib import Path
 
 HELP = "reconstruct the torso and align it to the world, in metres"
@@ -44,6 +45,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="subject height in metres, for lengths not in skeleton.json (default 1.70)")
     p.add_argument("--floor", choices=["auto", "none"], default="auto",
                    help="look for a floor plane among the SfM points in RUN/sfm (default) or not")
+    p.add_argument("--up", choices=["auto", "lines", "spine"], default="auto",
+                   help="the world's up for a stationary camera without one: auto (the scene's vertical lines "
+                        "in RUN/frames, else the spine), lines, or spine (default auto)")
+    p.add_argument("--keypoints", choices=["auto", "joint-centres", "mediapipe", "coco"], default="auto",
+                   help="where the keypoints sit on the body: auto (from keypoints2d.json's detector record; "
+                        "joint-centres when there is none), or as named (default auto)")
 
 
 def _sha256(path: Path) -> str:
@@ -73,7 +80,63 @@ def scene_points(run_dir: Path):
     return best
 
 
-def main(run_dir: Path, *, height_m: float = 1.70, floor: str = "auto") -> Path:
+def keypoint_definition(path: Path, choice: str = "auto") -> str:
+    """The keypoints' definition for the root stage: ``choice``, or for "auto" the detector named in
+    keypoints2d.json's ``detector`` record (MediaPipe or a COCO-layout model), else joint centres."""
+    import json
+
+    if choice != "auto":
+        return choice
+    try:
+        backend = str((json.loads(path.read_text()).get("detector") or {}).get("backend", "")).lower()
+    except (OSError, ValueError, AttributeError):
+        backend = ""
+    if "mediapipe" in backend:
+        return "mediapipe"
+    if backend in ("rtmpose", "coco", "openpose", "rtmlib"):
+        return "coco"
+    return "joint-centres"
+
+
+def up_from_lines(run_dir: Path, cams, kp, rough_up_world, n_images: int = 6):
+    """The vertical vanishing direction of a stationary camera's frames in RUN/frames, in world axes.
+
+    Returns (up or None, VerticalEstimate or None): None when there are no frames or the lines do not
+    agree (``artraj.vanishing``)."""
+    import cv2
+    import numpy as np
+    from artraj.vanishing import vertical_from_images
+    from .frames import list_frames
+
+    frames_dir = Path(run_dir) / "frames"
+    if not frames_dir.is_dir():
+        return None, None
+    listed = [(i, p) for i, p in list_frames(frames_dir) if 0 <= i < kp.n_frames and cams.valid[i]]
+    if not listed:
+        return None, None
+    picks = [listed[k] for k in np.unique(np.linspace(0, len(listed) - 1, n_images).round().astype(int))]
+    R = cams.T_cam_world[picks[0][0], :3, :3]
+    images, boxes = [], []
+    for i, p in picks:
+        img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
+        if img is None:
+            continue
+        P = kp.points_px[i][np.isfinite(kp.points_px[i]).all(axis=-1)]
+        if len(P):
+            lo, hi = P.min(axis=0), P.max(axis=0)
+            pad = 0.15 * (hi - lo) + 10
+            boxes.append((*(lo - pad), *(hi + pad)))
+        else:
+            boxes.append(None)
+        images.append(img)
+    if not images:
+        return None, None
+    est = vertical_from_images(images, cams.intrinsics, R @ np.asarray(rough_up_world, dtype=float), boxes)
+    return (None if est.up is None else R.T @ est.up), est
+
+
+def main(run_dir: Path, *, height_m: float = 1.70, floor: str = "auto", up: str = "auto",
+         keypoints: str = "auto") -> Path:
     """Run the root stage on a run folder; returns the root.json written."""
     from .checks import root_stage
 
@@ -125,12 +188,36 @@ def main(run_dir: Path, *, height_m: float = 1.70, floor: str = "auto") -> Path:
     points = scene_points(run.root) if floor == "auto" else None
     t0 = time.perf_counter()
     try:
-        result = reconstruct_root(cams, kp, skeleton, RootOptions(height_m=height_m), scene_points=points)
+        definition = keypoint_definition(run.keypoints2d, keypoints)
+        options = RootOptions(height_m=height_m, definition=definition,
+                              rigid_sigma_m=0.0 if definition == "joint-centres" else 0.03)
+        result = reconstruct_root(cams, kp, skeleton, options, scene_points=points)
     except ValueError as e:
         raise InputError(f"{run.keypoints2d}: {e}") from None
+    diag = result.diagnostics
+    diag["keypoint_definition"] = definition
+    diag["up_source"] = ("given" if cams.up_world is not None else
+                         "floor" if diag.get("floor_world") is not None else "spine")
+    stationary = result.scale.method == "stationary"
+    if cams.up_world is None and stationary and up in ("auto", "lines"):
+        up_lines, est = up_from_lines(run.root, cams, kp, result.cameras.up_world)
+        if up_lines is not None:
+            lean = float(np.degrees(np.arccos(np.clip(up_lines @ result.cameras.up_world, -1, 1))))
+            result = replace(result, cameras=replace(result.cameras, up_world=up_lines))
+            diag["up_world"] = [round(float(v), 6) for v in up_lines]
+            diag["up_source"] = "vanishing-point"
+            diag["up_lines"] = {"segments": est.segments, "candidates": est.candidates,
+                                "spread_deg": round(est.spread_deg, 3), "spine_lean_deg": round(lean, 2)}
+            log.info("root: up from %d vertical scene lines (spread %.2f deg; the mean spine leans %.1f deg "
+                     "from it)", est.segments, est.spread_deg, lean)
+        elif up == "lines":
+            raise InputError(f"{run.root / 'frames'}: --up lines: no consistent vertical lines found in the frames"
+                             + ("" if est is None else f" ({est.segments} of {est.candidates} segments agree)"))
+        else:
+            log.warning("root: no vertical lines found in the frames; up is the mean spine direction, which "
+                        "leans with the subject's posture")
     seconds = time.perf_counter() - t0
 
-    diag = result.diagnostics
     diag["cameras_source"] = cams_path.name
     diag["seconds"] = round(seconds, 3)
     diag["skeleton_given_m"] = None if given is None else [None if not np.isfinite(v) else float(v) for v in given]
@@ -168,5 +255,5 @@ def main(run_dir: Path, *, height_m: float = 1.70, floor: str = "auto") -> Path:
 
 
 def run(args: argparse.Namespace) -> int:
-    main(args.run, height_m=args.height_m, floor=args.floor)
+    main(args.run, height_m=args.height_m, floor=args.floor, up=args.up, keypoints=args.keypoints)
     return 0

@@ -65,6 +65,12 @@ def run(args: argparse.Namespace) -> int:
         fps=args.fps, n_frames=args.frames, threshold=args.threshold, person=args.person,
         first_id=args.first_id, coco_images=args.coco_images, min_iou=args.min_iou, max_gap=args.max_gap,
     )
-    out = write_keypoints2d(RunFolder(args.out).keypoints2d, kp)
+    # the source format is recorded: the root stage places the torso by the detector's own keypoint
+    # definitions (MediaPipe's and COCO's hips are not joint centres)
+    from .convert import detect_format
+
+    fmt = args.format or detect_format(args.input)
+    out = write_keypoints2d(RunFolder(args.out).keypoints2d, kp,
+                            detector={"backend": fmt, "imported_from": Path(args.input).name})
     log.info("wrote %s", out)
     return 0
