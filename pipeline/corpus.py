@@ -39,7 +39,7 @@ from artraj.synthetic import resample
 
 from .atomic import write_bytes_atomic
 from .errors import InputError
-from .mocap import load_mocap
+from .mocap import load_mocap, read_joint_map
 
 log = logging.getLogger(__name__)
 
@@ -235,9 +235,20 @@ def _readers_digest() -> str:
     return h.hexdigest()[:16]
 
 
-def _cache_key(path: Path, spec: ClipSpec, fps: float, digest: str) -> str:
+def _cache_key(path: Path, spec: ClipSpec, fps: float, digest: str, reading: str = "") -> str:
     st = path.stat()
-    return f"{digest} fps={fps:g} source_fps={spec.fps} size={st.st_size} mtime_ns={st.st_mtime_ns}"
+    return f"{digest} fps={fps:g} source_fps={spec.fps} size={st.st_size} mtime_ns={st.st_mtime_ns}{reading}"
+
+
+def _reading_key(joint_map: str | Path | None, units: str) -> str:
+    """The reading options in a cache key: the units if given, the joint map's content if any."""
+    key = "" if units == "auto" else f" units={units}"
+    if joint_map is not None:
+        try:
+            key += f" joint_map={hashlib.sha1(Path(joint_map).read_bytes()).hexdigest()[:16]}"
+        except OSError as e:
+            raise InputError(f"--joint-map {joint_map}: cannot read: {e.strerror}") from None
+    return key
 
 
 def _cache_file(cache_dir: Path, spec: ClipSpec, fps: float) -> Path:
@@ -245,9 +256,10 @@ def _cache_file(cache_dir: Path, spec: ClipSpec, fps: float) -> Path:
     return cache_dir / f"{spec.name}.{fmt}.{fps:g}fps.npz"
 
 
-def _convert(path: Path, spec: ClipSpec, fps: float) -> np.ndarray:
+def _convert(path: Path, spec: ClipSpec, fps: float, joint_map: str | Path | None = None,
+             units: str = "auto") -> np.ndarray:
     """(F, 15, 3) metres at ``fps``; InputError or ValueError for a file that cannot be used."""
-    motion = load_mocap(path, fps=spec.fps, drop_tpose=True)
+    motion = load_mocap(path, fps=spec.fps, drop_tpose=True, joint_map=joint_map, units=units)
     X = resample(motion, fps).positions_world
     bad = ~np.isfinite(X).all(axis=(1, 2))
     if bad.any():
@@ -256,7 +268,8 @@ def _convert(path: Path, spec: ClipSpec, fps: float) -> np.ndarray:
 
 
 def load_corpus(root: str | Path, *, fps: float = 30.0, cache_dir: str | Path | None = None,
-                subjects: set[str] | None = None) -> Corpus:
+                subjects: set[str] | None = None, joint_map: str | Path | None = None,
+                units: str = "auto") -> Corpus:
     """Load a corpus directory's clips as artraj15 motion at ``fps`` (see the module docstring).
 
     Args:
@@ -265,6 +278,8 @@ def load_corpus(root: str | Path, *, fps: float = 30.0, cache_dir: str | Path | 
         cache_dir: where the converted clips are kept (default :func:`default_cache_dir`);
             not inside this repository.
         subjects: load only these subjects (None: all).
+        joint_map, units: as :func:`pipeline.mocap.load_mocap` takes them, for every file (a
+            corpus of one rig the names do not tell); both are part of the cache key.
 
     Raises:
         InputError for a missing directory or a malformed index, or a cache folder inside
@@ -278,17 +293,20 @@ def load_corpus(root: str | Path, *, fps: float = 30.0, cache_dir: str | Path | 
     if _inside(cache, REPO):
         raise InputError(f"cache folder {cache} is inside the repository {REPO}; give one outside it")
     digest = _readers_digest()
+    reading = _reading_key(joint_map, units)
+    if joint_map is not None:  # a bad map is the user's error, not every clip's
+        read_joint_map(joint_map)
     clips, failures, hits = [], [], 0
     for spec in specs:
         if subjects is not None and spec.subject not in subjects:
             continue
         path = root / spec.file
         try:
-            key = _cache_key(path, spec, fps, digest)
+            key = _cache_key(path, spec, fps, digest, reading)
             cached = _cache_file(cache, spec, fps)
             X = _read_cached(cached, key)
             if X is None:
-                X = _convert(path, spec, fps)
+                X = _convert(path, spec, fps, joint_map, units)
                 _write_cached(cached, key, X)
             else:
                 hits += 1

@@ -44,6 +44,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     b.add_argument("--exclude-subjects", default="", metavar="S1,S2",
                    help="subjects left out of the training (e.g. to test on them)")
     b.add_argument("--cache", type=Path, default=None, help="folder for the converted clips (default: in CORPUS)")
+    b.add_argument("--joint-map", type=Path, default=None, metavar="FILE.json",
+                   help="artraj15 joint -> rig joint, for a corpus whose rig the joint names do not tell (docs/mocap.md)")
+    b.add_argument("--mocap-units", "--units", dest="mocap_units", default="auto",
+                   choices=["auto", "m", "cm", "mm", "cmu", "inch"],
+                   help="length unit of the corpus files (default: auto, from each skeleton's height)")
     s = sub.add_parser("show", help="print what a prior file was built from")
     s.add_argument("prior", type=Path, nargs="?", default=DEFAULT_PRIOR, metavar="PRIOR")
 
@@ -101,7 +106,7 @@ def load_prior(path: str | os.PathLike[str] | None = None):
 
 
 def build(corpus_dir: Path, *, fps: float = 30.0, step: int = DEFAULT_STEP, exclude: set[str] = frozenset(),
-          cache_dir: Path | None = None, **fit):
+          cache_dir: Path | None = None, joint_map: Path | None = None, units: str = "auto", **fit):
     """Load the corpus (:func:`pipeline.corpus.load_corpus`) and fit the prior; returns (prior, corpus)."""
     from artraj.pose_prior import PosePrior
 
@@ -110,7 +115,7 @@ def build(corpus_dir: Path, *, fps: float = 30.0, step: int = DEFAULT_STEP, excl
 
     if step < 1:
         raise InputError(f"--step {step}: expected a positive integer")
-    corpus = load_corpus(corpus_dir, fps=fps, cache_dir=cache_dir)
+    corpus = load_corpus(corpus_dir, fps=fps, cache_dir=cache_dir, joint_map=joint_map, units=units)
     clips = [c for c in corpus.clips if c.subject not in exclude]
     if not clips:
         raise InputError(f"{corpus_dir}: no clips to train on" + (f" after leaving out {sorted(exclude)}"
@@ -138,7 +143,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"settings: {st}")
         return 0
     exclude = {s.strip() for s in args.exclude_subjects.split(",") if s.strip()}
-    prior, corpus = build(args.corpus, fps=args.fps, step=args.step, exclude=exclude, cache_dir=args.cache)
+    prior, corpus = build(args.corpus, fps=args.fps, step=args.step, exclude=exclude, cache_dir=args.cache,
+                          joint_map=args.joint_map, units=args.mocap_units)
     out = save_prior(prior, args.out)
     log.info("prior: %s; trained on %d clips from %d subjects; wrote %s (%.1f MB)", corpus.summary(),
              prior.source["n_clips"], len(prior.source["subjects"]), out, out.stat().st_size / 1e6)

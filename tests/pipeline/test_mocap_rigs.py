@@ -583,3 +583,38 @@ def test_named_schemes_still_first(tmp_path: Path) -> None:
     assert m.diagnostics["scheme"] == "cmu_motionbuilder"
     np.testing.assert_allclose(m.joint("head")[0], slot_position_cm("head_end") / 100, atol=1e-6)
     np.testing.assert_allclose(m.joint("l_shoulder")[0], slot_position_cm("l_arm") / 100, atol=1e-6)
+
+
+def test_corpus_and_prior_build_with_a_joint_map(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A corpus of an unknown rig: skipped without the map, read with it (and cached apart)."""
+    from pipeline.corpus import load_corpus
+
+    root = tmp_path / "corpus"
+    root.mkdir()
+    rig = rig_bvh(ODD_NAMES, frames=60)
+    for trial in ("01", "02"):
+        (root / f"odd_{trial}.bvh").write_text(rig)
+    (root / "index.tsv").write_text(
+        "subject\ttrial\tfile\tformat\tfps\tdescription\tfamily\tprimary\n"
+        "90\t01\todd_01.bvh\tbvh\t30\twalk\tlocomotion\t1\n90\t02\todd_02.bvh\tbvh\t30\twalk\tlocomotion\t1\n")
+    jmap = write_json(tmp_path / "odd.json", ODD_MAP)
+    cache = tmp_path / "cache"
+    without = load_corpus(root, cache_dir=cache)
+    assert not without.clips and len(without.failures) == 2
+    assert "cannot map the skeleton to artraj15" in without.failures[0][1]
+    with_map = load_corpus(root, cache_dir=cache, joint_map=jmap)
+    assert with_map.names() == ["90_01", "90_02"] and not with_map.failures and with_map.from_cache == 0
+    X = with_map.clips[0].positions_world
+    np.testing.assert_allclose(np.linalg.norm(X[:, JOINTS.index("l_hip")] - X[:, JOINTS.index("r_hip")], axis=-1),
+                               0.18, atol=1e-6)
+    assert load_corpus(root, cache_dir=cache, joint_map=jmap).from_cache == 2
+    assert len(load_corpus(root, cache_dir=cache).failures) == 2  # the map's conversions are not the plain ones
+    bad = write_json(tmp_path / "bad.json", '{"knee": "SuneL"}')
+    with pytest.raises(InputError, match=r"--joint-map .*bad.json: key 'knee' is not an artraj15 joint"):
+        load_corpus(root, cache_dir=cache, joint_map=bad)
+    out = tmp_path / "prior.npz"
+    assert main(["prior", "build", str(root), "--out", str(out), "--cache", str(cache), "--joint-map", str(bad)]) == 2
+    assert "artraj prior: error: --joint-map" in capsys.readouterr().err
+    assert main(["prior", "build", str(root), "--out", str(out), "--cache", str(cache),
+                 "--joint-map", str(jmap), "--units", "cm"]) == 0
+    assert out.is_file()
