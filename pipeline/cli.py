@@ -82,13 +82,56 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
-        return int(importlib.import_module(args._module).run(args) or 0)
+        return int(_run_command(args) or 0)
     except InputError as e:
         print(f"artraj {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"artraj {args.command}: interrupted", file=sys.stderr)
         return 130
+    except OSError as e:  # the system's fault, not the input's: a full disk, a read-only folder
+        print(f"artraj {args.command}: error: {os_error_line(e)}", file=sys.stderr)
+        return 1
+
+
+def _run_command(args: argparse.Namespace) -> int | None:
+    """The command; a stage (a command with a RUN folder) under RUN's lock, its outputs one unit.
+
+    Leftovers of a process killed in RUN are cleaned up first
+    (:func:`pipeline.atomic.recover`); the stage's outputs are written all or
+    none (:func:`pipeline.atomic.one_unit`).
+    """
+    from pathlib import Path
+
+    module = importlib.import_module(args._module)
+    run_dir = getattr(args, "run", None)
+    if run_dir is None or not Path(run_dir).is_dir():
+        return module.run(args)  # a stage says itself what is missing
+    from .atomic import one_unit, recover
+    from .lock import run_lock
+
+    with run_lock(run_dir, create=False):
+        recover(run_dir)
+        with one_unit(run_dir):
+            return module.run(args)
+
+
+#: what to check when the system refuses a write, by errno
+_OS_HINTS = {"EROFS": "a read-only file system", "EACCES": "no permission to write there",
+             "EPERM": "no permission to write there", "ENOSPC": "the disk is full; outputs of the stage were not written",
+             "EDQUOT": "the disk quota is used up; outputs of the stage were not written",
+             "EEXIST": "something else is there", "ENOTDIR": "a file where a folder is expected"}
+
+
+def os_error_line(e: OSError) -> str:
+    """An OSError as one line: the path, the system's reason and what it means."""
+    import errno
+
+    name = errno.errorcode.get(e.errno or 0, "")
+    where = ": ".join(str(f) for f in (e.filename, e.filename2) if f is not None)
+    why = e.strerror or str(e)
+    hint = _OS_HINTS.get(name)
+    return f"{where + ': ' if where else ''}{why}{' (' + hint + ')' if hint else ''}"
 
 
 if __name__ == "__main__":

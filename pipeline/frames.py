@@ -151,16 +151,10 @@ def extract_frames(video: Path, frames_dir: Path, *, stride: int = 1, max_size: 
 
 
 def _replace_dir(new: Path, target: Path) -> None:
-    """Rename the complete folder ``new`` onto ``target``, removing an older ``target`` afterwards."""
-    from .atomic import temp_path_for
+    """Rename the complete folder ``new`` onto ``target``, removing an older ``target`` (:func:`pipeline.atomic.replace_dir`)."""
+    from .atomic import replace_dir
 
-    old = None
-    if target.exists():
-        old = temp_path_for(target)
-        target.rename(old)
-    new.rename(target)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
+    replace_dir(new, target)
 
 
 def run(args: argparse.Namespace) -> int:

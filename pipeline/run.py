@@ -43,7 +43,8 @@ def run(args: argparse.Namespace) -> int:
         rows = run_pipeline(args.input, args.out, cfg, from_stage=args.from_stage, only=args.only, force=args.force)
     except StageFailed as e:
         print(f"artraj run: {e}", file=sys.stderr)
-        return 2 if e.code == 2 else 1  # a stage's bad input is the run's bad input
+        # a stage's bad input is the run's bad input (2), its Ctrl-C the run's (130)
+        return e.code if e.code in (2, 130) else 1
     print(f"\n{'stage':<10} {'status':<28} {'seconds':>8}")
     for r in rows:
         print(f"{r['name']:<10} {r['status']:<28} {r['seconds']:>8.1f}")

@@ -251,19 +251,49 @@ def find_inputs(input_path: Path) -> InputFiles:
     return found  # without keypoints, the detect stage makes them
 
 
+#: INPUT's run-folder files and their readers: a file is checked before it is copied
+_EXTRA_READERS = {"intrinsics.json": "read_intrinsics", "skeleton.json": "read_skeleton",
+                  "cameras.json": "read_cameras"}
+
+
+def check_inputs(found: InputFiles) -> None:
+    """Read INPUT's run-folder files (keypoints2d.json, intrinsics, skeleton, cameras) with their readers.
+
+    A bad file is INPUT's error (exit 2), found before anything is copied, so
+    prepare is never recorded as done on a file a stage would refuse.
+    """
+    from . import formats
+
+    for name, src in found.extras.items():
+        getattr(formats, _EXTRA_READERS[name])(src)
+    if found.keypoints is not None and found.keypoints[1] == "artraj":
+        formats.read_keypoints2d(found.keypoints[0])
+
+
 def prepare(found: InputFiles, run_dir: Path) -> None:
-    """Copy INPUT's files into RUN (INPUT is only read) and convert its keypoints."""
-    from .atomic import copy_atomic
+    """Copy INPUT's files into RUN (INPUT is only read) and convert its keypoints, all or none."""
+    from .atomic import one_unit
+
+    check_inputs(found)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    with one_unit(run_dir):
+        _copy_inputs(found, run_dir)
+
+
+def _copy_inputs(found: InputFiles, run_dir: Path) -> None:
+    from .atomic import copy_atomic, replace_dir, temp_path_for
     from .cli import main as cli_main
 
-    run_dir.mkdir(parents=True, exist_ok=True)
     for name, src in found.extras.items():
         copy_atomic(src, run_dir / name)
     if found.frames is not None and not (run_dir / "frames").exists():
-        tmp = run_dir / ".frames.tmp"
-        shutil.rmtree(tmp, ignore_errors=True)
-        shutil.copytree(found.frames, tmp)
-        tmp.rename(run_dir / "frames")
+        tmp = temp_path_for(run_dir / "frames")
+        try:
+            shutil.copytree(found.frames, tmp)
+            replace_dir(tmp, run_dir / "frames")
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
     if found.video is not None and found.frames is None:
         copy_atomic(found.video, run_dir / ("video" + found.video.suffix.lower()))
     if found.keypoints is None:
@@ -338,14 +368,33 @@ def applicable(stage: str, run_dir: Path, found: InputFiles) -> str | None:
 
 def run_pipeline(input_path: Path, run_dir: Path, cfg: dict[str, dict[str, Any]], *, from_stage: str | None = None,
                  only: str | None = None, force: bool = False) -> list[dict]:
-    """Run the stages; returns one row per stage {name, status, seconds}."""
-    from .cli import main as cli_main
+    """Run the stages under RUN's lock; returns one row per stage {name, status, seconds}.
+
+    A second run on the same RUN refuses at once (:mod:`pipeline.lock`);
+    leftovers of a run killed in RUN are cleaned up first
+    (:func:`pipeline.atomic.recover`).
+    """
+    from .atomic import recover
+    from .lock import run_lock
 
     run_dir = Path(run_dir)
     if Path(input_path).resolve() == run_dir.resolve():
         raise InputError(f"--out {run_dir}: must differ from INPUT, which is never modified")
+    if run_dir.exists() and not run_dir.is_dir():
+        raise InputError(f"--out {run_dir}: a file, expected a run folder (new or existing)")
     found = find_inputs(input_path)
     run_dir.mkdir(parents=True, exist_ok=True)
+    with run_lock(run_dir):
+        cleaned = recover(run_dir)
+        if cleaned:
+            log.info("artraj run: cleaned up %d leftovers of a run killed in %s", len(cleaned), run_dir)
+        return _run_stages(found, run_dir, cfg, from_stage, only, force)
+
+
+def _run_stages(found: InputFiles, run_dir: Path, cfg: dict[str, dict[str, Any]], from_stage: str | None,
+                only: str | None, force: bool) -> list[dict]:
+    from .cli import main as cli_main
+
     write_text_atomic(run_dir / "config.toml", to_toml(cfg))
     state = _load_state(run_dir)
     rows: list[dict] = []

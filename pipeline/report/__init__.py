@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
 from pathlib import Path
 
 HELP = "write an HTML report of a run"
@@ -64,7 +63,7 @@ def main(run_dir: Path, *, n_overlays: int = 6, three_dir: Path | None = None) -
     """Write ``RUN/export/report.html`` and its ``report_files/``; returns the HTML path."""
     import shutil
 
-    from ..atomic import write_text_atomic
+    from ..atomic import replace_dir, temp_path_for, write_text_atomic
     from ..errors import InputError
     from ..formats import RunFolder
 
@@ -78,19 +77,14 @@ def main(run_dir: Path, *, n_overlays: int = 6, three_dir: Path | None = None) -
     out_dir = run.export_dir
     out_dir.mkdir(parents=True, exist_ok=True)
     # Build report_files/ under a hidden name and swap it in whole, so a failure leaves the old report.
-    staging = out_dir / f".{FILES_DIR}.{os.getpid()}.tmp"
-    shutil.rmtree(staging, ignore_errors=True)
+    staging = temp_path_for(out_dir / FILES_DIR)
     try:
         for dst, src in THREE_FILES.items():
             (staging / "three" / dst).parent.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(three_dir / src, staging / "three" / dst)
         shutil.copyfile(HERE / "viewer.js", staging / "viewer.js")
         html = _render(run, staging, n_overlays)
-        old = out_dir / f".{FILES_DIR}.{os.getpid()}.old"
-        if (out_dir / FILES_DIR).exists():
-            os.replace(out_dir / FILES_DIR, old)
-        os.replace(staging, out_dir / FILES_DIR)
-        shutil.rmtree(old, ignore_errors=True)
+        replace_dir(staging, out_dir / FILES_DIR)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise

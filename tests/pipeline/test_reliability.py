@@ -10,6 +10,12 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 from typing import Any, Callable
 
@@ -17,6 +23,7 @@ import cv2
 import numpy as np
 import pytest
 
+from pipeline.atomic import LEFTOVER
 from pipeline.cli import main
 
 from .synth_sample import copy_sample
@@ -103,14 +110,9 @@ def test_cameras_refuse_a_video_shorter_than_the_keypoints(run, capsys):
         w.write(np.full((54, 96, 3), 10 * i, np.uint8))
     w.release()
     (run / "cameras.json").unlink()
-    before = snapshot(run)
-    capsys.readouterr()
-    assert main(["cameras", str(run)]) == 2
-    err = capsys.readouterr().err
-    assert "images of frames 0..11 (12 images)" in err and "has 20 frames (0..19)" in err, err
-    assert not (run / "cameras.json").exists() and not (run / "sfm").exists()
-    after = snapshot(run)
-    assert {k: v for k, v in after.items() if not k.startswith("frames/")} == before  # only the frames, as decoded
+    # the frames the stage extracted go with its refusal: its outputs are written all or none
+    refused(capsys, run, ["cameras", str(run)], "images of frames 0..11 (12 images)", "has 20 frames (0..19)")
+    assert not (run / "frames").exists() and not (run / "sfm").exists()
 
 
 def test_keypoints_far_outside_the_image_are_refused(run, capsys):
@@ -178,3 +180,233 @@ def test_root_stage_on_1e300_coordinates_names_the_field(run, capsys):
     line = refused(capsys, run, ["root", str(run)], "cameras.json: frames[4].T_cam_world[2][3]: 1e+300 m",
                    "expected -100000 m to 100000 m")
     assert "infs or NaNs" not in line
+
+
+# --- 3. operating-system errors ---------------------------------------------
+
+
+@pytest.fixture
+def tmpfs(tmp_path):
+    """Mount a small tmpfs (1 MiB) for a real full or read-only file system; skipped where mounting is not allowed."""
+    mounts = []
+
+    def mount(name: str, size: str = "1m") -> Path:
+        where = tmp_path / name
+        where.mkdir()
+        if subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(where)],
+                          capture_output=True).returncode:
+            pytest.skip("mounting a tmpfs needs root (CAP_SYS_ADMIN)")
+        mounts.append(where)
+        return where
+
+    yield mount
+    for where in reversed(mounts):
+        subprocess.run(["umount", "-l", str(where)], check=True)
+
+
+def one_error_line(err: str, command: str) -> str:
+    lines = [line for line in err.splitlines() if line.startswith(f"artraj {command}: error:")]
+    assert len(lines) == 1 and "Traceback" not in err, err
+    return lines[0]
+
+
+def test_out_pointing_at_an_existing_file_is_one_line(run, tmp_path, capsys):
+    (tmp_path / "a_file").write_text("not a folder")
+    capsys.readouterr()
+    assert main(["run", str(run), "--out", str(tmp_path / "a_file")]) == 2
+    line = one_error_line(capsys.readouterr().err, "run")
+    assert f"--out {tmp_path / 'a_file'}: a file, expected a run folder" in line
+    assert (tmp_path / "a_file").read_text() == "not a folder"
+
+
+def test_read_only_run_folder_is_one_line_and_exit_1(run, tmpfs, capsys):
+    ro = tmpfs("ro")
+    shutil.copytree(run, ro / "run")
+    subprocess.run(["mount", "-o", "remount,ro", str(ro)], check=True)
+    before = snapshot(ro / "run")
+    capsys.readouterr()
+    assert main(["limbs", str(ro / "run")]) == 1
+    line = one_error_line(capsys.readouterr().err, "limbs")
+    assert "Read-only file system (a read-only file system)" in line, line
+    assert snapshot(ro / "run") == before
+
+
+def test_full_disk_during_the_limb_stage_writes_neither_output(run, tmpfs, capsys):
+    """motion.json fits on the disk, motion_limbs.json does not: neither may be left (all or none)."""
+    reference = run.parent / "reference"
+    shutil.copytree(run, reference)
+    assert main(["limbs", str(reference)]) == 0
+    size = (reference / "motion.json").stat().st_size
+    disk = tmpfs("disk", "2m")
+    shutil.copytree(run, disk / "run")
+    # leave room for one motion file and a half, in whole pages as tmpfs counts them
+    st = os.statvfs(disk)
+    page = st.f_frsize
+    room = (-(-size // page) + -(-size // (2 * page))) * page
+    (disk / "filler").write_bytes(b"\0" * (st.f_bavail * page - room))
+    before = snapshot(disk / "run")
+    capsys.readouterr()
+    assert main(["limbs", str(disk / "run")]) == 1
+    line = one_error_line(capsys.readouterr().err, "limbs")
+    assert "No space left on device (the disk is full" in line, line
+    assert snapshot(disk / "run") == before  # no motion.json, no motion_limbs.json, no temporary file
+    assert not [p for p in (disk / "run").rglob(".*")]
+
+
+# --- 4. one run per folder ----------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory) -> Path:
+    """A rendered INPUT folder (video, keypoints, intrinsics) of 24 frames, 320x180: a real run, SfM included."""
+    d = tmp_path_factory.mktemp("render") / "input"
+    assert main(["render", str(CLIP), "--camera", "orbit90", "--frames", "24", "--start", "60",
+                 "--size", "320x180", "--out", str(d)]) == 0
+    shutil.rmtree(d / "truth")
+    return d
+
+
+CLIP = Path(__file__).resolve().parents[2] / "data_samples" / "mocap" / "cmu131_01_walk_bvh11.bvh"
+
+
+def artraj(*argv: str, **kw) -> subprocess.Popen:
+    """``artraj ARGV`` as its own process (stderr piped, line by line)."""
+    return subprocess.Popen([sys.executable, "-m", "pipeline.cli", *argv], stderr=subprocess.PIPE, text=True,
+                            bufsize=1, **kw)
+
+
+def wait_for(proc: subprocess.Popen, text: str, timeout_s: float = 120) -> list[str]:
+    """Read the process's stderr until a line holds ``text``; the lines read."""
+    lines = []
+    t0 = time.monotonic()
+    for line in proc.stderr:
+        lines.append(line)
+        if text in line:
+            return lines
+        assert time.monotonic() - t0 < timeout_s, "".join(lines)
+    raise AssertionError(f"{text!r} never printed; exit {proc.wait()}:\n{''.join(lines)}")
+
+
+def hidden_leftovers(run: Path) -> list[Path]:
+    return [p for p in run.rglob(".*") if LEFTOVER.match(p.name)]
+
+
+def test_second_run_on_one_folder_refuses_at_once_naming_the_first(rendered, tmp_path, capsys):
+    out = tmp_path / "run"
+    first = artraj("run", str(rendered), "--out", str(out))
+    try:
+        wait_for(first, "artraj run: stage cameras")
+        capsys.readouterr()
+        t0 = time.perf_counter()
+        assert main(["run", str(rendered), "--out", str(out)]) == 2
+        seconds = time.perf_counter() - t0
+        line = one_error_line(capsys.readouterr().err, "run")
+        assert f"in use by another artraj (pid {first.pid}: " in line and "holds" in line, line
+        assert seconds < 1.0
+        # a stage run by hand meanwhile refuses too
+        assert main(["root", str(out)]) == 2
+        assert f"(pid {first.pid}: " in capsys.readouterr().err
+    finally:
+        first.stderr.read()
+        assert first.wait(timeout=300) == 0
+    assert (out / "motion.json").exists() and (out / ".artraj" / "lock").read_text() == ""
+
+
+def test_a_stale_lock_of_a_dead_process_is_taken_over(rendered, tmp_path, caplog):
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    out = tmp_path / "run"
+    (out / ".artraj").mkdir(parents=True)
+    (out / ".artraj" / "lock").write_text(f"{dead.pid}\nartraj run in --out run\n")
+    with caplog.at_level("INFO", logger="pipeline.lock"):
+        assert main(["run", str(rendered), "--out", str(out), "--only", "prepare"]) == 0
+    assert f"taking over the lock of pid {dead.pid}, which is no longer running" in caplog.text
+    assert (out / "keypoints2d.json").exists() and (out / ".artraj" / "lock").read_text() == ""
+
+
+# --- 5. prepare checks an artraj keypoints2d.json --------------------------------
+
+
+def test_run_checks_an_artraj_keypoints_input_at_prepare(run, tmp_path, capsys):
+    inp = tmp_path / "input"
+    inp.mkdir()
+    for name in ("keypoints2d.json", "cameras.json", "intrinsics.json"):
+        shutil.copyfile(run / name, inp / name)
+    (inp / "frames").mkdir()
+    cv2.imwrite(str(inp / "frames" / "000000.jpg"), np.zeros((54, 96, 3), np.uint8))
+    edit(inp / "keypoints2d.json", lambda d: d["frames"][3]["points"].pop())
+    capsys.readouterr()
+    assert main(["run", str(inp), "--out", str(tmp_path / "out")]) == 2
+    line = one_error_line(capsys.readouterr().err, "run")
+    assert f"{inp / 'keypoints2d.json'}: frames[3].points: 14 entries, expected 15" in line, line
+    assert not (tmp_path / "out" / "keypoints2d.json").exists()
+    assert not (tmp_path / "out" / ".artraj" / "state.json").exists() or "prepare" not in json.loads(
+        (tmp_path / "out" / ".artraj" / "state.json").read_text())
+
+
+# --- 6. exit codes, 7. leftovers of a kill --------------------------------------
+
+
+def test_ctrl_c_during_a_stage_exits_130_and_the_rerun_resumes(rendered, tmp_path):
+    out = tmp_path / "run"
+    proc = artraj("run", str(rendered), "--out", str(out))
+    wait_for(proc, "artraj run: stage cameras")
+    time.sleep(1.0)  # inside COLMAP's matching or the mapper
+    proc.send_signal(signal.SIGINT)
+    err = proc.stderr.read()
+    assert proc.wait(timeout=120) == 130, err
+    assert "interrupted" in err and "Traceback" not in err, err
+    assert not (out / "cameras.json").exists() and not hidden_leftovers(out)
+
+
+def test_leftovers_of_a_sigkill_in_the_camera_stage_are_cleaned_at_the_next_run(rendered, tmp_path, caplog):
+    out = tmp_path / "run"
+    proc = artraj("run", str(rendered), "--out", str(out))
+    wait_for(proc, "artraj run: stage cameras")
+    t0 = time.monotonic()
+    while not list(out.glob(".sfm.*.tmp")):
+        assert time.monotonic() - t0 < 60 and proc.poll() is None
+        time.sleep(0.05)
+    time.sleep(0.5)
+    proc.kill()
+    proc.wait()
+    assert [p.name.split(".")[1] for p in hidden_leftovers(out)] == ["sfm"]
+    with caplog.at_level("INFO", logger="pipeline.runner"):
+        assert main(["run", str(rendered), "--out", str(out)]) == 0
+    assert not hidden_leftovers(out)
+    assert "cleaned up 1 leftovers of a run killed" in caplog.text
+
+
+KILLED_IN_A_UNIT = """
+import os, signal, sys
+from pathlib import Path
+from pipeline.atomic import one_unit, write_text_atomic
+folder = Path(sys.argv[1])
+with one_unit(folder):
+    write_text_atomic(folder / "a.json", "new a")
+    write_text_atomic(folder / "sub" / "b.json", "new b")
+    if sys.argv[2] == "before-the-end":
+        os.kill(os.getpid(), signal.SIGKILL)
+    write_text_atomic(folder / "c.json", "new c")
+"""
+
+
+def test_a_unit_killed_half_way_is_rolled_back_by_the_next_run(tmp_path):
+    """SIGKILL after two of a unit's three writes: recover() puts back the old a.json and removes the new b.json."""
+    from pipeline.atomic import recover
+
+    (tmp_path / "a.json").write_text("old a")
+    (tmp_path / "c.json").write_text("old c")
+    proc = subprocess.run([sys.executable, "-c", KILLED_IN_A_UNIT, str(tmp_path), "before-the-end"],
+                          cwd=Path(__file__).resolve().parents[2])
+    assert proc.returncode == -signal.SIGKILL
+    assert (tmp_path / "a.json").read_text() == "new a" and (tmp_path / "sub" / "b.json").exists()
+    assert sorted(p.name.split(".")[-2] for p in recover(tmp_path)) == ["bak", "new"]  # a's backup, b's marker
+    assert (tmp_path / "a.json").read_text() == "old a" and (tmp_path / "c.json").read_text() == "old c"
+    assert not (tmp_path / "sub" / "b.json").exists()
+    assert not hidden_leftovers(tmp_path)
+    # a unit that ends keeps all three and leaves nothing behind
+    subprocess.run([sys.executable, "-c", KILLED_IN_A_UNIT, str(tmp_path), "to-the-end"], check=True,
+                   cwd=Path(__file__).resolve().parents[2])
+    assert [(tmp_path / n).read_text() for n in ("a.json", "sub/b.json", "c.json")] == ["new a", "new b", "new c"]
+    assert not hidden_leftovers(tmp_path) and recover(tmp_path) == []
