@@ -165,6 +165,9 @@ def import_keypoints(
     if format == "artraj":
         return _read_artraj(Path(path), image_size, fps, n_frames)
     det = _read(Path(path), format, folders, first_id, coco_images)
+    if not any(det.people.values()):  # all-null keypoints are nothing to reconstruct from
+        raise InputError(f"{path}: no person in any frame ({det.source}); expected the keypoints of one "
+                         "person in at least one frame")
     n, n_from = context.frame_count(n_frames, folders, det.frames_listed)
     if n > MAX_FRAMES:
         raise InputError(f"{path}: {n} frames (from {n_from}), expected at most {MAX_FRAMES}: are the numbers "

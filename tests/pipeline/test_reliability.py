@@ -410,3 +410,19 @@ def test_a_unit_killed_half_way_is_rolled_back_by_the_next_run(tmp_path):
                    cwd=Path(__file__).resolve().parents[2])
     assert [(tmp_path / n).read_text() for n in ("a.json", "sub/b.json", "c.json")] == ["new a", "new b", "new c"]
     assert not hidden_leftovers(tmp_path) and recover(tmp_path) == []
+
+
+# --- 8. messages ----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("doc", [[], [{"image_id": 1, "category_id": 2, "keypoints": [0] * 51, "score": 0.9}],
+                                 {"annotations": [], "images": [{"id": 1, "file_name": "a.jpg"}]}],
+                         ids=["empty results", "no person category", "annotations without people"])
+def test_coco_file_with_no_person_names_the_file(tmp_path, capsys, doc):
+    path = tmp_path / "people.json"
+    path.write_text(json.dumps(doc))
+    capsys.readouterr()
+    assert main(["keypoints", str(path), "--format", "coco", "--size", "640x480", "--out", str(tmp_path / "run")]) == 2
+    line = one_error_line(capsys.readouterr().err, "keypoints")
+    assert f"{path}: no person in any frame" in line, line
+    assert not (tmp_path / "run" / "keypoints2d.json").exists()
