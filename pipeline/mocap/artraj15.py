@@ -24,6 +24,10 @@ Schemes, checked against each other on clip 01_01 (BVH and ASF/AMC):
 - ``cmu_asf``: the CMU ASF bones, a joint named after the bone starting
   there: lfemur (hip), ltibia (knee), lfoot (ankle), lhumerus (shoulder),
   lradius (elbow), lwrist (wrist); head = end of the head bone.
+
+A rig that has all of no scheme's joints is read by its joint names
+(:mod:`pipeline.mocap.rigs`) or a joint map; :func:`map_positions` applies
+either kind of mapping.
 """
 
 from __future__ import annotations

@@ -314,7 +314,7 @@ def test_position_channels_repeating_offsets_replace_them() -> None:
         np.testing.assert_allclose(thigh, factor * 39.0811, atol=1e-3)
     hips_y = P[:, b.index("Hips"), 1]  # read by adding (the last P): the OFFSET's 94 cm on top of the channel's
     assert 180 < hips_y.mean() < 190
-    # a rig whose non-root joints move by their channels keeps adding them (three.js, the BVH spec)
+    # a file without position channels below the root reads as before (the root's are added)
     text = rig_bvh(FAMILIES["lafan1"][0])
     assert not parse_bvh(text).positions_replace
 
