@@ -12,9 +12,9 @@ ends. Semantics, as in the common readers (Blender, bvhio):
   adds them to it (as above), Blender and bvhio replace it with them. A file
   whose joints below the root repeat their OFFSET in their position channels
   (the Bandai Namco dataset: six channels on every joint) means the second:
-  read by adding, every bone would be twice its length. So when most of the
-  non-root joints with position channels hold their OFFSET in frame 0
-  (:func:`position_channels_replace_offset`), ``T = Trans(position channels)
+  read by adding, every bone would be twice its length. So does a root whose
+  channels start near its non-zero OFFSET (Mixamo exported by Blender). Then
+  (:func:`position_channels_replace_offset`) ``T = Trans(position channels)
   @ Rot`` for every joint with position channels (``BVH.positions_replace``).
 - An end site has its OFFSET and no channels; it is named
   ``"<parent>_end"`` (``_end2``, ... if a joint has several).
@@ -278,23 +278,34 @@ def _parse_motion(lines: list[str], start: int, n_channels: int, path: str) -> t
 def position_channels_replace_offset(parents: tuple[int, ...] | list[int], offsets: np.ndarray,
                                      channels: tuple[tuple[str, ...], ...] | list[tuple[str, ...]],
                                      motion: np.ndarray) -> bool:
-    """True when most non-root joints with three position channels hold their OFFSET in frame 0.
+    """True when the position channels hold whole positions, not displacements added to the OFFSET.
 
-    Such a file stores each joint's whole offset in its channels (Blender and bvhio read every
-    file that way); a joint that really moves (the Bandai ``Hips`` under ``joint_Root``) is
-    outvoted by the bones that do not. Tolerance: 1e-4 of the longest OFFSET.
+    - Most non-root joints with three position channels hold their OFFSET in frame 0: such a
+      file stores each joint's whole offset in its channels (Blender and bvhio read every file
+      that way); a joint that really moves (the Bandai ``Hips`` under ``joint_Root``) is
+      outvoted by the bones that do not. Tolerance: 1e-4 of the longest OFFSET.
+    - Without position channels below the root: the root's OFFSET is not zero and its channels
+      start within a quarter of its length from it (Mixamo exported by Blender: OFFSET the rest
+      hip height, the channels the hips' position). Added, the motion would start at twice the
+      rest position.
     """
     if motion.shape[0] == 0:
         return False
     size = float(np.abs(offsets).max()) if offsets.size else 0.0
-    votes, start = [], 0
+    votes, root, start = [], None, 0
     for j, ch in enumerate(channels):
         cols = {name[0]: start + k for k, name in enumerate(ch) if name.endswith("position")}
         start += len(ch)
-        if parents[j] >= 0 and len(cols) == 3:
-            values = motion[0, [cols["X"], cols["Y"], cols["Z"]]]
+        if len(cols) != 3:
+            continue
+        values = motion[0, [cols["X"], cols["Y"], cols["Z"]]]
+        if parents[j] >= 0:
             votes.append(bool(np.abs(values - offsets[j]).max() <= 1e-4 * size))
-    return bool(votes) and 2 * sum(votes) > len(votes) and size > 0
+        else:
+            root = (np.linalg.norm(offsets[j]), np.linalg.norm(values - offsets[j]))
+    if votes:
+        return 2 * sum(votes) > len(votes) and size > 0
+    return root is not None and root[0] > 0 and root[1] <= 0.25 * root[0]
 
 
 def parse_bvh(text: str, path: str = "<string>") -> BVH:

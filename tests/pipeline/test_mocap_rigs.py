@@ -618,3 +618,19 @@ def test_corpus_and_prior_build_with_a_joint_map(tmp_path: Path, capsys: pytest.
     assert main(["prior", "build", str(root), "--out", str(out), "--cache", str(cache),
                  "--joint-map", str(jmap), "--units", "cm"]) == 0
     assert out.is_file()
+
+
+def test_root_offset_at_rest_height_is_replaced_by_its_channels(tmp_path: Path) -> None:
+    """Mixamo exported by Blender: root OFFSET the rest hip height (99.79 cm), channels the hips'
+    position (96.5 cm): the hips at 96.5 cm, not 196; a displacement far from the OFFSET is added."""
+    names = FAMILIES["mixamo"][0]
+    text = rig_bvh(names, frames=2)
+    mixamo = text.replace("ROOT mixamorig:Hips\n{\n  OFFSET 0 0 0", "ROOT mixamorig:Hips\n{\n  OFFSET 0 99.79 0")
+    mixamo = mixamo.replace("\n0 95 0 ", "\n0 96.5 0 ").replace("\n0 95 4 ", "\n0 96.5 4 ")
+    assert mixamo.count("96.5") == 2
+    b = parse_bvh(mixamo)
+    assert b.positions_replace
+    np.testing.assert_allclose(b.positions()[:, 0], [[0, 96.5, 0], [0, 96.5, 4]], atol=1e-9)
+    shifted = parse_bvh(mixamo.replace("\n0 96.5 0 ", "\n0 0 0 ").replace("\n0 96.5 4 ", "\n0 0 4 "))
+    assert not shifted.positions_replace  # channels 99.79 cm from the OFFSET: displacements
+    np.testing.assert_allclose(shifted.positions()[:, 0], [[0, 99.79, 0], [0, 99.79, 4]], atol=1e-9)
