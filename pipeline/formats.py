@@ -208,6 +208,9 @@ def _K(where: J.Where, value: Any, field_: str, size: tuple[int, int]) -> np.nda
         raise where.error(field_, f"last row {K[2].tolist()}, expected [0, 0, 1]")
     if not (K[0, 0] > 0 and K[1, 1] > 0):
         raise where.error(field_, f"focal lengths fx={K[0, 0]:g}, fy={K[1, 1]:g}, expected positive pixels")
+    if K[1, 0] != 0 or not abs(K[0, 1]) <= 0.1 * K[0, 0]:  # no camera has more skew than this
+        raise where.error(field_, f"K[1][0] = {K[1, 0]:g}, skew K[0][1] = {K[0, 1]:g}, expected 0 and at most "
+                          "a tenth of fx (an upper-triangular camera matrix)")
     side = max(size)
     lo, hi = (r * side for r in R.FOCAL_PER_SIDE)
     for name, f in (("fx", K[0, 0]), ("fy", K[1, 1])):
@@ -265,7 +268,8 @@ def _parse_cameras(where: J.Where, doc: Any) -> CameraTrack:
         value = J.member(where, frame, "T_cam_world", name, "a 4x4 rigid transform or null")
         if value is not None:
             T[f] = J.matrix(where, value, name, 4, 4)
-            why = check_rigid(T[f])
+            with np.errstate(over="ignore", invalid="ignore"):  # 1e300 entries: not rigid, said below
+                why = check_rigid(T[f])
             if why is not None:
                 raise where.error(name, f"{why} (not a rigid transform [[R, t], [0, 0, 0, 1]])")
             for i in range(3):
