@@ -81,6 +81,8 @@ AMC_DEFAULT_FPS = 120.0
 
 _HEIGHT_FRACTION = 0.245 + 0.246 + 0.288 + 0.118
 _TYPICAL_HEIGHT_M = 1.7
+#: heights outside this (metres) are read but warned about
+_PLAUSIBLE_HEIGHT_M = (1.0, 2.4)
 
 
 def find_asf(amc_path: str | Path) -> Path:
@@ -287,8 +289,12 @@ def load_mocap(path: str | Path, *, asf: str | Path | None = None, units: str = 
         rate, fps_source = float(fps), "given"
     scale, unit, rule = _unit_scale(units, X, skel, diag.get("daz_cm_per_unit"))
     X = X * scale
+    height = _height_units(X)
+    if not _PLAUSIBLE_HEIGHT_M[0] <= height <= _PLAUSIBLE_HEIGHT_M[1]:  # e.g. a giant Mixamo character in cm
+        log.warning("%s: the skeleton is %.2f m tall read in %s (%s); give --units if that is not its unit",
+                    p.name, height, unit, rule)
     diag |= mapped | {"unit": unit, "unit_scale_m": scale, "unit_rule": rule,
-                      "height_m": _height_units(X), "fps_source": fps_source}
+                      "height_m": height, "fps_source": fps_source}
     return Motion(X, rate, units="m", diagnostics=diag)
 
 

@@ -634,3 +634,17 @@ def test_root_offset_at_rest_height_is_replaced_by_its_channels(tmp_path: Path) 
     shifted = parse_bvh(mixamo.replace("\n0 96.5 0 ", "\n0 0 0 ").replace("\n0 96.5 4 ", "\n0 0 4 "))
     assert not shifted.positions_replace  # channels 99.79 cm from the OFFSET: displacements
     np.testing.assert_allclose(shifted.positions()[:, 0], [[0, 99.79, 0], [0, 99.79, 4]], atol=1e-9)
+
+
+def test_implausible_height_is_warned(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    """A rig twice human size (a Mixamo character seen at 3.8 m in cm) is read, with a warning."""
+    path = tmp_path / "giant.bvh"
+    path.write_text(rig_bvh(FAMILIES["mixamo"][0], scale=2.2))
+    with caplog.at_level(logging.WARNING, logger="pipeline.mocap"):
+        m = load_mocap(path)
+    assert m.diagnostics["unit"] == "cm" and 3.7 < m.diagnostics["height_m"] < 4.4
+    assert "giant.bvh: the skeleton is" in caplog.text and "give --units" in caplog.text
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="pipeline.mocap"):
+        load_mocap(write_rig(tmp_path, "mixamo"))
+    assert "give --units" not in caplog.text
