@@ -45,7 +45,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="subjects left out of the training (e.g. to test on them)")
     b.add_argument("--cache", type=Path, default=None, help="folder for the converted clips (default: in CORPUS)")
     b.add_argument("--joint-map", type=Path, default=None, metavar="FILE.json",
-                   help="artraj15 joint -> rig joint, for a corpus whose rig the joint names do not tell (docs/mocap.md)")
+                   help="artraj15 joint -> rig joint, for a corpus of a rig the names do not tell (docs/mocap.md)")
     b.add_argument("--mocap-units", "--units", dest="mocap_units", default="auto",
                    choices=["auto", "m", "cm", "mm", "cmu", "inch"],
                    help="length unit of the corpus files (default: auto, from each skeleton's height)")

@@ -226,8 +226,9 @@ def map_skeleton(positions: np.ndarray, names: Sequence[str], parents: Sequence[
                     "%d frames; read as named", source, 100 * (1 - sides.mirrored_fraction), sides.frames)
     diag = {"scheme": scheme, "joint_sources": {j: list(sources[j]) for j in JOINTS if j in sources},
             "joint_map": where or None,
-            "sides": {"cue": sides.cue, "frames": sides.frames, "mirrored_fraction": sides.mirrored_fraction,
-                      "swapped": swapped}}
+            "sides": {"cue": sides.cue, "frames": sides.frames, "swapped": swapped,
+                      # None, not NaN, when no frame could tell: the diagnostics are written as JSON
+                      "mirrored_fraction": sides.mirrored_fraction if sides.frames else None}}
     return X, diag
 
 

@@ -95,7 +95,9 @@ def rig_bvh(names: dict[str, str], *, extras: tuple[tuple[str, str, tuple[float,
             return
         lines.append(f"{pad}{'ROOT' if root else 'JOINT'} {name}")
         lines.extend([f"{pad}{{", f"{pad}  OFFSET {offset}"])
-        chans = "Xposition Yposition Zposition Zrotation Xrotation Yrotation" if root else "Zrotation Xrotation Yrotation"
+        chans = "Zrotation Xrotation Yrotation"
+        if root:
+            chans = "Xposition Yposition Zposition " + chans
         lines.append(f"{pad}  CHANNELS {len(chans.split())} {chans}")
         for child, coff in children.get(slot, []):
             write(child, coff, depth + 1, False)
@@ -648,3 +650,14 @@ def test_implausible_height_is_warned(tmp_path: Path, caplog: pytest.LogCaptureF
     with caplog.at_level(logging.WARNING, logger="pipeline.mocap"):
         load_mocap(write_rig(tmp_path, "mixamo"))
     assert "give --units" not in caplog.text
+
+
+def test_side_check_without_any_cue(tmp_path: Path) -> None:
+    """No toes and straight knees: nothing tells forward; read as named, None in the JSON diagnostics."""
+    names = {k: v for k, v in FAMILIES["smpl"][0].items() if not k.endswith("toe")}
+    path = tmp_path / "straight.bvh"
+    path.write_text(rig_bvh(names))
+    m = load_mocap(path)
+    assert m.diagnostics["sides"] == {"cue": None, "frames": 0, "swapped": False, "mirrored_fraction": None}
+    np.testing.assert_allclose(m.joint("l_hip")[0], [0.09, 0.90, 0], atol=1e-6)
+    json.dumps(m.diagnostics, allow_nan=False)
