@@ -426,3 +426,50 @@ def test_coco_file_with_no_person_names_the_file(tmp_path, capsys, doc):
     line = one_error_line(capsys.readouterr().err, "keypoints")
     assert f"{path}: no person in any frame" in line, line
     assert not (tmp_path / "run" / "keypoints2d.json").exists()
+
+
+# --- a kill at a random point of each stage ----------------------------------------
+
+
+def final_outputs(run: Path) -> dict[str, Any]:
+    """What a run folder's result is, for comparing two runs (timings and the report's figures left out)."""
+    from pipeline.formats import read_cameras, read_motion, read_skeleton
+
+    def plain(a):  # NaN (unknown) as None, so that equal arrays compare equal
+        return [None if np.isnan(x) else float(x) for x in np.ravel(a)]
+
+    return {
+        "files": sorted(str(p.relative_to(run)) for p in run.rglob("*")
+                        if p.is_file() and not str(p.relative_to(run)).startswith(("export/report", ".artraj"))),
+        "cameras": plain(read_cameras(run / "cameras.json").T_cam_world),
+        "root": plain(read_motion(run / "root.json").positions_world),
+        "motion_limbs": plain(read_motion(run / "motion_limbs.json").positions_world),
+        "motion": plain(read_motion(run / "motion.json").positions_world),
+        "skeleton": plain(read_skeleton(run / "skeleton.json").lengths_m),
+        "bvh": (run / "export" / "motion.bvh").read_bytes(),
+    }
+
+
+@pytest.mark.slow
+def test_sigkill_at_a_random_point_of_each_stage_then_rerun_gives_a_clean_runs_outputs(rendered, tmp_path):
+    """Kill ``artraj run`` (SIGKILL) once in every stage, each time rerunning; the end equals an uninterrupted run."""
+    argv = ["--set", "cameras.threads=1", "--set", "smooth.no-marginals=true"]  # one thread: COLMAP is repeatable
+    clean = tmp_path / "clean"
+    assert main(["run", str(rendered), "--out", str(clean), *argv]) == 0
+    out = tmp_path / "killed"
+    rng = np.random.default_rng(22)
+    kills = []
+    for stage in ("prepare", "frames", "cameras", "root", "limbs", "smooth", "export", "report"):
+        proc = artraj("run", str(rendered), "--out", str(out), *argv)
+        try:
+            wait_for(proc, f"artraj run: stage {stage}")
+        except AssertionError:
+            continue  # the stage was done already (killed after its record was written)
+        time.sleep(rng.uniform(0.0, 1.0))
+        proc.kill()
+        proc.stderr.read()
+        kills.append((stage, proc.wait()))
+    assert [code for _, code in kills] and all(code in (-signal.SIGKILL, 0) for _, code in kills), kills
+    assert main(["run", str(rendered), "--out", str(out), *argv]) == 0
+    assert not hidden_leftovers(out)
+    assert final_outputs(out) == final_outputs(clean)
