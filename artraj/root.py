@@ -26,7 +26,7 @@ Units: lengths in metres, pixels in pixels; rotations as 3x3 matrices.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -72,6 +72,11 @@ class RootOptions:
             synthetic scenes, "mediapipe" or "coco" for detectors.
         head_sigma_m: spread of the head keypoint about its usual place in
             the torso frame, metres.
+        stationary_accel_sigma_m: ``accel_sigma_m`` for a stationary camera,
+            where the torso's offset from the camera is its world position and
+            smoothing it cannot touch the camera's path: the depth then no
+            longer follows each frame's foreshortening (measured on real
+            video: its frame-to-frame jitter falls from 30-50 mm to 1-3 mm).
         rigid_sigma_m: spread of the torso keypoints about the rigid template,
             metres, on top of one pixel of detector noise: 0 for motion
             capture's joint centres, a few centimetres for a detector's.
@@ -88,6 +93,7 @@ class RootOptions:
     definition: str = "joint-centres"
     head_sigma_m: float = 0.06
     rigid_sigma_m: float = 0.0
+    stationary_accel_sigma_m: float = 0.01
 
 
 @dataclass(frozen=True)
@@ -334,6 +340,19 @@ def _initial_poses(template: np.ndarray, xn: np.ndarray, Rc: np.ndarray, R0: np.
     return R0, t0, posed
 
 
+def _rodrigues(w: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) rotation matrices of (N, 3) rotation vectors (Rodrigues' formula, vectorised)."""
+    theta = np.linalg.norm(w, axis=1)
+    small = theta < 1e-8
+    th = np.where(small, 1.0, theta)
+    a = np.where(small, 1.0 - theta**2 / 6, np.sin(th) / th)
+    b = np.where(small, 0.5 - theta**2 / 24, (1 - np.cos(th)) / th**2)
+    Kx = np.zeros((len(w), 3, 3))
+    Kx[:, 0, 1], Kx[:, 0, 2], Kx[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
+    Kx[:, 1, 0], Kx[:, 2, 0], Kx[:, 2, 1] = w[:, 2], -w[:, 1], w[:, 0]
+    return np.eye(3) + a[:, None, None] * Kx + b[:, None, None] * (Kx @ Kx)
+
+
 def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0: np.ndarray, t0: np.ndarray,
                   options: RootOptions = RootOptions(), R_cam_world: np.ndarray | None = None, *,
                   head_body: np.ndarray | None = None, head_xn: np.ndarray | None = None) -> TorsoFit:
@@ -413,13 +432,14 @@ def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0
 
     def residuals(x):
         rv, tt, S = unpack(x)
-        rot = Rotation.from_rotvec(rv)
-        R = rot.as_matrix()
+        R = R_start @ _rodrigues(rv)
         Xc = np.einsum("fij,fj->fi", R[obs_f], S[obs_j]) + tt[obs_f]
         r = (_project(Xc) - target) * scale
         prior = (S - template).ravel() / options.shape_sigma_m
-        Rw = Rotation.from_matrix(np.einsum("fji,fjk->fik", Rcf, R))
-        turn = (Rw[pair].inv() * Rw[pair + 1]).as_rotvec() * turn_w
+        Rw = np.einsum("fji,fjk->fik", Rcf, R)
+        M = np.einsum("fji,fjk->fik", Rw[pair], Rw[pair + 1])  # the turn between frames
+        # sin(angle) times the axis: the rotation vector's first order, cheaper than its logarithm
+        turn = 0.5 * np.stack([M[:, 2, 1] - M[:, 1, 2], M[:, 0, 2] - M[:, 2, 0], M[:, 1, 0] - M[:, 0, 1]], -1) * turn_w
         D = np.einsum("fji,fj->fi", Rcf, tt)
         acc = (D[trip] - 2 * D[trip + 1] + D[trip + 2]) * acc_w
         Hc = np.einsum("fij,j->fi", R[head_f], head_b) + tt[head_f]
@@ -448,15 +468,20 @@ def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0
     for i, f in enumerate(head_f):
         sparsity[base + i, 3 * f: 3 * f + 3] = 1
         sparsity[base + i, 3 * n + 3 * f: 3 * n + 3 * f + 3] = 1
-    x0 = np.concatenate([Rotation.from_matrix(R0[frames]).as_rotvec().ravel(), t0[frames].ravel(), template.ravel()])
+    # rotations as small turns from the start, R = R0 exp([w]x): a torso facing the camera is half a turn
+    # from the camera's axes, where a rotation vector of the pose itself is singular and the solver stalls
+    R_start = np.ascontiguousarray(R0[frames])
+    x0 = np.concatenate([np.zeros(3 * n), t0[frames].ravel(), template.ravel()])
     # Huber (in pixels) acts on every row; the prior and smoothness rows are
     # in units of their sigmas and stay well inside the threshold.
+    # lsmr's default tolerances give steps too rough for this problem (it stalls, then stops on max_nfev);
+    # tight ones converge in about 50 evaluations
     sol = least_squares(residuals, x0, jac_sparsity=sparsity.tocsr(), loss="huber", f_scale=options.huber_px,
-                        method="trf", x_scale="jac", max_nfev=100)
+                        method="trf", x_scale="jac", max_nfev=50, tr_options={"atol": 1e-10, "btol": 1e-10})
     rv, tt, S = unpack(sol.x)
     R = np.full((F, 3, 3), np.nan)
     t = np.full((F, 3), np.nan)
-    R[frames] = Rotation.from_rotvec(rv).as_matrix()
+    R[frames] = R_start @ Rotation.from_rotvec(rv).as_matrix()
     t[frames] = tt
     r = sol.fun[: 2 * n_obs].reshape(-1, 2) * sigma_obs[:, None]  # back to pixels
     e = np.linalg.norm(r, axis=1)
@@ -660,7 +685,10 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
                           head_body=head_body, head_xn=head_xn,
                           head_sigma_m=options.head_sigma_m, turn_sigma_rad=options.turn_sigma_rad,
                           rigid_sigma_m=options.rigid_sigma_m)
-    fit = bundle_adjust(template, xn, focal, R0, t0, options, Rc, head_body=head_body, head_xn=head_xn)
+    ba_options = options
+    if _stationary(cams) and not np.isfinite(options.accel_sigma_m):
+        ba_options = replace(options, accel_sigma_m=options.stationary_accel_sigma_m)
+    fit = bundle_adjust(template, xn, focal, R0, t0, ba_options, Rc, head_body=head_body, head_xn=head_xn)
     posed = fit.posed & cams.valid
     frames = np.flatnonzero(posed)
     if len(frames) < 2:
