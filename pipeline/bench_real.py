@@ -333,6 +333,56 @@ def limbs_on_reference(camera, keypoints: Keypoints2D, ref: Reference, fps: floa
     return out
 
 
+# --- the root stage's torso ---------------------------------------------------------------------
+
+
+def torso_axes(X: np.ndarray, names: tuple[str, ...]) -> np.ndarray:
+    """(F, 3, 3) torso frames, columns x (to the subject's left), y (up the spine), z (forward)."""
+    g = lambda n: X[:, names.index(n)]  # noqa: E731
+    x = g("l_hip") - g("r_hip") + g("l_shoulder") - g("r_shoulder")
+    y = g("neck") - g("pelvis")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        x = x / np.linalg.norm(x, axis=-1, keepdims=True)
+        y = y - np.sum(y * x, -1, keepdims=True) * x
+        y = y / np.linalg.norm(y, axis=-1, keepdims=True)
+    return np.stack([x, y, np.cross(x, y)], -1)
+
+
+def root_figures(run_dir: Path, camera, ref: Reference) -> dict | None:
+    """The root stage's torso against the reference (issue 20): depth error (% of the distance), its
+    frame-to-frame jitter (mm), orientation error (degrees; a planar flip is an error over 45), the up
+    direction's error (degrees) and where up came from; None when the run has no root.json."""
+    from artraj.skeleton import TORSO
+
+    from .formats import read_cameras, read_root
+
+    run = Path(run_dir)
+    if not (run / "root.json").is_file() or not (run / "cameras.json").is_file():
+        return None
+    root = read_root(run / "root.json")
+    cams = read_cameras(run / "cameras.json")
+    # the monocular world is the camera's at frame 0 (a stationary camera: the identity); the reference in it
+    T0 = cams.T_cam_world[0]
+    est = root.subset(TORSO).positions_world @ T0[:3, :3].T + T0[:3, 3]
+    T = (ref.points_world @ camera.R_cam_world.T + camera.t_cam_world)[:, [JOINTS.index(j) for j in TORSO]]
+    with np.errstate(invalid="ignore"):
+        depth = np.linalg.norm(est[:, 0], axis=-1) / np.linalg.norm(T[:, 0], axis=-1) - 1
+        Ra, Rb = torso_axes(est, TORSO), torso_axes(T, TORSO)
+        cos = (np.trace(np.einsum("fji,fjk->fik", Ra, Rb), axis1=1, axis2=2) - 1) / 2
+        ang = np.degrees(np.arccos(np.clip(cos, -1, 1)))
+    z = np.linalg.norm(est[:, 0], axis=-1)
+    up_true = camera.R_cam_world @ np.array([0.0, 0.0, 1.0])  # Qualisys: z up
+    up = None if cams.up_world is None else T0[:3, :3] @ cams.up_world
+    diag = root.diagnostics
+    ok = np.isfinite(ang)
+    return {"depth_pct": 100 * float(np.nanmedian(depth)),
+            "depth_jitter_mm": 1000 * float(np.nanmedian(np.abs(z[2:] - 2 * z[1:-1] + z[:-2]))),
+            "orientation_median_deg": float(np.nanmedian(ang)), "orientation_p90_deg": float(np.nanpercentile(ang, 90)),
+            "flipped_frames": int(np.sum(ang[ok] > 45)), "frames": int(ok.sum()),
+            "up_deg": None if up is None else float(np.degrees(np.arccos(np.clip(up @ up_true, -1, 1)))),
+            "up_source": diag.get("up_source"), "keypoint_definition": diag.get("keypoint_definition")}
+
+
 # --- one view ----------------------------------------------------------------------------------
 
 
@@ -361,6 +411,7 @@ def run_view(view: str, camera, detections: ViewDetections, ref: Reference, work
          "mirrored_frames": int(ref.mirrored[VIEWS.index(view)].sum()),
          "stages_s": {k: v["seconds"] for k, v in timings.items()},
          "log_tail": log_path.read_text(errors="replace").splitlines()[-4:]}
+    r["root"] = root_figures(out, camera, ref)
     # the report stage needs three.js (make test installs it); the motion is complete once smoothing ran
     if "smooth" not in timings or not (out / "motion.json").is_file():
         return r
@@ -478,6 +529,23 @@ def render(data: dict, command: str | None = None) -> str:
               "the average posture: a strong trivial answer), held still. Ratio: artraj over the constant pose "
               "(below 1: better than standing still). The run's exit is non-zero when a stage after smoothing "
               "(the report needs three.js) failed; the motion is scored once smoothing finished.", ""]
+    rooted = [r for r in data["results"] if r.get("root")]
+    if rooted:
+        lines += ["The root stage's torso per view, against the reference's (issue 20): the pelvis's distance from "
+                  "the camera (median error, % of the distance; the subject's height is not given, 1.70 m is "
+                  "assumed), its frame-to-frame jitter (median absolute second difference; the reference's own is "
+                  "7-13 mm), the torso's orientation (median and 90th percentile of the rotation error; flipped: "
+                  "frames over 45 degrees off, the planar flip), and the world's up.", "",
+                  "| view | depth error | depth jitter mm | orientation median / p90 deg | flipped frames "
+                  "| up error deg | up from | keypoints |", "|---|---|---|---|---|---|---|---|"]
+        for r in rooted:
+            g = r["root"]
+            up = "-" if g["up_deg"] is None else f"{g['up_deg']:.1f}"
+            lines.append(f"| {r['view']} | {g['depth_pct']:+.1f}% | {g['depth_jitter_mm']:.1f} | "
+                         f"{g['orientation_median_deg']:.0f} / {g['orientation_p90_deg']:.0f} | "
+                         f"{g['flipped_frames']} of {g['frames']} | {up} | {g['up_source']} | "
+                         f"{g['keypoint_definition']} |")
+        lines.append("")
     alone = [r for r in data["results"] if "limbs_alone" in r]
     if alone:
         lines += ["The limb stage alone, on the same detections, given the reference's torso and bone lengths and "
