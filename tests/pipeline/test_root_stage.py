@@ -95,3 +95,36 @@ def test_frame_count_mismatch_is_a_clear_error(run_dir, capsys):
 def test_bad_height_is_a_clear_error(run_dir, capsys):
     assert main(["root", str(run_dir), "--height-m", "17"]) == 2
     assert "--height-m" in capsys.readouterr().err
+
+
+def test_stationary_up_from_the_frames_vertical_lines(tmp_path):
+    """The root stage's up for a still camera: from RUN/frames's vertical lines (Pose2Sim's cam02 and its
+    calibration), recorded as such, instead of the leaning mean spine."""
+    import cv2
+    from artraj.camera import CameraTrack
+    from artraj.skeleton import JOINTS
+    from artraj.tracks import Keypoints2D
+    from pipeline.pose2sim import read_qca
+    from pipeline.root import up_from_lines
+
+    data = Path(__file__).resolve().parents[1] / "data" / "real"
+    cam = {c.name: c for c in read_qca(data / "pose2sim_Calib.qca.txt")}["cam02"]
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    cap = cv2.VideoCapture(str(data / "pose2sim_cam02.mp4"))
+    for i in range(3):
+        ok, img = cap.read()
+        assert ok
+        cv2.imwrite(str(frames / f"{i:06d}.jpg"), img)
+    F = 3
+    # keypoints spanning the two people: their box is left out of the line search
+    px = np.tile(np.linspace([250, 250], [1000, 1450], len(JOINTS))[None], (F, 1, 1))
+    kp = Keypoints2D(px, np.full((F, len(JOINTS)), 0.9), (1088, 1920), 60.0)
+    cams = CameraTrack(cam.intrinsics, np.broadcast_to(np.eye(4), (F, 4, 4)).copy(), "unknown")
+    spine_like = np.array([0.0, -0.9, -0.44])  # a rough up, 25 degrees or so from the truth
+    up, est = up_from_lines(tmp_path, cams, kp, spine_like / np.linalg.norm(spine_like))
+    assert up is not None and est.segments >= 12
+    truth = cam.R_cam_world @ np.array([0.0, 0.0, 1.0])
+    assert np.degrees(np.arccos(np.clip(up @ truth, -1, 1))) < 4.0
+    # no frames: no answer (the stage then keeps the spine's up and says so)
+    assert up_from_lines(tmp_path / "elsewhere", cams, kp, spine_like)[0] is None
