@@ -759,9 +759,21 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
         "shape_m": [[_r(v) for v in p] for p in S],
         "torso_lengths_m": {k: _r(v) for k, v in lengths.items()},
         "up_world": [_r(v) for v in up],
+        "frontal_or_back_frames": _frontal_or_back(fit, posed),
     }
     motion = Motion(X, kp.fps, TORSO_JOINTS, "m", diag)
     return RootResult(motion, metric, scale, fit, filled, lengths, diag)
+
+
+def _frontal_or_back(fit: TorsoFit, posed: np.ndarray, max_angle_deg: float = 60.0) -> int:
+    """Posed frames whose torso faces the camera, or turns its back, within ``max_angle_deg``: the frames
+    that fix its turn (seen edge-on, a torso's two planar solutions both fit)."""
+    f = np.flatnonzero(posed)
+    if len(f) == 0:
+        return 0
+    forward = fit.R[f][:, :, 2]
+    ray = fit.t[f] / np.linalg.norm(fit.t[f], axis=1, keepdims=True)
+    return int(np.sum(np.abs(np.sum(forward * ray, axis=1)) > np.cos(np.radians(max_angle_deg))))
 
 
 def _leg_length(skeleton: Skeleton | None, height_m: float) -> float:

@@ -41,7 +41,7 @@ log = logging.getLogger(__name__)
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("run", type=Path, help="run folder")
-    p.add_argument("--height-m", type=float, default=1.70,
+    p.add_argument("--height-m", type=float, default=None,
                    help="subject height in metres, for lengths not in skeleton.json (default 1.70)")
     p.add_argument("--floor", choices=["auto", "none"], default="auto",
                    help="look for a floor plane among the SfM points in RUN/sfm (default) or not")
@@ -135,10 +135,47 @@ def up_from_lines(run_dir: Path, cams, kp, rough_up_world, n_images: int = 6):
     return (None if est.up is None else R.T @ est.up), est
 
 
-def main(run_dir: Path, *, height_m: float = 1.70, floor: str = "auto", up: str = "auto",
+#: adult height when none is given: a population's mean and standard deviation (metres); the torso's
+#: depth scales with it, so its relative uncertainty is the depth's
+ASSUMED_HEIGHT_M, ASSUMED_HEIGHT_SD_M = 1.70, 0.09
+
+
+def _height_record(given, height_m: float, height_given: bool, skeleton_path: Path) -> dict:
+    """Where the subject's size comes from, with its uncertainty; warns when the height and the given leg
+    lengths disagree by more than 10% (the scale is then given twice)."""
+    import numpy as np
+    from artraj.skeleton import JOINTS, LENGTH_FRACTION_OF_HEIGHT
+
+    torso = ("l_hip", "r_hip", "neck", "l_shoulder", "r_shoulder")
+    has_torso = given is not None and all(np.isfinite(given[JOINTS.index(j)]) for j in torso)
+    legs = None
+    if given is not None:
+        thigh, shank = given[JOINTS.index("l_knee")], given[JOINTS.index("l_ankle")]
+        if np.isfinite(thigh) and np.isfinite(shank):
+            legs = (thigh + shank) / (LENGTH_FRACTION_OF_HEIGHT["l_knee"] + LENGTH_FRACTION_OF_HEIGHT["l_ankle"])
+    if height_given and legs is not None and abs(legs / height_m - 1) > 0.10:
+        log.warning("root: the scale is given twice and disagrees: --height-m %.2f m, but the leg lengths in %s "
+                    "are those of a %.2f m person (%+.0f%%); the torso uses %s", height_m, skeleton_path, legs,
+                    100 * (legs / height_m - 1), "skeleton.json's lengths" if has_torso else "the height")
+    if has_torso:
+        return {"source": "skeleton.json", "value_m": None if legs is None else round(float(legs), 3)}
+    if height_given:
+        return {"source": "given", "value_m": round(float(height_m), 3)}
+    log.info("root: no height and no torso lengths given: %.2f m assumed (+- %.2f m), so the torso's depth is "
+             "uncertain by about %.0f%%; give --height-m if you know it", ASSUMED_HEIGHT_M, ASSUMED_HEIGHT_SD_M,
+             100 * ASSUMED_HEIGHT_SD_M / ASSUMED_HEIGHT_M)
+    return {"source": "assumed", "value_m": ASSUMED_HEIGHT_M, "sd_m": ASSUMED_HEIGHT_SD_M,
+            "depth_uncertainty_pct": round(100 * ASSUMED_HEIGHT_SD_M / ASSUMED_HEIGHT_M, 1)}
+
+
+def main(run_dir: Path, *, height_m: float | None = None, floor: str = "auto", up: str = "auto",
          keypoints: str = "auto") -> Path:
-    """Run the root stage on a run folder; returns the root.json written."""
+    """Run the root stage on a run folder; returns the root.json written. ``height_m`` None: not
+    given (1.70 m assumed, and said so with its uncertainty)."""
     from .checks import root_stage
+
+    height_given = height_m is not None
+    height_m = ASSUMED_HEIGHT_M if height_m is None else height_m
 
     root_stage(run_dir, height_m)  # ranges and files that disagree (pipeline/checks.py), before anything is read
     import numpy as np
@@ -184,6 +221,7 @@ def main(run_dir: Path, *, height_m: float = 1.70, floor: str = "auto", up: str 
                 raise InputError(f"{run.skeleton}: joints {list(skel_in.joints)}, expected the artraj15 tree")
             given = skel_in.lengths_m
     skeleton = Skeleton(lengths_m=given) if given is not None else None
+    height_info = _height_record(given, height_m, height_given, run.skeleton)
 
     points = scene_points(run.root) if floor == "auto" else None
     t0 = time.perf_counter()
@@ -196,6 +234,10 @@ def main(run_dir: Path, *, height_m: float = 1.70, floor: str = "auto", up: str 
         raise InputError(f"{run.keypoints2d}: {e}") from None
     diag = result.diagnostics
     diag["keypoint_definition"] = definition
+    diag["height"] = height_info
+    if diag.get("frontal_or_back_frames") == 0:
+        log.warning("root: the torso is never seen from the front or the back (side views only): its turn "
+                    "towards or away from the camera is uncertain, and may be mirrored")
     diag["up_source"] = ("given" if cams.up_world is not None else
                          "floor" if diag.get("floor_world") is not None else "spine")
     stationary = result.scale.method == "stationary"

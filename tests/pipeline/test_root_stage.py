@@ -128,3 +128,25 @@ def test_stationary_up_from_the_frames_vertical_lines(tmp_path):
     assert np.degrees(np.arccos(np.clip(up @ truth, -1, 1))) < 4.0
     # no frames: no answer (the stage then keeps the spine's up and says so)
     assert up_from_lines(tmp_path / "elsewhere", cams, kp, spine_like)[0] is None
+
+
+def test_scale_given_twice_and_disagreeing_is_warned(run_dir, caplog):
+    # the sample's legs (0.41 + 0.39 m) are a 1.63 m person's
+    with caplog.at_level("WARNING"):
+        assert main(["root", str(run_dir), "--height-m", "1.65"]) == 0
+    assert "given twice" not in caplog.text
+    caplog.clear()
+    with caplog.at_level("WARNING"):
+        assert main(["root", str(run_dir), "--height-m", "1.90"]) == 0
+    assert "given twice" in caplog.text and "1.90" in caplog.text and "1.63" in caplog.text
+    d = read_motion(run_dir / "root.json").diagnostics
+    assert d["height"]["source"] == "skeleton.json"
+
+
+def test_height_not_given_is_assumed_with_its_uncertainty(run_dir):
+    (run_dir / "skeleton.json").unlink()
+    assert main(["root", str(run_dir)]) == 0
+    h = read_motion(run_dir / "root.json").diagnostics["height"]
+    assert h["source"] == "assumed" and h["value_m"] == 1.70 and 0.04 < h["sd_m"] / h["value_m"] < 0.07
+    assert main(["root", str(run_dir), "--height-m", "1.80"]) == 0
+    assert read_motion(run_dir / "root.json").diagnostics["height"] == {"source": "given", "value_m": 1.8}
