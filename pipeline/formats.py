@@ -256,8 +256,10 @@ def _parse_cameras(where: J.Where, doc: Any) -> CameraTrack:
     up = None
     if doc.get("up_world") is not None:
         up = J.vector(where, doc["up_world"], "up_world", 3)
-        if abs(np.linalg.norm(up) - 1.0) > 1e-3:
-            raise where.error("up_world", f"norm {np.linalg.norm(up):.6g}, expected a unit vector")
+        with np.errstate(over="ignore"):  # a norm of 1e300 entries is inf: refused all the same
+            norm = np.linalg.norm(up)
+        if abs(norm - 1.0) > 1e-3:
+            raise where.error("up_world", f"norm {norm:.6g}, expected a unit vector")
         up = up / np.linalg.norm(up)
     frames = J.frame_list(where, doc)
     T = np.full((len(frames), 4, 4), np.nan)
