@@ -72,6 +72,9 @@ class RootOptions:
             synthetic scenes, "mediapipe" or "coco" for detectors.
         head_sigma_m: spread of the head keypoint about its usual place in
             the torso frame, metres.
+        knee_sigma_m: how far, in metres, a knee may seem bent backwards
+            (detector noise, a straight leg) before the torso's facing that
+            implies it is penalised in the choice of the planar-flip solution.
         stationary_accel_sigma_m: ``accel_sigma_m`` for a stationary camera,
             where the torso's offset from the camera is its world position and
             smoothing it cannot touch the camera's path: the depth then no
@@ -93,6 +96,7 @@ class RootOptions:
     definition: str = "joint-centres"
     head_sigma_m: float = 0.06
     rigid_sigma_m: float = 0.0
+    knee_sigma_m: float = 0.03
     stationary_accel_sigma_m: float = 0.01
 
 
@@ -197,7 +201,8 @@ def _project(X_cam: np.ndarray) -> np.ndarray:
 def pnp_poses(template: np.ndarray, xn: np.ndarray, R_cam_world: np.ndarray | None = None, *,
               min_points: int = 4, focal_px: np.ndarray | float = 1000.0, head_body: np.ndarray | None = None,
               head_xn: np.ndarray | None = None, sigma_px: float = 5.0, head_sigma_m: float = 0.06,
-              turn_sigma_rad: float = 0.05, rigid_sigma_m: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+              turn_sigma_rad: float = 0.05, rigid_sigma_m: float = 0.0, legs_xn: np.ndarray | None = None,
+              knee_sigma_m: float = 0.03) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per-frame torso pose in camera coordinates from the 2D keypoints.
 
     A planar object seen in perspective has two PnP solutions that can both
@@ -212,6 +217,12 @@ def pnp_poses(template: np.ndarray, xn: np.ndarray, R_cam_world: np.ndarray | No
       from where ``head_body`` puts it, over ``head_sigma_m`` (truncated): the
       nose, or the head, is in front of the torso's plane, so it tells the two
       solutions apart even when the points cannot;
+    - where a leg's hip, knee and ankle are seen (``legs_xn``, (F, 2, 3, 2)
+      normalised, left and right), a knee bent backwards: the knee only
+      bends forwards, so seen from the side it sticks out of the hip-to-ankle
+      line towards where the torso faces. The cost is its offset against the
+      facing direction over ``knee_sigma_m`` (truncated), weighted by how
+      side-on the solution sees the torso (none seen from the front);
     - between frames, the torso's turn in the world (the camera's own
       rotation ``R_cam_world`` taken out) over ``turn_sigma_rad`` per frame.
 
@@ -255,6 +266,8 @@ def pnp_poses(template: np.ndarray, xn: np.ndarray, R_cam_world: np.ndarray | No
                 if H[2] > 0:
                     e_m = float(np.linalg.norm(_project(H) - head_xn[f])) * H[2]
                     c += min((e_m / head_sigma_m) ** 2, 9.0)
+            if legs_xn is not None:
+                c += _knee_cost(R, t, legs_xn[f], knee_sigma_m)
             sols_R[f, k], sols_t[f, k] = R, t
             cost[f, k] = c
     ok = np.isfinite(cost).any(axis=1)
@@ -284,6 +297,33 @@ def pnp_poses(template: np.ndarray, xn: np.ndarray, R_cam_world: np.ndarray | No
         R_out[f], t_out[f] = sols_R[f, k], sols_t[f, k]
         k = back[i, k]
     return R_out, t_out, ok
+
+
+def _knee_cost(R: np.ndarray, t: np.ndarray, legs: np.ndarray, sigma_m: float) -> float:
+    """The cost of knees bent backwards for a torso pose (R, t): legs (2, 3, 2) hip, knee, ankle normalised."""
+    ok = np.isfinite(legs).all(axis=(1, 2))
+    if not ok.any():
+        return 0.0
+    z = max(float(t[2]), 1e-3)
+    centre = t / z
+    ahead = R[:, 2] * 0.2 + t  # 20 cm forward of the pelvis
+    f_img = ahead[:2] / ahead[2] - centre[:2]
+    side = float(np.linalg.norm(f_img)) * z / 0.2  # 1 seen side-on, 0 from the front or back
+    if side < 1e-3:
+        return 0.0
+    fhat = f_img / np.linalg.norm(f_img)
+    c = 0.0
+    for hip, knee, ankle in legs[ok]:
+        chord = ankle - hip
+        n = np.linalg.norm(chord)
+        if n < 1e-9:
+            continue
+        u = chord / n
+        d = knee - hip
+        off = d - (d @ u) * u  # the knee's offset from the hip-to-ankle line
+        backwards = max(0.0, -float(off @ fhat)) * z  # metres at the torso's depth
+        c += min(side * (backwards / sigma_m) ** 2, 9.0)
+    return c
 
 
 @dataclass(frozen=True)
@@ -681,8 +721,13 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
     head_xn = normalized_keypoints(cams, kp, ("head",))[0][:, 0] if "head" in kp.joints else None
     Rc = np.where(cams.valid[:, None, None], cams.T_cam_world[:, :3, :3], np.eye(3))
     head_body = head_point(template, definition, options.height_m)
+    legs_xn = None
+    if all(j in kp.joints for j in ("l_knee", "l_ankle", "r_knee", "r_ankle")):
+        legs = normalized_keypoints(cams, kp, ("l_hip", "l_knee", "l_ankle", "r_hip", "r_knee", "r_ankle"))[0]
+        legs_xn = legs.reshape(F, 2, 3, 2)
     R0, t0, _ = pnp_poses(template, xn, Rc, min_points=options.min_points, focal_px=focal,
-                          head_body=head_body, head_xn=head_xn,
+                          head_body=head_body, head_xn=head_xn, legs_xn=legs_xn,
+                          knee_sigma_m=options.knee_sigma_m,
                           head_sigma_m=options.head_sigma_m, turn_sigma_rad=options.turn_sigma_rad,
                           rigid_sigma_m=options.rigid_sigma_m)
     ba_options = options

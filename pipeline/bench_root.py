@@ -1,11 +1,12 @@
-"""The root benchmark: the torso on synthetic scenes from the shipped CMU clips.
+"""The root benchmark: the torso on synthetic scenes from the shipped CMU clips (a walk, a hop, jumps).
 
 Every camera kind, 150 frames at 30 fps, 2 px noise, 5% missing. Prints per
 scene the median torso-joint error as a fraction of the camera distance with
 the true cameras in metres, (a) with the true bone lengths and (b) from the
-subject's height alone (height = the head joint's 95th-percentile height /
-0.936, the eye-level fraction of ``artraj.skeleton``); and, with the cameras
-put in unknown units (1 unit = 0.37 m), the error of the recovered scale by
+subject's height alone (the leg, hip to knee to ankle, over 0.491, its fraction
+in ``artraj.skeleton``'s table; the head's height misleads on jumps); the
+torso's orientation error and its planar flips (frames over 45 degrees off);
+and, with the cameras put in unknown units (1 unit = 0.37 m), the error of the recovered scale by
 the floor plane (the true floor given) and by the trajectory-basis search.
 
     python -m pipeline.bench_root [--quick]
@@ -27,8 +28,22 @@ from artraj.synthetic import UP_WORLD, CameraKind, SceneOptions, make_scene
 from .mocap import load_mocap
 
 CLIPS = Path(__file__).resolve().parent.parent / "data_samples" / "mocap"
-DEFAULT_CLIPS = (("cmu131_01_walk_bvh11.bvh", 60), ("cmu131_03_hop_bvh11.bvh", 90))
+DEFAULT_CLIPS = (("cmu131_01_walk_bvh11.bvh", 60), ("cmu131_03_hop_bvh11.bvh", 90),
+                 ("cmu01_01_playground_jumps_mb.bvh", 0))
 UNIT_M = 0.37
+
+
+def _orientation_error_deg(est: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """Per frame, the angle between the torso frames (hips, shoulders, spine) of (F, 6, 3) torsos."""
+    def axes(X):
+        x = X[:, 1] - X[:, 2] + X[:, 4] - X[:, 5]
+        x = x / np.linalg.norm(x, axis=-1, keepdims=True)
+        y = X[:, 3] - X[:, 0]
+        y = y - np.sum(y * x, -1, keepdims=True) * x
+        y = y / np.linalg.norm(y, axis=-1, keepdims=True)
+        return np.stack([x, y, np.cross(x, y)], -1)
+    cos = (np.trace(np.einsum("fji,fjk->fik", axes(est), axes(truth)), axis1=1, axis2=2) - 1) / 2
+    return np.degrees(np.arccos(np.clip(cos, -1, 1)))
 
 
 def run(quick: bool = False, seed: int = 0) -> str:
@@ -38,9 +53,10 @@ def run(quick: bool = False, seed: int = 0) -> str:
     lines = [f"# Root benchmark (python -m pipeline.bench_root{' --quick' if quick else ''}, seed {seed})", "",
              f"{frames} frames at 30 fps, 2 px noise, 5% missing. Torso error: median over joints and frames, "
              "% of the camera distance. Scale error: cameras in unknown units (1 unit = 0.37 m).", "",
-             "| clip | camera | lengths given | height only | scale err, floor | scale err, basis search | s |",
-             "|---|---|---|---|---|---|---|"]
-    given_all, height_all, floor_all, basis_all = [], [], [], []
+             "| clip | camera | lengths given | height only | orientation median / p90 deg | flipped frames "
+             "| scale err, floor | scale err, basis search | s |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    given_all, height_all, floor_all, basis_all, orient_all, flips = [], [], [], [], [], [0, 0]
     for clip, start in clips:
         motion = load_mocap(CLIPS / clip)
         for kind in kinds:
@@ -48,13 +64,18 @@ def run(quick: bool = False, seed: int = 0) -> str:
                                SceneOptions(camera=kind, n_frames=frames, start_frame=start))
             X = scene.motion.positions_world
             truth = scene.motion.subset(TORSO).positions_world
-            height = float(np.percentile(X[:, JOINTS.index("head"), 1], 95) / 0.936)
+            L = bone_lengths_from_positions(X)
+            height = float((L[JOINTS.index("l_knee")] + L[JOINTS.index("l_ankle")]) / 0.491)  # leg 0.491 H
             dist = np.median(np.linalg.norm(truth[:, 0] - scene.cameras.centers_world(), axis=1))
             t0 = time.perf_counter()
             rel = []
             for skel in (Skeleton(lengths_m=bone_lengths_from_positions(X)), None):
                 r = reconstruct_root(scene.cameras, scene.keypoints, skel, RootOptions(height_m=height))
                 rel.append(np.linalg.norm(r.motion.positions_world - truth, axis=-1).ravel() / dist)
+            ang = _orientation_error_deg(r.motion.positions_world, truth)
+            orient_all.append(ang)
+            flips[0] += int(np.sum(ang > 45))
+            flips[1] += len(ang)
             given_all.append(rel[0])
             height_all.append(rel[1])
             T = scene.cameras.T_cam_world.copy()
@@ -67,11 +88,14 @@ def run(quick: bool = False, seed: int = 0) -> str:
             floor_all.append(abs(fl))
             basis_all.append(abs(bs))
             lines.append(f"| {clip} | {kind.value} | {np.median(rel[0]) * 100:.2f}% | {np.median(rel[1]) * 100:.2f}% "
-                         f"| {fl * 100:+.1f}% | {bs * 100:+.1f}% | {time.perf_counter() - t0:.1f} |")
+                         f"| {np.median(ang):.1f} / {np.percentile(ang, 90):.1f} | {int(np.sum(ang > 45))} of "
+                         f"{len(ang)} | {fl * 100:+.1f}% | {bs * 100:+.1f}% | {time.perf_counter() - t0:.1f} |")
     lines += ["", f"Median torso error over all scenes: {np.median(np.concatenate(given_all)) * 100:.2f}% with the "
               f"lengths, {np.median(np.concatenate(height_all)) * 100:.2f}% from the height alone. "
               f"Median |scale error|: floor {np.median(floor_all) * 100:.1f}%, "
-              f"trajectory-basis search {np.nanmedian(basis_all) * 100:.1f}%."]
+              f"trajectory-basis search {np.nanmedian(basis_all) * 100:.1f}%. Torso orientation (height only): "
+              f"median {np.median(np.concatenate(orient_all)):.1f} deg; planar flips (over 45 deg off) in "
+              f"{flips[0]} of {flips[1]} frames."]
     return "\n".join(lines)
 
 
