@@ -3,8 +3,9 @@
 Every camera kind, 150 frames at 30 fps, 2 px noise, 5% missing. Prints per
 scene the median torso-joint error as a fraction of the camera distance with
 the true cameras in metres, (a) with the true bone lengths and (b) from the
-subject's height alone (the leg, hip to knee to ankle, over 0.491, its fraction
-in ``artraj.skeleton``'s table; the head's height misleads on jumps); the
+subject's height alone (the standing chain ankle-knee-hip-neck-head over its
+fraction of the height in ``artraj.skeleton``'s table; the head's height in the
+clip misleads on jumps); the
 torso's orientation error and its planar flips (frames over 45 degrees off);
 and, with the cameras put in unknown units (1 unit = 0.37 m), the error of the recovered scale by
 the floor plane (the true floor given) and by the trajectory-basis search.
@@ -22,7 +23,7 @@ import numpy as np
 
 from artraj.camera import CameraTrack
 from artraj.root import RootOptions, reconstruct_root
-from artraj.skeleton import JOINTS, TORSO, Skeleton, bone_lengths_from_positions
+from artraj.skeleton import JOINTS, LENGTH_FRACTION_OF_HEIGHT, TORSO, Skeleton, bone_lengths_from_positions
 from artraj.synthetic import UP_WORLD, CameraKind, SceneOptions, make_scene
 
 from .mocap import load_mocap
@@ -65,7 +66,8 @@ def run(quick: bool = False, seed: int = 0) -> str:
             X = scene.motion.positions_world
             truth = scene.motion.subset(TORSO).positions_world
             L = bone_lengths_from_positions(X)
-            height = float((L[JOINTS.index("l_knee")] + L[JOINTS.index("l_ankle")]) / 0.491)  # leg 0.491 H
+            chain = ("l_knee", "l_ankle", "neck", "head")  # ankle to head, standing: 0.874 H in the table
+            height = float(sum(L[JOINTS.index(j)] for j in chain) / sum(LENGTH_FRACTION_OF_HEIGHT[j] for j in chain))
             dist = np.median(np.linalg.norm(truth[:, 0] - scene.cameras.centers_world(), axis=1))
             t0 = time.perf_counter()
             rel = []
