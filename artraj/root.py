@@ -72,6 +72,14 @@ class RootOptions:
             synthetic scenes, "mediapipe" or "coco" for detectors.
         head_sigma_m: spread of the head keypoint about its usual place in
             the torso frame, metres.
+        fit_proportions: fit the torso's spine and widths to the subject from
+            the sequence (:func:`subject_proportions`) where the skeleton does
+            not give them. Worth it when ``height_m`` is the subject's own: with
+            an assumed height it trades one error for another (on real video
+            from a camera above the subject the legs, farther away, also look
+            shorter, and the torso comes out 5-13% too far; measured on
+            Pose2Sim's single-person demo), so the root stage turns it on only
+            for a given height.
         knee_sigma_m: how far, in metres, a knee may seem bent backwards
             (detector noise, a straight leg) before the torso's facing that
             implies it is penalised in the choice of the planar-flip solution.
@@ -97,6 +105,7 @@ class RootOptions:
     head_sigma_m: float = 0.06
     rigid_sigma_m: float = 0.0
     knee_sigma_m: float = 0.03
+    fit_proportions: bool = True
     stationary_accel_sigma_m: float = 0.01
 
 
@@ -734,6 +743,16 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
     if _stationary(cams) and not np.isfinite(options.accel_sigma_m):
         ba_options = replace(options, accel_sigma_m=options.stationary_accel_sigma_m)
     fit = bundle_adjust(template, xn, focal, R0, t0, ba_options, Rc, head_body=head_body, head_xn=head_xn)
+    proportions = None
+    if options.fit_proportions and not _torso_given(skeleton):
+        proportions = subject_proportions(kp, cams, fit, definition, options.height_m)
+        if proportions is not None:
+            # the first fit's turns kept (its planar-flip choice), its depths scaled with the spine
+            grow = proportions["template"][3, 1] / template[3, 1]
+            template = proportions["template"]
+            head_body = head_point(template, definition, options.height_m)
+            fit = bundle_adjust(template, xn, focal, fit.R, fit.t * grow, ba_options, Rc, head_body=head_body,
+                                head_xn=head_xn)
     posed = fit.posed & cams.valid
     frames = np.flatnonzero(posed)
     if len(frames) < 2:
@@ -805,9 +824,67 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
         "torso_lengths_m": {k: _r(v) for k, v in lengths.items()},
         "up_world": [_r(v) for v in up],
         "frontal_or_back_frames": _frontal_or_back(fit, posed),
+        "torso_proportions": None if proportions is None else {
+            k: _r(v, 4) for k, v in zip(("spine", "hip_width", "shoulder_width"), proportions["ratio"])},
     }
     motion = Motion(X, kp.fps, TORSO_JOINTS, "m", diag)
     return RootResult(motion, metric, scale, fit, filled, lengths, diag)
+
+
+def _torso_given(skeleton: Skeleton | None) -> bool:
+    if skeleton is None:
+        return False
+    return all(j in skeleton.joints and np.isfinite(skeleton.length(j)) for j in ("l_hip", "neck", "l_shoulder"))
+
+
+def subject_proportions(kp: Keypoints2D, cams: CameraTrack, fit: TorsoFit, definition: KeypointDefinition,
+                        height_m: float, percentile: float = 90.0, max_change: float = 0.25) -> dict | None:
+    """The subject's torso, fitted from the sequence: its spine and widths against its legs.
+
+    Every bone's image length times the torso's depth is its length foreshortened; its ``percentile``
+    over the frames is about its length where it is seen side-on. The legs (hip to knee to ankle) and the
+    spine together stand for a fixed fraction of the height, ``0.491 + definition.spine``; the common
+    factor that maps them onto it corrects the depth of the first fit, and the spine and the widths
+    follow. A subject's torso varies about the table by several per cent (rigs and people differ), which
+    a template from the height alone cannot follow. The widths are measured on the frames that face the
+    camera or turn their back to it (the table's where there are fewer than 10). Returns {"template",
+    "ratio" (each length over the table's)}, or None when the legs or the spine are not seen or a length
+    moves more than ``max_change``.
+    """
+    need = ("pelvis", "l_hip", "r_hip", "neck", "l_shoulder", "r_shoulder", "l_knee", "r_knee", "l_ankle", "r_ankle")
+    if not all(j in kp.joints for j in need):
+        return None
+    P = {j: normalized_keypoints(cams, kp, (j,))[0][:, 0] for j in need}
+    z = fit.t[:, 2]
+
+    # the widths are seen side-on only from the front or the back: those frames alone measure them
+    with np.errstate(invalid="ignore"):
+        ray = fit.t / np.linalg.norm(fit.t, axis=1, keepdims=True)
+        facing = np.abs(np.sum(fit.R[:, :, 2] * ray, axis=1)) > np.cos(np.radians(45))
+
+    def length(a: str, b: str, frames: np.ndarray | None = None) -> float:
+        v = np.linalg.norm(P[a] - P[b], axis=-1) * z
+        v = v[np.isfinite(v) & (True if frames is None else frames)]
+        return float(np.percentile(v, percentile)) if len(v) >= 10 else float("nan")
+
+    thigh = 0.5 * (length("l_hip", "l_knee") + length("r_hip", "r_knee"))
+    shank = 0.5 * (length("l_knee", "l_ankle") + length("r_knee", "r_ankle"))
+    spine = length("pelvis", "neck")
+    hips, shoulders = length("l_hip", "r_hip", facing), length("l_shoulder", "r_shoulder", facing)
+    if not np.all(np.isfinite([thigh, shank, spine])):
+        return None
+    leg_fraction = LENGTH_FRACTION_OF_HEIGHT["l_knee"] + LENGTH_FRACTION_OF_HEIGHT["l_ankle"]
+    k = (thigh + shank + spine) / ((leg_fraction + definition.spine) * height_m)
+    table = np.array([definition.spine, 2 * definition.hip_half, 2 * definition.shoulder_half]) * height_m
+    ratio = np.array([spine, hips, shoulders]) / k / table
+    ratio = np.where(np.isfinite(ratio), ratio, 1.0)  # widths never seen from the front: the table's
+    if np.any(np.abs(ratio - 1) > max_change):
+        log.info("root: the torso's proportions from the images (%s of the table) are implausible; the table's kept",
+                 np.round(ratio, 2).tolist())
+        return None
+    d = replace(definition, spine=definition.spine * ratio[0], hip_half=definition.hip_half * ratio[1],
+                shoulder_half=definition.shoulder_half * ratio[2])
+    return {"template": torso_template(None, height_m, d), "ratio": ratio}
 
 
 def _frontal_or_back(fit: TorsoFit, posed: np.ndarray, max_angle_deg: float = 60.0) -> int:

@@ -228,7 +228,8 @@ def main(run_dir: Path, *, height_m: float | None = None, floor: str = "auto", u
     try:
         definition = keypoint_definition(run.keypoints2d, keypoints)
         options = RootOptions(height_m=height_m, definition=definition,
-                              rigid_sigma_m=0.0 if definition == "joint-centres" else 0.03)
+                              rigid_sigma_m=0.0 if definition == "joint-centres" else 0.03,
+                              fit_proportions=height_given)
         result = reconstruct_root(cams, kp, skeleton, options, scene_points=points)
     except ValueError as e:
         raise InputError(f"{run.keypoints2d}: {e}") from None

@@ -1,0 +1,233 @@
+"""The whole pipeline on rendered motion that is not a walk (issue 20, item 5): per-stage errors.
+
+Each case is a CMU clip rendered by ``artraj render`` (shaded capsules in a
+textured room, detector-like keypoints: 2 px noise, 3% missing, occluded
+joints mostly dropped) seen by a camera kind, then run end to end by ``artraj
+run INPUT --out RUN --height-m H`` (H, the subject's standing height, from the
+true bone lengths: ankle-knee-hip-neck-head over its fraction in
+``artraj.skeleton``'s table), in a child process. Per case:
+
+- cameras: rotation error (median, degrees) and centre error (median, % of
+  the path) after a similarity alignment (``sfm.evaluate``), frames placed;
+- torso depth: the pelvis's distance from the camera, estimated (the run's
+  metric cameras and root.json) against the truth, median |error| in % of the
+  distance;
+- torso orientation: the torso frame (hips, shoulders, spine) in the camera's
+  axes against the truth's, median degrees and frames over 45 degrees off
+  (the planar flip);
+- up: the run's ``up_world`` against the truth's, in the camera's axes of
+  frame 0, degrees, and where it came from;
+- scale: the camera path's similarity scale to the truth (1 = metric right;
+  NaN for a still camera);
+- the final motion: W-MPJPE (one similarity for the sequence) and PA-MPJPE
+  (one per frame), mm (``pipeline.demo.compare_with_truth``).
+
+Clips: with the CMU corpus (``ARTRAJ_CORPUS``, see docs/prior.md), five clips
+of subjects outside the prior's development split (none of 05, 07, 13, 55,
+131): playground jumps with a turn, a lindy hop with spins, a soccer kick, a
+dance balance on one bent leg, bending over to scoop. Without it, the shipped
+playground-jumps clip alone. Settings were not chosen on these cases.
+
+    python -m pipeline.bench_e2e [--quick] [--keep DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+SHIPPED = ROOT / "data_samples" / "mocap" / "cmu01_01_playground_jumps_mb.bvh"
+#: (corpus file, start frame at 30 fps, label)
+CORPUS_CASES = (("01/01_01.bvh", 0, "jumps, turn around"), ("93/93_06.amc", 0, "lindy hop, spins"),
+                ("10/10_05.amc", 0, "soccer kick"), ("49/49_22.amc", 0, "dance, balance on a bent leg"),
+                ("02/02_06.bvh", 0, "bend over, scoop up"))
+KINDS = ("stationary_near", "orbit90", "walkby")
+FRAMES = 150
+SECTION_TITLE = "## 7. The whole pipeline on rendered motion that is not a walk"
+
+
+def cases(quick: bool) -> list[tuple[Path, int, str]]:
+    corpus = os.environ.get("ARTRAJ_CORPUS")
+    found = []
+    if corpus:
+        for rel, start, label in CORPUS_CASES:
+            p = Path(corpus) / rel
+            if p.is_file():
+                found.append((p, start, label))
+    if not found:
+        found = [(SHIPPED, 0, "jumps, turn around (shipped clip)")]
+    return found[:1] if quick else found
+
+
+def standing_height(skeleton_json: Path) -> float:
+    from artraj.skeleton import JOINTS, LENGTH_FRACTION_OF_HEIGHT
+    from .formats import read_skeleton
+
+    L = read_skeleton(skeleton_json).lengths_m
+    chain = ("l_knee", "l_ankle", "neck", "head")
+    return float(sum(L[JOINTS.index(j)] for j in chain) / sum(LENGTH_FRACTION_OF_HEIGHT[j] for j in chain))
+
+
+def _axes(X: np.ndarray, names: tuple[str, ...]) -> np.ndarray:
+    g = lambda n: X[:, names.index(n)]  # noqa: E731
+    x = g("l_hip") - g("r_hip") + g("l_shoulder") - g("r_shoulder")
+    y = g("neck") - g("pelvis")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        x = x / np.linalg.norm(x, axis=-1, keepdims=True)
+        y = y - np.sum(y * x, -1, keepdims=True) * x
+        y = y / np.linalg.norm(y, axis=-1, keepdims=True)
+    return np.stack([x, y, np.cross(x, y)], -1)
+
+
+def stage_errors(run: Path, truth: Path) -> dict:
+    """The per-stage figures of one finished run against its truth folder."""
+    from artraj.skeleton import TORSO
+    from sfm.evaluate import pose_errors
+    from .demo import compare_with_truth
+    from .formats import read_cameras, read_motion
+
+    cams = read_cameras(run / "cameras.json")
+    tcams = read_cameras(truth / "cameras.json")
+    pe = pose_errors(cams, tcams)
+    root = read_motion(run / "root.json").subset(TORSO).positions_world
+    true_torso = read_motion(truth / "motion.json").subset(TORSO).positions_world
+    Re, Rt = cams.T_cam_world[:, :3, :3], tcams.T_cam_world[:, :3, :3]
+    Xe = np.einsum("fij,fnj->fni", Re, root) + cams.T_cam_world[:, None, :3, 3]
+    Xt = np.einsum("fij,fnj->fni", Rt, true_torso) + tcams.T_cam_world[:, None, :3, 3]
+    with np.errstate(invalid="ignore"):
+        depth = np.abs(np.linalg.norm(Xe[:, 0], axis=-1) / np.linalg.norm(Xt[:, 0], axis=-1) - 1)
+        cos = (np.trace(np.einsum("fji,fjk->fik", _axes(Xe, TORSO), _axes(Xt, TORSO)), axis1=1, axis2=2) - 1) / 2
+    ang = np.degrees(np.arccos(np.clip(cos, -1, 1)))
+    up = None
+    if cams.up_world is not None and tcams.up_world is not None:
+        a, b = Re[0] @ cams.up_world, Rt[0] @ tcams.up_world
+        up = float(np.degrees(np.arccos(np.clip(a @ b, -1, 1))))
+    diag = read_motion(run / "root.json").diagnostics
+    out = {"rotation_deg": pe.median_rotation_deg, "centre_pct": 100 * float(np.nanmedian(pe.center_rel)),
+           "placed": int(cams.valid.sum()), "frames": int(cams.n_frames),
+           "depth_pct": 100 * float(np.nanmedian(depth)), "orientation_deg": float(np.nanmedian(ang)),
+           "flipped": int(np.nansum(ang > 45)), "up_deg": up, "up_source": diag.get("up_source"),
+           "scale_method": diag.get("scale", {}).get("method")}
+    out.update({k: float(v) for k, v in compare_with_truth(run, truth).items()})
+    return out
+
+
+def run_case(clip: Path, start: int, kind: str, work: Path, seed: int = 0) -> dict:
+    from .mocap import load_mocap
+
+    name = f"{clip.stem}_{kind}"
+    inp, out = work / f"in_{name}", work / f"run_{name}"
+    m = load_mocap(clip)
+    frames = int(min(FRAMES, np.floor((m.n_frames / m.fps - start / 30.0) * 30.0) - 1))
+    log_path = work / f"{name}.log"
+    t0 = time.perf_counter()
+    with open(log_path, "w") as log:
+        code = subprocess.run([sys.executable, "-m", "pipeline.cli", "render", str(clip), "--out", str(inp),
+                               "--camera", kind, "--frames", str(frames), "--start", str(start),
+                               "--seed", str(seed)], cwd=ROOT, stdout=log, stderr=subprocess.STDOUT).returncode
+        r = {"clip": clip.name, "kind": kind, "frames": frames, "render_code": code}
+        if code != 0:
+            r["log_tail"] = log_path.read_text(errors="replace").splitlines()[-3:]
+            return r
+        height = standing_height(inp / "truth" / "skeleton.json")
+        t1 = time.perf_counter()
+        code = subprocess.run([sys.executable, "-m", "pipeline.cli", "run", str(inp), "--out", str(out), "--force",
+                               "--height-m", f"{height:.3f}"], cwd=ROOT, stdout=log,
+                              stderr=subprocess.STDOUT).returncode
+    r.update({"code": code, "height_m": height, "render_s": t1 - t0, "run_s": time.perf_counter() - t1})
+    if (out / "motion.json").is_file() and (out / "root.json").is_file():
+        try:
+            r.update(stage_errors(out, inp / "truth"))
+        except Exception as e:  # a benchmark row, not a crash: the table says what failed
+            r["error"] = f"{type(e).__name__}: {e}"
+    else:
+        r["log_tail"] = log_path.read_text(errors="replace").splitlines()[-3:]
+    return r
+
+
+def compute(quick: bool = False, keep: Path | None = None, seed: int = 0) -> dict:
+    kinds = KINDS[:2] if quick else KINDS
+    rows = []
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="artraj-e2e-") as tmp:
+        work = Path(keep) if keep else Path(tmp)
+        work.mkdir(parents=True, exist_ok=True)
+        for clip, start, label in cases(quick):
+            for kind in kinds:
+                r = run_case(clip, start, kind, work, seed)
+                r["label"] = label
+                rows.append(r)
+                print(f"bench_e2e: {label} / {kind}: exit {r.get('code')}, "
+                      f"W/PA {r.get('w_mpjpe_mm', float('nan')):.0f}/{r.get('pa_mpjpe_mm', float('nan')):.0f} mm",
+                      file=sys.stderr, flush=True)
+    return {"quick": quick, "rows": rows, "seconds": time.perf_counter() - t0,
+            "corpus": bool(os.environ.get("ARTRAJ_CORPUS"))}
+
+
+def _f(v, fmt: str) -> str:
+    return "-" if v is None or (isinstance(v, float) and not np.isfinite(v)) else format(v, fmt)
+
+
+def render(data: dict, command: str) -> str:
+    lines = [SECTION_TITLE, "",
+             f"Command: `{command}`. Each clip rendered by `artraj render` (150 frames at 30 fps or the clip's "
+             "length, 960x540, detector-like keypoints) and run by `artraj run --height-m H` with the subject's "
+             "height given (`pipeline/bench_e2e.py` says how each figure is measured). "
+             + ("Clips from the CMU corpus (`ARTRAJ_CORPUS`), subjects outside the prior's development split."
+                if data["corpus"] else "Without the CMU corpus: the shipped playground-jumps clip only."), "",
+             "| clip | camera | exit | cam rot deg / centre % / placed | torso depth err | torso orientation deg "
+             "/ flipped | up err deg (from) | scale | W-MPJPE mm | PA-MPJPE mm | run s |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in data["rows"]:
+        if "w_mpjpe_mm" not in r:
+            lines.append(f"| {r['label']} | {r['kind']} | {r.get('code', r.get('render_code'))} | - | - | - | - | - "
+                         f"| - | - | {_f(r.get('run_s'), '.0f')} |")
+            continue
+        lines.append(
+            f"| {r['label']} | {r['kind']} | {r['code']} | {_f(r['rotation_deg'], '.2f')} / "
+            f"{_f(r['centre_pct'], '.2f')} / {r['placed']} of {r['frames']} | {r['depth_pct']:.1f}% | "
+            f"{r['orientation_deg']:.0f} / {r['flipped']} | {_f(r['up_deg'], '.1f')} ({r['up_source']}) | "
+            f"{_f(r['camera_scale'], '.3f')} | {r['w_mpjpe_mm']:.0f} | {r['pa_mpjpe_mm']:.0f} | {r['run_s']:.0f} |")
+    done = [r for r in data["rows"] if "w_mpjpe_mm" in r]
+    if done:
+        w = [r["w_mpjpe_mm"] for r in done]
+        lines += ["", f"Median over {len(done)} runs: W-MPJPE {np.median(w):.0f} mm, PA-MPJPE "
+                  f"{np.median([r['pa_mpjpe_mm'] for r in done]):.0f} mm, torso depth error "
+                  f"{np.median([r['depth_pct'] for r in done]):.1f}%, torso orientation "
+                  f"{np.median([r['orientation_deg'] for r in done]):.0f} deg. "
+                  f"Total {data['seconds'] / 60:.0f} min."]
+    failed = [r for r in data["rows"] if "w_mpjpe_mm" not in r]
+    for r in failed:
+        lines += ["", f"{r['label']} / {r['kind']}: no result; log: `" + " / ".join(r.get("log_tail", [])) + "`"]
+    lines.append("")
+    return "\n".join(lines)
+
+
+def run(quick: bool = False, seed: int = 0) -> str:
+    return render(compute(quick, seed=seed), "python -m pipeline.bench_e2e" + (" --quick" if quick else ""))
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m pipeline.bench_e2e", description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="one clip, two camera kinds")
+    p.add_argument("--keep", type=Path, help="keep the rendered inputs and runs in DIR")
+    p.add_argument("--json", type=Path, help="also write the records as JSON")
+    a = p.parse_args(argv)
+    data = compute(a.quick, a.keep)
+    if a.json:
+        a.json.write_text(json.dumps(data, indent=1))
+    print(render(data, "python -m pipeline.bench_e2e" + (" --quick" if a.quick else "")))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
