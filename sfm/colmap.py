@@ -79,6 +79,8 @@ class SfmResult:
     num_points3D: int
     model_sizes: list[int]
     seconds: dict[str, float] = field(default_factory=dict)
+    keyframes: np.ndarray | None = None  # frame indices COLMAP mapped (track front end); None: all
+    inliers: np.ndarray | None = None  # (N,) 2D-3D inliers of each frame's pose (track front end)
 
     @property
     def registered(self) -> np.ndarray:
@@ -257,13 +259,17 @@ def _mapping_options(options: SfmOptions, intrinsics_given: bool):
 
 
 def _convert(rec, names: list[str], keypoints: np.ndarray, image_size: tuple[int, int] | None,
-             model_sizes: list[int], seconds: dict[str, float]) -> SfmResult:
-    """The kept model in this project's conventions, one pose per name (NaN if unregistered)."""
-    M = np.full((len(names), 3, 4), np.nan)
-    for i, name in enumerate(names):
-        image = rec.find_image_with_name(name)
-        if image is not None and image.has_pose:
-            M[i] = image.cam_from_world().matrix()
+             model_sizes: list[int], seconds: dict[str, float], M: np.ndarray | None = None) -> SfmResult:
+    """The kept model in this project's conventions, one pose per name (NaN if unregistered).
+
+    ``M``: (N, 3, 4) COLMAP cam_from_world per name, if not the model's own images' poses.
+    """
+    if M is None:
+        M = np.full((len(names), 3, 4), np.nan)
+        for i, name in enumerate(names):
+            image = rec.find_image_with_name(name)
+            if image is not None and image.has_pose:
+                M[i] = image.cam_from_world().matrix()
     cams = list(rec.cameras.values())
     if len(cams) != 1:
         raise SfmFailure(f"expected one shared camera in the model, found {len(cams)}")
