@@ -18,6 +18,10 @@ Sections, in the order they appear:
 6. ``prior``: the limb stage's branch choice on CMU subjects the prior never saw
    (:mod:`pipeline.bench_prior`, ``--split report``; the corpus from ``$ARTRAJ_CORPUS``, else
    the shipped clips as a smoke set, which the section then says).
+7. ``e2e``: the whole pipeline on rendered CMU clips that are not walks (jumps, spins, a kick,
+   a one-legged balance, bending over) with every camera kind, per-stage errors
+   (:mod:`pipeline.bench_e2e`; the corpus's clips from ``$ARTRAJ_CORPUS``, else the shipped
+   jumps clip). About 90 s a run.
 
 Each section is written to ``docs/bench/sections/<name>.md`` when it finishes
 and ``BENCHMARKS.md`` is assembled from those files (atomically), so
@@ -29,7 +33,7 @@ The points of figure3, baselines and branch are independent (each carries its ow
 ``--out DIR`` writes ``BENCHMARKS.md``, ``docs/bench/*.png`` and ``docs/bench/sections/`` under DIR
 instead of the repository (what the test suite's smoke check does with ``--quick``).
 
-    python -m pipeline.bench_all [--quick] [--only figure3,baselines,branch,pipeline,real,prior] [--seed 0]
+    python -m pipeline.bench_all [--quick] [--only figure3,baselines,branch,pipeline,real,prior,e2e] [--seed 0]
                                  [--jobs 2] [--out DIR]
 """
 
@@ -56,7 +60,7 @@ from .atomic import write_bytes_atomic, write_text_atomic  # noqa: E402
 from .bench_pool import default_jobs  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
-SECTIONS = ("figure3", "baselines", "branch", "pipeline", "real", "prior")
+SECTIONS = ("figure3", "baselines", "branch", "pipeline", "real", "prior", "e2e")
 PRIOR_TITLE = "## 6. The learned prior, leave subjects out"
 SAMPLES = ("walk_orbit90", "walk_tripod")
 #: --quick runs the pipeline on the still-camera sample alone: about 10 s (the orbit's SfM takes 90 s)
@@ -418,6 +422,15 @@ def run_section(name: str, quick: bool, seed: int, render_only: bool = False,
         body = bench_prior.run(quick=quick, seed=seed, jobs=jobs).split("\n", 1)[1]  # its own title replaced
         return (f"{PRIOR_TITLE}\n\nCommand: `{_command(quick, seed, name)}` with `ARTRAJ_CORPUS` set to the "
                 f"corpus.\n{body}\n{_prior_discussion(body)}\n")
+    if name == "e2e":
+        from . import bench_e2e
+
+        data_path = SECTION_DIR / "e2e.json"
+        if render_only:
+            return bench_e2e.render(json.loads(data_path.read_text()), _command(quick, seed, name))
+        data = bench_e2e.compute(quick=quick, seed=seed)
+        write_text_atomic(data_path, json.dumps(data, indent=1, default=float) + "\n")
+        return bench_e2e.render(data, _command(quick, seed, name))
     raise ValueError(f"unknown section {name!r}; expected one of {', '.join(SECTIONS)}")
 
 

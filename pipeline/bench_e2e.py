@@ -121,13 +121,13 @@ def stage_errors(run: Path, truth: Path) -> dict:
     return out
 
 
-def run_case(clip: Path, start: int, kind: str, work: Path, seed: int = 0) -> dict:
+def run_case(clip: Path, start: int, kind: str, work: Path, seed: int = 0, max_frames: int = FRAMES) -> dict:
     from .mocap import load_mocap
 
     name = f"{clip.stem}_{kind}"
     inp, out = work / f"in_{name}", work / f"run_{name}"
     m = load_mocap(clip)
-    frames = int(min(FRAMES, np.floor((m.n_frames / m.fps - start / 30.0) * 30.0) - 1))
+    frames = int(min(max_frames, np.floor((m.n_frames / m.fps - start / 30.0) * 30.0) - 1))
     log_path = work / f"{name}.log"
     t0 = time.perf_counter()
     with open(log_path, "w") as log:
@@ -155,7 +155,7 @@ def run_case(clip: Path, start: int, kind: str, work: Path, seed: int = 0) -> di
 
 
 def compute(quick: bool = False, keep: Path | None = None, seed: int = 0) -> dict:
-    kinds = KINDS[:2] if quick else KINDS
+    kinds = KINDS[:1] if quick else KINDS  # quick: the still camera alone (no structure from motion)
     rows = []
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="artraj-e2e-") as tmp:
@@ -163,7 +163,7 @@ def compute(quick: bool = False, keep: Path | None = None, seed: int = 0) -> dic
         work.mkdir(parents=True, exist_ok=True)
         for clip, start, label in cases(quick):
             for kind in kinds:
-                r = run_case(clip, start, kind, work, seed)
+                r = run_case(clip, start, kind, work, seed, max_frames=60 if quick else FRAMES)
                 r["label"] = label
                 rows.append(r)
                 print(f"bench_e2e: {label} / {kind}: exit {r.get('code')}, "
@@ -178,8 +178,9 @@ def _f(v, fmt: str) -> str:
 
 
 def render(data: dict, command: str) -> str:
+    n = 60 if data["quick"] else FRAMES
     lines = [SECTION_TITLE, "",
-             f"Command: `{command}`. Each clip rendered by `artraj render` (150 frames at 30 fps or the clip's "
+             f"Command: `{command}`. Each clip rendered by `artraj render` ({n} frames at 30 fps or the clip's "
              "length, 960x540, detector-like keypoints) and run by `artraj run --height-m H` with the subject's "
              "height given (`pipeline/bench_e2e.py` says how each figure is measured). "
              + ("Clips from the CMU corpus (`ARTRAJ_CORPUS`), subjects outside the prior's development split."
@@ -218,7 +219,7 @@ def run(quick: bool = False, seed: int = 0) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m pipeline.bench_e2e", description=__doc__.splitlines()[0])
-    p.add_argument("--quick", action="store_true", help="one clip, two camera kinds")
+    p.add_argument("--quick", action="store_true", help="one clip, the still camera, 60 frames")
     p.add_argument("--keep", type=Path, help="keep the rendered inputs and runs in DIR")
     p.add_argument("--json", type=Path, help="also write the records as JSON")
     a = p.parse_args(argv)
