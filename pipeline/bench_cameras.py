@@ -1,100 +1,241 @@
 """The camera benchmark: ``artraj cameras`` on videos rendered by ``artraj render``.
 
-For every camera kind, a 150-frame 960x540 video of a shipped CMU walk is
-rendered (hand-held jitter), the camera stage is run on it as a user would
-(frames, keypoints2d.json for the mask, intrinsics.json), and the result is
-compared with ``truth/cameras.json`` after the similarity alignment of
-:mod:`sfm.evaluate`: median rotation error (degrees), median camera-centre
-error (percent of the true path length), frames registered by COLMAP itself,
-whether a stationary camera was reported as such, and the stage's wall-clock
-and CPU time (the machine is shared: CPU seconds are the steadier figure).
+Cases: a shipped CMU walk and, with the CMU corpus (``$ARTRAJ_CORPUS``),
+the lambada dance (55_02, a subject that turns and swings its hips in
+place) and jumping jacks (14_06, arms and legs thrown wide, fast), each
+seen by every camera kind: 150 frames at 960x540, hand-held jitter,
+intrinsics.json given. The stage runs as a child process, as a user would
+run it, and is compared with ``truth/cameras.json`` after the similarity
+alignment of :mod:`sfm.evaluate`: median rotation error (degrees), median
+camera-centre error (percent of the true path length), frames registered,
+whether a stationary camera was reported as such.
 
-Targets (issue 5): rotation <= 0.3 deg, centre <= 1% of the path, >= 98% of
-the frames registered, stationary cameras reported stationary, < 90 s on 2 cores.
+Then: the time split of the stage per step, the same case with COLMAP's
+SIFT front end and with the global mapper, and the stage's time and peak
+resident memory on 150, 600 and 1,800 frames.
+
+Times are wall clock on a shared 2-core machine; every figure carries the
+1-minute load average at its end (``load``) and the CPU seconds of the
+process (user + system), the steadier figure.
+
+Targets (issue 24): 150 frames of a moving camera <= 30 s; 1,800 frames
+<= 6 min and growing no faster than linearly; rotation <= 0.1 deg, centre
+<= 0.5% of the path, >= 98% registered on every rendered case; peak memory
+at 1,800 frames <= 3 GB.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import subprocess
+import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
-CLIP = Path(__file__).resolve().parent.parent / "data_samples" / "mocap" / "cmu131_01_walk_bvh11.bvh"
+ROOT = Path(__file__).resolve().parent.parent
+WALK = ROOT / "data_samples" / "mocap" / "cmu131_01_walk_bvh11.bvh"
 KINDS = ("orbit90", "walkby", "stationary_near", "stationary_far")
+MOVING = ("orbit90", "walkby")
+# corpus clips: (path under the corpus, extra render arguments)
+CLIPS = {
+    "walk": (None, ()),
+    "lambada": ("55/55_02.amc", ()),
+    "jacks": ("14/14_06.amc", ()),
+}
+# 14_06 is the corpus's longest clip (44.6 s); read at 89 instead of 120 fps it lasts 60.2 s: 1,800 frames at 30 fps
+LONG = ("14/14_06.amc", ("--mocap-fps", "89"))
 
 
-def _render(out: Path, kind: str, frames: int, size: str, seed: int) -> None:
-    from .cli import main
+@dataclass
+class Timed:
+    code: int
+    wall_s: float
+    cpu_s: float
+    peak_mb: float
+    load: float
+    stderr: str
 
-    code = main(["render", str(CLIP), "--camera", kind, "--frames", str(frames), "--size", size,
-                 "--seed", str(seed), "--out", str(out)])
-    if code != 0:
-        raise RuntimeError(f"artraj render failed for {kind} (exit {code})")
+
+def _child(argv: list[str]) -> Timed:
+    """Run ``python -m pipeline.cli ARGV`` and measure it (os.wait4: the child's own CPU time and peak RSS)."""
+    t0 = time.perf_counter()
+    p = subprocess.Popen([sys.executable, "-m", "pipeline.cli", *argv], cwd=ROOT, stdout=subprocess.DEVNULL,
+                         stderr=subprocess.PIPE, text=True)
+    err = p.stderr.read()
+    _, status, usage = os.wait4(p.pid, 0)
+    p.returncode = os.waitstatus_to_exitcode(status)
+    return Timed(p.returncode, time.perf_counter() - t0, usage.ru_utime + usage.ru_stime, usage.ru_maxrss / 1024,
+                 os.getloadavg()[0], err)
 
 
-def bench_one(run: Path, kind: str) -> dict:
-    """Run the camera stage on a rendered run folder and compare with its truth."""
+def _clip(name: str, corpus: Path | None) -> tuple[Path, tuple[str, ...]] | None:
+    rel, extra = CLIPS[name]
+    if rel is None:
+        return WALK, extra
+    if corpus is None or not (corpus / rel).exists():
+        return None
+    return corpus / rel, extra
+
+
+def _render(out: Path, clip: Path, extra, kind: str, frames: int, size: str, seed: int) -> None:
+    if (out / "truth" / "cameras.json").exists():
+        return
+    r = _child(["render", str(clip), *extra, "--camera", kind, "--frames", str(frames), "--size", size,
+                "--seed", str(seed), "--out", str(out)])
+    if r.code != 0:
+        raise RuntimeError(f"artraj render {clip.name} --camera {kind} failed (exit {r.code}): {r.stderr[-500:]}")
+
+
+def bench_one(run: Path, extra: tuple[str, ...] = ()) -> dict:
+    """Run the camera stage on a rendered run folder (a child process) and compare with its truth."""
+    import numpy as np
     from sfm.evaluate import pose_errors
-    from .cameras import main as cameras
     from .formats import read_cameras
 
-    wall, cpu = time.perf_counter(), time.process_time()
-    cameras(run, progress=False)
-    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+    (run / "cameras.json").unlink(missing_ok=True)
+    t = _child(["cameras", str(run), *extra])
+    row = {"wall_s": t.wall_s, "cpu_s": t.cpu_s, "peak_mb": t.peak_mb, "load": t.load, "code": t.code}
+    if t.code != 0:
+        row["error"] = t.stderr.strip().splitlines()[-1] if t.stderr.strip() else f"exit {t.code}"
+        return row
     est, truth = read_cameras(run / "cameras.json"), read_cameras(run / "truth" / "cameras.json")
     diag = json.loads((run / "cameras.json").read_text())["diagnostics"]
     e = pose_errors(est, truth)
-    row = {"camera": kind, "mode": diag["mode"], "rot_deg": e.median_rotation_deg,
-           "center_pct": 100 * e.median_center_rel, "wall_s": wall, "cpu_s": cpu,
-           "registered": diag.get("registered"), "frames": est.n_frames,
-           "reproj_px": diag.get("mean_reprojection_error_px"), "motion_px": diag.get("motion_check", {}).get("motion_px")}
+    row.update(mode=diag["mode"], rot_deg=e.median_rotation_deg, rot_p90_deg=float(np.nanpercentile(e.rotation_deg, 90)),
+               center_pct=100 * e.median_center_rel, registered=diag.get("registered"), frames=est.n_frames,
+               keyframes=len(diag["keyframes"]) if "keyframes" in diag else None,
+               reproj_px=diag.get("mean_reprojection_error_px"), seconds=diag.get("seconds", {}),
+               seconds_total=diag.get("seconds_total"))
     return row
 
 
-def run(quick: bool = False, seed: int = 0, keep: Path | None = None, kinds: tuple[str, ...] | None = None) -> str:
-    """The benchmark table (markdown). ``keep``: render into (and reuse renders from) this folder."""
+def _f(v, fmt: str) -> str:
+    return "-" if v is None or v != v else format(v, fmt)
+
+
+def _accuracy_table(rows: list[tuple[str, str, dict]]) -> list[str]:
+    out = ["| subject | camera | mode | registered | keyframes | rot. err. deg (median / p90) | "
+           "centre err. % path | reproj. px | wall s (load) | CPU s | peak MB |",
+           "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for subject, kind, r in rows:
+        if r["code"] != 0:
+            out.append(f"| {subject} | {kind} | failed: {r['error']} | | | | | | {r['wall_s']:.1f} ({r['load']:.1f}) | "
+                       f"{r['cpu_s']:.1f} | {r['peak_mb']:.0f} |")
+            continue
+        expect = "sfm" if kind in MOVING else "stationary"
+        mode = r["mode"] + ("" if r["mode"] == expect else f" (expected {expect})")
+        reg = f"{r['registered']}/{r['frames']}" if r["registered"] is not None else "-"
+        out.append(f"| {subject} | {kind} | {mode} | {reg} | {_f(r['keyframes'], 'd')} | "
+                   f"{r['rot_deg']:.3f} / {r['rot_p90_deg']:.3f} | {_f(r['center_pct'], '.3f')} | "
+                   f"{_f(r['reproj_px'], '.2f')} | {r['wall_s']:.1f} ({r['load']:.1f}) | {r['cpu_s']:.1f} | "
+                   f"{r['peak_mb']:.0f} |")
+    return out
+
+
+STEPS = ("tracks", "features", "matching", "mapping", "registration")
+
+
+def _profile_table(rows: list[tuple[str, dict]]) -> list[str]:
+    """Seconds per step from the stage's diagnostics; 'other' is the rest (masks, motion check, reading, writing)."""
+    out = ["| case | tracks / SIFT extraction s | matching s | mapping (with its bundle adjustments) s | "
+           "frames registered against the map s | other s | stage s (load) |",
+           "|---|---|---|---|---|---|---|"]
+    for name, r in rows:
+        if r["code"] != 0:
+            out.append(f"| {name} | failed: {r['error']} | | | | | |")
+            continue
+        s = r["seconds"]
+        first = s.get("tracks", s.get("features"))
+        steps = sum(s.get(k, 0.0) for k in STEPS)
+        other = (r["seconds_total"] or r["wall_s"]) - steps
+        out.append(f"| {name} | {_f(first, '.1f')} | {_f(s.get('matching'), '.1f')} | {_f(s.get('mapping'), '.1f')} | "
+                   f"{_f(s.get('registration'), '.1f') if 'registration' in s else '- (all mapped)'} | "
+                   f"{other:.1f} | {r['seconds_total']:.1f} ({r['load']:.1f}) |")
+    return out
+
+
+def run(quick: bool = False, seed: int = 0, keep: Path | None = None, corpus: Path | None = None,
+        scaling: bool | None = None) -> str:
+    """The benchmark report (markdown). ``keep``: render into (and reuse renders from) this folder."""
     frames, size = (40, "480x270") if quick else (150, "960x540")
-    if kinds is None:
-        kinds = ("orbit90", "stationary_near") if quick else KINDS
-    lines = [f"# Camera benchmark (artraj bench cameras{' --quick' if quick else ''}, seed {seed})", "",
-             f"{CLIP.name}, {frames} frames at {size}, hand-held jitter, intrinsics.json given.", "",
-             "| camera | mode | registered by COLMAP | median rot. err. deg | median centre err. % path | "
-             "reproj. px | wall s | CPU s |",
-             "|---|---|---|---|---|---|---|---|"]
+    corpus = corpus or (Path(os.environ["ARTRAJ_CORPUS"]) if os.environ.get("ARTRAJ_CORPUS") else None)
+    scaling = (not quick) if scaling is None else scaling
+    cases = [("walk", "orbit90"), ("walk", "stationary_near")] if quick else [
+        (s, k) for s in ("walk", "lambada", "jacks") for k in KINDS]
     root = Path(tempfile.mkdtemp(prefix="artraj_bench_cameras_")) if keep is None else keep
+    lines = [f"# Camera benchmark (artraj bench cameras{' --quick' if quick else ''}, seed {seed})", "",
+             f"{frames} frames at {size}, hand-held jitter, intrinsics.json given; walk = {WALK.name}, "
+             f"lambada = CMU 55_02, jacks = CMU 14_06 (from $ARTRAJ_CORPUS). Load: 1-minute load average "
+             f"of the 2-core machine at the end of each run.", ""]
+    skipped = []
     try:
-        for kind in kinds:
-            run_dir = root / kind
-            if not (run_dir / "truth" / "cameras.json").exists():
-                _render(run_dir, kind, frames, size, seed)
-            r = bench_one(run_dir, kind)
-            moving = kind in ("orbit90", "walkby")
-            reg = f"{r['registered']}/{r['frames']}" if r["registered"] is not None else "-"
-            expect = "sfm" if moving else "stationary"
-            mode = r["mode"] + ("" if r["mode"] == expect else f" (expected {expect})")
-            centre = f"{r['center_pct']:.2f}" if r["center_pct"] == r["center_pct"] else "-"
-            reproj = f"{r['reproj_px']:.2f}" if r["reproj_px"] is not None else "-"
-            lines.append(f"| {kind} | {mode} | {reg} | {r['rot_deg']:.3f} | {centre} | {reproj} | "
-                         f"{r['wall_s']:.1f} | {r['cpu_s']:.1f} |")
+        acc = []
+        for subject, kind in cases:
+            clip = _clip(subject, corpus)
+            if clip is None:
+                skipped.append(subject)
+                continue
+            run_dir = root / f"{subject}_{kind}_{frames}"
+            _render(run_dir, *clip, kind, frames, size, seed)
+            acc.append((subject, kind, bench_one(run_dir)))
+        lines += ["## Accuracy", ""] + _accuracy_table(acc)
+        if skipped:
+            lines += ["", f"Not run (no corpus clip): {', '.join(sorted(set(skipped)))}."]
+        prof = [(f"{s} {k}", r) for s, k, r in acc if k in MOVING]
+        if not quick:
+            base = root / f"walk_orbit90_{frames}"
+            for label, extra in (("walk orbit90, --features sift (COLMAP's SIFT on every frame)", ("--features", "sift")),
+                                 ("walk orbit90, --mapper global (GLOMAP)", ("--mapper", "global"))):
+                r = bench_one(base, extra)
+                prof.append((label, r))
+                acc_line = _accuracy_table([("walk", label.split(", ", 1)[1], r)])[-1]
+                lines += ["", acc_line] if r["code"] == 0 else []
+            bench_one(base)  # leave the default's cameras.json
+        lines += ["", "## Where the time goes (seconds per step, from cameras.json diagnostics)", ""]
+        lines += _profile_table(prof)
+        if scaling and corpus is not None and (corpus / LONG[0]).exists():
+            lines += ["", "## Length: CMU 14_06 read at 89 fps, orbit90, 960x540", ""]
+            lines += _scaling(root, corpus / LONG[0], LONG[1], seed)
     finally:
         if keep is None:
             shutil.rmtree(root, ignore_errors=True)
-    lines += ["", "Targets: rotation <= 0.3 deg, centre <= 1% of the path, >= 98% registered, "
-              "stationary cameras reported stationary, < 90 s on 2 cores."]
+    lines += ["", "Targets (issue 24): 150 frames of a moving camera <= 30 s; 1,800 frames <= 6 min, linear; "
+              "rotation <= 0.1 deg, centre <= 0.5% of the path, >= 98% registered on every case; "
+              "peak memory at 1,800 frames <= 3 GB; stationary cameras reported stationary."]
     return "\n".join(lines)
+
+
+def _scaling(root: Path, clip: Path, extra, seed: int) -> list[str]:
+    out = ["| frames | keyframes | registered | rot. err. deg | centre err. % | stage wall s (load) | "
+           "ms per frame | CPU s | peak RSS MB | tracks s | matching s | mapping s | registration s |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for n in (150, 600, 1800):
+        run_dir = root / f"long_{n}"
+        _render(run_dir, clip, extra, "orbit90", n, "960x540", seed)
+        r = bench_one(run_dir)
+        if r["code"] != 0:
+            out.append(f"| {n} | failed: {r['error']} | | | | {r['wall_s']:.1f} ({r['load']:.1f}) | | | | | | | |")
+            continue
+        s = r["seconds"]
+        out.append(f"| {n} | {r['keyframes']} | {r['registered']}/{n} | {r['rot_deg']:.3f} | {r['center_pct']:.3f} | "
+                   f"{r['wall_s']:.1f} ({r['load']:.1f}) | {1000 * r['wall_s'] / n:.0f} | {r['cpu_s']:.1f} | "
+                   f"{r['peak_mb']:.0f} | {s.get('tracks', 0):.1f} | {s.get('matching', 0):.1f} | "
+                   f"{s.get('mapping', 0):.1f} | {s.get('registration', 0):.1f} |")
+    return out
 
 
 if __name__ == "__main__":
     import argparse
-    import logging
 
     p = argparse.ArgumentParser(prog="python -m pipeline.bench_cameras", description=__doc__.splitlines()[0])
-    p.add_argument("--quick", action="store_true", help="40 frames at 480x270, orbit90 and stationary_near")
+    p.add_argument("--quick", action="store_true", help="40 frames at 480x270: walk orbit90 and stationary_near")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--keep", type=Path, default=None, help="keep (and reuse) the rendered run folders here")
-    p.add_argument("--kinds", nargs="+", choices=KINDS, default=None, help="camera kinds (default: all)")
+    p.add_argument("--corpus", type=Path, default=None, help="the CMU corpus (default $ARTRAJ_CORPUS)")
+    p.add_argument("--no-scaling", action="store_true", help="leave out the 150/600/1,800-frame runs")
     a = p.parse_args()
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
-    print(run(quick=a.quick, seed=a.seed, keep=a.keep, kinds=None if a.kinds is None else tuple(a.kinds)))
+    print(run(quick=a.quick, seed=a.seed, keep=a.keep, corpus=a.corpus, scaling=False if a.no_scaling else None))

@@ -1,5 +1,11 @@
 """``artraj cameras RUN``: camera poses by structure from motion (pycolmap) on the static scene.
 
+Correspondences come from corners tracked through the video (``--features
+tracks``, the default: :mod:`sfm.tracks`); COLMAP maps the keyframes and
+every other frame is registered against that map (:mod:`sfm.track_sfm`).
+``--features sift`` is COLMAP's SIFT, sequential matching and incremental
+mapping over every frame (:mod:`sfm.colmap`), 5-7x slower.
+
 Reads the frames (``RUN/frames/``, or extracts them from ``RUN/video.*``
 first, with ``--stride`` and ``--max-size``), ``keypoints2d.json`` when
 present (for the person mask, and for the number of frames and the image
@@ -16,7 +22,8 @@ identity, for every frame. ``--mode sfm`` / ``--mode stationary`` force either.
 ``cameras.json`` ``diagnostics``: ``mode`` ("sfm" or "stationary"),
 ``motion_check`` (``stationary``, ``motion_px``, ``parallax_px``,
 ``threshold_px``, ``parallax_threshold_px``, ``frames_checked``, ``reason``), ``intrinsics`` ("given", "refined",
-"estimated" or "prior"), and for SfM: ``registered`` (frames COLMAP placed),
+"estimated" or "prior"), and for SfM: ``features`` ("tracks" or "sift"),
+``keyframes`` (frame indices mapped, tracks only), ``registered`` (frames placed),
 ``interpolated`` (frame indices whose pose was interpolated: not registered,
 or skipped by ``--stride``), ``mean_reprojection_error_px``,
 ``mean_track_length``, ``num_points3D``, ``model_sizes`` (registered images of
@@ -42,10 +49,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--stride", type=int, default=1, help="use every N-th frame; the others are interpolated")
     p.add_argument("--max-size", type=int, default=None,
                    help="longer image side for extraction and SIFT, pixels (default: frames as they are, SIFT at <= 1600)")
+    p.add_argument("--features", choices=["tracks", "sift"], default="tracks",
+                   help="tracks: corners tracked through the video, keyframes mapped (default); sift: COLMAP's SIFT on every frame")
+    p.add_argument("--mapper", choices=["incremental", "global"], default="incremental",
+                   help="COLMAP's mapper for the keyframes (tracks only): incremental (default) or global (GLOMAP)")
     p.add_argument("--camera-model", default=None, help="COLMAP camera model when estimated (default SIMPLE_RADIAL)")
     p.add_argument("--refine-intrinsics", action="store_true", help="refine intrinsics.json's values in bundle adjustment")
-    p.add_argument("--max-features", type=int, default=None, help="SIFT features per frame (default 1024)")
-    p.add_argument("--overlap", type=int, default=None, help="sequential matching: successors per frame (default 4)")
+    p.add_argument("--max-features", type=int, default=None, help="tracked corners per frame (default 1000), or SIFT features per frame (default 1024)")
+    p.add_argument("--overlap", type=int, default=None, help="keyframes matched with this many following keyframes (default 6), or SIFT frames with this many successors (default 4)")
     p.add_argument("--loop-detection", type=Path, default=None, metavar="VOCAB_TREE",
                    help="also match loop closures, with this COLMAP vocabulary tree file")
     p.add_argument("--stationary-parallax", type=float, default=None,
@@ -59,8 +70,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def main(run_dir: Path, *, mode: str = "auto", stride: int = 1, max_size: int | None = None,
          sfm_options=None, stationary_options=None, keep_database: bool = False,
+         features: str = "tracks", track_options=None, track_sfm_options=None,
          verbose: bool = False, progress: bool | None = None) -> Path:
-    """Run the camera stage on a run folder; returns the cameras.json written."""
+    """Run the camera stage on a run folder; returns the cameras.json written.
+
+    ``features``: "tracks" (``track_options``: :class:`sfm.tracks.TrackOptions`,
+    ``track_sfm_options``: :class:`sfm.track_sfm.TrackSfmOptions`, whose ``sfm``
+    is replaced by ``sfm_options``) or "sift" (``sfm_options`` alone).
+    """
     import numpy as np
     from artraj.camera import CameraTrack
     from sfm.colmap import SfmOptions
@@ -76,6 +93,8 @@ def main(run_dir: Path, *, mode: str = "auto", stride: int = 1, max_size: int | 
     stationary_options = stationary_options or StationaryOptions()
     if mode not in ("auto", "sfm", "stationary"):
         raise InputError(f"--mode {mode!r}: expected auto, sfm or stationary")
+    if features not in ("tracks", "sift"):
+        raise InputError(f"--features {features!r}: expected tracks or sift")
     if stride < 1:
         raise InputError(f"--stride {stride}: expected a positive integer")
     if max_size is not None:
@@ -114,8 +133,9 @@ def main(run_dir: Path, *, mode: str = "auto", stride: int = 1, max_size: int | 
             T = np.broadcast_to(np.eye(4), (n_frames, 4, 4)).copy()
             summary = f"stationary camera: one constant pose for all {n_frames} frames"
         else:
+            front = (features, track_options, track_sfm_options)
             intrinsics, T, more, summary = _structure_from_motion(run, tmp, frames, n_frames, mask_dir, intr, out_size,
-                                                                  sfm_options, verbose, progress)
+                                                                  sfm_options, front, verbose, progress)
             diagnostics.update(more)
             for leftover in [*tmp.glob("database.db*"), tmp / "pairs.txt"]:
                 if not keep_database or leftover.name == "pairs.txt":
@@ -131,7 +151,7 @@ def main(run_dir: Path, *, mode: str = "auto", stride: int = 1, max_size: int | 
     return out
 
 
-def _structure_from_motion(run, tmp: Path, frames, n_frames: int, mask_dir, intr, out_size, options,
+def _structure_from_motion(run, tmp: Path, frames, n_frames: int, mask_dir, intr, out_size, options, front,
                            verbose: bool, progress):
     """SfM on the frames, then every frame's pose: (intrinsics, T_cam_world (N, 4, 4), diagnostics, summary)."""
     import numpy as np
@@ -139,35 +159,86 @@ def _structure_from_motion(run, tmp: Path, frames, n_frames: int, mask_dir, intr
     from sfm.interpolate import fill_poses
     from .errors import InputError
 
+    features, track_options, track_sfm_options = front
     names = [p.name for _, p in frames]
     try:
-        res = reconstruct(frames[0][1].parent, names, tmp, mask_dir=mask_dir, intrinsics=intr,
-                          image_size=out_size, options=options, verbose=verbose, progress=progress)
+        if features == "tracks":
+            res = _from_tracks(frames, tmp, mask_dir, intr, out_size, options, track_options, track_sfm_options,
+                               verbose, progress)
+        else:
+            res = reconstruct(frames[0][1].parent, names, tmp, mask_dir=mask_dir, intrinsics=intr,
+                              image_size=out_size, options=options, verbose=verbose, progress=progress)
     except SfmFailure as e:
-        raise InputError(f"{run.root}: structure from motion failed: {e}") from None
+        raise InputError(f"{run.frames_dir}: structure from motion failed: {e}; if the camera does not move, "
+                         f"use --mode stationary; if its poses are known, put them in cameras.json "
+                         f"(the stage is then skipped)") from None
     n_reg = int(res.registered.sum())
+    lost = [i for (i, _), ok in zip(frames, res.registered) if not ok]
     if n_reg < 0.5 * len(frames):
-        raise InputError(f"{run.root}: COLMAP's largest model registers {n_reg} of {len(frames)} frames, "
-                         "expected at least half (too little texture, overlap or camera motion? "
-                         "see --mode stationary, --overlap)")
+        raise InputError(f"{run.frames_dir}: {n_reg} of {len(frames)} frames registered, expected at least half "
+                         f"(not registered: {_ranges(lost)}); too little texture, overlap or camera motion? "
+                         "see --mode stationary, --overlap, or give cameras.json")
+    if lost:
+        log.warning("cameras: %d frame(s) not registered, their poses interpolated: %s", len(lost), _ranges(lost))
     T_used = np.full((n_frames, 4, 4), np.nan)
     T_used[[i for i, _ in frames]] = res.T_cam_world
     T, filled = fill_poses(T_used)
     diagnostics = {
+        "features": features,
         "intrinsics": ("refined" if options.refine_intrinsics else "given") if intr is not None else "estimated",
         "registered": n_reg, "frames_used": len(frames),
         "interpolated": np.flatnonzero(filled).tolist(),
-        "not_registered": [i for (i, _), ok in zip(frames, res.registered) if not ok],
+        "not_registered": lost,
         "mean_reprojection_error_px": round(res.mean_reprojection_error_px, 4),
         "mean_track_length": round(res.mean_track_length, 3),
         "num_points3D": res.num_points3D, "model_sizes": res.model_sizes,
         "keypoints_per_frame_median": float(np.median(res.keypoints)),
         "seconds": {k: round(v, 2) for k, v in res.seconds.items()},
     }
-    summary = (f"{n_reg}/{len(frames)} frames registered by COLMAP, {int(filled.sum())} interpolated, "
+    if res.keyframes is not None:
+        diagnostics["keyframes"] = [frames[k][0] for k in res.keyframes]
+        diagnostics["inliers_per_frame_median"] = float(np.median(res.inliers[res.registered]))
+    kf = f" ({len(res.keyframes)} keyframes mapped)" if res.keyframes is not None else ""
+    summary = (f"{n_reg}/{len(frames)} frames registered{kf}, {int(filled.sum())} interpolated, "
                f"mean reprojection error {res.mean_reprojection_error_px:.2f} px, "
                f"mean track length {res.mean_track_length:.1f}, {res.num_points3D} points")
     return res.intrinsics, T, diagnostics, summary
+
+
+def _from_tracks(frames, tmp: Path, mask_dir, intr, out_size, options, track_options, track_sfm_options,
+                 verbose: bool, progress):
+    """Corners tracked through the frames, then :func:`sfm.track_sfm.reconstruct_tracks`."""
+    import cv2
+    from tqdm import tqdm
+    from sfm.track_sfm import TrackSfmOptions, reconstruct_tracks
+    from sfm.tracks import TrackOptions, track_video
+
+    def load(k: int):
+        path = frames[k][1]
+        mask = None if mask_dir is None else cv2.imread(str(mask_dir / f"{path.name}.png"), cv2.IMREAD_GRAYSCALE)
+        return cv2.imread(str(path), cv2.IMREAD_GRAYSCALE), mask
+
+    t0 = time.perf_counter()
+    disable = None if progress is None else not progress
+    with tqdm(total=len(frames), desc="tracks", unit="frame", disable=disable) as bar:
+        tracks = track_video(len(frames), load, track_options or TrackOptions(), progress=bar.update)
+    seconds_tracks = time.perf_counter() - t0
+    track_sfm_options = _replace(track_sfm_options or TrackSfmOptions(), sfm=options)
+    res = reconstruct_tracks(tracks, frames[0][1].parent, [p.name for _, p in frames], tmp, intrinsics=intr,
+                             image_size=out_size, options=track_sfm_options, verbose=verbose)
+    return _replace(res, seconds={"tracks": seconds_tracks, **res.seconds})
+
+
+def _ranges(frames: list[int]) -> str:
+    """Frame indices as ranges: [3, 4, 5, 9] -> '3-5, 9'."""
+    out, start = [], None
+    for i, f in enumerate(frames):
+        if start is None:
+            start = f
+        if i + 1 == len(frames) or frames[i + 1] != f + 1:
+            out.append(f"{start}" if start == f else f"{start}-{f}")
+            start = None
+    return ", ".join(out)
 
 
 def _replace(options, **changes):
@@ -284,14 +355,20 @@ def run(args: argparse.Namespace) -> int:
     from sfm.colmap import SfmOptions
     from sfm.stationary import StationaryOptions
 
+    from sfm.track_sfm import TrackSfmOptions
+    from sfm.tracks import TrackOptions
+
     sfm = SfmOptions()
+    tracking, track_sfm = TrackOptions(), TrackSfmOptions(mapper=args.mapper)
     changes = {}
     if args.camera_model is not None:
         changes["camera_model"] = args.camera_model.upper()
     if args.max_features is not None:
         changes["max_num_features"] = args.max_features
+        tracking = _replace(tracking, max_corners=args.max_features)
     if args.overlap is not None:
         changes["overlap"] = args.overlap
+        track_sfm = _replace(track_sfm, overlap=args.overlap)
     if args.loop_detection is not None:
         changes.update(loop_detection=True, vocab_tree_path=args.loop_detection)
     changes.update(refine_intrinsics=args.refine_intrinsics, num_threads=args.threads, seed=args.seed)
@@ -301,5 +378,6 @@ def run(args: argparse.Namespace) -> int:
     if args.stationary_turn is not None:
         stationary = _replace(stationary, max_motion=args.stationary_turn)
     main(args.run, mode=args.mode, stride=args.stride, max_size=args.max_size, sfm_options=_replace(sfm, **changes),
-         stationary_options=stationary, keep_database=args.keep_database, verbose=getattr(args, "verbose", False))
+         stationary_options=stationary, keep_database=args.keep_database, features=args.features,
+         track_options=tracking, track_sfm_options=track_sfm, verbose=getattr(args, "verbose", False))
     return 0

@@ -182,8 +182,9 @@ def _register_all(rec, tracks: Tracks, keys: np.ndarray, names: list[str], optio
         has = p3d >= 0
         point_of_track[tracks.ids[k][has]] = p3d[has]
     point_ids = np.array(list(rec.points3D.keys()), np.int64)
-    xyz = np.array([rec.points3D[int(i)].xyz for i in point_ids]).reshape(-1, 3)
-    row = {int(p): r for r, p in enumerate(point_ids)}
+    xyz = np.full((int(point_ids.max(initial=-1)) + 1, 3), np.nan)  # indexed by point3D_id
+    for i in point_ids:
+        xyz[i] = rec.points3D[int(i)].xyz
     camera = next(iter(rec.cameras.values()))
     est = pycolmap.AbsolutePoseEstimationOptions()
     est.ransac.max_error = options.max_error_px
@@ -203,8 +204,7 @@ def _register_all(rec, tracks: Tracks, keys: np.ndarray, names: list[str], optio
         seen = pid >= 0
         if seen.sum() < options.min_inliers:
             continue
-        rows = np.array([row[int(p)] for p in pid[seen]])
-        answer = pycolmap.estimate_and_refine_absolute_pose(tracks.xy_px[f][seen] + 0.5, xyz[rows], camera,
+        answer = pycolmap.estimate_and_refine_absolute_pose(tracks.xy_px[f][seen] + 0.5, xyz[pid[seen]], camera,
                                                             est, refine)
         if answer is None or int(answer["num_inliers"]) < options.min_inliers:
             continue

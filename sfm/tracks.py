@@ -27,6 +27,7 @@ import numpy as np
 @dataclass(frozen=True, kw_only=True)
 class TrackOptions:
     max_corners: int = 1000  # tracks alive at once, per frame
+    replenish: float = 0.1  # new corners are detected once this share of max_corners is lost (detection is 1/3 of the cost)
     min_distance: float = 0.012  # between corners, fraction of the image diagonal (~13 px at 960x540)
     quality: float = 0.005  # Shi-Tomasi quality level, relative to the frame's strongest corner
     window_px: int = 21
@@ -135,7 +136,7 @@ def _follow(prev, cur, ids, xy, allowed, win, options: TrackOptions):
 def _replenish(grey, allowed, ids, xy, next_id: int, min_dist: float, options: TrackOptions):
     """New corners where the frame has none within ``min_dist``, up to ``max_corners`` tracks."""
     want = options.max_corners - len(xy)
-    if want < 0.05 * options.max_corners:
+    if len(xy) and want < options.replenish * options.max_corners:
         return ids, xy, next_id
     free = np.full(grey.shape, 255, np.uint8) if allowed is None else allowed.copy()
     r = int(round(min_dist))
