@@ -46,7 +46,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from .camera import CameraTrack, undistort
-from .skeleton import PARENTS
+from .rig import HINGES, ROTATED, Rig, fit_rotations, parent_indices, rest_offsets, rig_positions
+from .skeleton import JOINTS, PARENTS
 from .tracks import Keypoints2D, Motion
 
 
@@ -80,11 +81,22 @@ class SmoothingOptions:
     # rendered tripod sample (limb input at 178 px RMS: reprojection 28 px after, against 4.6 px at 1e-4)
     relative_error_tol: float = 1e-4
     marginals: bool = True
+    # Rigid skeleton (the default): the graph is over the root's pose and the joint rotations with one
+    # length per bone (see the module docstring); False: free 3-D points with soft bone lengths.
+    rigid: bool = True
+    sigma_link_m: float = 5e-5  # tie of the auxiliary joint points to the forward kinematics, metres
+    sigma_hinge_rad: float = 0.05  # knee and elbow: off-hinge part of their rotation, radians
+    sigma_length_m: float = 0.01  # prior of each bone length to its estimate from the input, metres
+    sigma_rotation_rad: float = 1.0  # weak prior of each rotation to its start (fixes a straight limb's twist)
+    # rigid: Gauss-Newton steps after each reweighting of the jerk, at most (1 gave the same result as
+    # converging each re-solve on the limb benchmark's walk, in 7 steps instead of 13)
+    reweight_steps: int = 1
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.prior_noise_factor) and self.prior_noise_factor >= 0):
             raise ValueError(f"prior_noise_factor={self.prior_noise_factor} but expected a number >= 0 (0 = off)")
-        for name in ("sigma_px", "huber_k", "sigma_bone_m", "sigma_jerk_mps3", "sigma_prior_m"):
+        for name in ("sigma_px", "huber_k", "sigma_bone_m", "sigma_jerk_mps3", "sigma_prior_m", "sigma_link_m",
+                     "sigma_hinge_rad", "sigma_length_m", "sigma_rotation_rad"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"{name}={value} but expected a positive number")
@@ -98,10 +110,12 @@ class SmoothingOptions:
 
 @dataclass(frozen=True)
 class SmoothingResult:
-    """Smoothed motion (with ``sigma_m`` when marginals were computed) and what the solver did."""
+    """Smoothed motion (with ``sigma_m`` when marginals were computed), its rig (rigid mode) and what the
+    solver did."""
 
     motion: Motion
     diagnostics: dict
+    rig: Rig | None = None
 
 
 def variable_key(f: int, j: int, n_joints: int) -> int:
@@ -197,7 +211,8 @@ def huber_weights(d3: np.ndarray, sigma_m: float, k: float) -> np.ndarray:
 _FRAMES_PER_BLOCK = 3
 
 
-def marginal_sigma_m(graph, values, n_frames: int, n_joints: int) -> np.ndarray:
+def marginal_sigma_m(graph, values, n_frames: int, n_joints: int, slots: dict | None = None,
+                     slots_per_frame: int | None = None, other_dims: dict | None = None) -> np.ndarray:
     """(F, J) marginal standard deviation in metres of every ``X(f J + j)``.
 
     The square root of the largest eigenvalue of each 3x3 marginal
@@ -209,32 +224,68 @@ def marginal_sigma_m(graph, values, n_frames: int, n_joints: int) -> np.ndarray:
     ``_FRAMES_PER_BLOCK`` frames, so a forward Schur pass and a backward
     (Rauch-Tung-Striebel) pass give every diagonal block of its inverse in
     O(F) dense steps.
+
+    ``slots`` (rigid graph): key -> (frame, slot) for every 3-dof per-frame
+    variable, the joint points first (slot j for ``X(f J + j)``), then the
+    rotations, ``slots_per_frame`` of them; a key not in it (the bone
+    lengths, of dimension ``other_dims[key]``) is held fixed, so the figure
+    is conditional on it. None: the free-point graph, ``X(f J + j)`` only.
     """
     import gtsam
 
     lin = graph.linearize(values)
     F, J = n_frames, n_joints
-    n = _FRAMES_PER_BLOCK * J * 3
+    S = J if slots_per_frame is None else slots_per_frame
+    if slots is None:
+        base = gtsam.symbol("x", 0)
+        slots = {base + f * J + j: (f, j) for f in range(F) for j in range(J)}
+    other_dims = other_dims or {}
+    n = _FRAMES_PER_BLOCK * S * 3
     nb = -(-F // _FRAMES_PER_BLOCK)
-    D = np.zeros((nb, n, n))
     B = np.zeros((max(nb - 1, 0), n, n))  # B[s] = H[block s, block s + 1]
-    base = gtsam.symbol("x", 0)
+    # Every factor's information entries, placed by (block, offset) and summed with one bincount each
+    # for the diagonal and the super-diagonal blocks.
+    d_idx, d_val, b_idx, b_val = [], [], [], []
     for i in range(lin.size()):
         factor = lin.at(i)
-        ks = [int(k - base) for k in factor.keys()]
-        info = factor.information()
-        for a, ka in enumerate(ks):
-            sa, oa = divmod(3 * ka, n)
-            for b, kb in enumerate(ks):
-                sb, ob = divmod(3 * kb, n)
-                block = info[3 * a:3 * a + 3, 3 * b:3 * b + 3]
-                if sa == sb:
-                    D[sa, oa:oa + 3, ob:ob + 3] += block
-                elif sb == sa + 1:
-                    B[sa, oa:oa + 3, ob:ob + 3] += block
-    pad = nb * n - 3 * F * J  # variables past the last frame: independent, unit information
+        cols, glob = [], []
+        col = 0
+        for k in factor.keys():
+            if k in slots:
+                f, slot = slots[k]
+                cols.append(np.arange(col, col + 3))
+                glob.append(3 * (f * S + slot) + np.arange(3))
+                col += 3
+            else:
+                col += other_dims[k]
+        if not cols:
+            continue
+        cols, glob = np.concatenate(cols), np.concatenate(glob)
+        info = factor.information()[np.ix_(cols, cols)]
+        blk, off = np.divmod(glob, n)
+        same = blk[:, None] == blk[None, :]
+        nxt = blk[None, :] == blk[:, None] + 1
+        flat = (blk[:, None] * n + off[:, None]) * n + off[None, :]
+        d_idx.append(flat[same])
+        d_val.append(info[same])
+        b_idx.append(flat[nxt])
+        b_val.append(info[nxt])
+    D = np.bincount(np.concatenate(d_idx), np.concatenate(d_val), minlength=nb * n * n).reshape(nb, n, n)
+    if nb > 1:
+        B = np.bincount(np.concatenate(b_idx), np.concatenate(b_val), minlength=(nb - 1) * n * n)
+        B = B[:(nb - 1) * n * n].reshape(nb - 1, n, n)
+    pad = nb * n - 3 * F * S  # variables past the last frame: independent, unit information
     if pad:
         D[-1, n - pad:, n - pad:] += np.eye(pad)
+    if S > J:
+        # The rotations only meet their own frame's points: Schur them out of each diagonal block (the
+        # points' marginal information), so the recursion runs on blocks of points alone.
+        slot = (np.arange(n) // 3) % S
+        xs, rs = np.flatnonzero(slot < J), np.flatnonzero(slot >= J)
+        Dxr = D[:, xs][:, :, rs]
+        D = D[:, xs][:, :, xs] - Dxr @ np.linalg.solve(D[:, rs][:, :, rs], np.swapaxes(Dxr, 1, 2))
+        B = B[:, xs][:, :, xs]
+        n, S = len(xs), J
     G = np.zeros_like(D)  # G[s] = inverse of the Schur complement of block s given blocks < s
     G[0] = np.linalg.inv(D[0])
     for s in range(1, nb):
@@ -247,8 +298,106 @@ def marginal_sigma_m(graph, values, n_frames: int, n_joints: int) -> np.ndarray:
         blocks.append(cov)
     blocks.reverse()
     diag = np.stack([[c[3 * v:3 * v + 3, 3 * v:3 * v + 3] for v in range(n // 3)] for c in blocks])
-    diag = diag.reshape(nb * _FRAMES_PER_BLOCK, J, 3, 3)[:F]
+    diag = diag.reshape(nb * _FRAMES_PER_BLOCK, S, 3, 3)[:F, :J]
     return np.sqrt(np.maximum(np.linalg.eigvalsh(diag)[..., -1], 0.0))
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) cross-product matrices [v]x of (..., 3) vectors."""
+    K = np.zeros(v.shape[:-1] + (3, 3))
+    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
+    return K - np.swapaxes(K, -1, -2)
+
+
+class _Kinematics:
+    """The per-frame kinematic factor of the rigid graph (a GTSAM ``CustomFactor``).
+
+    Keys: the frame's 15 joint points ``X``, the rotations ``R_world_j`` of
+    the joints in :data:`artraj.rig.ROTATED` (GTSAM ``Rot3``, retracted as
+    ``R Exp(w)``), and the one bone-length vector ``L`` (14, metres) shared by
+    all frames. Residual, whitened by ``sigma_link_m`` and ``sigma_hinge_rad``:
+
+    - per bone j with parent p: ``X_j - X_p - R_p (L_j u_j)``, u_j the unit
+      rest direction (3 rows each): the points are the forward kinematics;
+    - per knee and elbow with rest hinge axis h: ``R_lower h - R_upper h``
+      (3 rows): zero when the lower joint turns about the hinge only.
+
+    One factor per frame (not per bone) so that GTSAM calls back into
+    Python F times per linearisation, not 18 F.
+    """
+
+    def __init__(self, offsets_m: np.ndarray) -> None:
+        par = parent_indices()
+        self.bones = np.arange(1, len(JOINTS))
+        self.parent = par[1:]
+        self.slot = np.array([ROTATED.index(JOINTS[p]) for p in self.parent])  # rotation of each bone's parent
+        self.dirs = offsets_m[1:] / np.linalg.norm(offsets_m[1:], axis=1, keepdims=True)
+        self.hinge_up = np.array([ROTATED.index(u) for u, _, _ in HINGES])
+        self.hinge_lo = np.array([ROTATED.index(lo) for _, lo, _ in HINGES])
+        self.hinge_axis = np.array([h for _, _, h in HINGES], dtype=float)
+        nb, nh = len(self.bones), len(HINGES)
+        self.n_rows = 3 * nb + 3 * nh
+        self.HX = []  # constant Jacobians of the residual in each joint point
+        for j in range(len(JOINTS)):
+            H = np.zeros((self.n_rows, 3))
+            for b, (c, p) in enumerate(zip(self.bones, self.parent)):
+                if c == j:
+                    H[3 * b:3 * b + 3] += np.eye(3)
+                if p == j:
+                    H[3 * b:3 * b + 3] -= np.eye(3)
+            self.HX.append(H)
+
+    def noise(self, sigma_link_m: float, sigma_hinge_rad: float):
+        import gtsam
+
+        sig = np.r_[np.full(3 * len(self.bones), sigma_link_m), np.full(3 * len(HINGES), sigma_hinge_rad)]
+        return gtsam.noiseModel.Diagonal.Sigmas(sig)
+
+    def residual(self, X: np.ndarray, R: np.ndarray, L: np.ndarray, want_jacobians: bool):
+        """Residual (n_rows,) and, if asked, Jacobians in X (list), R (list) and L, from (15, 3), (10, 3, 3), (14,)."""
+        nb = len(self.bones)
+        o = L[:, None] * self.dirs  # (14, 3) offsets in the parent's frame
+        Rp = R[self.slot]  # (14, 3, 3)
+        Ro = np.einsum("bij,bj->bi", Rp, o)
+        Rl, Ru = R[self.hinge_lo], R[self.hinge_up]
+        e = np.concatenate([(X[self.bones] - X[self.parent] - Ro).ravel(),
+                            (np.einsum("hij,hj->hi", Rl, self.hinge_axis)
+                             - np.einsum("hij,hj->hi", Ru, self.hinge_axis)).ravel()])
+        if not want_jacobians:
+            return e, None
+        HR = np.zeros((len(ROTATED), self.n_rows, 3))
+        # d(R Exp(w) o)/dw = -R [o]x, and the residual has -R o
+        blocks = Rp @ _skew(o)
+        for b in range(nb):
+            HR[self.slot[b], 3 * b:3 * b + 3] += blocks[b]
+        hx = _skew(self.hinge_axis)
+        for i in range(len(HINGES)):
+            rows = slice(3 * nb + 3 * i, 3 * nb + 3 * i + 3)
+            HR[self.hinge_lo[i], rows] -= Rl[i] @ hx[i]
+            HR[self.hinge_up[i], rows] += Ru[i] @ hx[i]
+        HL = np.zeros((self.n_rows, nb))
+        d = -np.einsum("bij,bj->bi", Rp, self.dirs)
+        for b in range(nb):
+            HL[3 * b:3 * b + 3, b] = d[b]
+        return e, (self.HX, list(HR), HL)
+
+    def factor(self, keys_x: list[int], keys_r: list[int], key_l: int, noise):
+        import gtsam
+
+        kx, kr = list(keys_x), list(keys_r)
+
+        def error(this, values, H):
+            X = np.array([values.atPoint3(k) for k in kx])
+            R = np.array([values.atRot3(k).matrix() for k in kr])
+            L = values.atVector(key_l)
+            e, jac = self.residual(X, R, L, H is not None)
+            if H is not None:
+                HX, HR, HL = jac
+                for i, h in enumerate(HX + HR + [HL]):
+                    H[i] = h
+            return e
+
+        return gtsam.CustomFactor(noise, kx + kr + [key_l], error)
 
 
 def _pinhole_keypoints(cameras: CameraTrack, kp: Keypoints2D) -> np.ndarray:
@@ -314,6 +463,13 @@ def smooth_motion(
 
     graph = gtsam.NonlinearFactorGraph()
     values = gtsam.Values()
+    if options.rigid:
+        if limbs.joints != JOINTS:
+            raise ValueError(f"the rigid graph needs the artraj15 joints {JOINTS} in that order, got {limbs.joints} "
+                             "(rigid=False smooths any joint set)")
+        kin, offsets, R0 = _rigid_start(limbs.positions_world, X0, lengths_m)
+        X0 = rig_positions(X0[:, 0], R0, offsets, parent_indices())
+        _add_rigid(graph, values, kin, offsets, R0, F, options)
     for f in range(F):
         for j in range(J):
             values.insert(key(f, j), gtsam.Point3(*X0[f, j]))
@@ -337,8 +493,8 @@ def smooth_motion(
 
     # Bone-length constancy between each joint and its parent.
     bone_noise = gtsam.noiseModel.Isotropic.Sigma(1, options.sigma_bone_m)
-    bones = [(j, limbs.joints.index(PARENTS[name])) for j, name in enumerate(limbs.joints)
-             if PARENTS[name] in limbs.joints and np.isfinite(lengths_m[j])]
+    bones = [] if options.rigid else [(j, limbs.joints.index(PARENTS[name])) for j, name in enumerate(limbs.joints)
+                                      if PARENTS[name] in limbs.joints and np.isfinite(lengths_m[j])]
     for f in range(F):
         for j, p in bones:
             graph.add(gtsam.RangeFactor3(key(f, j), key(f, p), float(lengths_m[j]), bone_noise))
@@ -383,6 +539,8 @@ def smooth_motion(
 
     def positions(vals) -> np.ndarray:
         """(F, J, 3) from the values (keys x(f J + j) in order, so frame-major)."""
+        if options.rigid:  # extractPoint3 would take the length vector's first three numbers too
+            return np.array([vals.atPoint3(key(f, j)) for f in range(F) for j in range(J)]).reshape(F, J, 3)
         return gtsam.utilities.extractPoint3(vals).reshape(F, J, 3)
 
     graph = with_jerk(None)
@@ -392,24 +550,41 @@ def smooth_motion(
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(options.max_iterations)
     params.setRelativeErrorTol(options.relative_error_tol)
+    if options.rigid:
+        # COLAMD's ordering, computed once for all the Gauss-Newton steps (it is 2x faster to eliminate
+        # than frame by frame with the lengths last, measured)
+        ordering = gtsam.Ordering.ColamdNonlinearFactorGraph(graph)
     initial_error = graph.error(values)
     result, iterations = values, 0
     for r in range(1 + (options.jerk_reweights if robust else 0)):
         if r:
             graph = with_jerk(positions(result))
-        optimizer = gtsam.LevenbergMarquardtOptimizer(graph, result, params)
-        result = optimizer.optimize()
-        iterations += int(optimizer.iterations())
+        if options.rigid:
+            result, n = _solve_on_skeleton(graph, result, ordering, offsets, F, options,
+                                           options.max_iterations if r == 0 else options.reweight_steps)
+            iterations += n
+        else:
+            optimizer = gtsam.LevenbergMarquardtOptimizer(graph, result, params)
+            result = optimizer.optimize()
+            iterations += int(optimizer.iterations())
     t_solve = time.perf_counter() - t0 - t_build
 
     X = positions(result)
-    sigma = None
+    sigma, rig, rigid_diag = None, None, {}
+    if options.rigid:
+        rig, X, rigid_diag = _rigid_result(graph, result, X, offsets, F, options.marginals)
     if options.marginals:
-        sigma = marginal_sigma_m(graph, result, F, J)
+        if options.rigid:
+            slots = {key(f, j): (f, j) for f in range(F) for j in range(J)}
+            slots.update({_rotation_key(f, k): (f, J + k) for f in range(F) for k in range(len(ROTATED))})
+            sigma = marginal_sigma_m(graph, result, F, J, slots, J + len(ROTATED), {_LENGTH_KEY(): J - 1})
+        else:
+            sigma = marginal_sigma_m(graph, result, F, J)
     seconds = time.perf_counter() - t0
     diagnostics = {
         "factors": {"reprojection": int(use.sum()), "bone_length": len(bones) * F, "smoothness": n_smooth,
-                    "prior": int(has_limb.sum())},
+                    "prior": int(has_limb.sum()), "kinematic": F if options.rigid else 0},
+        **rigid_diag,
         "graph_error_initial": float(initial_error),
         "graph_error_final": float(graph.error(result)),
         "iterations": iterations,
@@ -427,4 +602,139 @@ def smooth_motion(
     diag = dict(limbs.diagnostics)
     diag["smoothing"] = diagnostics
     motion = Motion(X, limbs.fps, limbs.joints, limbs.units, diag, sigma)
-    return SmoothingResult(motion, diagnostics)
+    return SmoothingResult(motion, diagnostics, rig)
+
+
+def _rotation_key(f: int, k: int) -> int:
+    """GTSAM key of the world rotation of joint ``ROTATED[k]`` in frame f: ``R(f * 10 + k)``."""
+    import gtsam
+
+    return gtsam.symbol("r", f * len(ROTATED) + k)
+
+
+def _LENGTH_KEY() -> int:  # noqa: N802
+    """GTSAM key of the bone-length vector (14, metres): ``L(0)``."""
+    import gtsam
+
+    return gtsam.symbol("l", 0)
+
+
+def _rigid_start(positions: np.ndarray, filled: np.ndarray, lengths_m: np.ndarray):
+    """The kinematic factor maker, the (15, 3) rest offsets and (F, 15, 3, 3) start rotations.
+
+    Offsets from ``lengths_m`` where given, else the input's median bone
+    lengths (:func:`artraj.rig.rest_offsets`); rotations fitted to the input
+    positions (gaps slerped) with the root where ``filled`` puts it.
+    """
+    offsets = rest_offsets(positions, lengths_m)
+    known = np.where(np.all(np.isfinite(positions), axis=-1, keepdims=True), positions, np.nan)
+    known[:, 0] = filled[:, 0]
+    R0 = fit_rotations(known, offsets)
+    return _Kinematics(offsets), offsets, R0
+
+
+def _add_rigid(graph, values, kin: _Kinematics, offsets: np.ndarray, R0: np.ndarray, F: int,
+               options: SmoothingOptions) -> None:
+    """Rotation and length variables, the per-frame kinematic factors and their weak priors."""
+    import gtsam
+
+    J = len(JOINTS)
+    L0 = np.linalg.norm(offsets[1:], axis=1)
+    values.insert(_LENGTH_KEY(), L0)
+    graph.add(gtsam.PriorFactorVector(_LENGTH_KEY(), L0, gtsam.noiseModel.Isotropic.Sigma(J - 1,
+                                                                                          options.sigma_length_m)))
+    rot_noise = gtsam.noiseModel.Isotropic.Sigma(3, options.sigma_rotation_rad)
+    kin_noise = kin.noise(options.sigma_link_m, options.sigma_hinge_rad)
+    cols = [JOINTS.index(n) for n in ROTATED]
+    for f in range(F):
+        keys_r = [_rotation_key(f, k) for k in range(len(ROTATED))]
+        for k, c in zip(keys_r, cols):
+            R = gtsam.Rot3(R0[f, c])
+            values.insert(k, R)
+            graph.add(gtsam.PriorFactorRot3(k, R, rot_noise))
+        graph.add(kin.factor([variable_key(f, j, J) for j in range(J)], keys_r, _LENGTH_KEY(), kin_noise))
+
+
+def _project_onto_skeleton(values, offsets: np.ndarray, F: int):
+    """Values with every joint point reset to the forward kinematics of the root, rotations and lengths."""
+    import gtsam
+
+    J = len(JOINTS)
+    dirs = offsets[1:] / np.linalg.norm(offsets[1:], axis=1, keepdims=True)
+    off = np.zeros_like(offsets)
+    off[1:] = values.atVector(_LENGTH_KEY())[:, None] * dirs
+    par = parent_indices()
+    cols = [JOINTS.index(n) for n in ROTATED]
+    R = np.zeros((F, J, 3, 3))
+    R[:, cols] = [[values.atRot3(_rotation_key(f, k)).matrix() for k in range(len(ROTATED))] for f in range(F)]
+    root = np.array([values.atPoint3(variable_key(f, 0, J)) for f in range(F)])
+    X = rig_positions(root, R, off, par)
+    out = gtsam.Values(values)
+    for f in range(F):
+        for j in range(1, J):
+            out.update(variable_key(f, j, J), X[f, j])
+    return out
+
+
+def _solve_on_skeleton(graph, values, ordering, offsets: np.ndarray, F: int, options: SmoothingOptions,
+                       max_steps: int):
+    """Gauss-Newton on the rigid graph, each step followed by a retraction onto the skeleton.
+
+    The joint points are tied to the forward kinematics by a stiff factor
+    (``sigma_link_m``); GTSAM's Levenberg-Marquardt cannot move along it (a
+    rotation step that the linearisation keeps on the skeleton leaves it at
+    second order, which the stiff tie punishes, so every step was refused,
+    measured). So each Gauss-Newton step (GTSAM linearises and solves) is
+    followed by resetting the points to the forward kinematics of the new
+    rotations, lengths and root: the iterate is always a rigid skeleton and
+    the step is the Gauss-Newton step over the rotations, root and lengths.
+    A step that raises the error is halved (up to 6 times). Stops when the
+    error falls by less than ``relative_error_tol`` or after
+    ``max_iterations``. Returns the values and the number of steps taken.
+    """
+    error = graph.error(values)
+    n = 0
+    for n in range(1, max_steps + 1):
+        delta = graph.linearize(values).optimize(ordering)
+        for _ in range(7):
+            trial = _project_onto_skeleton(values.retract(delta), offsets, F)
+            new_error = graph.error(trial)
+            if new_error <= error:
+                break
+            delta = delta.scale(0.5)
+        else:
+            return values, n
+        values, old = trial, error
+        error = new_error
+        if old - error <= options.relative_error_tol * old:
+            break
+    return values, n
+
+
+def _rigid_result(graph, result, X_points: np.ndarray, offsets: np.ndarray, F: int, marginals: bool):
+    """The solved rig, its forward-kinematics positions (F, 15, 3) and the rigid diagnostics."""
+    import gtsam
+
+    dirs = offsets[1:] / np.linalg.norm(offsets[1:], axis=1, keepdims=True)
+    L = result.atVector(_LENGTH_KEY())
+    off = np.zeros_like(offsets)
+    off[1:] = L[:, None] * dirs
+    par = parent_indices()
+    R = np.empty((F, len(JOINTS), 3, 3))
+    for j, name in enumerate(JOINTS):  # parents first: a leaf takes its parent's frame
+        if name in ROTATED:
+            k = ROTATED.index(name)
+            R[:, j] = [result.atRot3(_rotation_key(f, k)).matrix() for f in range(F)]
+        else:
+            R[:, j] = R[:, par[j]]
+    X = rig_positions(X_points[:, 0], R, off, par)
+    sigma_L = np.full(len(JOINTS), np.nan)
+    if marginals:
+        cov = gtsam.Marginals(graph, result).marginalCovariance(_LENGTH_KEY())
+        sigma_L[1:] = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    rig = Rig(off, sigma_L, R)
+    gap = np.linalg.norm(X - X_points, axis=-1)
+    diag = {"bone_lengths_m": {n: round(float(v), 6) for n, v in zip(JOINTS[1:], L)},
+            "bone_length_sigma_m": {n: _number(v) for n, v in zip(JOINTS[1:], sigma_L[1:])},
+            "kinematic_gap_m": float(gap.max())}
+    return rig, X, diag

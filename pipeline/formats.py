@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from artraj.camera import CameraTrack, Intrinsics, check_rigid
+from artraj.rig import Rig
 from artraj.skeleton import JOINTS, Skeleton
 from artraj.tracks import Keypoints2D, Motion
 
@@ -441,22 +442,101 @@ def read_motion(path: PathLike) -> Motion:
     return _parse_motion(*J.load_document(path))
 
 
-def write_motion(path: PathLike, motion: Motion) -> Path:
-    """Write ``motion.json`` / ``root.json``; a joint with a NaN coordinate is written as null."""
+def write_motion(path: PathLike, motion: Motion, rig: Rig | None = None) -> Path:
+    """Write ``motion.json`` / ``root.json``; a joint with a NaN coordinate is written as null.
+
+    With a ``rig`` (the smoothing stage's rigid skeleton, artraj15 joints), also ``skeleton`` (rest
+    offsets and length sigmas) and each frame's ``rotations_world`` (FORMATS: docs/formats.md).
+    """
     where = J.Where(os.fspath(path))
     X = J.rounded(motion.positions_world, decimals=6)
     known = ~np.isnan(motion.positions_world).any(axis=-1)
     sigma = None if motion.sigma_m is None else J.rounded(motion.sigma_m, decimals=6)
+    if rig is not None and (rig.n_frames != motion.n_frames or rig.joints != motion.joints):
+        raise ValueError(f"rig of {rig.n_frames} frames x {rig.joints} but motion of {motion.n_frames} x {motion.joints}")
+    quats = None if rig is None else J.rounded(_quaternions_xyzw(rig.rotations_world), decimals=9)
     frames = []
     for f in range(motion.n_frames):
         frame: dict[str, Any] = {"index": f, "positions_world": [
             X[f][j] if known[f, j] else None for j in range(len(motion.joints))]}
         if sigma is not None:
             frame["sigma_m"] = sigma[f]
+        if quats is not None:
+            frame["rotations_world"] = quats[f]
         frames.append(frame)
     doc = {"format": MOTION_FORMAT, "units": motion.units, "fps": float(motion.fps), "joints": list(motion.joints),
-           "frames": frames, "diagnostics": J.plain(where, motion.diagnostics, "diagnostics")}
-    return _write(where, doc, _parse_motion)
+           "frames": frames}
+    if rig is not None:
+        sig = [None if not np.isfinite(v) else round(float(v), 9) for v in rig.length_sigma_m]
+        doc["skeleton"] = {"rest_frame": RIG_REST_FRAME, "offsets_m": J.rounded(rig.offsets_m, decimals=9),
+                           "length_sigma_m": sig}
+    doc["diagnostics"] = J.plain(where, motion.diagnostics, "diagnostics")
+    return _write(where, doc, _parse_motion_and_rig)
+
+
+#: What the rig's rest frames are (motion.json ``skeleton.rest_frame``).
+RIG_REST_FRAME = "x left, y up, z forward of the subject"
+
+
+def _quaternions_xyzw(R: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    F, n = R.shape[:2]
+    return Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat().reshape(F, n, 4)
+
+
+def _parse_rig(where: J.Where, doc: Any, motion: Motion) -> Rig | None:
+    """The rig of a motion.json (``skeleton`` and every frame's ``rotations_world``), None if it has none."""
+    from scipy.spatial.transform import Rotation
+
+    skel = doc.get("skeleton")
+    if skel is None:
+        return None
+    if motion.joints != JOINTS:
+        raise where.error("skeleton", f"given for joints {list(motion.joints)}; expected the artraj15 joints")
+    skel = J.json_object(where, skel, "skeleton")
+    if skel.get("rest_frame") != RIG_REST_FRAME:
+        raise where.error("skeleton.rest_frame", f"{skel.get('rest_frame')!r}, expected {RIG_REST_FRAME!r}")
+    n = len(JOINTS)
+    rows = J.json_list(where, J.member(where, skel, "offsets_m", "skeleton.offsets_m", "one [x, y, z] per joint"),
+                       "skeleton.offsets_m", n, "one [x, y, z] per joint in `joints`")
+    offsets = np.array([J.vector(where, r, f"skeleton.offsets_m[{j}]", 3, "numbers [x, y, z]", JOINTS[j])
+                        for j, r in enumerate(rows)])
+    lengths = np.linalg.norm(offsets, axis=1)
+    if np.any(np.abs(offsets[0]) > 0):
+        raise where.error("skeleton.offsets_m[0] (pelvis)", f"{offsets[0].tolist()}, expected [0, 0, 0] for the root")
+    for j in range(1, n):
+        if not 0.001 <= lengths[j] <= 2.0:
+            raise where.error(f"skeleton.offsets_m[{j}] ({JOINTS[j]})",
+                              f"a bone of {lengths[j]:.6g} m, expected 0.001 to 2 m")
+    sigma = _sigmas(where, J.member(where, skel, "length_sigma_m", "skeleton.length_sigma_m", "one per joint"),
+                    "skeleton.length_sigma_m", JOINTS)
+    frames = J.frame_list(where, doc)
+    q = np.empty((len(frames), n, 4))
+    for f, frame in enumerate(frames):
+        name = f"frames[{f}].rotations_world"
+        entries = J.json_list(where, J.member(where, frame, "rotations_world", name, "one [x, y, z, w] per joint"),
+                              name, n, "one unit quaternion [x, y, z, w] per joint in `joints`")
+        for j, e in enumerate(entries):
+            q[f, j] = J.vector(where, e, f"{name}[{j}]", 4, "a unit quaternion [x, y, z, w]", JOINTS[j])
+            if abs(np.linalg.norm(q[f, j]) - 1.0) > 1e-6:
+                raise where.error(J.named(f"{name}[{j}]", JOINTS[j]),
+                                  f"norm {np.linalg.norm(q[f, j]):.9g}, expected a unit quaternion (norm 1)")
+    R = Rotation.from_quat(q.reshape(-1, 4)).as_matrix().reshape(len(frames), n, 3, 3)
+    return Rig(offsets, sigma, R)
+
+
+def _parse_motion_and_rig(where: J.Where, doc: Any) -> tuple[Motion, Rig | None]:
+    motion = _parse_motion(where, doc)
+    return motion, _parse_rig(where, doc, motion)
+
+
+def read_motion_rig(path: PathLike) -> Rig | None:
+    """The rigid skeleton of a ``motion.json`` (rest offsets, length sigmas, per-frame world rotations).
+
+    None for a motion.json without one (older files, motion capture, root.json, the limb result).
+    """
+    return _parse_motion_and_rig(*J.load_document(path))[1]
 
 
 #: root.json has the motion schema, holding the root part's joints only.

@@ -1,5 +1,11 @@
 """``artraj smooth RUN``: the smoothing factor graph (GTSAM) on the limb stage's output.
 
+By default the graph is over the rigid skeleton (the root's pose, the joint
+rotations and one length per bone, :mod:`artraj.smoothing`), and
+``motion.json`` also carries the skeleton (rest offsets, length sigmas) and
+every frame's joint rotations; ``--free-points`` smooths free 3-D points
+with soft bone lengths instead (the graph before issue 21).
+
 Reads ``motion_limbs.json``, the limb stage's result (a ``motion.json``
 that is not smoothed, i.e. just written by the limb stage, is first copied
 there, replacing an older one), ``keypoints2d.json``, ``cameras.json`` and, when
@@ -49,6 +55,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="prior to the limb result at least this many times its own measured frame-to-frame noise; "
                         f"0 = always --sigma-prior-m (default {d.prior_noise_factor:g})")
     p.add_argument("--no-marginals", action="store_true", help="skip the marginal standard deviations")
+    p.add_argument("--free-points", action="store_true",
+                   help="smooth free 3-D points with soft bone lengths (--sigma-bone-m) instead of the rigid "
+                        "skeleton (joint rotations, one length per bone); motion.json then has no rotations")
 
 
 def main(run_dir: Path, options=None) -> Path:
@@ -116,7 +125,7 @@ def main(run_dir: Path, options=None) -> Path:
                 lengths[i] = skel.length(j)
 
     result = smooth_motion(limbs, cams, kp, lengths, options)
-    out = write_motion(run.motion, result.motion)
+    out = write_motion(run.motion, result.motion, result.rig)
     seconds = time.perf_counter() - t0
     record_stage(run.root, "smooth", seconds)
     d = result.diagnostics
@@ -127,6 +136,10 @@ def main(run_dir: Path, options=None) -> Path:
     log.info("smoothed %d frames x %d joints in %d iterations: reprojection %s -> %s px, "
              "jitter %s -> %s m/s^3, %d bridged frames", limbs.n_frames, len(limbs.joints), d["iterations"],
              *fig.values(), d["bridged_frames"])
+    if result.rig is not None:
+        log.info("rigid skeleton: bone lengths %s mm (+- marginal sigma)", ", ".join(
+            f"{j} {1e3 * L:.1f}" + ("" if not np.isfinite(s) else f" +- {1e3 * s:.1f}")
+            for j, L, s in zip(limbs.joints[1:], result.rig.lengths_m[1:], result.rig.length_sigma_m[1:])))
     log.info("wrote %s in %.1f s", out, seconds)
     return out
 
@@ -139,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
         options = SmoothingOptions(smoothing=args.smoothing, sigma_px=args.sigma_px, sigma_jerk_mps3=args.sigma_jerk,
                                    jerk_huber_k=args.jerk_huber_k, jerk_reweights=args.jerk_reweights,
                                    huber_k=args.huber_k, prior_noise_factor=args.prior_noise_factor, sigma_bone_m=args.sigma_bone_m, sigma_prior_m=args.sigma_prior_m,
-                                   marginals=not args.no_marginals)
+                                   marginals=not args.no_marginals, rigid=not args.free_points)
     except ValueError as e:
         raise InputError(f"option: {e}") from None
     main(args.run, options)

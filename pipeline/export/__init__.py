@@ -43,9 +43,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--world-up", default="auto",
                    help="up in the motion's world: auto (cameras.json up_world, else +y), "
                         "x, y, z, -x, -y, -z, or 'X,Y,Z'")
+    p.add_argument("--stretch", action="store_true",
+                   help="solve the rotations from the positions and give joints whose distance to their parent "
+                        "varies per-frame translations (raw motion capture), even when motion.json has the "
+                        "smoothing stage's rigid skeleton (by default that is written as it is: fixed offsets, "
+                        "rotations only)")
     p.add_argument("--rigid", action="store_true",
-                   help="rotations only, never stretch translations (joints whose distance to their parent varies "
-                        "are then placed at the skeleton's bone length)")
+                   help="for a motion without a rigid skeleton: rotations only, never stretch translations (joints "
+                        "whose distance to their parent varies are then placed at the skeleton's bone length)")
     p.add_argument("--stretch-tol-mm", type=float, default=0.5,
                    help="a joint whose offset from its parent departs from the rest pose by more than this gets "
                         "per-frame translations (default 0.5 mm)")
@@ -113,13 +118,13 @@ def _skeleton_lengths(skel, motion, height_m: float):
 def main(run_dir: Path, *, formats: tuple[str, ...] = FORMATS, motion_path: Path | None = None,
          skeleton_path: Path | None = None, out_dir: Path | None = None, units: str = "m", up: str = "y",
          world_up: str = "auto", rigid: bool = False, stretch_tol_mm: float = 0.5,
-         height_m: float = 1.70) -> dict[str, Path]:
+         height_m: float = 1.70, stretch: bool = False) -> dict[str, Path]:
     """Export a run's motion; returns {format: path written}."""
     import numpy as np
     from artraj.retarget import exact_mask, rest_pose, solve_animation
     from artraj.skeleton import JOINTS, PARENTS
     from ..errors import InputError
-    from ..formats import RunFolder, read_motion, read_skeleton
+    from ..formats import RunFolder, read_motion, read_motion_rig, read_skeleton
     from ..ranges import check_height_m
     from .bvh import write_bvh
     from .gltf import write_glb
@@ -133,6 +138,8 @@ def main(run_dir: Path, *, formats: tuple[str, ...] = FORMATS, motion_path: Path
         raise InputError(f"--format {','.join(formats)!r}: expected a comma-separated list of {', '.join(FORMATS)}")
     if units not in UNIT_SCALE:
         raise InputError(f"--units {units!r}: expected one of {', '.join(UNIT_SCALE)}")
+    if rigid and stretch:
+        raise InputError("--rigid and --stretch: expected at most one of them")
     if not stretch_tol_mm > 0:
         raise InputError(f"--stretch-tol-mm {stretch_tol_mm}: expected a positive number of millimetres")
     check_height_m(height_m)
@@ -140,6 +147,7 @@ def main(run_dir: Path, *, formats: tuple[str, ...] = FORMATS, motion_path: Path
         if not path.exists():
             raise InputError(f"{path}: file not found (the export needs the {what})")
     motion = read_motion(motion_path)
+    rig = None if stretch or rigid else read_motion_rig(motion_path)
     skel = read_skeleton(skeleton_path)
     if skel.joints != JOINTS or any(PARENTS[j] != p for j, p in zip(skel.joints, skel.parents)):
         raise InputError(f"{skeleton_path}: joints {list(skel.joints)} with parents {list(skel.parents)}: "
@@ -155,6 +163,9 @@ def main(run_dir: Path, *, formats: tuple[str, ...] = FORMATS, motion_path: Path
                          "in at least one frame")
     up_world, up_source = _world_up(world_up, run.cameras)
     n_missing = int((~known).sum())
+    if rig is not None:
+        log.info("export: the rigid skeleton of %s (fixed offsets, bone lengths %s mm), rotations only",
+                 motion_path, "/".join(f"{1e3 * v:.0f}" for v in rig.lengths_m[1:]))
     log.info("export: %d frames at %g fps, %d of %d joint positions missing (interpolated); world up %s from %s",
              motion.n_frames, motion.fps, n_missing, known.size, np.round(up_world, 6).tolist(), up_source)
 
@@ -166,8 +177,11 @@ def main(run_dir: Path, *, formats: tuple[str, ...] = FORMATS, motion_path: Path
         if (file_up, scale) not in solved:
             R = rotation_onto(up_world, AXES[file_up])
             X = scale * np.einsum("ij,fkj->fki", R, X_world)
-            rest = rest_pose(JOINTS, skel.parents, scale * lengths_m, up=file_up, unit_scale=scale)
-            anim = solve_animation(X, rest, None if tol is None else tol * scale)
+            if rig is not None:
+                anim = rig_animation(rig, X_world[:, 0], R, file_up, scale)
+            else:
+                rest = rest_pose(JOINTS, skel.parents, scale * lengths_m, up=file_up, unit_scale=scale)
+                anim = solve_animation(X, rest, None if tol is None else tol * scale)
             solved[file_up, scale] = X, anim
         X, anim = solved[file_up, scale]
         err = np.linalg.norm(anim.positions() - X, axis=-1) / scale
@@ -197,9 +211,40 @@ def main(run_dir: Path, *, formats: tuple[str, ...] = FORMATS, motion_path: Path
     return out
 
 
+def rig_animation(rig, root_world, R_file_world, up: str, scale: float):
+    """The Animation of a rigid skeleton (:class:`artraj.rig.Rig`) in a file's axes and units.
+
+    The rest pose is the rig's own (its offsets, body axes turned into the
+    file's: x left, y up, z forward become ``rest.axes``); local rotations
+    ``A R_world_p^T R_world_j A^T`` (``A`` = ``rest.axes``); the root's
+    ``R_file_world R_world_pelvis A^T`` and its translation the pelvis' position
+    (linear interpolation over unknown frames). No stretch.
+    """
+    import dataclasses
+
+    import numpy as np
+    from artraj.retarget import Animation, rest_pose
+    from artraj.skeleton import JOINTS, PARENTS
+
+    rest = rest_pose(JOINTS, tuple(PARENTS[j] for j in JOINTS), scale * rig.lengths_m, up=up, unit_scale=scale)
+    A = rest.axes
+    rest = dataclasses.replace(rest, offsets=scale * rig.offsets_m @ A.T)
+    local = A @ rig.local_rotations() @ A.T
+    local[:, 0] = R_file_world @ rig.rotations_world[:, 0] @ A.T
+    root = np.asarray(root_world, dtype=float)
+    t = np.arange(len(root))
+    ok = np.all(np.isfinite(root), axis=1)
+    root = np.stack([np.interp(t, t[ok], root[ok, k]) for k in range(3)], axis=1)
+    trans = np.broadcast_to(rest.offsets, (rig.n_frames, len(JOINTS), 3)).copy()
+    trans[:, 0] = scale * root @ R_file_world.T
+    n = len(JOINTS)
+    return Animation(rest, local, trans, np.zeros(n, dtype=bool), np.ones((rig.n_frames, n), dtype=bool),
+                     np.zeros(n))
+
+
 def run(args: argparse.Namespace) -> int:
     formats = tuple(f.strip().lower() for f in args.format.split(",") if f.strip())
     main(args.run, formats=formats, motion_path=args.motion, skeleton_path=args.skeleton, out_dir=args.out,
          units=args.units, up=args.up, world_up=args.world_up, rigid=args.rigid,
-         stretch_tol_mm=args.stretch_tol_mm, height_m=args.height_m)
+         stretch_tol_mm=args.stretch_tol_mm, height_m=args.height_m, stretch=args.stretch)
     return 0

@@ -24,6 +24,8 @@ LIMBS = [JOINTS.index(j) for j in LIMB_JOINTS]
 #: near this walk's own (the default, 14 m/s^3 with Huber reweighting, is tighter, to halve the limb
 #: stage's jitter).
 WEAK = SmoothingOptions(sigma_prior_m=0.1, sigma_jerk_mps3=60.0)
+#: The same on free 3-D points with soft bone lengths (rigid=False), the graph before the rigid skeleton.
+FREE = SmoothingOptions(sigma_prior_m=0.1, sigma_jerk_mps3=60.0, rigid=False)
 
 
 @pytest.fixture(scope="module")
@@ -84,7 +86,7 @@ def test_marginal_sigma_equals_gtsam_marginals(scene):
     limbs = Motion(noisy.positions_world[short], 30.0)
     gtsam.LevenbergMarquardtOptimizer = keep
     try:
-        res = smooth_motion(limbs, cams, kp, bone_lengths_from_positions(scene.motion.positions_world), WEAK)
+        res = smooth_motion(limbs, cams, kp, bone_lengths_from_positions(scene.motion.positions_world), FREE)
     finally:
         gtsam.LevenbergMarquardtOptimizer = real
     values = gtsam.Values()
@@ -153,7 +155,7 @@ def test_robust_jerk_keeps_sharp_moves_that_least_squares_bends(scene):
     err = {}
     for k in (0.0, 1.0):
         res = smooth_motion(noisy, scene.cameras, scene.keypoints, lengths,
-                            SmoothingOptions(jerk_huber_k=k, prior_noise_factor=0, marginals=False))
+                            SmoothingOptions(jerk_huber_k=k, prior_noise_factor=0, marginals=False, rigid=False))
         err[k] = _err_mm(res.motion.positions_world, truth)
     e_in = _err_mm(noisy.positions_world, truth)  # about 8 mm
     assert err[0.0] > e_in  # measured 10.8 mm
@@ -271,3 +273,36 @@ def test_a_fresh_limb_result_replaces_the_kept_one(run_dir):
     write_motion(run.motion, newer)
     assert main(["smooth", str(run_dir), "--no-marginals"]) == 0
     np.testing.assert_allclose(read_motion(run.motion_limbs).positions_world, newer.positions_world, atol=1e-6)
+
+
+def test_rigid_graph_keeps_one_length_per_bone_and_its_rotations_give_the_positions(scene):
+    """The default graph: root pose, joint rotations and one length per bone (artraj.rig)."""
+    from artraj.skeleton import PARENTS
+
+    truth = scene.motion.positions_world
+    noisy = _noisy(scene, sigma_m=0.01)
+    lengths = bone_lengths_from_positions(truth)
+    res = smooth_motion(noisy, scene.cameras, scene.keypoints, lengths, SmoothingOptions(sigma_prior_m=0.03))
+    X = res.motion.positions_world
+    par = [JOINTS.index(PARENTS[j]) for j in JOINTS[1:]]
+    d = np.linalg.norm(X[:, 1:] - X[:, par], axis=-1)
+    assert d.std(axis=0).max() < 1e-6  # exactly rigid (the free graph: millimetres)
+    assert np.abs(res.rig.positions(X[:, 0]) - X).max() < 1e-9
+    # lengths estimated within a couple of cm of the truth's, each with a marginal sigma of millimetres
+    assert np.abs(res.rig.lengths_m[1:] - lengths[1:]).max() < 0.03
+    assert np.all((res.rig.length_sigma_m[1:] > 1e-4) & (res.rig.length_sigma_m[1:] < 0.01))
+    # No rigid artraj15 skeleton fits this motion capture exactly (its spine bends by 4 cm): the rig
+    # fitted to the truth itself is 13.7 mm off. The graph ends near that floor from 1 cm of noise per
+    # coordinate (measured 19.0 mm; the free graph 15.4), with the jitter removed
+    from artraj.rig import fit_rotations, parent_indices, rest_offsets, rig_positions
+    off = rest_offsets(truth, lengths)
+    floor = _err_mm(rig_positions(truth[:, 0], fit_rotations(truth, off), off, parent_indices()), truth)
+    assert 12 < floor < 15
+    assert _err_mm(X, truth) < floor + 6
+    assert jitter(X, 30) < 0.1 * jitter(noisy.positions_world, 30)
+    # knees and elbows turn about their hinge (soft, 0.05 rad)
+    from artraj.rig import HINGES
+    R = res.rig.rotations_world
+    for upper, lower, h in HINGES:
+        off = np.linalg.norm(R[:, JOINTS.index(lower)] @ h - R[:, JOINTS.index(upper)] @ h, axis=-1)
+        assert off.max() < 0.2, (upper, lower)
