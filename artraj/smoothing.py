@@ -1,5 +1,13 @@
 """Smoothing factor graph over the 3D joints of every frame (GTSAM).
 
+By default (``SmoothingOptions.rigid``) the graph is over a rigid skeleton
+(:mod:`artraj.rig`): the root's pose, a ``Rot3`` per joint with children and
+one length per bone (a shared vector, ``L(0)``), with the joint points
+below kept as auxiliary variables tied to the forward kinematics
+(:class:`_Kinematics`), solved by Gauss-Newton steps each followed by a
+retraction onto the skeleton (:func:`_solve_on_skeleton`); see
+``docs/smoothing.md``. With ``rigid=False``, the free-point graph described here:
+
 One ``Point3`` variable per joint and frame, ``X(f J + j)`` in metres, world
 frame. The factors, with the sigmas of :class:`SmoothingOptions`:
 
