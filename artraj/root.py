@@ -231,7 +231,9 @@ def pnp_poses(template: np.ndarray, xn: np.ndarray, R_cam_world: np.ndarray | No
       bends forwards, so seen from the side it sticks out of the hip-to-ankle
       line towards where the torso faces. The cost is its offset against the
       facing direction over ``knee_sigma_m`` (truncated), weighted by how
-      side-on the solution sees the torso (none seen from the front);
+      side-on the solution sees the torso and by how much the facing crosses
+      the leg in the image (none from the front, nor from above, where the
+      facing runs along the leg);
     - between frames, the torso's turn in the world (the camera's own
       rotation ``R_cam_world`` taken out) over ``turn_sigma_rad`` per frame.
 
@@ -328,10 +330,11 @@ def _knee_cost(R: np.ndarray, t: np.ndarray, legs: np.ndarray, sigma_m: float) -
         if n < 1e-9:
             continue
         u = chord / n
+        normal = np.array([-u[1], u[0]])
+        across = float(fhat @ normal)  # how far the facing crosses the leg in the image: none when along it
         d = knee - hip
-        off = d - (d @ u) * u  # the knee's offset from the hip-to-ankle line
-        backwards = max(0.0, -float(off @ fhat)) * z  # metres at the torso's depth
-        c += min(side * (backwards / sigma_m) ** 2, 9.0)
+        backwards = max(0.0, -float(d @ normal) * np.sign(across)) * z  # metres at the torso's depth
+        c += min(side * abs(across) * (backwards / sigma_m) ** 2, 9.0)
     return c
 
 
