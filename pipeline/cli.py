@@ -28,6 +28,7 @@ from .errors import InputError
 #: listed module that exists has working ``--help``.
 COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("pipeline.run", "the whole pipeline: from a video folder to exported motion"),
+    "batch": ("pipeline.batch", "the whole pipeline on every input of a folder, as Ray tasks (local or a cluster)"),
     "detect": ("pipeline.detect", "detect the person's 2D keypoints in RUN's video or frames (MediaPipe Pose, CPU)"),
     "frames": ("pipeline.frames", "extract video frames into RUN/frames"),
     "keypoints": ("pipeline.keypoints", "import 2D keypoints (OpenPose, COCO, MediaPipe, CSV) as keypoints2d.json"),
