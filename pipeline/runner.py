@@ -366,6 +366,34 @@ def applicable(stage: str, run_dir: Path, found: InputFiles) -> str | None:
     return None
 
 
+def _is_current(stage: Stage, done: dict, stamp: str, run_dir: Path, found: InputFiles) -> bool:
+    """Whether the stage's recorded stamp is ``stamp`` and its outputs are there, unchanged since."""
+    outputs = () if stage.name == "prepare" and found.keypoints is None else stage.outputs  # detect writes them
+    return done.get("stamp") == stamp and all((run_dir / o).exists() for o in outputs) and all(
+        _file_sha(run_dir / o) == h for o, h in done.get("owned", {}).items())
+
+
+def pending_stages(input_path: Path, run_dir: Path, cfg: dict[str, dict[str, Any]]) -> list[str]:
+    """The stages ``artraj run INPUT --out RUN`` would run now; empty when RUN is up to date.
+
+    The same stamps and checks as the run itself, read only (no lock, nothing
+    written), so a batch can skip a finished run without starting it; an
+    unusable INPUT raises :class:`InputError` as the run would.
+    """
+    run_dir = Path(run_dir)
+    found = find_inputs(input_path)
+    state = _load_state(run_dir) if run_dir.is_dir() else {}
+    previous = _stamp("input", found.digest())
+    pending = []
+    for stage in STAGES:
+        if applicable(stage.name, run_dir, found):
+            continue
+        previous = stamp = _stamp(stage.name, cfg.get(stage.name, {}), previous, _version())
+        if not _is_current(stage, state.get(stage.name, {}), stamp, run_dir, found):
+            pending.append(stage.name)
+    return pending
+
+
 def run_pipeline(input_path: Path, run_dir: Path, cfg: dict[str, dict[str, Any]], *, from_stage: str | None = None,
                  only: str | None = None, force: bool = False) -> list[dict]:
     """Run the stages under RUN's lock; returns one row per stage {name, status, seconds}.
@@ -408,18 +436,13 @@ def _run_stages(found: InputFiles, run_dir: Path, cfg: dict[str, dict[str, Any]]
         opts = cfg.get(stage.name, {})
         stamp = _stamp(stage.name, opts, previous, _version())
         previous = stamp
-        done = state.get(stage.name, {})
-        outputs, owned = stage.outputs, stage.owned
-        if stage.name == "prepare" and found.keypoints is None:
-            outputs, owned = (), ()  # the detect stage writes keypoints2d.json
-        outputs_there = all((run_dir / o).exists() for o in outputs) and all(
-            _file_sha(run_dir / o) == h for o, h in done.get("owned", {}).items())
+        owned = () if stage.name == "prepare" and found.keypoints is None else stage.owned
         wanted = (only is None or only == stage.name)
         if not wanted:
             rows.append({"name": stage.name, "status": "not asked", "seconds": 0.0})
             continue
         must = force or (forced_from is not None and i >= forced_from) or only == stage.name
-        if not must and done.get("stamp") == stamp and outputs_there:
+        if not must and _is_current(stage, state.get(stage.name, {}), stamp, run_dir, found):
             rows.append({"name": stage.name, "status": "up to date", "seconds": 0.0})
             continue
         log.info("artraj run: stage %s", stage.name)
