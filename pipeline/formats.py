@@ -503,7 +503,9 @@ def _parse_rig(where: J.Where, doc: Any, motion: Motion) -> Rig | None:
     offsets = np.array([J.vector(where, r, f"skeleton.offsets_m[{j}]", 3, "numbers [x, y, z]", JOINTS[j])
                         for j, r in enumerate(rows)])
     lengths = np.linalg.norm(offsets, axis=1)
-    if np.any(np.abs(offsets[0]) > 0):
+    for j in np.flatnonzero(~np.all(np.isfinite(offsets), axis=1)):
+        raise where.error(f"skeleton.offsets_m[{j}] ({JOINTS[j]})", "null or non-finite, expected numbers [x, y, z]")
+    if np.any(offsets[0] != 0):
         raise where.error("skeleton.offsets_m[0] (pelvis)", f"{offsets[0].tolist()}, expected [0, 0, 0] for the root")
     for j in range(1, n):
         if not 0.001 <= lengths[j] <= 2.0:
@@ -519,7 +521,7 @@ def _parse_rig(where: J.Where, doc: Any, motion: Motion) -> Rig | None:
                               name, n, "one unit quaternion [x, y, z, w] per joint in `joints`")
         for j, e in enumerate(entries):
             q[f, j] = J.vector(where, e, f"{name}[{j}]", 4, "a unit quaternion [x, y, z, w]", JOINTS[j])
-            if abs(np.linalg.norm(q[f, j]) - 1.0) > 1e-6:
+            if not abs(np.linalg.norm(q[f, j]) - 1.0) <= 1e-6:  # NaN (a null) fails too
                 raise where.error(J.named(f"{name}[{j}]", JOINTS[j]),
                                   f"norm {np.linalg.norm(q[f, j]):.9g}, expected a unit quaternion (norm 1)")
     R = Rotation.from_quat(q.reshape(-1, 4)).as_matrix().reshape(len(frames), n, 3, 3)

@@ -69,7 +69,7 @@ def main(run_dir: Path, options=None) -> Path:
     from .atomic import write_bytes_atomic
     from .errors import InputError
     from .formats import RunFolder, check_same_frames, read_cameras, read_keypoints2d, read_motion, read_skeleton
-    from .formats import write_motion
+    from .formats import read_motion_rig, write_motion
     from .checks import smooth_inputs
     from .timings import record_stage
 
@@ -79,6 +79,8 @@ def main(run_dir: Path, options=None) -> Path:
     # motion.json without diagnostics.smoothing is a fresh limb result (the limb stage writes motion.json):
     # it becomes motion_limbs.json, replacing an older one. A smoothed motion.json is never taken as input.
     fresh = run.motion.exists() and "smoothing" not in read_motion(run.motion).diagnostics
+    if run.motion.exists():
+        read_motion_rig(run.motion)  # a broken rig is refused like any other broken field
     if fresh:
         write_bytes_atomic(run.motion_limbs, run.motion.read_bytes())
         log.info("kept the limb result as %s", run.motion_limbs)
