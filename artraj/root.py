@@ -407,7 +407,8 @@ def _rodrigues(w: np.ndarray) -> np.ndarray:
 
 def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0: np.ndarray, t0: np.ndarray,
                   options: RootOptions = RootOptions(), R_cam_world: np.ndarray | None = None, *,
-                  head_body: np.ndarray | None = None, head_xn: np.ndarray | None = None) -> TorsoFit:
+                  head_body: np.ndarray | None = None, head_xn: np.ndarray | None = None,
+                  max_nfev: int = 50) -> TorsoFit:
     """Refine the torso shape and every pose together by minimising reprojection error.
 
     Residuals, all dimensionless or in pixels:
@@ -529,7 +530,7 @@ def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0
     # lsmr's default tolerances give steps too rough for this problem (it stalls, then stops on max_nfev);
     # tight ones converge in about 50 evaluations
     sol = least_squares(residuals, x0, jac_sparsity=sparsity.tocsr(), loss="huber", f_scale=options.huber_px,
-                        method="trf", x_scale="jac", max_nfev=50, tr_options={"atol": 1e-10, "btol": 1e-10})
+                        method="trf", x_scale="jac", max_nfev=max_nfev, tr_options={"atol": 1e-10, "btol": 1e-10})
     rv, tt, S = unpack(sol.x)
     R = np.full((F, 3, 3), np.nan)
     t = np.full((F, 3), np.nan)
