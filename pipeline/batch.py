@@ -227,7 +227,7 @@ class Row:
     name: str
     input: str
     run: str
-    status: str = "queued"  # done | up to date | failed | bad input | interrupted
+    status: str = "queued"  # done | up to date | failed | bad input | interrupted | not run
     seconds: float | None = None  # this call's wall time for the input (None: it did not run)
     stages_run: list[str] = field(default_factory=list)
     numbers: dict[str, Any] = field(default_factory=dict)
@@ -238,7 +238,7 @@ class Row:
 
     @property
     def failed(self) -> bool:
-        return self.status in ("failed", "bad input", "interrupted")
+        return self.status in ("failed", "bad input", "interrupted", "not run")
 
 
 def write_records(runs_dir: Path, rows: list[Row], meta: dict[str, Any]) -> None:
@@ -269,7 +269,7 @@ def index_html(rows: list[Row], meta: dict[str, Any], counts: dict[str, int]) ->
 <html><head><meta charset="utf-8"><title>artraj batch: {e(str(meta.get("inputs_dir", "")))}</title>
 <style>body{{font:14px sans-serif;margin:2em}} table{{border-collapse:collapse}}
 td,th{{border-bottom:1px solid #ddd;padding:4px 10px;text-align:left;vertical-align:top}} td.n{{text-align:right}}
-tr.failed td,tr.bad-input td,tr.interrupted td{{color:#a00}}</style></head><body>
+tr.failed td,tr.bad-input td,tr.interrupted td,tr.not-run td{{color:#a00}}</style></head><body>
 <h1>artraj batch</h1>
 <p>{e(str(meta.get("inputs_dir", "")))} &rarr; {e(str(meta.get("runs_dir", "")))}; {e(summary)};
 updated {e(str(meta.get('updated_utc', '')))} on {e(str(meta.get('address', '')))}.
@@ -291,6 +291,14 @@ def print_table(rows: list[Row]) -> None:
 # --- Ray --------------------------------------------------------------------
 
 
+def parse_address(address: str) -> tuple[str, int]:
+    """(host, port) of ``ray://HOST:PORT`` or ``HOST:PORT``; InputError otherwise."""
+    m = re.fullmatch(r"(?:ray://)?\[?([^\]\s/]+?)\]?:(\d{1,5})", address)
+    if not m:
+        raise InputError(f"--address {address}: expected ray://HOST:PORT, HOST:PORT or auto")
+    return m.group(1), int(m.group(2))
+
+
 def connect(address: str | None) -> bool:
     """Ray for this batch: started here (True; the caller shuts it down) or already there / a cluster (False).
 
@@ -308,11 +316,9 @@ def connect(address: str | None) -> bool:
         ray.init(include_dashboard=False, **quiet)
         return True
     if address != "auto":
-        m = re.fullmatch(r"(?:ray://)?\[?([^\]\s]+?)\]?:(\d+)", address)
-        if not m:
-            raise InputError(f"--address {address}: expected ray://HOST:PORT, HOST:PORT or auto")
+        host, port = parse_address(address)
         try:
-            socket.create_connection((m.group(1), int(m.group(2))), timeout=CONNECT_TIMEOUT_S).close()
+            socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S).close()
         except OSError as e:
             raise InputError(f"--address {address}: cannot connect ({e.strerror or e}); is a Ray cluster "
                              f"running there (`ray start --head`; the client port is 10001)?") from None
@@ -346,6 +352,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--cpus-per-task {args.cpus_per_task}: expected 1 or more")
     if not args.memory_per_task_gb > 0:
         raise InputError(f"--memory-per-task-gb {args.memory_per_task_gb}: expected more than 0")
+    if args.address not in (None, "auto"):
+        parse_address(args.address)  # a typo stops the batch before any input is looked at
     runs_dir = Path(args.out).resolve()
     if runs_dir.exists() and not runs_dir.is_dir():
         raise InputError(f"--out {args.out}: a file, expected a folder of run folders (new or existing)")
@@ -372,6 +380,9 @@ def run(args: argparse.Namespace) -> int:
         if todo:
             _run_on_ray(todo, rows, run_args, args, runs_dir, meta)
     finally:
+        for r in rows:
+            if r.status in ("queued", "running"):  # Ray could not start, or the batch was stopped
+                r.status = "not run"
         meta.update(updated_utc=_utc(), seconds=round(time.perf_counter() - t0, 2))
         write_records(runs_dir, rows, meta)
     print_table(rows)
