@@ -424,7 +424,9 @@ def _run_on_ray(todo: list[Row], rows: list[Row], run_args: list[str], args: arg
     """One Ray task per input of ``todo``, largest first; each row is filled in as its task finishes."""
     import ray
 
+    t0 = time.perf_counter()
     started = connect(args.address)
+    meta["ray_start_s"] = round(time.perf_counter() - t0, 2)  # the fixed cost of a batch that runs anything
     try:
         memory = int(args.memory_per_task_gb * 2**30)
         check_fits(args.cpus_per_task, memory)
