@@ -109,12 +109,19 @@ def _size_bytes(path: Path) -> int:
 # --- one input: the Ray task ------------------------------------------------
 
 
-def _die_with_parent() -> None:
-    """In the child: be sent SIGTERM when the Ray worker dies (a cancelled task leaves no orphan run)."""
+def _death_signal() -> Any:
+    """A function for the child, after fork: be sent SIGTERM when the Ray worker dies (no orphan run).
+
+    Made before the fork: the child of a threaded process (a Ray worker) must
+    not import anything, only make the one system call.
+    """
+    if sys.platform != "linux":
+        return None
     import ctypes
 
+    prctl = ctypes.CDLL(None, use_errno=True).prctl
     PR_SET_PDEATHSIG = 1
-    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    return lambda: prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 def run_one(argv: list[str], log_path: str, threads: int) -> dict[str, Any]:
@@ -131,7 +138,7 @@ def run_one(argv: list[str], log_path: str, threads: int) -> dict[str, Any]:
     with open(log_path, "w") as out:
         proc = subprocess.run([sys.executable, "-m", "pipeline.cli", *argv], stdin=subprocess.DEVNULL, stdout=out,
                               stderr=subprocess.STDOUT, env=env,
-                              preexec_fn=_die_with_parent if sys.platform == "linux" else None)
+                              preexec_fn=_death_signal())
     seconds = time.perf_counter() - t0
     error = ""
     if proc.returncode < 0:
@@ -255,11 +262,13 @@ def write_records(runs_dir: Path, rows: list[Row], meta: dict[str, Any]) -> None
 
 def index_html(rows: list[Row], meta: dict[str, Any], counts: dict[str, int]) -> str:
     """A page linking each run's report, with a line of key numbers per run."""
+    from urllib.parse import quote
+
     e = html.escape
     body = []
     for r in rows:
         report = Path(r.run) / "export" / "report.html"
-        name = (f'<a href="{e(Path(r.name, "export", "report.html").as_posix())}">{e(r.name)}</a>'
+        name = (f'<a href="{e(quote(r.name))}/export/report.html">{e(r.name)}</a>'
                 if report.is_file() and not r.failed else e(r.name))
         seconds = "" if r.seconds is None else f"{r.seconds:.1f}"
         body.append(f'<tr class="{e(r.status.replace(" ", "-"))}"><td>{name}</td><td>{e(r.status)}</td>'
@@ -453,7 +462,7 @@ def _run_on_ray(todo: list[Row], rows: list[Row], run_args: list[str], args: arg
                 write_records(runs_dir, rows, meta)
         except KeyboardInterrupt:
             for ref, r in refs.items():
-                ray.cancel(ref, force=True)  # kills the worker; its child run gets SIGTERM (_die_with_parent)
+                ray.cancel(ref, force=True)  # kills the worker; its child run gets SIGTERM (_death_signal)
                 r.status, r.error = "interrupted", "the batch was interrupted before this input finished"
             raise
     finally:
