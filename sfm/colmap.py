@@ -23,6 +23,7 @@ from tqdm import tqdm
 
 from artraj.camera import Intrinsics
 
+from .colmap_log import run_logged
 from .conventions import MODELS, artraj_to_colmap, colmap_to_artraj
 
 
@@ -51,6 +52,7 @@ class SfmOptions:
     init_min_tri_angle_deg: float = 8.0  # COLMAP's default 16 is for photo collections, not videos
     ba_global_ratio: float = 1.4  # a global bundle adjustment each time the model grows by this factor
     ba_local_max_iterations: int = 15  # video frames start next to their optimum: few iterations suffice
+    ba_local_max_refinements: int = 2  # local BA repeated after filtering outliers (COLMAP's default)
     ba_global_max_iterations: int = 30
     ba_global_max_refinements: int = 2
     num_threads: int = -1
@@ -186,11 +188,15 @@ def reconstruct(
     shutil.rmtree(models_dir, ignore_errors=True)
     models_dir.mkdir()
     mapping = _mapping_options(options, intrinsics is not None)
-    with tqdm(total=len(names), desc="mapping", unit="img", disable=disable) as bar:
-        recs = pycolmap.incremental_mapping(db_path, image_dir, models_dir, options=mapping,
-                                            initial_image_pair_callback=lambda: bar.update(2),
-                                            next_image_callback=lambda: bar.update(1))
-    seconds["mapping"], seconds["mapping_cpu"] = time.perf_counter() - t0, time.process_time() - c0
+    def mapper(stderr):
+        with tqdm(total=len(names), desc="mapping", unit="img", disable=disable, file=stderr) as bar:
+            return pycolmap.incremental_mapping(db_path, image_dir, models_dir, options=mapping,
+                                                initial_image_pair_callback=lambda: bar.update(2),
+                                                next_image_callback=lambda: bar.update(1))
+
+    recs, ba = run_logged(mapper, verbose)
+    seconds["mapping"], seconds["mapping_cpu"] = time.perf_counter() - t0 - ba, time.process_time() - c0
+    seconds["bundle_adjustment"] = ba  # the mapper's global ones; its local ones are in "mapping"
     if not recs:
         raise SfmFailure("COLMAP built no model: no two frames could start a reconstruction "
                          "(too little camera motion, texture or overlap)")
@@ -247,6 +253,7 @@ def _mapping_options(options: SfmOptions, intrinsics_given: bool):
     m.ba_global_frames_ratio = options.ba_global_ratio
     m.ba_global_points_ratio = options.ba_global_ratio
     m.ba_local_max_num_iterations = options.ba_local_max_iterations
+    m.ba_local_max_refinements = options.ba_local_max_refinements
     m.ba_global_max_num_iterations = options.ba_global_max_iterations
     m.ba_global_max_refinements = options.ba_global_max_refinements
     if intrinsics_given and not options.refine_intrinsics:

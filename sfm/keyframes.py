@@ -26,7 +26,7 @@ from .tracks import Tracks
 class KeyframeOptions:
     max_flow: float = 0.02  # median track motion since the last keyframe, fraction of the image diagonal
     min_shared: float = 0.7  # of the last keyframe's tracks
-    max_gap: int = 10  # frames
+    max_gap: int = 30  # frames; denser keyframes of one view slow the mapper and do not make it more accurate
     min_keyframes: int = 8  # short clips: at least this many (evenly spread) when they have the frames
 
 

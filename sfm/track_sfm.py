@@ -25,6 +25,7 @@ import numpy as np
 from artraj.camera import Intrinsics
 
 from .colmap import SfmFailure, SfmOptions, SfmResult, _convert, _mapping_options, _open, set_colmap_logging
+from .colmap_log import run_logged
 from .conventions import artraj_to_colmap
 from .keyframes import KeyframeOptions, select_keyframes
 from .tracks import Tracks
@@ -91,8 +92,10 @@ def reconstruct_tracks(
     seconds["matching"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    rec, model_sizes = _map(db_path, image_dir, work_dir, intrinsics is not None, options)
-    seconds["mapping"] = time.perf_counter() - t0
+    (rec, model_sizes), ba = run_logged(lambda _: _map(db_path, image_dir, work_dir, intrinsics is not None, options),
+                                        verbose)
+    seconds["mapping"] = time.perf_counter() - t0 - ba
+    seconds["bundle_adjustment"] = ba  # the mapper's global ones; its local ones are in "mapping"
 
     t0 = time.perf_counter()
     M, inliers = _register_all(rec, tracks, keys, list(image_names), options)

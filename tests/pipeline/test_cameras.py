@@ -127,13 +127,16 @@ def test_mixed_frame_sizes(tmp_path, capsys):
     _nothing_written(tmp_path)
 
 
-def test_too_few_features(tmp_path, capsys):
+@pytest.mark.parametrize("features, words", [("tracks", "too little texture"), ("sift", "too few features")])
+def test_too_little_texture(tmp_path, capsys, features, words):
     (tmp_path / "frames").mkdir()
-    for i in range(12):  # smooth gradients: next to no SIFT keypoints
+    for i in range(12):  # smooth gradients: next to no corners or SIFT keypoints
         img = np.tile(np.linspace(0, 255, 160, dtype=np.uint8), (120, 1)) // 2 + 2 * i
         cv2.imwrite(str(tmp_path / "frames" / f"{i:06d}.jpg"), cv2.merge([img, img, img]))
-    assert main(["cameras", str(tmp_path), "--mode", "sfm"]) == 2
-    assert "too few features" in capsys.readouterr().err
+    assert main(["cameras", str(tmp_path), "--mode", "sfm", "--features", features]) == 2
+    err = capsys.readouterr().err
+    assert words in err and "--mode stationary" in err and "cameras.json" in err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
     _nothing_written(tmp_path)
 
 
@@ -149,5 +152,23 @@ def test_model_covering_under_half_the_frames(tmp_path, capsys):
         cv2.imwrite(str(tmp_path / "frames" / f"{i:06d}.jpg"), img)
     assert main(["cameras", str(tmp_path), "--mode", "sfm", "--max-features", "1000"]) == 2
     err = capsys.readouterr().err
-    assert "registers 10 of 22 frames" in err and "at least half" in err
+    assert "10 of 22 frames registered" in err and "at least half" in err
+    assert "not registered: 10-21" in err  # the frames are named, not hidden
     _nothing_written(tmp_path)
+
+
+JUMPS = WALK.parent / "cmu01_01_playground_jumps.amc"
+
+
+def test_walkby_past_a_jumping_subject(tmp_path):
+    """A large, fast subject (CMU 01_01's forward jumps) passed by a walking camera: every frame registered."""
+    run = tmp_path / "jumps"
+    assert main(["render", str(JUMPS), "--camera", "walkby", "--frames", "40", "--start", "30", "--size", "480x270",
+                 "--seed", "2", "--out", str(run)]) == 0
+    assert main(["cameras", str(run)]) == 0
+    est, truth = read_cameras(run / "cameras.json"), read_cameras(run / "truth" / "cameras.json")
+    diag = __import__("json").loads((run / "cameras.json").read_text())["diagnostics"]
+    assert diag["features"] == "tracks" and diag["registered"] == 40 and diag["not_registered"] == []
+    assert 8 <= len(diag["keyframes"]) < 40  # the others were registered against the keyframes' map
+    e = pose_errors(est, truth)
+    assert e.median_rotation_deg < 0.2 and e.median_center_rel < 0.01, (e.median_rotation_deg, e.median_center_rel)
