@@ -189,7 +189,7 @@ def run(quick: bool = False, seed: int = 0, keep: Path | None = None, corpus: Pa
         if not quick:
             base = root / f"walk_orbit90_{frames}"
             for label, extra in (("walk orbit90, --features sift (COLMAP's SIFT on every frame)", ("--features", "sift")),
-                                 ("walk orbit90, --mapper global (GLOMAP)", ("--mapper", "global"))):
+                                 ("walk orbit90, --mapper incremental", ("--mapper", "incremental"))):
                 r = bench_one(base, extra)
                 prof.append((label, r))
                 acc_line = _accuracy_table([("walk", label.split(", ", 1)[1], r)])[-1]

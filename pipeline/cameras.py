@@ -51,8 +51,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="longer image side for extraction and SIFT, pixels (default: frames as they are, SIFT at <= 1600)")
     p.add_argument("--features", choices=["tracks", "sift"], default="tracks",
                    help="tracks: corners tracked through the video, keyframes mapped (default); sift: COLMAP's SIFT on every frame")
-    p.add_argument("--mapper", choices=["incremental", "global"], default="incremental",
-                   help="COLMAP's mapper for the keyframes (tracks only): incremental (default) or global (GLOMAP)")
+    p.add_argument("--mapper", choices=["global", "incremental"], default="global",
+                   help="COLMAP's mapper for the keyframes (tracks only): global (GLOMAP, default) or incremental")
     p.add_argument("--camera-model", default=None, help="COLMAP camera model when estimated (default SIMPLE_RADIAL)")
     p.add_argument("--refine-intrinsics", action="store_true", help="refine intrinsics.json's values in bundle adjustment")
     p.add_argument("--max-features", type=int, default=None, help="tracked corners per frame (default 1000), or SIFT features per frame (default 1024)")

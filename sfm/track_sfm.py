@@ -28,7 +28,7 @@ from .colmap import SfmFailure, SfmOptions, SfmResult, _convert, _mapping_option
 from .colmap_log import run_logged
 from .conventions import artraj_to_colmap
 from .keyframes import KeyframeOptions, select_keyframes
-from .tracks import Tracks
+from .tracks import Tracks, refine_at_keyframes
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -38,10 +38,11 @@ class TrackSfmOptions:
     keyframes: KeyframeOptions = field(default_factory=KeyframeOptions)
     overlap: int = 6  # each keyframe is matched with this many following keyframes (if they share tracks)
     min_shared: int = 30  # tracks two keyframes must share to be a pair
-    mapper: str = "incremental"  # or "global" (GLOMAP inside COLMAP 4)
+    mapper: str = "global"  # GLOMAP inside COLMAP 4, or "incremental" (faster on short clips, drifts more on long ones)
     max_error_px: float = 3.0  # absolute pose RANSAC threshold
     min_inliers: int = 30  # 2D-3D inliers for a frame to count as registered
     min_tracks: int = 100  # median tracks per frame below this: too little texture
+    refine_keyframes: bool = True  # re-find the keyframes' track positions keyframe to keyframe (less drift)
     sfm: SfmOptions = field(default_factory=SfmOptions)  # camera model, mapping and bundle adjustment settings
 
 
@@ -85,6 +86,11 @@ def reconstruct_tracks(
 
     t0 = time.perf_counter()
     keys = select_keyframes(tracks, options.keyframes)
+    if options.refine_keyframes:
+        import cv2
+
+        tracks = refine_at_keyframes(tracks, keys, lambda k: cv2.imread(str(image_dir / image_names[k]),
+                                                                        cv2.IMREAD_GRAYSCALE))
     pairs = _write_database(db_path, tracks, keys, image_dir, list(image_names), intrinsics, options)
     pairs_file = work_dir / "pairs.txt"
     pairs_file.write_text("".join(f"{image_names[a]} {image_names[b]}\n" for a, b in pairs))

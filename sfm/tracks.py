@@ -150,3 +150,40 @@ def _replenish(grey, allowed, ids, xy, next_id: int, min_dist: float, options: T
     new = cv2.cornerSubPix(grey, new.reshape(-1, 1, 2).astype(np.float32), (5, 5), (-1, -1), crit).reshape(-1, 2)
     new_ids = np.arange(next_id, next_id + len(new), dtype=np.int64)
     return np.concatenate([ids, new_ids]), np.concatenate([xy, new]).astype(np.float32), next_id + len(new)
+
+
+def refine_at_keyframes(tracks: Tracks, keys: np.ndarray, load_grey: Callable[[int], np.ndarray],
+                        options: TrackOptions = TrackOptions(), max_shift_px: float = 1.0) -> Tracks:
+    """Tracks whose positions in each keyframe are re-found from the previous keyframe directly.
+
+    Frame-to-frame flow drifts like a random walk, a little every frame;
+    flow from keyframe to keyframe, started at the chained position, takes
+    one step per keyframe instead of one per frame. A refined position that
+    moves by more than ``max_shift_px`` or fails the forward-backward check
+    drops the track's observation in that keyframe (a track that slid).
+    """
+    ids, xy = list(tracks.ids), list(tracks.xy_px)
+    win = (options.window_px, options.window_px)
+    crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
+    prev_img = load_grey(int(keys[0]))
+    for a, b in zip(keys[:-1], keys[1:]):
+        img = load_grey(int(b))
+        _, ia, ib = np.intersect1d(ids[a], ids[b], assume_unique=True, return_indices=True)
+        if len(ia):
+            p0 = xy[a][ia].reshape(-1, 1, 2).astype(np.float32)
+            guess = xy[b][ib].reshape(-1, 1, 2).astype(np.float32)
+            p1, ok1, _ = cv2.calcOpticalFlowPyrLK(prev_img, img, p0, guess.copy(), winSize=win, maxLevel=1,
+                                                  criteria=crit, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+            back, ok2, _ = cv2.calcOpticalFlowPyrLK(img, prev_img, p1, p0.copy(), winSize=win, maxLevel=1,
+                                                    criteria=crit, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+            p1 = p1.reshape(-1, 2)
+            good = ((ok1.ravel() > 0) & (ok2.ravel() > 0)
+                    & (np.linalg.norm(back.reshape(-1, 2) - xy[a][ia], axis=1) < options.max_fb_error_px)
+                    & (np.linalg.norm(p1 - xy[b][ib], axis=1) < max_shift_px))
+            new_xy = xy[b].copy()
+            new_xy[ib[good]] = p1[good]
+            keep = np.ones(len(new_xy), bool)
+            keep[ib[~good]] = False
+            ids[b], xy[b] = ids[b][keep], new_xy[keep]
+        prev_img = img
+    return Tracks(ids, xy, tracks.image_size)
