@@ -322,6 +322,10 @@ def connect(address: str | None) -> bool:
     if address is None:
         if ray.is_initialized():
             return False  # a session the caller made (the tests share one)
+        # Ray runs its workers at nice 15 and the runs inherit it: next to others' nice-0 jobs a batch would
+        # get a fraction of the CPU `artraj run` gets. Here the runs get `artraj run`'s priority;
+        # RAY_worker_niceness=15 keeps a batch in the background
+        os.environ.setdefault("RAY_worker_niceness", "0")
         ray.init(include_dashboard=False, **quiet)
         return True
     if address != "auto":
@@ -467,7 +471,9 @@ def _run_on_ray(todo: list[Row], rows: list[Row], run_args: list[str], args: arg
             raise
     finally:
         if started:
+            t0 = time.perf_counter()
             ray.shutdown()
+            meta["ray_stop_s"] = round(time.perf_counter() - t0, 2)
 
 
 def _fill(r: Row, ref: Any) -> None:

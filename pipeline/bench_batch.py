@@ -1,7 +1,8 @@
 """``python -m pipeline.bench_batch``: the figures of ``artraj batch`` (issue 25) on this machine.
 
 1. N copies of a shipped sample run one after the other with ``artraj run``
-   (the single-run times, and each stage's cost per frame);
+   and the options a batch task gets (``--set cameras.threads=1``, the one
+   CPU a task declares): the single-run times, and each stage's cost per frame;
 2. the same N inputs with ``artraj batch`` on local Ray, into fresh RUNS:
    its wall time against (sum of single-run times / cores), goal <= 1.15;
 3. ``artraj batch`` again with everything up to date, goal <= 15 s;
@@ -62,6 +63,17 @@ def _cores_free(cores: int) -> float:
     return cores * spins(1) / spins(cores)
 
 
+def _wait_free(cores: int, wanted: float, minutes: float = 20) -> None:
+    """Print the cores free now; with ``wanted`` > 0, first wait (polling) until that many are free."""
+    deadline = time.monotonic() + 60 * minutes
+    while True:
+        free = _cores_free(cores)
+        if free >= wanted or time.monotonic() > deadline:
+            print(f"cores free now: {free:.2f} of {cores} ({_load()})", flush=True)
+            return
+        time.sleep(15)
+
+
 def _inputs(folder: Path, sample: Path, n: int, broken: int | None = None) -> Path:
     """N copies of the sample in ``folder``; copy ``broken`` gets intrinsics of another aspect ratio."""
     for i in range(n):
@@ -79,6 +91,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sample", default="walk_tripod", help="shipped sample in data_samples/ (default walk_tripod)")
     ap.add_argument("--inputs", type=int, default=4, help="number of inputs (default 4)")
     ap.add_argument("--keep", type=Path, help="work in this folder and keep it (default: a temporary one)")
+    ap.add_argument("--wait-free", type=float, default=0.0, metavar="CORES",
+                    help="before the timed runs, wait (up to 20 min) until this many cores are free")
     args = ap.parse_args(argv)
     sample = SAMPLES / args.sample
     work = args.keep or Path(tempfile.mkdtemp(prefix="bench_batch_"))
@@ -87,21 +101,23 @@ def main(argv: list[str] | None = None) -> int:
     n = args.inputs
     print(f"bench_batch: {n} x {args.sample}, {cores} cores, work in {work}", flush=True)
     try:
-        return _bench(sample, work, n, cores)
+        return _bench(sample, work, n, cores, args.wait_free)
     finally:
         if args.keep is None:
             shutil.rmtree(work, ignore_errors=True)
 
 
-def _bench(sample: Path, work: Path, n: int, cores: int) -> int:
+def _bench(sample: Path, work: Path, n: int, cores: int, wait_free: float) -> int:
     inputs = _inputs(work / "inputs", sample, n)
     ok = True
 
-    print(f"cores free now: {_cores_free(cores):.2f} of {cores} ({_load()})", flush=True)
-    # 1. single runs, one after the other: `artraj run` as a user runs it (default options)
+    _wait_free(cores, wait_free)
+    # 1. single runs, one after the other, with the options a batch task gets (the camera stage on the one
+    # CPU a task declares): the ideal batch time is then their sum over the cores
     singles = []
     for i in range(n):
-        code, wall, cpu, out = _cli("run", str(inputs / f"clip{i}"), "--out", str(work / "single" / f"clip{i}"))
+        code, wall, cpu, out = _cli("run", str(inputs / f"clip{i}"), "--out", str(work / "single" / f"clip{i}"),
+                                    "--set", "cameras.threads=1")
         singles.append(wall)
         print(f"single run clip{i}: exit {code}, {wall:.1f} s wall, {cpu:.1f} s CPU ({_load()})", flush=True)
         ok &= code == 0
@@ -109,12 +125,12 @@ def _bench(sample: Path, work: Path, n: int, cores: int) -> int:
     _stage_costs(work / "single", n)
 
     # 2. the batch on local Ray, fresh RUNS
-    print(f"cores free now: {_cores_free(cores):.2f} of {cores} ({_load()})", flush=True)
+    _wait_free(cores, wait_free)
     code, wall, _, out = _cli("batch", str(inputs), "--out", str(work / "runs"))
     meta = json.loads((work / "runs" / "batch.json").read_text())
     ray_s = meta.get("ray_start_s")
     ratio = wall / share
-    print(f"batch of {n}: exit {code}, {wall:.1f} s wall (Ray start {ray_s} s) against sum of singles / "
+    print(f"batch of {n}: exit {code}, {wall:.1f} s wall (Ray start {ray_s} s, stop {meta.get('ray_stop_s')} s) against sum of singles / "
           f"{min(cores, n)} = {sum(singles):.1f} / {min(cores, n)} = {share:.1f} s: ratio {ratio:.3f} "
           f"(goal <= 1.15) ({_load()})", flush=True)
     ok &= code == 0 and ratio <= 1.15
