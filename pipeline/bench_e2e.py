@@ -206,11 +206,35 @@ def render(data: dict, command: str) -> str:
                   f"{np.median([r['depth_pct'] for r in done]):.1f}%, torso orientation "
                   f"{np.median([r['orientation_deg'] for r in done]):.0f} deg. "
                   f"Total {data['seconds'] / 60:.0f} min."]
+    lines += ["", _discussion(data)]
     failed = [r for r in data["rows"] if "w_mpjpe_mm" not in r]
     for r in failed:
         lines += ["", f"{r['label']} / {r['kind']}: no result; log: `" + " / ".join(r.get("log_tail", [])) + "`"]
     lines.append("")
     return "\n".join(lines)
+
+
+def _discussion(data: dict) -> str:
+    done = [r for r in data["rows"] if "w_mpjpe_mm" in r]
+    parts = ["**What it shows.** The pipeline end to end on motion unlike the walks it was first built on, "
+             "stage by stage, so that an error can be traced to the stage that made it."]
+    if done:
+        still = [r for r in done if r["kind"].startswith("stationary")]
+        moving = [r for r in done if not r["kind"].startswith("stationary")]
+        if moving:
+            scale = [abs(r["camera_scale"] - 1) for r in moving if np.isfinite(r["camera_scale"])]
+            parts.append(f"Moving cameras: every frame placed in {sum(r['placed'] == r['frames'] for r in moving)} "
+                         f"of {len(moving)} runs; camera path scale off by "
+                         f"{100 * np.median(scale):.1f}% (median), at most {100 * max(scale):.0f}%."
+                         if scale else "")
+        if still:
+            parts.append(f"Still cameras: up from {', '.join(sorted({str(r['up_source']) for r in still}))}.")
+    parts.append("**Where it fails.** W-MPJPE follows the torso's depth (one similarity for the whole sequence "
+                 "cannot undo a depth error that changes from frame to frame): a few per cent of a 4-5 m distance "
+                 "is 10-30 cm. A torso far from upright (bending over, acrobatics) is where the planar flip and the "
+                 "depth go wrong, and with them the floor-based scale; a rendered room has few straight lines, so a "
+                 "still camera's up often falls back to the leaning spine.")
+    return " ".join(p for p in parts if p)
 
 
 def run(quick: bool = False, seed: int = 0) -> str:

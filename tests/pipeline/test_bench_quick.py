@@ -31,6 +31,7 @@ SECTION_TITLES = {
     "pipeline": "## 4. The pipeline on the embedded samples",
     "real": "## 5. Real video: Pose2Sim's four calibrated views",
     "prior": "## 6. The learned prior, leave subjects out",
+    "e2e": "## 7. The whole pipeline on rendered motion that is not a walk",
 }
 
 
