@@ -127,26 +127,31 @@ def _death_signal() -> Any:
 def run_one(argv: list[str], log_path: str, threads: int) -> dict[str, Any]:
     """``python -m pipeline.cli *argv`` in a child process (the body of a Ray task).
 
-    Returns {code, seconds, error, host}; ``error`` is the run's own message
+    Returns {code, seconds, cpu_s, error, host}; ``error`` is the run's own message
     (:func:`error_line`) when ``code`` is not 0.
     """
     # what Ray gave the task, for the libraries that read it (OpenMP); the camera stage's
     # COLMAP threads come by --set cameras.threads, OpenBLAS stays at the CLI's 1
     env = dict(os.environ, OMP_NUM_THREADS=str(threads))
+    import resource
+
     Path(log_path).parent.mkdir(parents=True, exist_ok=True)
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     with open(log_path, "w") as out:
         proc = subprocess.run([sys.executable, "-m", "pipeline.cli", *argv], stdin=subprocess.DEVNULL, stdout=out,
                               stderr=subprocess.STDOUT, env=env,
                               preexec_fn=_death_signal())
     seconds = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)  # the run and the stage processes it waited for
+    cpu_s = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     error = ""
     if proc.returncode < 0:
         sig = signal.Signals(-proc.returncode).name
         error = f"killed by {sig}" + (" (out of memory? raise --memory-per-task-gb)" if sig == "SIGKILL" else "")
     elif proc.returncode:
         error = error_line(Path(log_path).read_text(errors="replace"))
-    return {"code": proc.returncode, "seconds": seconds, "error": error, "host": socket.gethostname()}
+    return {"code": proc.returncode, "seconds": seconds, "cpu_s": cpu_s, "error": error, "host": socket.gethostname()}
 
 
 _STAGE_FAILED = re.compile(r"^artraj run: stage (\w+) failed")
@@ -236,6 +241,7 @@ class Row:
     run: str
     status: str = "queued"  # done | up to date | failed | bad input | interrupted | not run
     seconds: float | None = None  # this call's wall time for the input (None: it did not run)
+    cpu_s: float | None = None  # CPU seconds (user + system) of its run
     stages_run: list[str] = field(default_factory=list)
     numbers: dict[str, Any] = field(default_factory=dict)
     error: str = ""
@@ -485,7 +491,7 @@ def _fill(r: Row, ref: Any) -> None:
     except ray.exceptions.RayError as e:  # the worker or its node died, or the task was cancelled
         r.status, r.error = "failed", (str(e).strip().splitlines() or [type(e).__name__])[0][:500]
         return
-    r.seconds, r.exit_code, r.host = round(out["seconds"], 2), out["code"], out["host"]
+    r.seconds, r.cpu_s, r.exit_code, r.host = round(out["seconds"], 2), round(out["cpu_s"], 2), out["code"], out["host"]
     if out["code"] == 0:
         r.status, r.numbers = "done", run_numbers(Path(r.run))
     else:

@@ -114,11 +114,12 @@ def _bench(sample: Path, work: Path, n: int, cores: int, wait_free: float) -> in
     _wait_free(cores, wait_free)
     # 1. single runs, one after the other, with the options a batch task gets (the camera stage on the one
     # CPU a task declares): the ideal batch time is then their sum over the cores
-    singles = []
+    singles, singles_cpu = [], []
     for i in range(n):
         code, wall, cpu, out = _cli("run", str(inputs / f"clip{i}"), "--out", str(work / "single" / f"clip{i}"),
                                     "--set", "cameras.threads=1")
         singles.append(wall)
+        singles_cpu.append(cpu)
         print(f"single run clip{i}: exit {code}, {wall:.1f} s wall, {cpu:.1f} s CPU ({_load()})", flush=True)
         ok &= code == 0
     share = sum(singles) / min(cores, n)
@@ -133,6 +134,9 @@ def _bench(sample: Path, work: Path, n: int, cores: int, wait_free: float) -> in
     print(f"batch of {n}: exit {code}, {wall:.1f} s wall (Ray start {ray_s} s, stop {meta.get('ray_stop_s')} s) against sum of singles / "
           f"{min(cores, n)} = {sum(singles):.1f} / {min(cores, n)} = {share:.1f} s: ratio {ratio:.3f} "
           f"(goal <= 1.15) ({_load()})", flush=True)
+    cpu = sum(r["cpu_s"] or 0 for r in meta["runs"])
+    print(f"  the batch's runs: {cpu:.1f} s CPU (the single runs: {sum(singles_cpu):.1f} s), on average "
+          f"{cpu / wall:.2f} cores busy over the batch's wall time", flush=True)
     ok &= code == 0 and ratio <= 1.15
 
     # 3. again, everything up to date
