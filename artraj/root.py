@@ -768,7 +768,13 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
         floor = find_floor(scene_points, torso_up(fit, cams), C[frames])
     if floor is not None:
         leg = _leg_length(skeleton, options.height_m)
-        floor_est = scale_by_floor(D, C, frames, floor, options.pelvis_height_fraction * leg)
+        # the pelvis stands at that height only when the torso is upright (not crouching, bending, lying):
+        # those frames alone, when there are enough of them
+        spine = D[frames, TORSO_JOINTS.index("neck")] - D[frames, TORSO_JOINTS.index("pelvis")]
+        with np.errstate(invalid="ignore"):
+            upright = (spine @ floor[0]) / np.linalg.norm(spine, axis=1) > np.cos(np.radians(25))
+        floor_est = scale_by_floor(D, C, frames[upright] if upright.sum() >= 10 else frames, floor,
+                                   options.pelvis_height_fraction * leg)
     basis_est = None
     if _stationary(cams):
         scale = ScaleEstimate(1.0, 0.0, "stationary")
@@ -930,9 +936,9 @@ def find_floor(points: np.ndarray, up: np.ndarray, camera_centres: np.ndarray, *
     """The floor plane ``n . X = d`` among structure-from-motion points, or None.
 
     ``up`` need only be rough (the torso's mean spine direction leans with the
-    walker's posture, about 10 degrees). The floor is looked for at the most
-    populated level of the points' heights along ``up`` below the lowest
-    camera (a hand-held or tripod camera is above the floor); a RANSAC plane
+    walker's posture, about 10 degrees). The floor is looked for at the lowest
+    well-populated level (at least 0.3 of the most populated) of the points'
+    heights along ``up`` below the lowest camera (a hand-held or tripod camera is above the floor); a RANSAC plane
     (normal within ``max_tilt_deg`` of ``up``) is fitted to the points around
     that level and refined by least squares on its inliers. Works in the
     points' own (unknown) units: distances are fractions of the height span.
@@ -952,7 +958,9 @@ def find_floor(points: np.ndarray, up: np.ndarray, camera_centres: np.ndarray, *
     width = span / 60
     bins = np.arange(top - span, top + width, width)
     counts, edges = np.histogram(h[below], bins=bins)
-    k = int(np.argmax(counts))
+    # the floor is the lowest of the well-populated levels: a camera passing close by sees more of a box's
+    # or a table's top than of the floor, which is nonetheless below them
+    k = int(np.flatnonzero(counts >= 0.3 * counts.max())[0])
     level = 0.5 * (edges[k] + edges[k + 1])
     region = P[below & (np.abs(h - level) < 12 * width)]
     if len(region) < min_points:
