@@ -5,9 +5,11 @@ global bundle adjustment inside one call; only its glog lines, each with a
 timestamp, say where the time went. While the mapper runs, file descriptor
 2 is sent to a file with COLMAP's INFO lines on; afterwards the log is
 parsed and its warnings and errors (everything, if ``verbose``) passed on
-to the real stderr. A global bundle adjustment lasts from its line
-("Global bundle adjustment", "Retriangulation and Global bundle
-adjustment") to the next line.
+to the real stderr. In the incremental mapper's log a global bundle
+adjustment lasts from its line ("Global bundle adjustment",
+"Retriangulation and Global bundle adjustment") to the next line; the
+global mapper (GLOMAP) says how long its bundle adjustment and its
+retriangulation with refinement took ("... done in 1.7 seconds").
 """
 
 from __future__ import annotations
@@ -22,18 +24,19 @@ from typing import TypeVar
 
 T = TypeVar("T")
 _LINE = re.compile(r"^([IWEF])(\d{8}) (\d\d:\d\d:\d\d\.\d+) +\d+ [^\]]*\] (.*)$")
+_GLOBAL_DONE = re.compile(r"^Iterative (bundle adjustment|retriangulation and refinement) done in ([\d.]+) seconds")
 
 
 def global_ba_seconds(lines: list[str]) -> float:
-    """Seconds between each global bundle adjustment's log line and the line after it."""
+    """Seconds of global bundle adjustment in a COLMAP mapper's log lines (either mapper)."""
     stamps = []
     for line in lines:
         m = _LINE.match(line)
         if m:
             stamps.append((datetime.strptime(m.group(2) + m.group(3), "%Y%m%d%H:%M:%S.%f"), m.group(4)))
-    total = 0.0
+    total = sum(float(m.group(2)) for _, msg in stamps if (m := _GLOBAL_DONE.match(msg)))
     for (t, msg), (t_next, _) in zip(stamps, stamps[1:]):
-        if "global bundle adjustment" in msg.lower():
+        if msg.lower().endswith("global bundle adjustment"):  # the incremental mapper's
             total += (t_next - t).total_seconds()
     return total
 
