@@ -39,6 +39,7 @@ class TrackSfmOptions:
     overlap: int = 6  # each keyframe is matched with this many following keyframes (if they share tracks)
     min_shared: int = 30  # tracks two keyframes must share to be a pair
     mapper: str = "global"  # GLOMAP inside COLMAP 4, or "incremental" (faster on short clips, drifts more on long ones)
+    global_tracks_per_view: int = 500  # global mapper: tracks kept per keyframe (0: all; all: 1.5-2x the mapping time)
     max_error_px: float = 3.0  # absolute pose RANSAC threshold
     min_inliers: int = 30  # 2D-3D inliers for a frame to count as registered
     min_tracks: int = 100  # median tracks per frame below this: too little texture
@@ -160,6 +161,8 @@ def _map(db_path: Path, image_dir: Path, work_dir: Path, intrinsics_given: bool,
         g = pycolmap.GlobalPipelineOptions()
         g.num_threads = options.sfm.num_threads
         g.random_seed = options.sfm.seed
+        if options.global_tracks_per_view > 0:
+            g.mapper.track_required_tracks_per_view = options.global_tracks_per_view
         if intrinsics_given and not options.sfm.refine_intrinsics:
             ba = g.mapper.bundle_adjustment
             ba.refine_focal_length = ba.refine_principal_point = ba.refine_extra_params = False
