@@ -25,6 +25,7 @@ import json
 import logging
 import os
 import re
+import resource
 import signal
 import socket
 import subprocess
@@ -133,15 +134,12 @@ def run_one(argv: list[str], log_path: str, threads: int) -> dict[str, Any]:
     # what Ray gave the task, for the libraries that read it (OpenMP); the camera stage's
     # COLMAP threads come by --set cameras.threads, OpenBLAS stays at the CLI's 1
     env = dict(os.environ, OMP_NUM_THREADS=str(threads))
-    import resource
-
     Path(log_path).parent.mkdir(parents=True, exist_ok=True)
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     with open(log_path, "w") as out:
         proc = subprocess.run([sys.executable, "-m", "pipeline.cli", *argv], stdin=subprocess.DEVNULL, stdout=out,
-                              stderr=subprocess.STDOUT, env=env,
-                              preexec_fn=_death_signal())
+                              stderr=subprocess.STDOUT, env=env, preexec_fn=_death_signal())
     seconds = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)  # the run and the stage processes it waited for
     cpu_s = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)

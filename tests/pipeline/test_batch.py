@@ -122,6 +122,23 @@ def test_runs_skips_and_reports_each_input(ray_session, short_clip, tmp_path, ca
         "cameras", "root", "limbs", "smooth", "export", "report"]
 
 
+def test_error_line_names_the_failing_stage_and_its_message():
+    from pipeline.batch import error_line
+
+    log = """artraj run: stage frames
+frames: wrote 150 of 150 frames (stride 1) to runs/clip3/frames
+artraj run: stage cameras
+artraj cameras: error: runs/clip3/intrinsics.json: intrinsics for a 1000x540 image, but runs/clip3/keypoints2d.json: image_size 960x540 has another aspect ratio; expected intrinsics of the keypoints' images
+artraj run: stage cameras failed: exit 2 (its message is above); outputs of earlier stages are kept in runs/clip3; fix it and run again to resume here
+"""
+    assert error_line(log) == ("stage cameras: artraj cameras: error: runs/clip3/intrinsics.json: intrinsics for a "
+                               "1000x540 image, but runs/clip3/keypoints2d.json: image_size 960x540 has another "
+                               "aspect ratio; expected intrinsics of the keypoints' images")
+    assert error_line("Traceback (most recent call last):\n  ...\nZeroDivisionError: division by zero\n") == (
+        "ZeroDivisionError: division by zero")  # a bug: its last line, not a made-up message
+    assert error_line("") == "no output"
+
+
 def test_empty_inputs_is_one_clear_line(tmp_path, capsys):
     (tmp_path / "inputs").mkdir()
     (tmp_path / "inputs" / "notes.txt").write_text("nothing to run\n")
