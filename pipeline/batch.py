@@ -330,7 +330,8 @@ def connect(address: str | None) -> bool:
         # get a fraction of the CPU `artraj run` gets. Here the runs get `artraj run`'s priority;
         # RAY_worker_niceness=15 keeps a batch in the background
         os.environ.setdefault("RAY_worker_niceness", "0")
-        ray.init(include_dashboard=False, **quiet)
+        # "local": a new instance, never a cluster that RAY_ADDRESS or a stale /tmp/ray/ray_current_cluster names
+        ray.init(address="local", include_dashboard=False, **quiet)
         return True
     if address != "auto":
         host, port = parse_address(address)
