@@ -136,23 +136,24 @@ def _accuracy_table(rows: list[tuple[str, str, dict]]) -> list[str]:
     return out
 
 
-STEPS = ("tracks", "features", "matching", "mapping", "registration")
+STEPS = ("tracks", "features", "matching", "mapping", "bundle_adjustment", "registration")
 
 
 def _profile_table(rows: list[tuple[str, dict]]) -> list[str]:
     """Seconds per step from the stage's diagnostics; 'other' is the rest (masks, motion check, reading, writing)."""
-    out = ["| case | tracks / SIFT extraction s | matching s | mapping (with its bundle adjustments) s | "
-           "frames registered against the map s | other s | stage s (load) |",
-           "|---|---|---|---|---|---|---|"]
+    out = ["| case | tracks / SIFT extraction s | matching s | mapping (registration, triangulation, local BA) s | "
+           "global bundle adjustment s | frames registered against the map s | other s | stage s (load) |",
+           "|---|---|---|---|---|---|---|---|"]
     for name, r in rows:
         if r["code"] != 0:
-            out.append(f"| {name} | failed: {r['error']} | | | | | |")
+            out.append(f"| {name} | failed: {r['error']} | | | | | | |")
             continue
         s = r["seconds"]
         first = s.get("tracks", s.get("features"))
         steps = sum(s.get(k, 0.0) for k in STEPS)
         other = (r["seconds_total"] or r["wall_s"]) - steps
         out.append(f"| {name} | {_f(first, '.1f')} | {_f(s.get('matching'), '.1f')} | {_f(s.get('mapping'), '.1f')} | "
+                   f"{_f(s.get('bundle_adjustment'), '.1f')} | "
                    f"{_f(s.get('registration'), '.1f') if 'registration' in s else '- (all mapped)'} | "
                    f"{other:.1f} | {r['seconds_total']:.1f} ({r['load']:.1f}) |")
     return out
@@ -192,7 +193,8 @@ def run(quick: bool = False, seed: int = 0, keep: Path | None = None, corpus: Pa
                                  ("walk orbit90, --mapper incremental", ("--mapper", "incremental"))):
                 r = bench_one(base, extra)
                 prof.append((label, r))
-                acc_line = _accuracy_table([("walk", label.split(", ", 1)[1], r)])[-1]
+                acc_line = _accuracy_table([("walk", "orbit90", r)])[-1].replace(
+                    "| orbit90 |", f"| orbit90, {label.split(', ', 1)[1]} |")
                 lines += ["", acc_line] if r["code"] == 0 else []
             bench_one(base)  # leave the default's cameras.json
         lines += ["", "## Where the time goes (seconds per step, from cameras.json diagnostics)", ""]
@@ -211,20 +213,20 @@ def run(quick: bool = False, seed: int = 0, keep: Path | None = None, corpus: Pa
 
 def _scaling(root: Path, clip: Path, extra, seed: int) -> list[str]:
     out = ["| frames | keyframes | registered | rot. err. deg | centre err. % | stage wall s (load) | "
-           "ms per frame | CPU s | peak RSS MB | tracks s | matching s | mapping s | registration s |",
-           "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+           "ms per frame | CPU s | peak RSS MB | tracks s | matching s | mapping s | global BA s | registration s |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for n in (150, 600, 1800):
         run_dir = root / f"long_{n}"
         _render(run_dir, clip, extra, "orbit90", n, "960x540", seed)
         r = bench_one(run_dir)
         if r["code"] != 0:
-            out.append(f"| {n} | failed: {r['error']} | | | | {r['wall_s']:.1f} ({r['load']:.1f}) | | | | | | | |")
+            out.append(f"| {n} | failed: {r['error']} | | | | {r['wall_s']:.1f} ({r['load']:.1f}) | | | | | | | | |")
             continue
         s = r["seconds"]
         out.append(f"| {n} | {r['keyframes']} | {r['registered']}/{n} | {r['rot_deg']:.3f} | {r['center_pct']:.3f} | "
                    f"{r['wall_s']:.1f} ({r['load']:.1f}) | {1000 * r['wall_s'] / n:.0f} | {r['cpu_s']:.1f} | "
                    f"{r['peak_mb']:.0f} | {s.get('tracks', 0):.1f} | {s.get('matching', 0):.1f} | "
-                   f"{s.get('mapping', 0):.1f} | {s.get('registration', 0):.1f} |")
+                   f"{s.get('mapping', 0):.1f} | {s.get('bundle_adjustment', 0):.1f} | {s.get('registration', 0):.1f} |")
     return out
 
 

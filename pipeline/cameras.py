@@ -127,15 +127,31 @@ def main(run_dir: Path, *, mode: str = "auto", stride: int = 1, max_size: int | 
             mode = "stationary" if check["stationary"] else "sfm"
             log.info("cameras: %s camera (%s)", "stationary" if check["stationary"] else "moving", check["reason"])
         diagnostics["mode"] = mode
+        if mode == "sfm" and "motion_check" in diagnostics:
+            try:
+                sfm_result = _structure_from_motion(run, tmp, frames, n_frames, mask_dir, intr, out_size, sfm_options,
+                                                    (features, track_options, track_sfm_options), verbose, progress)
+            except InputError as e:
+                if not _barely_moves(diagnostics["motion_check"]):
+                    raise
+                # a camera held still next to near objects shows some parallax but gives SfM no baseline
+                log.warning("cameras: structure from motion failed (%s); the parallax was only %.1f px: "
+                            "taken as a stationary camera", str(e).split("failed: ", 1)[-1].split("; if the camera")[0],
+                            check["parallax_px"])
+                diagnostics["motion_check"]["reason"] += "; structure from motion found no baseline: stationary"
+                mode = diagnostics["mode"] = "stationary"
+                for leftover in [*tmp.glob("database.db*"), tmp / "pairs.txt", tmp / "model", tmp / "models"]:
+                    shutil.rmtree(leftover, ignore_errors=True) if leftover.is_dir() else leftover.unlink(missing_ok=True)
         if mode == "stationary":
             intrinsics = intr if intr is not None else _prior_intrinsics(out_size, sfm_options.focal_length_factor)
             diagnostics["intrinsics"] = "given" if intr is not None else "prior"
             T = np.broadcast_to(np.eye(4), (n_frames, 4, 4)).copy()
             summary = f"stationary camera: one constant pose for all {n_frames} frames"
         else:
-            front = (features, track_options, track_sfm_options)
-            intrinsics, T, more, summary = _structure_from_motion(run, tmp, frames, n_frames, mask_dir, intr, out_size,
-                                                                  sfm_options, front, verbose, progress)
+            if "motion_check" not in diagnostics:  # --mode sfm
+                sfm_result = _structure_from_motion(run, tmp, frames, n_frames, mask_dir, intr, out_size, sfm_options,
+                                                    (features, track_options, track_sfm_options), verbose, progress)
+            intrinsics, T, more, summary = sfm_result
             diagnostics.update(more)
             for leftover in [*tmp.glob("database.db*"), tmp / "pairs.txt"]:
                 if not keep_database or leftover.name == "pairs.txt":
@@ -239,6 +255,13 @@ def _ranges(frames: list[int]) -> str:
             out.append(f"{start}" if start == f else f"{start}-{f}")
             start = None
     return ", ".join(out)
+
+
+def _barely_moves(check: dict) -> bool:
+    """A moving verdict by parallax within twice its threshold (a still camera by near objects can show that)."""
+    parallax, motion = check.get("parallax_px"), check.get("motion_px")
+    return (parallax is not None and parallax == parallax and parallax < 2 * check["parallax_threshold_px"]
+            and motion is not None and motion <= check["threshold_px"])
 
 
 def _replace(options, **changes):

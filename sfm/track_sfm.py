@@ -95,7 +95,12 @@ def reconstruct_tracks(
     pairs = _write_database(db_path, tracks, keys, image_dir, list(image_names), intrinsics, options)
     pairs_file = work_dir / "pairs.txt"
     pairs_file.write_text("".join(f"{image_names[a]} {image_names[b]}\n" for a, b in pairs))
-    pycolmap.verify_matches(db_path, pairs_file, options=pycolmap.TwoViewGeometryOptions())
+    verify = pycolmap.TwoViewGeometryOptions()
+    # tracks that passed the forward-backward check are nearly all inliers: 20 RANSAC trials find the model
+    # (COLMAP's minimum of 100 took 2.4x the time on the walk orbit's 183 pairs)
+    verify.ransac.min_num_trials, verify.ransac.max_num_trials = 20, 1000
+    verify.ransac.random_seed = options.sfm.seed
+    pycolmap.verify_matches(db_path, pairs_file, options=verify)
     seconds["matching"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
