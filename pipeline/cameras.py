@@ -4,7 +4,7 @@ Correspondences come from corners tracked through the video (``--features
 tracks``, the default: :mod:`sfm.tracks`); COLMAP maps the keyframes and
 every other frame is registered against that map (:mod:`sfm.track_sfm`).
 ``--features sift`` is COLMAP's SIFT, sequential matching and incremental
-mapping over every frame (:mod:`sfm.colmap`), 5-7x slower.
+mapping over every frame (:mod:`sfm.colmap`): 7x the CPU time on 150 frames.
 
 Reads the frames (``RUN/frames/``, or extracts them from ``RUN/video.*``
 first, with ``--stride`` and ``--max-size``), ``keypoints2d.json`` when
@@ -16,8 +16,10 @@ prior focal length). Writes ``cameras.json`` with ``units: "unknown"`` and
 points3D.bin) and the person masks (``masks/<frame>.png``, 0 on the person).
 
 ``--mode auto`` first checks whether the camera moves at all
-(:mod:`sfm.stationary`); a stationary camera gets one constant pose, the
-identity, for every frame. ``--mode sfm`` / ``--mode stationary`` force either.
+(:mod:`sfm.stationary`), before any tracking or mapping; a stationary camera
+gets one constant pose, the identity, for every frame. A camera judged
+moving by a parallax within twice the threshold, whose structure from
+motion then fails, is taken as stationary with a warning. ``--mode sfm`` / ``--mode stationary`` force either.
 
 ``cameras.json`` ``diagnostics``: ``mode`` ("sfm" or "stationary"),
 ``motion_check`` (``stationary``, ``motion_px``, ``parallax_px``,
@@ -381,6 +383,11 @@ def run(args: argparse.Namespace) -> int:
     from sfm.track_sfm import TrackSfmOptions
     from sfm.tracks import TrackOptions
 
+    from .errors import InputError
+
+    for flag, value in (("--max-features", args.max_features), ("--overlap", args.overlap)):
+        if value is not None and value < 1:
+            raise InputError(f"{flag} {value}: expected a positive integer")
     sfm = SfmOptions()
     tracking, track_sfm = TrackOptions(), TrackSfmOptions(mapper=args.mapper)
     changes = {}

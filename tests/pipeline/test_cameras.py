@@ -172,3 +172,11 @@ def test_walkby_past_a_jumping_subject(tmp_path):
     assert 8 <= len(diag["keyframes"]) < 40  # the others were registered against the keyframes' map
     e = pose_errors(est, truth)
     assert e.median_rotation_deg < 0.2 and e.median_center_rel < 0.01, (e.median_rotation_deg, e.median_center_rel)
+
+
+@pytest.mark.parametrize("flag", ["--max-features", "--overlap"])
+def test_non_positive_counts(tmp_path, capsys, flag):
+    (tmp_path / "frames").mkdir()
+    assert main(["cameras", str(tmp_path), flag, "0"]) == 2
+    err = capsys.readouterr().err
+    assert f"{flag} 0: expected a positive integer" in err and len(err.strip().splitlines()) == 1
