@@ -92,6 +92,18 @@ def run(quick: bool = False, seed: int = 0) -> str:
             lines.append(f"| {clip} | {kind.value} | {np.median(rel[0]) * 100:.2f}% | {np.median(rel[1]) * 100:.2f}% "
                          f"| {np.median(ang):.1f} / {np.percentile(ang, 90):.1f} | {int(np.sum(ang > 45))} of "
                          f"{len(ang)} | {fl * 100:+.1f}% | {bs * 100:+.1f}% | {time.perf_counter() - t0:.1f} |")
+    # the stage's own cost, 300 frames (the unit): CPU time of this process, so a shared machine's
+    # other jobs do not count
+    long = make_scene(load_mocap(CLIPS / clips[0][0]), np.random.default_rng(seed),
+                      SceneOptions(camera=CameraKind.STATIONARY_FAR, n_frames=300, fps=60.0, start_frame=0))
+    cpu = {}
+    for name, opts in (("with proportions", RootOptions(fit_proportions=True)),
+                       ("without", RootOptions(fit_proportions=False))):
+        c0 = time.process_time()
+        reconstruct_root(long.cameras, long.keypoints, None, opts)
+        cpu[name] = time.process_time() - c0
+    lines += ["", f"Root stage on 300 frames (a still camera, CPU s): {cpu['with proportions']:.2f} with the torso's "
+              f"proportions fitted (a given height), {cpu['without']:.2f} without."]
     lines += ["", f"Median torso error over all scenes: {np.median(np.concatenate(given_all)) * 100:.2f}% with the "
               f"lengths, {np.median(np.concatenate(height_all)) * 100:.2f}% from the height alone. "
               f"Median |scale error|: floor {np.median(floor_all) * 100:.1f}%, "
