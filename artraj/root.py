@@ -59,9 +59,7 @@ class RootOptions:
         accel_sigma_m: smoothness of its position, metres per frame squared;
             off (inf) by default: it would also smooth away the camera's
             fast motion in D, which is what the trajectory-basis scale search
-            reads (measured: median torso error 1.9% -> 2.3% of the camera
-            distance without it, and the exact static and moving-torso cases
-            fail with it).
+            reads (the exact static and moving-torso cases fail with it).
         scale_basis_sizes: basis sizes K tried in the scale search; None for
             2..max(3, F // 15).
         pelvis_height_fraction: pelvis height above the floor as a fraction of
@@ -75,19 +73,17 @@ class RootOptions:
         fit_proportions: fit the torso's spine and widths to the subject from
             the sequence (:func:`subject_proportions`) where the skeleton does
             not give them. Worth it when ``height_m`` is the subject's own: with
-            an assumed height it trades one error for another (on real video
-            from a camera above the subject the legs, farther away, also look
-            shorter, and the torso comes out 5-13% too far; measured on
-            Pose2Sim's single-person demo), so the root stage turns it on only
-            for a given height.
+            an assumed height it trades one error for another (from a camera
+            above the subject the legs, farther away, also look shorter, and the
+            torso comes out too far; docs/root.md), so the root stage turns it
+            on only for a given height.
         knee_sigma_m: how far, in metres, a knee may seem bent backwards
             (detector noise, a straight leg) before the torso's facing that
             implies it is penalised in the choice of the planar-flip solution.
         stationary_accel_sigma_m: ``accel_sigma_m`` for a stationary camera,
             where the torso's offset from the camera is its world position and
             smoothing it cannot touch the camera's path: the depth then no
-            longer follows each frame's foreshortening (measured on real
-            video: its frame-to-frame jitter falls from 30-50 mm to 1-3 mm).
+            longer follows each frame's foreshortening (docs/root.md).
         rigid_sigma_m: spread of the torso keypoints about the rigid template,
             metres, on top of one pixel of detector noise: 0 for motion
             capture's joint centres, a few centimetres for a detector's.

@@ -77,21 +77,11 @@ def standing_height(skeleton_json: Path) -> float:
     return float(sum(L[JOINTS.index(j)] for j in chain) / sum(LENGTH_FRACTION_OF_HEIGHT[j] for j in chain))
 
 
-def _axes(X: np.ndarray, names: tuple[str, ...]) -> np.ndarray:
-    g = lambda n: X[:, names.index(n)]  # noqa: E731
-    x = g("l_hip") - g("r_hip") + g("l_shoulder") - g("r_shoulder")
-    y = g("neck") - g("pelvis")
-    with np.errstate(invalid="ignore", divide="ignore"):
-        x = x / np.linalg.norm(x, axis=-1, keepdims=True)
-        y = y - np.sum(y * x, -1, keepdims=True) * x
-        y = y / np.linalg.norm(y, axis=-1, keepdims=True)
-    return np.stack([x, y, np.cross(x, y)], -1)
-
-
 def stage_errors(run: Path, truth: Path) -> dict:
     """The per-stage figures of one finished run against its truth folder."""
     from artraj.skeleton import TORSO
     from sfm.evaluate import pose_errors
+    from .bench_real import torso_axes
     from .demo import compare_with_truth
     from .formats import read_cameras, read_motion
 
@@ -105,7 +95,8 @@ def stage_errors(run: Path, truth: Path) -> dict:
     Xt = np.einsum("fij,fnj->fni", Rt, true_torso) + tcams.T_cam_world[:, None, :3, 3]
     with np.errstate(invalid="ignore"):
         depth = np.abs(np.linalg.norm(Xe[:, 0], axis=-1) / np.linalg.norm(Xt[:, 0], axis=-1) - 1)
-        cos = (np.trace(np.einsum("fji,fjk->fik", _axes(Xe, TORSO), _axes(Xt, TORSO)), axis1=1, axis2=2) - 1) / 2
+        cos = (np.trace(np.einsum("fji,fjk->fik", torso_axes(Xe, TORSO), torso_axes(Xt, TORSO)), axis1=1,
+                         axis2=2) - 1) / 2
     ang = np.degrees(np.arccos(np.clip(cos, -1, 1)))
     up = None
     if cams.up_world is not None and tcams.up_world is not None:

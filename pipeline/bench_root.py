@@ -36,14 +36,10 @@ UNIT_M = 0.37
 
 def _orientation_error_deg(est: np.ndarray, truth: np.ndarray) -> np.ndarray:
     """Per frame, the angle between the torso frames (hips, shoulders, spine) of (F, 6, 3) torsos."""
-    def axes(X):
-        x = X[:, 1] - X[:, 2] + X[:, 4] - X[:, 5]
-        x = x / np.linalg.norm(x, axis=-1, keepdims=True)
-        y = X[:, 3] - X[:, 0]
-        y = y - np.sum(y * x, -1, keepdims=True) * x
-        y = y / np.linalg.norm(y, axis=-1, keepdims=True)
-        return np.stack([x, y, np.cross(x, y)], -1)
-    cos = (np.trace(np.einsum("fji,fjk->fik", axes(est), axes(truth)), axis1=1, axis2=2) - 1) / 2
+    from .bench_real import torso_axes
+
+    cos = (np.trace(np.einsum("fji,fjk->fik", torso_axes(est, TORSO), torso_axes(truth, TORSO)), axis1=1,
+                    axis2=2) - 1) / 2
     return np.degrees(np.arccos(np.clip(cos, -1, 1)))
 
 
