@@ -178,6 +178,9 @@ def _read_json(path: Path) -> Any:
 
 def run_numbers(run_dir: Path) -> dict[str, Any]:
     """A run's key numbers (those its files hold): frames, video seconds, cameras placed, reprojection errors, seconds."""
+    from .formats import RunFolder
+
+    run = RunFolder(run_dir)
     out: dict[str, Any] = {}
     kp = _read_json(run_dir / "keypoints2d.json")
     try:
@@ -185,7 +188,7 @@ def run_numbers(run_dir: Path) -> dict[str, Any]:
         out["video_s"] = round(out["frames"] / float(kp["fps"]), 2)
     except (TypeError, KeyError, ValueError, ZeroDivisionError):
         pass
-    cams = _read_json(run_dir / "cameras.json")
+    cams = _read_json(run.latest_cameras())
     try:
         out["cameras_placed"] = sum(f["T_cam_world"] is not None for f in cams["frames"])
     except (TypeError, KeyError):
@@ -196,7 +199,7 @@ def run_numbers(run_dir: Path) -> dict[str, Any]:
     except (TypeError, KeyError, ValueError):
         pass
     try:
-        limbs = _read_json(run_dir / "motion.json")["diagnostics"]["limbs"]
+        limbs = _read_json(run.latest_motion())["diagnostics"]["limbs"]
         rms = [v["reprojection_rms_px"] for v in (limbs.values() if isinstance(limbs, dict) else limbs)
                if v.get("reprojection_rms_px") is not None]
         out["limbs_reprojection_px"] = round(sum(rms) / len(rms), 2)

@@ -83,9 +83,9 @@ def stage_errors(run: Path, truth: Path) -> dict:
     from sfm.evaluate import pose_errors
     from .bench_real import torso_axes
     from .demo import compare_with_truth
-    from .formats import read_cameras, read_motion
+    from .formats import RunFolder, read_cameras, read_motion
 
-    cams = read_cameras(run / "cameras.json")
+    cams = read_cameras(RunFolder(run).latest_cameras())  # metric: the root stage's
     tcams = read_cameras(truth / "cameras.json")
     pe = pose_errors(cams, tcams)
     root = read_motion(run / "root.json").subset(TORSO).positions_world

@@ -354,13 +354,14 @@ def root_figures(run_dir: Path, camera, ref: Reference) -> dict | None:
     direction's error (degrees) and where up came from; None when the run has no root.json."""
     from artraj.skeleton import TORSO
 
-    from .formats import read_cameras, read_root
+    from .formats import RunFolder, read_cameras, read_root
 
     run = Path(run_dir)
-    if not (run / "root.json").is_file() or not (run / "cameras.json").is_file():
+    cams_path = RunFolder(run).latest_cameras()  # metric: the root stage's
+    if not (run / "root.json").is_file() or not cams_path.is_file():
         return None
     root = read_root(run / "root.json")
-    cams = read_cameras(run / "cameras.json")
+    cams = read_cameras(cams_path)
     # the monocular world is the camera's at frame 0 (a stationary camera: the identity); the reference in it
     T0 = cams.T_cam_world[0]
     est = root.subset(TORSO).positions_world @ T0[:3, :3].T + T0[:3, 3]

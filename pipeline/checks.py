@@ -49,21 +49,41 @@ def root_stage(run_dir: Path | str, height_m: float) -> None:
 
     check_height_m(height_m)
     run = RunFolder(run_dir)
-    if run.keypoints2d.exists() and run.cameras.exists():
-        same_image(run.keypoints2d, read_keypoints2d(run.keypoints2d), run.cameras,
-                   read_cameras(run.cameras).intrinsics)
+    cams_path = run.given_cameras()
+    if run.keypoints2d.exists() and cams_path.exists():
+        same_image(run.keypoints2d, read_keypoints2d(run.keypoints2d), cams_path, read_cameras(cams_path).intrinsics)
 
 
-def limb_inputs(run, kp: Keypoints2D, cams: CameraTrack, root: Motion, limb_joints: tuple[str, ...]) -> None:
+def posed_where_seen(cams_path: Path | str, cams: CameraTrack, kp_path: Path | str, kp: Keypoints2D) -> None:
+    """Every frame with a keypoint must have a camera pose; one rule, applied by the root, limb and
+    smoothing stages alike.
+
+    A frame the camera stage could not place (``T_cam_world`` null) must carry
+    no keypoints: they would be rays from an unknown camera. It is refused,
+    not bridged: the root and limb stages cannot place such a frame, and the
+    smoothing stage's input comes from the limb stage, which needs every frame
+    posed.
+    """
+    clash = np.flatnonzero(~cams.valid & kp.seen.any(axis=1))
+    if len(clash):
+        raise InputError(f"{cams_path}: frames[{clash[0]}].T_cam_world: null but {kp_path} has keypoints there "
+                         f"({len(clash)} such frames); expected no keypoints in a frame the camera stage could "
+                         "not place")
+
+
+def limb_inputs(run, kp: Keypoints2D, cams: CameraTrack, root: Motion, limb_joints: tuple[str, ...],
+                cams_path: Path | str | None = None) -> None:
     """The limb stage: metric cameras and root, one image, and every limb joint seen at least once.
 
     A joint never seen would be its trajectory basis fitted to nothing, a
     motion made up: it is refused. A joint seen in fewer than half the frames
-    is reported, since the others are filled by its trajectory basis.
+    is reported, since the others are filled by its trajectory basis. ``cams_path``: the file ``cams`` was
+    read from (default ``run.cameras``).
     """
-    metric(run.cameras, cams.units, "the limb stage places bones of metric length")
+    cams_path = run.cameras if cams_path is None else cams_path
+    metric(cams_path, cams.units, "the limb stage places bones of metric length")
     metric(run.root_json, root.units, "the limb stage places bones of metric length")
-    same_image(run.keypoints2d, kp, run.cameras, cams.intrinsics)
+    same_image(run.keypoints2d, kp, cams_path, cams.intrinsics)
     seen = {j: int(kp.seen[:, kp.joints.index(j)].sum()) for j in limb_joints if j in kp.joints}
     never = [j for j, n in seen.items() if n == 0]
     if never:
@@ -77,9 +97,11 @@ def limb_inputs(run, kp: Keypoints2D, cams: CameraTrack, root: Motion, limb_join
                     ", ".join(f"{j} {n}" for j, n in few.items()))
 
 
-def smooth_inputs(run, kp: Keypoints2D, cams: CameraTrack) -> None:
-    """The smoothing stage: keypoints and cameras of one image."""
-    same_image(run.keypoints2d, kp, run.cameras, cams.intrinsics)
+def smooth_inputs(run, kp: Keypoints2D, cams: CameraTrack, cams_path: Path | str | None = None) -> None:
+    """The smoothing stage: keypoints and cameras of one image, a pose wherever there are keypoints."""
+    cams_path = run.cameras if cams_path is None else cams_path
+    same_image(run.keypoints2d, kp, cams_path, cams.intrinsics)
+    posed_where_seen(cams_path, cams, run.keypoints2d, kp)
 
 
 def frames_cover(frames_dir: Path, indices: list[int], kp_path: Path, n_frames: int) -> None:

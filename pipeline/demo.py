@@ -53,9 +53,10 @@ def compare_with_truth(run_dir: Path, truth_dir: Path) -> dict:
     """W-MPJPE, PA-MPJPE (mm) and the scale of the camera path against the truth."""
     import numpy as np
     from sfm.evaluate import pose_errors
-    from .formats import read_cameras, read_motion
+    from .formats import RunFolder, read_cameras, read_motion
 
-    est = read_motion(run_dir / "motion.json")
+    run = RunFolder(run_dir)
+    est = read_motion(run.latest_motion())
     truth = read_motion(truth_dir / "motion.json").subset(est.joints)
     E, T = est.positions_world, truth.positions_world
     ok = np.isfinite(E).all(-1) & np.isfinite(T).all(-1)
@@ -69,7 +70,7 @@ def compare_with_truth(run_dir: Path, truth_dir: Path) -> dict:
             pa.append(np.linalg.norm(s2 * E[f, m] @ R2.T + t2 - T[f, m], axis=-1).mean())
     # the camera path's scale as the camera benchmark measures it (rotation from the orientations, so a
     # straight path is fine too); NaN for a camera that does not travel
-    cam_scale = pose_errors(read_cameras(run_dir / "cameras.json"), read_cameras(truth_dir / "cameras.json")).scale
+    cam_scale = pose_errors(read_cameras(run.latest_cameras()), read_cameras(truth_dir / "cameras.json")).scale
     return {"w_mpjpe_mm": 1000 * w, "pa_mpjpe_mm": 1000 * float(np.mean(pa)), "camera_scale": cam_scale}
 
 

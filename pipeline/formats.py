@@ -15,6 +15,9 @@ decimals, so round-off such as 1e-17 is written as 0).
 
 from __future__ import annotations
 
+import hashlib
+import json
+import logging
 import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -52,17 +55,28 @@ UNITS: tuple[str, ...] = ("m", "unknown")
 
 PathLike = str | os.PathLike[str]
 
+log = logging.getLogger(__name__)
+
 
 @dataclass(frozen=True)
 class RunFolder:
-    """The standard paths of a run folder; ``RunFolder("runs/demo").cameras`` etc."""
+    """The standard paths of a run folder; ``RunFolder("runs/demo").cameras`` etc.
+
+    Every file has one writer (docs/formats.md). A reader that wants "the
+    cameras", "the skeleton" or "the motion" asks for ``latest_cameras()``,
+    ``latest_skeleton()`` or ``latest_motion()``: the output of the latest
+    stage that wrote one, in the one order documented there.
+    """
 
     root: Path
     frames_dir: Path = field(init=False)
     keypoints2d: Path = field(init=False)
     intrinsics: Path = field(init=False)
     cameras: Path = field(init=False)
+    cameras_metric: Path = field(init=False)
+    cameras_sfm: Path = field(init=False)
     skeleton: Path = field(init=False)
+    skeleton_fitted: Path = field(init=False)
     root_json: Path = field(init=False)
     motion: Path = field(init=False)
     motion_limbs: Path = field(init=False)
@@ -78,11 +92,14 @@ class RunFolder:
             "frames_dir": root / "frames",
             "keypoints2d": root / "keypoints2d.json",
             "intrinsics": root / "intrinsics.json",
-            "cameras": root / "cameras.json",
-            "skeleton": root / "skeleton.json",
+            "cameras": root / "cameras.json",  # the camera stage's, or the user's
+            "cameras_metric": root / "cameras_metric.json",  # the root stage's, in metres
+            "cameras_sfm": root / "cameras_sfm.json",  # old layout only: the old root stage's backup
+            "skeleton": root / "skeleton.json",  # the user's
+            "skeleton_fitted": root / "skeleton_fitted.json",  # the root stage's
             "root_json": root / "root.json",
-            "motion": root / "motion.json",
-            "motion_limbs": root / "motion_limbs.json",
+            "motion": root / "motion.json",  # the smoothing stage's
+            "motion_limbs": root / "motion_limbs.json",  # the limb stage's
             "export_dir": root / "export",
             "truth_dir": root / "truth",
             "truth_cameras": root / "truth" / "cameras.json",
@@ -90,6 +107,74 @@ class RunFolder:
         }
         for name, path in paths.items():
             object.__setattr__(self, name, path)
+
+    # --- which file a reader takes (docs/formats.md, "Reading order") ---
+
+    def latest_cameras(self) -> Path:
+        """The cameras to reconstruct with: ``cameras_metric.json`` (root), else ``cameras.json``.
+
+        In a run folder of the old layout there is no cameras_metric.json and
+        cameras.json is already the old root stage's rewrite in metres.
+        """
+        return _latest(self.cameras_metric, "root", self.cameras)
+
+    def latest_skeleton(self) -> Path:
+        """The bone lengths: ``skeleton_fitted.json`` (root), else ``skeleton.json``."""
+        return _latest(self.skeleton_fitted, "root", self.skeleton)
+
+    def latest_motion(self) -> Path:
+        """The final motion: ``motion.json`` (smooth), else ``motion_limbs.json`` (limbs)."""
+        return _latest(self.motion, "smooth", self.motion_limbs)
+
+    def limb_result(self) -> Path:
+        """The limb stage's result: ``motion_limbs.json``; in an old-layout folder without one, ``motion.json``
+        (which the old limb stage wrote; the caller checks it is not smoothed)."""
+        return self.motion if self.motion.exists() and not self.motion_limbs.exists() else self.motion_limbs
+
+    def given_cameras(self) -> Path:
+        """The cameras the root stage starts from: ``cameras.json``; in an old-layout folder whose
+        cameras.json the old root stage rewrote in metres, its backup ``cameras_sfm.json``."""
+        if self.cameras_sfm.exists() and self.cameras.exists():
+            written = self.old_root_record().get("cameras_written_sha256")
+            if written is not None and written == sha256_of(self.cameras):
+                return self.cameras_sfm
+        return self.cameras
+
+    def old_root_record(self) -> dict[str, Any]:
+        """The old root stage's bookkeeping in root.json's diagnostics (``cameras_written_sha256``,
+        ``skeleton_written_sha256``, ``skeleton_given_m``), {} when there is none or root.json is unreadable:
+        it only serves to recognise the files that stage rewrote in an old-layout folder."""
+        try:
+            diag = json.loads(self.root_json.read_text()).get("diagnostics")
+        except (OSError, ValueError, AttributeError):
+            return {}
+        if not isinstance(diag, dict):
+            return {}
+        keys = ("cameras_written_sha256", "skeleton_written_sha256", "skeleton_given_m")
+        return {k: diag[k] for k in keys if k in diag}
+
+
+def sha256_of(path: PathLike) -> str:
+    """The hex SHA-256 of a file's bytes."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+#: a file more than this much older than the one it was made from is reported as out of date
+STALE_S = 1.0
+
+
+def _latest(made: Path, stage: str, source: Path) -> Path:
+    """``made`` (``stage``'s output from ``source``) when it exists, else ``source``; warns when ``made`` is
+    older than ``source`` (``source`` changed since ``stage`` ran: its output is out of date)."""
+    if not made.exists():
+        return source
+    try:
+        if source.stat().st_mtime > made.stat().st_mtime + STALE_S:
+            log.warning("%s is older than %s, which it was made from: re-run `artraj %s %s` to bring it up to "
+                        "date (reading %s)", made.name, source.name, stage, made.parent, made.name)
+    except OSError:
+        pass
+    return made
 
 
 def check_same_frames(name_a: str, n_a: int, name_b: str, n_b: int) -> None:

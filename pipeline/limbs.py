@@ -1,8 +1,10 @@
 """``artraj limbs RUN``: the articulated-trajectory stage.
 
-Reads keypoints2d.json, cameras.json, root.json and skeleton.json and writes
-motion.json with all artraj15 joints, and the same file as motion_limbs.json
-(the limb result that the smoothing stage reads and never overwrites). ``diagnostics.limbs`` holds, per limb:
+Reads keypoints2d.json, root.json and the latest cameras and skeleton
+(cameras_metric.json and skeleton_fitted.json from the root stage, else
+cameras.json and skeleton.json: :class:`pipeline.formats.RunFolder`) and
+writes motion_limbs.json with all artraj15 joints: the limb result, which the
+smoothing stage reads and only this stage writes. ``diagnostics.limbs`` holds, per limb:
 ``basis_size``, ``reconstructibility`` (eta_a), ``program_value`` and
 ``program_lower_bound`` (the branch program's certificate, m^2),
 ``optimality_gap``, ``certified``, ``branch_switches``,
@@ -45,7 +47,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def main(run_dir: Path, *, prior: str = "learned", basis_size: int | None = None, height_m: float = 1.70,
          miss_policy: str = "tangent", refine: bool = True, program: str | None = None,
          length_percentile: float | None = None, prior_file: Path | None = None) -> Path:
-    """Run the limb stage on a run folder; returns the motion.json written."""
+    """Run the limb stage on a run folder; returns the motion_limbs.json written."""
     import numpy as np
     from artraj.candidates import MissPolicy
     from artraj.limbs import Program, default_options, reconstruct_limbs
@@ -60,19 +62,20 @@ def main(run_dir: Path, *, prior: str = "learned", basis_size: int | None = None
     check_height_m(height_m)
     if length_percentile is not None and not 0 <= length_percentile <= 100:
         raise InputError(f"--length-percentile {length_percentile:g}: expected a percentile, 0 to 100")
-    for path in (run.keypoints2d, run.cameras, run.root_json, run.skeleton):
+    cams_path, skel_path = run.latest_cameras(), run.latest_skeleton()
+    for path in (run.keypoints2d, cams_path, run.root_json, skel_path):
         if not path.exists():
             raise InputError(f"{path}: missing (the limb stage needs keypoints2d, cameras, root and skeleton)")
     kp = read_keypoints2d(run.keypoints2d)
-    cams = read_cameras(run.cameras)
+    cams = read_cameras(cams_path)
     root = read_root(run.root_json)
-    skel = read_skeleton(run.skeleton)
-    check_same_frames(str(run.keypoints2d), kp.n_frames, str(run.cameras), cams.n_frames)
+    skel = read_skeleton(skel_path)
+    check_same_frames(str(run.keypoints2d), kp.n_frames, str(cams_path), cams.n_frames)
     check_same_frames(str(run.keypoints2d), kp.n_frames, str(run.root_json), root.n_frames)
     if basis_size is not None and not 1 <= basis_size <= kp.n_frames:
         raise InputError(f"--basis-size {basis_size}: expected 1..{kp.n_frames} (the number of frames)")
     if skel.joints != JOINTS:
-        raise InputError(f"{run.skeleton}: joints {list(skel.joints)}, expected the artraj15 tree {list(JOINTS)}")
+        raise InputError(f"{skel_path}: joints {list(skel.joints)}, expected the artraj15 tree {list(JOINTS)}")
     missing = [j for j in TORSO if j not in root.joints]
     if missing:
         raise InputError(f"{run.root_json}: joints: the root part lacks {missing} (needed as parents)")
@@ -80,17 +83,14 @@ def main(run_dir: Path, *, prior: str = "learned", basis_size: int | None = None
         bad = np.flatnonzero(~np.all(np.isfinite(root.joint(j)), axis=1))
         if len(bad):
             raise InputError(f"{run.root_json}: frames[{bad[0]}].positions_world ({j}): null; the root must be known in every frame")
+    checks.posed_where_seen(cams_path, cams, run.keypoints2d, kp)
     unposed = np.flatnonzero(~cams.valid)
-    seen = kp.seen.any(axis=1)
-    clash = np.flatnonzero(~cams.valid & seen)
-    if len(clash):
-        raise InputError(f"{run.cameras}: frames[{clash[0]}].T_cam_world: null but keypoints2d.json has keypoints there")
     if len(unposed):
-        raise InputError(f"{run.cameras}: frames[{unposed[0]}].T_cam_world: null; the limb stage needs every frame posed")
+        raise InputError(f"{cams_path}: frames[{unposed[0]}].T_cam_world: null; the limb stage needs every frame posed")
     missing_kp = [j for j in JOINTS if j not in kp.joints]
     if missing_kp:
         raise InputError(f"{run.keypoints2d}: joints: lacks {missing_kp}")
-    checks.limb_inputs(run, kp, cams, root, tuple(j for j in JOINTS if j not in TORSO))
+    checks.limb_inputs(run, kp, cams, root, tuple(j for j in JOINTS if j not in TORSO), cams_path)
     kp = _reorder(kp)
     extra = {} if program is None else {"program": Program(program)}
     if prior == "learned":
@@ -107,8 +107,7 @@ def main(run_dir: Path, *, prior: str = "learned", basis_size: int | None = None
     t0 = time.perf_counter()
     motion, results = reconstruct_limbs(cams, kp, root, skel, opts, height_m=height_m)
     motion.diagnostics["seconds"] = round(time.perf_counter() - t0, 3)
-    out = write_motion(run.motion, motion)
-    write_motion(run.motion_limbs, motion)
+    out = write_motion(run.motion_limbs, motion)
     for r in results:
         d = r.diagnostics()
         log.info("  %-10s K=%-3d eta=%-8.3g gap=%-9.3g switches=%-3d reproj=%.2f px%s", r.joint, r.k,

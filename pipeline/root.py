@@ -1,16 +1,21 @@
 """``artraj root RUN``: the torso as a rigid body, aligned to the world, in metres.
 
 Reads keypoints2d.json, cameras.json and skeleton.json (optional; lengths
-optional) and writes:
+optional), and never rewrites them. Writes:
 
 - ``root.json``: the torso joints (pelvis, hips, neck, shoulders) in world
   coordinates, metres, every frame;
-- ``cameras.json`` in metres (``units`` "m", translations times the scale,
-  ``up_world`` from the torso when it was not given). When the cameras came in
-  unknown units, the camera stage's file is kept as ``cameras_sfm.json`` and
-  re-running the root stage starts from it again;
-- ``skeleton.json`` with the torso lengths of the fitted shape where none
-  were given (the limb lengths are left to the limb stage).
+- ``cameras_metric.json``: the cameras in metres (``units`` "m",
+  translations times the scale, ``up_world`` from the torso when it was not
+  given), which the later stages read instead of cameras.json;
+- ``skeleton_fitted.json``: skeleton.json's lengths with the torso lengths of
+  the fitted shape where none were given (the limb lengths are left to the
+  limb stage), which the later stages read instead of skeleton.json.
+
+Re-running starts from the same inputs, since they are never rewritten. In a
+run folder of the old layout (before issue 23), where the old root stage had
+rewritten cameras.json and skeleton.json, their originals are recognised
+(:meth:`pipeline.formats.RunFolder.given_cameras`, docs/formats.md).
 
 The method is in :mod:`artraj.root`. ``diagnostics`` of root.json:
 ``scale`` (value in metres per camera unit, ``sigma``, ``method``: given,
@@ -21,15 +26,15 @@ a floor plane was found among the structure-from-motion points in
 ``RUN/sfm/``), ``reprojection_rms_px`` and ``reprojection_inlier_rms_px``,
 ``posed_frames``, ``filled_frames`` (frames filled from the trajectory basis),
 ``shape_m`` (the fitted torso in its body frame), ``torso_lengths_m``,
-``up_world``, ``cameras_source``, ``seconds``, and the bookkeeping that makes
-re-running safe (``cameras_written_sha256``, ``skeleton_written_sha256``,
-``skeleton_given_m``).
+``up_world``, ``cameras_source`` (the cameras file read), ``seconds``,
+``skeleton_given_m`` (the lengths skeleton.json gave), and in an old-layout
+folder only, the old stage's ``cameras_written_sha256`` and
+``skeleton_written_sha256``, kept so that its files stay recognised.
 """
 
 from __future__ import annotations
 
 import argparse
-import hashlib
 import logging
 import time
 from dataclasses import replace
@@ -51,33 +56,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--keypoints", choices=["auto", "joint-centres", "mediapipe", "coco"], default="auto",
                    help="where the keypoints sit on the body: auto (from keypoints2d.json's detector record; "
                         "joint-centres when there is none), or as named (default auto)")
-
-
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
-def scene_points(run_dir: Path):
-    """(N, 3) points of the largest COLMAP model under RUN/sfm, or None."""
-    import numpy as np
-
-    sfm = Path(run_dir) / "sfm"
-    if not sfm.is_dir():
-        return None
-    dirs = sorted({p.parent for p in sfm.rglob("points3D.*") if p.suffix in (".bin", ".txt")})
-    best = None
-    for d in dirs:
-        try:
-            import pycolmap
-
-            rec = pycolmap.Reconstruction(str(d))
-        except Exception as e:  # an unreadable model is skipped, not fatal: the floor is a cross-check
-            log.warning("%s: cannot read the COLMAP model (%s); no floor from it", d, e)
-            continue
-        pts = np.array([p.xyz for p in rec.points3D.values()], dtype=float).reshape(-1, 3)
-        if best is None or len(pts) > len(best):
-            best = pts
-    return best
 
 
 def keypoint_definition(path: Path, choice: str = "auto") -> str:
@@ -182,13 +160,15 @@ def main(run_dir: Path, *, height_m: float | None = None, floor: str = "auto", u
     from artraj.camera import CameraTrack
     from artraj.root import RootOptions, reconstruct_root
     from artraj.skeleton import JOINTS, Skeleton
-    from .atomic import copy_atomic
+    from sfm.colmap import scene_points
+    from .checks import posed_where_seen
     from .errors import InputError
-    from .formats import (RunFolder, check_same_frames, read_cameras, read_keypoints2d, read_motion,
-                          read_skeleton, write_cameras, write_root, write_skeleton)
+    from .formats import (RunFolder, check_same_frames, read_cameras, read_keypoints2d, read_skeleton, sha256_of,
+                          write_cameras, write_root, write_skeleton)
 
     run = RunFolder(run_dir)
-    for path in (run.keypoints2d, run.cameras):
+    cams_path = run.given_cameras()  # cameras.json (cameras_sfm.json in an old-layout folder)
+    for path in (run.keypoints2d, cams_path):
         if not path.exists():
             raise InputError(f"{path}: missing (the root stage needs keypoints2d.json and cameras.json)")
     if not (np.isfinite(height_m) and 0.5 < height_m < 2.6):
@@ -198,22 +178,21 @@ def main(run_dir: Path, *, height_m: float | None = None, floor: str = "auto", u
     if missing:
         raise InputError(f"{run.keypoints2d}: joints: lacks the torso joints {missing}")
 
-    previous = read_motion(run.root_json).diagnostics if run.root_json.exists() else {}
-    cams_path = run.cameras
-    sfm_copy = run.root / "cameras_sfm.json"
-    if (sfm_copy.exists() and previous.get("cameras_written_sha256") == _sha256(run.cameras)):
-        cams_path = sfm_copy  # cameras.json is our own earlier output: start from the camera stage's again
     cams = read_cameras(cams_path)
     check_same_frames(str(run.keypoints2d), kp.n_frames, str(cams_path), cams.n_frames)
-    clash = np.flatnonzero(~cams.valid & kp.seen.any(axis=1))
-    if len(clash):
-        raise InputError(f"{cams_path}: frames[{clash[0]}].T_cam_world: null but keypoints2d.json has keypoints "
-                         f"there (frames the camera stage could not place must carry no keypoints)")
+    posed_where_seen(cams_path, cams, run.keypoints2d, kp)
 
+    # An old-layout folder's skeleton.json may be the old root stage's rewrite: its given lengths are in
+    # root.json then. Those records are carried on, so the files stay recognised on the next run.
+    old = run.old_root_record()
+    legacy: dict[str, str] = {}
+    if cams_path == run.cameras_sfm:
+        legacy["cameras_written_sha256"] = old["cameras_written_sha256"]
     given = None
     if run.skeleton.exists():
-        if previous.get("skeleton_written_sha256") == _sha256(run.skeleton):
-            g = previous.get("skeleton_given_m")
+        if old.get("skeleton_written_sha256") == sha256_of(run.skeleton):
+            legacy["skeleton_written_sha256"] = old["skeleton_written_sha256"]
+            g = old.get("skeleton_given_m")
             given = None if g is None else np.array([np.nan if v is None else v for v in g], dtype=float)
         else:
             skel_in = read_skeleton(run.skeleton)
@@ -223,7 +202,7 @@ def main(run_dir: Path, *, height_m: float | None = None, floor: str = "auto", u
     skeleton = Skeleton(lengths_m=given) if given is not None else None
     height_info = _height_record(given, height_m, height_given, run.skeleton)
 
-    points = scene_points(run.root) if floor == "auto" else None
+    points = scene_points(run.root / "sfm") if floor == "auto" else None
     t0 = time.perf_counter()
     try:
         definition = keypoint_definition(run.keypoints2d, keypoints)
@@ -264,24 +243,24 @@ def main(run_dir: Path, *, height_m: float | None = None, floor: str = "auto", u
     diag["cameras_source"] = cams_path.name
     diag["seconds"] = round(seconds, 3)
     diag["skeleton_given_m"] = None if given is None else [None if not np.isfinite(v) else float(v) for v in given]
+    diag.update(legacy)
 
-    # Outputs: cameras (when the units change), skeleton (when lengths are filled), then root.json last,
-    # which records the hashes that make a re-run start from the same inputs.
+    # Outputs, each a file of this stage's own: the metric cameras, the fitted skeleton, then root.json.
     if cams.units != "m":
-        if cams_path == run.cameras:
-            copy_atomic(run.cameras, sfm_copy)
-        write_cameras(run.cameras, result.cameras)
-    elif cams.up_world is None and cams_path == run.cameras:
-        write_cameras(run.cameras, CameraTrack(cams.intrinsics, cams.T_cam_world, "m", cams.K_per_frame,
-                                               result.cameras.up_world))
-    diag["cameras_written_sha256"] = _sha256(run.cameras)
+        metric = result.cameras
+    elif cams.up_world is None:
+        metric = CameraTrack(cams.intrinsics, cams.T_cam_world, "m", cams.K_per_frame, result.cameras.up_world)
+    else:
+        metric = cams
+    write_cameras(run.cameras_metric, metric, diagnostics={
+        "from": cams_path.name, "metres_per_unit": result.scale.scale, "scale_method": result.scale.method,
+        "up_source": diag["up_source"]})
     lengths = np.full(len(JOINTS), np.nan) if given is None else given.copy()
     for j, v in result.lengths_m.items():
         i = JOINTS.index(j)
         if not np.isfinite(lengths[i]):
             lengths[i] = v
-    write_skeleton(run.skeleton, Skeleton(lengths_m=lengths))
-    diag["skeleton_written_sha256"] = _sha256(run.skeleton)
+    write_skeleton(run.skeleton_fitted, Skeleton(lengths_m=lengths))
     out = write_root(run.root_json, result.motion)
 
     s = result.scale

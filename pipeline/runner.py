@@ -68,8 +68,9 @@ STAGES: tuple[Stage, ...] = (
     Stage("prepare", ("keypoints2d.json",), ("keypoints2d.json",)),  # outputs nothing of these when detect runs
     Stage("detect", ("keypoints2d.json",), ("keypoints2d.json",)),
     Stage("frames", ("frames",)),
-    Stage("cameras", ("cameras.json",)),  # root rewrites it in metres: existence only
-    Stage("root", ("root.json",), ("root.json",)),
+    Stage("cameras", ("cameras.json",), ("cameras.json",)),
+    # root.json alone shows it ran (a run folder of the old layout has no cameras_metric.json)
+    Stage("root", ("root.json",), ("root.json", "cameras_metric.json", "skeleton_fitted.json")),
     Stage("limbs", ("motion_limbs.json",), ("motion_limbs.json",)),
     Stage("smooth", ("motion.json",), ("motion.json",)),
     Stage("export", ("export/motion.bvh",), ("export/motion.bvh", "export/motion.glb")),
@@ -468,14 +469,16 @@ def _run_stages(found: InputFiles, run_dir: Path, cfg: dict[str, dict[str, Any]]
 def key_numbers(run_dir: Path) -> list[str]:
     """Summary lines: registered frames, reprojection errors, reconstructibility range."""
     import numpy as np
+    from .formats import RunFolder
 
     out = []
     run_dir = Path(run_dir)
+    run = RunFolder(run_dir)
     line = detector_summary(run_dir)
     if line:
         out.append(line)
     try:
-        cams = json.loads((run_dir / "cameras.json").read_text())
+        cams = json.loads(run.latest_cameras().read_text())
         n = len(cams["frames"])
         placed = sum(f["T_cam_world"] is not None for f in cams["frames"])
         out.append(f"cameras: {placed}/{n} frames placed, units {cams['units']}")
@@ -491,9 +494,9 @@ def key_numbers(run_dir: Path) -> list[str]:
                    f"({d['reprojection_rms_px']:.1f} px with)")
     except (OSError, KeyError, TypeError, json.JSONDecodeError):
         pass
-    for name in ("motion_limbs.json", "motion.json"):
+    for path in (run.motion_limbs, run.motion):  # the limb result; the smoothed motion carries its diagnostics
         try:
-            d = json.loads((run_dir / name).read_text())["diagnostics"]
+            d = json.loads(path.read_text())["diagnostics"]
             limbs = d["limbs"]
             vals = limbs.values() if isinstance(limbs, dict) else limbs
             eta = [v["reconstructibility"] for v in vals if v.get("reconstructibility") is not None]
@@ -527,11 +530,13 @@ def detector_summary(run_dir: Path) -> str | None:
 
 def focal_summary(run_dir: Path) -> str | None:
     """Where the focal length came from, when no intrinsics.json was given; None when it was given."""
+    from .formats import RunFolder
+
     run_dir = Path(run_dir)
     if (run_dir / "intrinsics.json").is_file():
         return None
     try:
-        cams = json.loads((run_dir / "cameras.json").read_text())
+        cams = json.loads(RunFolder(run_dir).given_cameras().read_text())  # the camera stage's, with its diagnostics
         K = cams["intrinsics"]["K"]
         how = (cams.get("diagnostics") or {}).get("intrinsics")
         w, h = cams["intrinsics"]["width"], cams["intrinsics"]["height"]

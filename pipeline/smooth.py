@@ -6,17 +6,20 @@ rotations and one length per bone, :mod:`artraj.smoothing`), and
 every frame's joint rotations; ``--free-points`` smooths free 3-D points
 with soft bone lengths instead (the graph before issue 21).
 
-Reads ``motion_limbs.json``, the limb stage's result (a ``motion.json``
-that is not smoothed, i.e. just written by the limb stage, is first copied
-there, replacing an older one), ``keypoints2d.json``, ``cameras.json`` and, when
-present, ``skeleton.json`` (bone lengths; unknown ones are taken as the
-median over frames of the limb result). Writes ``motion.json``: the smoothed
+Reads ``motion_limbs.json``, the limb stage's result, ``keypoints2d.json``,
+the latest cameras and, when present, the latest skeleton (bone lengths;
+unknown ones are taken as the median over frames of the limb result; the
+latest files are the root stage's ``cameras_metric.json`` and
+``skeleton_fitted.json``, else ``cameras.json`` and ``skeleton.json``:
+:class:`pipeline.formats.RunFolder`). In a run folder of the old layout
+without ``motion_limbs.json``, an unsmoothed ``motion.json`` (the old limb
+stage's output) is the input, and is renamed ``motion_limbs.json`` when the
+smoothed one is written. Writes ``motion.json``: the smoothed
 joints with ``sigma_m`` (marginal standard deviation, metres) per joint and
 frame, the limb stage's diagnostics, and ``diagnostics.smoothing`` (factor
 counts, graph error before and after, iterations, reprojection RMS and
-jitter before and after, seconds, every option). A smoothed
-``motion.json`` is never taken as input, so smoothing can be re-run with
-other settings from the same limb result. Records its time in
+jitter before and after, seconds, every option). The limb result is never
+overwritten, so smoothing can be re-run with other settings from it. Records its time in
 ``RUN/timings.json``.
 """
 
@@ -24,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import time
 from pathlib import Path
 
@@ -66,7 +70,6 @@ def main(run_dir: Path, options=None) -> Path:
     from artraj.skeleton import bone_lengths_from_positions
     from artraj.smoothing import SmoothingOptions, smooth_motion
     from artraj.tracks import Keypoints2D
-    from .atomic import write_bytes_atomic
     from .errors import InputError
     from .formats import RunFolder, check_same_frames, read_cameras, read_keypoints2d, read_motion, read_skeleton
     from .formats import read_motion_rig, write_motion
@@ -76,35 +79,31 @@ def main(run_dir: Path, options=None) -> Path:
     t0 = time.perf_counter()
     options = options or SmoothingOptions()
     run = RunFolder(run_dir)
-    # motion.json without diagnostics.smoothing is a fresh limb result (the limb stage writes motion.json):
-    # it becomes motion_limbs.json, replacing an older one. A smoothed motion.json is never taken as input.
-    fresh = run.motion.exists() and "smoothing" not in read_motion(run.motion).diagnostics
-    if run.motion.exists():
+    limbs_path = run.limb_result()  # motion_limbs.json; an old-layout folder's unsmoothed motion.json
+    if not limbs_path.exists():
+        raise InputError(f"{run.motion_limbs}: missing (run `artraj limbs {run_dir}` first)")
+    if limbs_path == run.motion:
         read_motion_rig(run.motion)  # a broken rig is refused like any other broken field
-    if fresh:
-        write_bytes_atomic(run.motion_limbs, run.motion.read_bytes())
-        log.info("kept the limb result as %s", run.motion_limbs)
-    elif not run.motion_limbs.exists():
-        if not run.motion.exists():
-            raise InputError(f"{run.motion_limbs}: missing, and so is {run.motion} (run `artraj limbs {run_dir}` first)")
-        raise InputError(f"{run.motion}: already smoothed and {run.motion_limbs} is missing: "
-                         f"re-run `artraj limbs {run_dir}` to get the unsmoothed input back")
-    for path in (run.keypoints2d, run.cameras):
+        if "smoothing" in read_motion(run.motion).diagnostics:
+            raise InputError(f"{run.motion}: already smoothed and {run.motion_limbs} is missing: "
+                             f"re-run `artraj limbs {run_dir}` to get the unsmoothed input back")
+    cams_path, skel_path = run.latest_cameras(), run.latest_skeleton()
+    for path in (run.keypoints2d, cams_path):
         if not path.exists():
             raise InputError(f"{path}: missing (the smoothing stage needs keypoints2d and cameras)")
-    limbs = read_motion(run.motion_limbs)
+    limbs = read_motion(limbs_path)
     kp = read_keypoints2d(run.keypoints2d)
-    cams = read_cameras(run.cameras)
-    check_same_frames(str(run.motion_limbs), limbs.n_frames, str(run.keypoints2d), kp.n_frames)
-    check_same_frames(str(run.motion_limbs), limbs.n_frames, str(run.cameras), cams.n_frames)
-    smooth_inputs(run, kp, cams)
+    cams = read_cameras(cams_path)
+    check_same_frames(str(limbs_path), limbs.n_frames, str(run.keypoints2d), kp.n_frames)
+    check_same_frames(str(limbs_path), limbs.n_frames, str(cams_path), cams.n_frames)
+    smooth_inputs(run, kp, cams, cams_path)  # one image; a pose wherever there are keypoints
     if limbs.units != "m" or cams.units != "m":
-        raise InputError(f"{run.motion_limbs}: units {limbs.units!r}, {run.cameras}: units {cams.units!r}; "
+        raise InputError(f"{limbs_path}: units {limbs.units!r}, {cams_path}: units {cams.units!r}; "
                          "expected 'm' for both (the smoothing sigmas are in metres)")
     X = limbs.positions_world
     never = [j for i, j in enumerate(limbs.joints) if not np.isfinite(X[:, i]).all(axis=1).any()]
     if never:
-        raise InputError(f"{run.motion_limbs}: joints {never} have no position in any frame, expected at least one")
+        raise InputError(f"{limbs_path}: joints {never} have no position in any frame, expected at least one")
 
     # Keypoints in the motion's joint order; a joint without keypoints gets no reprojection factor.
     pts = np.full((kp.n_frames, len(limbs.joints), 2), np.nan)
@@ -114,19 +113,19 @@ def main(run_dir: Path, options=None) -> Path:
             pts[:, i] = kp.joint(j)
             scores[:, i] = kp.scores[:, kp.joints.index(j)]
     kp = Keypoints2D(pts, scores, kp.image_size, kp.fps, limbs.joints)
-    seen_unposed = np.flatnonzero(~cams.valid & kp.seen.any(axis=1))
-    if len(seen_unposed):
-        log.warning("%s: %d frames have keypoints but no camera (first: frame %d); they are bridged",
-                    run.cameras, len(seen_unposed), seen_unposed[0])
 
     lengths = bone_lengths_from_positions(X, limbs.joints)
-    if run.skeleton.exists():
-        skel = read_skeleton(run.skeleton)
+    if skel_path.exists():
+        skel = read_skeleton(skel_path)
         for i, j in enumerate(limbs.joints):
             if j in skel.joints and np.isfinite(skel.length(j)):
                 lengths[i] = skel.length(j)
 
     result = smooth_motion(limbs, cams, kp, lengths, options)
+    if limbs_path == run.motion:  # old layout: the old limb stage's motion.json gets its name, not a copy
+        os.replace(run.motion, run.motion_limbs)
+        log.info("%s: the old limb stage's result, renamed %s (docs/formats.md, old run folders)",
+                 run.motion, run.motion_limbs.name)
     out = write_motion(run.motion, result.motion, result.rig)
     seconds = time.perf_counter() - t0
     record_stage(run.root, "smooth", seconds)

@@ -12,6 +12,7 @@ images, matching in chunks of image pairs, mapping per registered image).
 
 from __future__ import annotations
 
+import logging
 import shutil
 import time
 from collections.abc import Sequence
@@ -25,6 +26,8 @@ from artraj.camera import Intrinsics
 
 from .colmap_log import run_logged
 from .conventions import MODELS, artraj_to_colmap, colmap_to_artraj
+
+log = logging.getLogger(__name__)
 
 
 class SfmFailure(RuntimeError):
@@ -308,3 +311,32 @@ class _open:
 
     def __exit__(self, *exc) -> None:
         self.db.close()
+
+
+def scene_points(sfm_dir: Path) -> np.ndarray | None:
+    """(N, 3) points, in the cameras' world and units, of the largest COLMAP model under ``sfm_dir``.
+
+    None when there is no folder or no readable model. An unreadable model is
+    skipped with a warning, not an error: its points only serve the root
+    stage's floor, a cross-check of the scale.
+    """
+    sfm_dir = Path(sfm_dir)
+    if not sfm_dir.is_dir():
+        return None
+    try:
+        import pycolmap
+    except ImportError as e:
+        log.warning("%s: pycolmap is not installed (%s); no floor from the models", sfm_dir, e)
+        return None
+    dirs = sorted({p.parent for p in sfm_dir.rglob("points3D.*") if p.suffix in (".bin", ".txt")})
+    best = None
+    for d in dirs:
+        try:
+            rec = pycolmap.Reconstruction(str(d))
+        except Exception as e:  # pycolmap raises plain RuntimeErrors (and others) for a broken model
+            log.warning("%s: cannot read the COLMAP model (%s); no floor from it", d, e)
+            continue
+        pts = np.array([p.xyz for p in rec.points3D.values()], dtype=float).reshape(-1, 3)
+        if best is None or len(pts) > len(best):
+            best = pts
+    return best

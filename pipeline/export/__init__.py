@@ -130,8 +130,8 @@ def main(run_dir: Path, *, formats: tuple[str, ...] = FORMATS, motion_path: Path
     from .gltf import write_glb
 
     run = RunFolder(run_dir)
-    motion_path = Path(motion_path) if motion_path is not None else run.motion
-    skeleton_path = Path(skeleton_path) if skeleton_path is not None else run.skeleton
+    motion_path = Path(motion_path) if motion_path is not None else run.latest_motion()
+    skeleton_path = Path(skeleton_path) if skeleton_path is not None else run.latest_skeleton()
     out_dir = Path(out_dir) if out_dir is not None else run.export_dir
     bad = [f for f in formats if f not in FORMATS]
     if bad or not formats:
@@ -161,7 +161,7 @@ def main(run_dir: Path, *, formats: tuple[str, ...] = FORMATS, motion_path: Path
     if not known[:, 0].any():
         raise InputError(f"{motion_path}: positions_world: pelvis is null in every frame; the export needs the root "
                          "in at least one frame")
-    up_world, up_source = _world_up(world_up, run.cameras)
+    up_world, up_source = _world_up(world_up, run.latest_cameras())
     n_missing = int((~known).sum())
     if rig is not None:
         log.info("export: the rigid skeleton of %s (fixed offsets, bone lengths %s mm), rotations only",

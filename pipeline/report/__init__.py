@@ -14,8 +14,9 @@ stage's figures and marginal standard deviations; per-stage timings from
 ``RUN/timings.json`` (see :mod:`pipeline.timings`) and the stages'
 diagnostics; the error against ``truth/motion.json`` for synthetic runs.
 
-Needs motion.json; every other file is optional and its section says so
-when it is missing.
+Needs the motion: motion.json, else (smoothing not run yet) motion_limbs.json;
+cameras are the latest (cameras_metric.json, else cameras.json). Every other
+file is optional and its section says so when it is missing.
 """
 
 from __future__ import annotations
@@ -72,8 +73,9 @@ def main(run_dir: Path, *, n_overlays: int = 6, three_dir: Path | None = None) -
     if n_overlays < 0:
         raise InputError(f"--frames {n_overlays}: expected a number of frames >= 0")
     run = RunFolder(run_dir)
-    if not run.motion.exists():
-        raise InputError(f"{run.motion}: missing (the report shows motion.json; run `artraj limbs` first)")
+    if not run.latest_motion().exists():
+        raise InputError(f"{run.motion}: missing, and so is {run.motion_limbs.name} (the report shows the motion; "
+                         "run `artraj limbs` first)")
     out_dir = run.export_dir
     out_dir.mkdir(parents=True, exist_ok=True)
     # Build report_files/ under a hidden name and swap it in whole, so a failure leaves the old report.
@@ -112,8 +114,9 @@ def _render(run, files: Path, n_overlays: int) -> str:
     from ..timings import read_timings
     from . import plots
 
-    motion = read_motion(run.motion)
-    cams = read_cameras(run.cameras) if run.cameras.exists() else None
+    motion_path, cams_path = run.latest_motion(), run.latest_cameras()
+    motion = read_motion(motion_path)
+    cams = read_cameras(cams_path) if cams_path.exists() else None
     kp = read_keypoints2d(run.keypoints2d) if run.keypoints2d.exists() else None
     limbs = read_motion(run.motion_limbs) if run.motion_limbs.exists() else None
     truth = read_motion(run.truth_motion) if run.truth_motion.exists() else None
@@ -170,7 +173,7 @@ def _render(run, files: Path, n_overlays: int) -> str:
 
     truth_html = ""
     if truth is not None and truth.n_frames == motion.n_frames and set(motion.joints) <= set(truth.joints):
-        curves = {"smoothed" if smoothed else "motion.json": motion}
+        curves = {"smoothed" if smoothed else motion_path.name: motion}
         if limbs is not None and smoothed:
             curves = {"limb stage": limbs, **curves}
         plots.error_over_time(truth, curves, files / "error.png")

@@ -34,43 +34,104 @@ def _to_unknown_units(path: Path, metres_per_unit: float) -> None:
 
 
 def test_root_stage_with_metric_cameras_matches_truth(run_dir):
+    cameras_before = (run_dir / "cameras.json").read_bytes()
     assert main(["root", str(run_dir)]) == 0
     root = read_motion(run_dir / "root.json")
     truth = read_motion(run_dir / "truth" / "motion.json").subset(root.joints)
-    cams = read_cameras(run_dir / "cameras.json")
+    cams = read_cameras(run_dir / "cameras_metric.json")
     dist = np.median(np.linalg.norm(truth.joint("pelvis") - cams.centers_world(), axis=1))
     err = np.linalg.norm(root.positions_world - truth.positions_world, axis=-1)
     assert np.median(err) / dist < 0.03
     assert root.diagnostics["scale"]["method"] == "given"
-    assert not (run_dir / "cameras_sfm.json").exists()  # nothing to convert
+    # the given cameras in metres, as they were: cameras_metric.json holds the same poses
+    assert (run_dir / "cameras.json").read_bytes() == cameras_before
+    np.testing.assert_array_equal(cams.T_cam_world, read_cameras(run_dir / "cameras.json").T_cam_world)
+    assert not (run_dir / "cameras_sfm.json").exists()
 
 
-def test_rerun_starts_from_the_camera_stage_output(run_dir):
+def test_root_writes_files_of_its_own_and_reruns_from_the_same_inputs(run_dir):
     _to_unknown_units(run_dir / "cameras.json", 0.5)
-    original = (run_dir / "cameras.json").read_bytes()
+    inputs = {name: (run_dir / name).read_bytes() for name in ("cameras.json", "skeleton.json", "keypoints2d.json")}
     assert main(["root", str(run_dir)]) == 0
-    assert (run_dir / "cameras_sfm.json").read_bytes() == original
+    assert {name: (run_dir / name).read_bytes() for name in inputs} == inputs  # one writer each: never the root
+    assert not (run_dir / "cameras_sfm.json").exists()
     first = json.loads((run_dir / "root.json").read_text())
-    cams = read_cameras(run_dir / "cameras.json")
+    assert first["diagnostics"]["cameras_source"] == "cameras.json"
+    assert not {"cameras_written_sha256", "skeleton_written_sha256"} & set(first["diagnostics"])
+    cams = read_cameras(run_dir / "cameras_metric.json")
     assert cams.units == "m" and cams.up_world is not None
     scale = first["diagnostics"]["scale"]["value"]
-    sfm = read_cameras(run_dir / "cameras_sfm.json")
+    sfm = read_cameras(run_dir / "cameras.json")
     np.testing.assert_allclose(cams.centers_world(), sfm.centers_world() * scale, atol=1e-5)
-    skel = read_skeleton(run_dir / "skeleton.json")
+    skel = read_skeleton(run_dir / "skeleton_fitted.json")
     assert np.isfinite(skel.lengths_m[1:]).all()
     assert main(["root", str(run_dir)]) == 0
     second = json.loads((run_dir / "root.json").read_text())
-    assert second["diagnostics"]["cameras_source"] == "cameras_sfm.json"
+    assert second["diagnostics"]["cameras_source"] == "cameras.json"
     assert second["diagnostics"]["scale"]["value"] == pytest.approx(scale, rel=1e-6)
     assert second["frames"] == first["frames"]
+    assert {name: (run_dir / name).read_bytes() for name in inputs} == inputs
 
 
 def test_given_lengths_are_kept(run_dir):
     before = read_skeleton(run_dir / "skeleton.json").lengths_m
     assert main(["root", str(run_dir)]) == 0
-    after = read_skeleton(run_dir / "skeleton.json").lengths_m
+    after = read_skeleton(run_dir / "skeleton_fitted.json").lengths_m
     known = np.isfinite(before)
     np.testing.assert_allclose(after[known], before[known], atol=1e-6)
+    np.testing.assert_array_equal(read_skeleton(run_dir / "skeleton.json").lengths_m, before)
+
+
+def _old_layout(run_dir: Path) -> None:
+    """Turn the root stage's output into the layout the root stage wrote before issue 23: cameras.json
+    rewritten in metres (without diagnostics), the camera stage's file kept as cameras_sfm.json,
+    skeleton.json rewritten with the fitted lengths, and the hashes of both in root.json."""
+    from pipeline.formats import sha256_of
+
+    (run_dir / "cameras.json").replace(run_dir / "cameras_sfm.json")
+    doc = json.loads((run_dir / "cameras_metric.json").read_text())
+    doc.pop("diagnostics")
+    (run_dir / "cameras.json").write_text(json.dumps(doc))
+    (run_dir / "cameras_metric.json").unlink()
+    (run_dir / "skeleton_fitted.json").replace(run_dir / "skeleton.json")
+    root = json.loads((run_dir / "root.json").read_text())
+    root["diagnostics"]["cameras_source"] = "cameras.json"
+    root["diagnostics"]["cameras_written_sha256"] = sha256_of(run_dir / "cameras.json")
+    root["diagnostics"]["skeleton_written_sha256"] = sha256_of(run_dir / "skeleton.json")
+    (run_dir / "root.json").write_text(json.dumps(root))
+
+
+def test_an_old_layout_run_folder_is_read_as_it_was_meant(run_dir):
+    """A folder the old root stage wrote: readers take its metric cameras.json and filled skeleton.json, and
+    the root stage starts again from cameras_sfm.json and the lengths that were given, as it did."""
+    from pipeline.formats import RunFolder
+
+    _to_unknown_units(run_dir / "cameras.json", 0.5)
+    skel = json.loads((run_dir / "skeleton.json").read_text())
+    for e in skel["joints"]:  # torso lengths not given: the old stage filled them into skeleton.json
+        if e["name"] in ("l_hip", "r_hip", "neck", "l_shoulder", "r_shoulder"):
+            e["length_m"] = None
+    (run_dir / "skeleton.json").write_text(json.dumps(skel))
+    assert main(["root", str(run_dir)]) == 0
+    first = json.loads((run_dir / "root.json").read_text())
+    _old_layout(run_dir)
+    run = RunFolder(run_dir)
+    assert run.given_cameras() == run.cameras_sfm
+    assert run.latest_cameras() == run.cameras and read_cameras(run.latest_cameras()).units == "m"
+    assert run.latest_skeleton() == run.skeleton
+    old_files = {name: (run_dir / name).read_bytes() for name in ("cameras.json", "cameras_sfm.json", "skeleton.json")}
+    for _ in range(2):  # and again, once the new root stage's files are there
+        assert main(["root", str(run_dir)]) == 0
+        again = json.loads((run_dir / "root.json").read_text())
+        assert again["diagnostics"]["cameras_source"] == "cameras_sfm.json"
+        assert again["diagnostics"]["skeleton_given_m"] == first["diagnostics"]["skeleton_given_m"]
+        assert again["diagnostics"]["scale"]["value"] == pytest.approx(first["diagnostics"]["scale"]["value"], rel=1e-6)
+        assert again["frames"] == first["frames"]
+        assert {name: (run_dir / name).read_bytes() for name in old_files} == old_files
+        assert run.latest_cameras() == run.cameras_metric and run.latest_skeleton() == run.skeleton_fitted
+    # the camera stage run again: its new cameras.json is the root stage's input
+    (run_dir / "cameras.json").write_bytes(old_files["cameras_sfm.json"])
+    assert run.given_cameras() == run.cameras
 
 
 @pytest.mark.parametrize("missing", ["cameras.json", "keypoints2d.json"])
@@ -90,6 +151,34 @@ def test_frame_count_mismatch_is_a_clear_error(run_dir, capsys):
     assert "cameras.json" in capsys.readouterr().err
     assert not (run_dir / "root.json").exists()
     assert (run_dir / "skeleton.json").read_bytes() == before
+    assert not (run_dir / "cameras_metric.json").exists() and not (run_dir / "skeleton_fitted.json").exists()
+
+
+def test_keypoints_where_the_camera_is_null_are_refused(run_dir, capsys):
+    doc = json.loads((run_dir / "cameras.json").read_text())
+    doc["frames"][5]["T_cam_world"] = None
+    (run_dir / "cameras.json").write_text(json.dumps(doc))
+    assert main(["root", str(run_dir)]) == 2
+    err = capsys.readouterr().err
+    assert "cameras.json: frames[5].T_cam_world: null" in err and "keypoints2d.json" in err
+    assert not (run_dir / "root.json").exists()
+
+
+def test_the_floor_points_come_through_sfm(tmp_path):
+    """The root stage's SfM points are read by sfm.colmap (pycolmap's one user): a model's points, the largest
+    model's when there are several, None without a model."""
+    import pycolmap
+    from sfm.colmap import scene_points
+
+    assert scene_points(tmp_path / "nothing") is None
+    for name, n in (("0", 3), ("1", 5)):
+        rec = pycolmap.Reconstruction()
+        for k in range(n):
+            rec.add_point3D(np.array([k, 0.0, 1.0]), pycolmap.Track())
+        (tmp_path / "sfm" / "models" / name).mkdir(parents=True)
+        rec.write(str(tmp_path / "sfm" / "models" / name))
+    pts = scene_points(tmp_path / "sfm")
+    assert pts.shape == (5, 3) and sorted(pts[:, 0].tolist()) == [0, 1, 2, 3, 4]
 
 
 def test_bad_height_is_a_clear_error(run_dir, capsys):
