@@ -18,7 +18,7 @@ def run_dir(tmp_path):
 def test_stage_writes_all_joints_with_diagnostics(run_dir):
     shorten(run_dir, 40)
     assert main(["limbs", str(run_dir), "--basis-size", "6"]) == 0
-    m = read_motion(RunFolder(run_dir).motion)
+    m = read_motion(RunFolder(run_dir).motion_limbs)
     truth = read_motion(RunFolder(run_dir).truth_motion)
     assert m.positions_world.shape == (40, 15, 3)
     assert np.all(np.isfinite(m.positions_world))
@@ -28,8 +28,8 @@ def test_stage_writes_all_joints_with_diagnostics(run_dir):
         assert d["basis_size"] == 6
         assert d["program_lower_bound"] <= d["program_value"] + 1e-12
         assert d["reprojection_rms_px"] < 30
-    # the smoothing stage's input is the same file
-    assert RunFolder(run_dir).motion_limbs.read_bytes() == RunFolder(run_dir).motion.read_bytes()
+    # the limb result only: motion.json is the smoothing stage's
+    assert not RunFolder(run_dir).motion.exists()
     # the torso is passed through unchanged
     np.testing.assert_allclose(m.positions_world[:, :6], truth.positions_world[:, :6], atol=2e-6)
 
@@ -108,3 +108,27 @@ def test_demo_refuses_to_replace_a_folder_it_did_not_make(tmp_path, capsys):
     assert main(["demo", "--out", str(out)]) == 2
     assert "not an earlier demo folder" in capsys.readouterr().err
     assert (out / "precious.txt").read_text() == "keep me"
+
+
+def test_the_root_stages_cameras_and_skeleton_are_read_before_the_given_ones(run_dir, caplog):
+    """The reading order (docs/formats.md): cameras_metric.json and skeleton_fitted.json, the root stage's,
+    before cameras.json and skeleton.json; and a warning when the one read is older than its source."""
+    import os
+    import shutil
+
+    shorten(run_dir, 30)
+    run = RunFolder(run_dir)
+    shutil.copyfile(run.cameras, run.cameras_metric)
+    shutil.copyfile(run.skeleton, run.skeleton_fitted)
+    for p in (run.cameras, run.skeleton):  # given files the limb stage could not use
+        doc = json.loads(p.read_text())
+        doc["format"] = "artraj.unusable/1"
+        p.write_text(json.dumps(doc))
+    assert main(["limbs", str(run_dir), "--basis-size", "4", "--prior", "none", "--no-refine"]) == 0
+    assert run.motion_limbs.exists()
+    assert "older than" not in caplog.text
+    t = run.cameras_metric.stat().st_mtime
+    os.utime(run.cameras, (t + 10, t + 10))  # cameras.json changed after the root stage ran
+    with caplog.at_level("WARNING"):
+        assert run.latest_cameras() == run.cameras_metric
+    assert "cameras_metric.json is older than cameras.json" in caplog.text and "artraj root" in caplog.text

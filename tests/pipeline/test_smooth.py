@@ -199,13 +199,13 @@ def run_dir(tmp_path):
     rng = np.random.default_rng(0)
     noisy = Motion(truth.positions_world + rng.normal(0, 0.03, truth.positions_world.shape), truth.fps,
                    truth.joints, diagnostics={"limbs": {"head": {"basis_size": 6}}})
-    write_motion(RunFolder(out).motion, noisy)
+    write_motion(RunFolder(out).motion_limbs, noisy)
     return out
 
 
 def test_stage_keeps_the_limb_result_and_can_be_rerun(run_dir):
     run = RunFolder(run_dir)
-    limb_text = run.motion.read_text()
+    limb_text = run.motion_limbs.read_text()
     assert main(["smooth", str(run_dir), "--sigma-prior-m", "0.1", "--sigma-jerk", "60"]) == 0
     assert run.motion_limbs.read_text() == limb_text  # kept, byte for byte
     smoothed = read_motion(run.motion)
@@ -230,9 +230,9 @@ def test_bad_input_exits_2_and_writes_nothing(run_dir, capsys):
     run = RunFolder(run_dir)
     assert main(["smooth", str(run_dir), "--smoothing", "-1"]) == 2
     assert "smoothing" in capsys.readouterr().err
-    assert not run.motion_limbs.exists()
+    assert not run.motion.exists()
     assert main(["smooth", str(run_dir)]) == 0
-    run.motion_limbs.unlink()  # motion.json is now smoothed: it must not become the limb input
+    run.motion_limbs.unlink()  # motion.json is smoothed: it must not become the limb input
     before = run.motion.read_text()
     assert main(["smooth", str(run_dir)]) == 2
     err = capsys.readouterr().err
@@ -265,14 +265,44 @@ def test_defaults_on_a_limb_result_halve_the_jitter_and_keep_the_error(tmp_path)
     assert jitter(smoothed, 30) < 0.5 * jitter(limbs, 30)
 
 
-def test_a_fresh_limb_result_replaces_the_kept_one(run_dir):
+def test_a_new_limb_result_is_what_smoothing_reads(run_dir):
     run = RunFolder(run_dir)
     assert main(["smooth", str(run_dir), "--no-marginals"]) == 0
     truth = read_motion(run.truth_motion)
-    newer = Motion(truth.positions_world + 0.01, truth.fps, truth.joints)  # as if `artraj limbs` ran again
-    write_motion(run.motion, newer)
+    newer = Motion(truth.positions_world + 0.01, truth.fps, truth.joints, diagnostics={"limbs": {"run": 2}})
+    write_motion(run.motion_limbs, newer)  # as if `artraj limbs` ran again
+    newer_bytes = run.motion_limbs.read_bytes()
     assert main(["smooth", str(run_dir), "--no-marginals"]) == 0
-    np.testing.assert_allclose(read_motion(run.motion_limbs).positions_world, newer.positions_world, atol=1e-6)
+    assert run.motion_limbs.read_bytes() == newer_bytes  # the limb stage's file, never the smoothing stage's
+    assert read_motion(run.motion).diagnostics["limbs"] == {"run": 2}
+
+
+def test_an_old_layout_limb_result_in_motion_json_is_renamed_not_copied(run_dir):
+    """A folder of the old layout: the old limb stage wrote motion.json alone. It is smoothed as before, and
+    becomes motion_limbs.json (the same bytes) when the smoothed motion.json is written."""
+    run = RunFolder(run_dir)
+    run.motion_limbs.replace(run.motion)
+    limb_bytes = run.motion.read_bytes()
+    assert run.latest_motion() == run.motion and run.limb_result() == run.motion
+    assert main(["smooth", str(run_dir), "--no-marginals"]) == 0
+    assert run.motion_limbs.read_bytes() == limb_bytes
+    assert "smoothing" in read_motion(run.motion).diagnostics
+    smoothed = run.motion.read_bytes()
+    assert main(["smooth", str(run_dir), "--no-marginals"]) == 0  # again: now from motion_limbs.json
+    assert run.motion_limbs.read_bytes() == limb_bytes
+    assert json.loads(run.motion.read_bytes())["frames"] == json.loads(smoothed)["frames"]
+
+
+def test_keypoints_where_the_camera_is_null_are_refused(run_dir, capsys):
+    """The one rule of every stage (pipeline.checks.posed_where_seen): no keypoints in an unposed frame."""
+    run = RunFolder(run_dir)
+    doc = json.loads(run.cameras.read_text())
+    doc["frames"][9]["T_cam_world"] = None
+    run.cameras.write_text(json.dumps(doc))
+    assert main(["smooth", str(run_dir)]) == 2
+    err = capsys.readouterr().err
+    assert "cameras.json: frames[9].T_cam_world: null" in err and "keypoints2d.json" in err
+    assert not run.motion.exists()
 
 
 def test_rigid_graph_keeps_one_length_per_bone_and_its_rotations_give_the_positions(scene):
