@@ -13,7 +13,7 @@ latest files are the root stage's ``cameras_metric.json`` and
 ``skeleton_fitted.json``, else ``cameras.json`` and ``skeleton.json``:
 :class:`pipeline.formats.RunFolder`). In a run folder of the old layout
 without ``motion_limbs.json``, an unsmoothed ``motion.json`` (the old limb
-stage's output) is the input, and is renamed ``motion_limbs.json`` when the
+stage's output) is the input, and moves to ``motion_limbs.json`` when the
 smoothed one is written. Writes ``motion.json``: the smoothed
 joints with ``sigma_m`` (marginal standard deviation, metres) per joint and
 frame, the limb stage's diagnostics, and ``diagnostics.smoothing`` (factor
@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
 import time
 from pathlib import Path
 
@@ -70,6 +69,7 @@ def main(run_dir: Path, options=None) -> Path:
     from artraj.skeleton import bone_lengths_from_positions
     from artraj.smoothing import SmoothingOptions, smooth_motion
     from artraj.tracks import Keypoints2D
+    from .atomic import write_bytes_atomic
     from .errors import InputError
     from .formats import RunFolder, check_same_frames, read_cameras, read_keypoints2d, read_motion, read_skeleton
     from .formats import read_motion_rig, write_motion
@@ -122,9 +122,9 @@ def main(run_dir: Path, options=None) -> Path:
                 lengths[i] = skel.length(j)
 
     result = smooth_motion(limbs, cams, kp, lengths, options)
-    if limbs_path == run.motion:  # old layout: the old limb stage's motion.json gets its name, not a copy
-        os.replace(run.motion, run.motion_limbs)
-        log.info("%s: the old limb stage's result, renamed %s (docs/formats.md, old run folders)",
+    if limbs_path == run.motion:  # old layout: the old limb stage's file moves to its name, bytes unchanged
+        write_bytes_atomic(run.motion_limbs, run.motion.read_bytes())  # atomic: with motion.json, all or none
+        log.info("%s: the old limb stage's result, moved to %s (docs/formats.md, old run folders)",
                  run.motion, run.motion_limbs.name)
     out = write_motion(run.motion, result.motion, result.rig)
     seconds = time.perf_counter() - t0

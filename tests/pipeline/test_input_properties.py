@@ -41,9 +41,9 @@ N_FRAMES = 8
 #: stage -> the files of its run folder that it reads (and the options it is run with)
 STAGE_INPUTS: dict[str, tuple[str, ...]] = {
     "cameras": ("keypoints2d.json", "intrinsics.json"),
-    "root": ("keypoints2d.json", "cameras.json", "skeleton.json", "root.json"),
+    "root": ("keypoints2d.json", "cameras.json", "skeleton.json"),
     "limbs": ("keypoints2d.json", "cameras.json", "root.json", "skeleton.json"),
-    "smooth": ("motion_limbs.json", "motion.json", "keypoints2d.json", "cameras.json", "skeleton.json"),
+    "smooth": ("motion_limbs.json", "keypoints2d.json", "cameras.json", "skeleton.json"),
     "export": ("motion.json", "skeleton.json", "cameras.json"),
 }
 #: free-form objects: any value there is valid

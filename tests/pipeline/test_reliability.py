@@ -231,25 +231,27 @@ def test_read_only_run_folder_is_one_line_and_exit_1(run, tmpfs, capsys):
     assert snapshot(ro / "run") == before
 
 
-def test_full_disk_during_the_limb_stage_writes_neither_output(run, tmpfs, capsys):
-    """motion.json fits on the disk, motion_limbs.json does not: neither may be left (all or none)."""
+def test_full_disk_during_the_root_stage_writes_none_of_its_outputs(run, tmpfs, capsys):
+    """cameras_metric.json and skeleton_fitted.json fit on the disk, root.json does not: none may be left
+    (all or none)."""
     reference = run.parent / "reference"
     shutil.copytree(run, reference)
-    assert main(["limbs", str(reference)]) == 0
-    size = (reference / "motion.json").stat().st_size
+    assert main(["root", str(reference)]) == 0
+    sizes = [(reference / name).stat().st_size for name in ("cameras_metric.json", "skeleton_fitted.json")]
+    size = (reference / "root.json").stat().st_size
     disk = tmpfs("disk", "2m")
     shutil.copytree(run, disk / "run")
-    # leave room for one motion file and a half, in whole pages as tmpfs counts them
+    # leave room for the first two files and half of root.json, in whole pages as tmpfs counts them
     st = os.statvfs(disk)
     page = st.f_frsize
-    room = (-(-size // page) + -(-size // (2 * page))) * page
+    room = (sum(-(-n // page) for n in sizes) + -(-size // (2 * page))) * page
     (disk / "filler").write_bytes(b"\0" * (st.f_bavail * page - room))
     before = snapshot(disk / "run")
     capsys.readouterr()
-    assert main(["limbs", str(disk / "run")]) == 1
-    line = one_error_line(capsys.readouterr().err, "limbs")
+    assert main(["root", str(disk / "run")]) == 1
+    line = one_error_line(capsys.readouterr().err, "root")
     assert "No space left on device (the disk is full" in line, line
-    assert snapshot(disk / "run") == before  # no motion.json, no motion_limbs.json, no temporary file
+    assert snapshot(disk / "run") == before  # no cameras_metric.json, skeleton_fitted.json, temporary file
     assert not [p for p in (disk / "run").rglob(".*")]
 
 
@@ -441,11 +443,11 @@ def final_outputs(run: Path) -> dict[str, Any]:
     return {
         "files": sorted(str(p.relative_to(run)) for p in run.rglob("*")
                         if p.is_file() and not str(p.relative_to(run)).startswith(("export/report", ".artraj"))),
-        "cameras": plain(read_cameras(run / "cameras.json").T_cam_world),
+        "cameras": plain(read_cameras(run / "cameras_metric.json").T_cam_world),
         "root": plain(read_motion(run / "root.json").positions_world),
         "motion_limbs": plain(read_motion(run / "motion_limbs.json").positions_world),
         "motion": plain(read_motion(run / "motion.json").positions_world),
-        "skeleton": plain(read_skeleton(run / "skeleton.json").lengths_m),
+        "skeleton": plain(read_skeleton(run / "skeleton_fitted.json").lengths_m),
         "bvh": (run / "export" / "motion.bvh").read_bytes(),
     }
 

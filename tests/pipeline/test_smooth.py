@@ -277,7 +277,7 @@ def test_a_new_limb_result_is_what_smoothing_reads(run_dir):
     assert read_motion(run.motion).diagnostics["limbs"] == {"run": 2}
 
 
-def test_an_old_layout_limb_result_in_motion_json_is_renamed_not_copied(run_dir):
+def test_an_old_layout_limb_result_in_motion_json_moves_to_motion_limbs_json(run_dir):
     """A folder of the old layout: the old limb stage wrote motion.json alone. It is smoothed as before, and
     becomes motion_limbs.json (the same bytes) when the smoothed motion.json is written."""
     run = RunFolder(run_dir)
