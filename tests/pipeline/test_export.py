@@ -475,3 +475,19 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys):
     assert main(["export", str(run)]) == 2
     assert "expected the artraj15 tree" in capsys.readouterr().err
     assert not (run / "export").exists() or not any((run / "export").iterdir())
+
+
+def test_export_reads_the_latest_motion_skeleton_and_cameras(tmp_path):
+    """The reading order (docs/formats.md): the limb result when smoothing has not run, the root stage's
+    skeleton_fitted.json and cameras_metric.json (its up_world) before skeleton.json and cameras.json."""
+    truth = _truth(30)
+    given = _run(tmp_path, truth, "given")
+    assert main(["export", str(given), "--format", "bvh"]) == 0
+    latest = _run(tmp_path, truth, "latest")
+    (latest / "motion.json").replace(latest / "motion_limbs.json")
+    (latest / "skeleton.json").replace(latest / "skeleton_fitted.json")
+    (latest / "cameras.json").replace(latest / "cameras_metric.json")
+    (latest / "skeleton.json").write_text("not read")
+    (latest / "cameras.json").write_text("not read")
+    assert main(["export", str(latest), "--format", "bvh"]) == 0
+    assert (latest / "export" / "motion.bvh").read_bytes() == (given / "export" / "motion.bvh").read_bytes()

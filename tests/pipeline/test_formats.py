@@ -472,3 +472,37 @@ def test_atomic_temp_names_differ_and_block_without_file_fails(tmp_path: Path) -
                 names.add(tmp.name)
     assert len(names) == 50
     assert list(tmp_path.iterdir()) == []
+
+
+def test_run_folder_reading_order(tmp_path):
+    """One order for every reader (docs/formats.md): the latest stage's file first."""
+    run = fm.RunFolder(tmp_path)
+    assert (run.latest_cameras(), run.latest_skeleton(), run.latest_motion()) == (
+        run.cameras, run.skeleton, run.motion_limbs)
+    for p in (run.cameras, run.skeleton, run.motion_limbs):
+        p.write_text("{}")
+    assert (run.latest_cameras(), run.latest_skeleton(), run.latest_motion()) == (
+        run.cameras, run.skeleton, run.motion_limbs)
+    assert run.limb_result() == run.motion_limbs and run.given_cameras() == run.cameras
+    for p in (run.cameras_metric, run.skeleton_fitted, run.motion):
+        p.write_text("{}")
+    assert (run.latest_cameras(), run.latest_skeleton(), run.latest_motion()) == (
+        run.cameras_metric, run.skeleton_fitted, run.motion)
+    assert run.limb_result() == run.motion_limbs
+    run.motion_limbs.unlink()  # an old folder: the old limb stage wrote motion.json alone
+    assert run.limb_result() == run.motion
+
+
+def test_old_root_record_is_read_leniently(tmp_path):
+    run = fm.RunFolder(tmp_path)
+    assert run.old_root_record() == {}
+    run.root_json.write_text("not json")
+    assert run.old_root_record() == {}
+    run.cameras.write_text("metric")
+    run.cameras_sfm.write_text("sfm")
+    run.root_json.write_text(json.dumps({"diagnostics": {"cameras_written_sha256": fm.sha256_of(run.cameras),
+                                                         "scale": {}}}))
+    assert run.old_root_record() == {"cameras_written_sha256": fm.sha256_of(run.cameras)}
+    assert run.given_cameras() == run.cameras_sfm  # cameras.json is the old root stage's rewrite
+    run.cameras.write_text("the camera stage ran again")
+    assert run.given_cameras() == run.cameras
