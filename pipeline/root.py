@@ -58,6 +58,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "joint-centres when there is none), or as named (default auto)")
 
 
+def scene_points(run_dir: Path):
+    """(N, 3) points of the largest COLMAP model under RUN/sfm, or None; read by :mod:`sfm.colmap`."""
+    from sfm.colmap import scene_points as model_points
+
+    return model_points(Path(run_dir) / "sfm")
+
+
 def keypoint_definition(path: Path, choice: str = "auto") -> str:
     """The keypoints' definition for the root stage: ``choice``, or for "auto" the detector named in
     keypoints2d.json's ``detector`` record (MediaPipe or a COCO-layout model), else joint centres."""
@@ -160,7 +167,6 @@ def main(run_dir: Path, *, height_m: float | None = None, floor: str = "auto", u
     from artraj.camera import CameraTrack
     from artraj.root import RootOptions, reconstruct_root
     from artraj.skeleton import JOINTS, Skeleton
-    from sfm.colmap import scene_points
     from .checks import posed_where_seen
     from .errors import InputError
     from .formats import (RunFolder, check_same_frames, read_cameras, read_keypoints2d, read_skeleton, sha256_of,
@@ -202,7 +208,7 @@ def main(run_dir: Path, *, height_m: float | None = None, floor: str = "auto", u
     skeleton = Skeleton(lengths_m=given) if given is not None else None
     height_info = _height_record(given, height_m, height_given, run.skeleton)
 
-    points = scene_points(run.root / "sfm") if floor == "auto" else None
+    points = scene_points(run.root) if floor == "auto" else None
     t0 = time.perf_counter()
     try:
         definition = keypoint_definition(run.keypoints2d, keypoints)
