@@ -39,6 +39,9 @@ def test_run_then_nothing_changed_skips_everything(rendered, tmp_path):
     assert st["prepare"] == "ran" and st["root"] == "ran" and st["limbs"] == "ran"
     assert st["cameras"].startswith("left out") and st["frames"].startswith("left out")
     assert (out / "motion.json").exists() and (out / "timings.json").exists() and (out / "config.toml").exists()
+    # the given cameras stay as given: the root stage's metric cameras and skeleton are files of its own
+    assert (out / "cameras.json").read_bytes() == (rendered / "cameras.json").read_bytes()
+    assert (out / "cameras_metric.json").is_file() and (out / "skeleton_fitted.json").is_file()
     t0 = time.perf_counter()
     rows = run_pipeline(rendered, out, cfg)
     assert time.perf_counter() - t0 < 5.0
@@ -52,6 +55,10 @@ def test_run_then_nothing_changed_skips_everything(rendered, tmp_path):
     assert main(["limbs", str(out)]) == 0
     st = _statuses(run_pipeline(rendered, out, resolve_config(None, ["limbs.prior=none"])))
     assert st["root"] == "up to date" and st["limbs"] == "ran"
+    # each of the root stage's outputs is its own: one deleted, the root stage runs again
+    (out / "cameras_metric.json").unlink()
+    st = _statuses(run_pipeline(rendered, out, resolve_config(None, ["limbs.prior=none"])))
+    assert st["root"] == "ran" and (out / "cameras_metric.json").is_file()
 
 
 def test_killed_run_resumes_at_the_stage_it_was_in(rendered, tmp_path, monkeypatch):
