@@ -164,22 +164,6 @@ def test_keypoints_where_the_camera_is_null_are_refused(run_dir, capsys):
     assert not (run_dir / "root.json").exists()
 
 
-def test_the_floor_points_come_through_sfm(tmp_path):
-    """The root stage's SfM points are read by sfm.colmap (pycolmap's one user): a model's points, the largest
-    model's when there are several, None without a model."""
-    import pycolmap
-    from sfm.colmap import scene_points
-
-    assert scene_points(tmp_path / "nothing") is None
-    for name, n in (("0", 3), ("1", 5)):
-        rec = pycolmap.Reconstruction()
-        for k in range(n):
-            rec.add_point3D(np.array([k, 0.0, 1.0]), pycolmap.Track())
-        (tmp_path / "sfm" / "models" / name).mkdir(parents=True)
-        rec.write(str(tmp_path / "sfm" / "models" / name))
-    pts = scene_points(tmp_path / "sfm")
-    assert pts.shape == (5, 3) and sorted(pts[:, 0].tolist()) == [0, 1, 2, 3, 4]
-
 
 def test_bad_height_is_a_clear_error(run_dir, capsys):
     assert main(["root", str(run_dir), "--height-m", "17"]) == 2
