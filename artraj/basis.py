@@ -79,16 +79,25 @@ def gap_rows(theta: np.ndarray, seen: np.ndarray) -> np.ndarray:
     return np.vstack(rows)
 
 
+def outside_projector(theta: np.ndarray, observed: np.ndarray | None = None) -> np.ndarray:
+    """(n, n) residual maker ``I - Q Q^T`` of the basis restricted to the ``observed`` frames.
+
+    Q is an orthonormal basis (QR) of the columns of ``theta`` (F, K) on the n rows where
+    ``observed`` (F,) bool is set (all when None), so ``P @ x[observed]`` is the least-squares
+    residual of x on those rows. The one projector behind eq. 10 (the segment program's
+    smoothness term), eq. 13 (reconstructibility) and the root stage's scale search.
+    """
+    A = theta if observed is None else theta[observed]
+    Q, _ = np.linalg.qr(A)
+    return np.eye(len(A)) - Q @ Q.T
+
+
 def residual_outside_basis(x: np.ndarray, theta: np.ndarray, observed: np.ndarray | None = None) -> float:
     """Squared norm of the part of trajectory x (F, D) that the basis cannot fit.
 
     With ``observed`` (F,) bool, the fit uses only those frames (least squares
     on the rows of Theta): the cost of eq. 10 when keypoints are missing.
     """
-    if observed is None:
-        observed = np.ones(len(x), bool)
-    A = theta[observed]
-    b = x[observed]
-    coef, *_ = np.linalg.lstsq(A, b, rcond=None)
-    r = b - A @ coef
+    y = np.asarray(x, dtype=float)
+    r = outside_projector(theta, observed) @ (y if observed is None else y[observed])
     return float(np.sum(r * r))

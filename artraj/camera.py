@@ -136,13 +136,16 @@ class CameraTrack:
         uv[~(z > 0)] = np.nan
         return uv
 
+    def normalized(self, points_px: np.ndarray) -> np.ndarray:
+        """(F, N, 2) pixels to undistorted normalised image coordinates (z = 1), each frame by its K."""
+        uv = np.asarray(points_px, dtype=float)
+        Kinv = np.linalg.inv(self.K())
+        xn = np.einsum("fij,fnj->fni", Kinv[:, :2, :2], uv) + Kinv[:, None, :2, 2]
+        return undistort(xn, self.intrinsics.dist)
+
     def rays_world(self, keypoints_px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Back-project (F, N, 2) pixels to rays: centres (F, 3) and unit directions (F, N, 3)."""
-        uv = np.asarray(keypoints_px, dtype=float)
-        K = self.K()
-        Kinv = np.linalg.inv(K)
-        xn = np.einsum("fij,fnj->fni", Kinv[:, :2, :2], uv) + Kinv[:, None, :2, 2]
-        xn = undistort(xn, self.intrinsics.dist)
+        xn = self.normalized(keypoints_px)
         rays_in_cam = np.concatenate([xn, np.ones_like(xn[..., :1])], axis=-1)
         R = self.T_cam_world[:, None, :3, :3]
         d = np.einsum("fnji,fnj->fni", R, rays_in_cam)

@@ -15,7 +15,7 @@ from enum import StrEnum
 
 import numpy as np
 
-from .basis import dct_basis
+from .basis import dct_basis, outside_projector
 from .branch import build_quadratic, flip_descent, solve_branches, viterbi_incumbent
 from .camera import CameraTrack
 from .candidates import Candidates, MissPolicy, ray_sphere_candidates
@@ -207,16 +207,10 @@ def reconstructibility(
     values mean the camera's motion relative to the parent is not explained by
     the basis, so the limb can be separated from it.
     """
-    A = theta[observed]
-    proj = A @ np.linalg.pinv(A)
-
-    def outside(x: np.ndarray) -> float:
-        y = x[observed]
-        return float(np.linalg.norm(y - proj @ y))
-
-    num = outside(centers_world - parent_world)
-    den = outside(child_world - parent_world)
-    return num / max(den, 1e-12)
+    P = outside_projector(theta, observed)
+    num = np.linalg.norm(P @ (centers_world - parent_world)[observed])
+    den = np.linalg.norm(P @ (child_world - parent_world)[observed])
+    return float(num / max(den, 1e-12))
 
 
 #: limbs whose choice also pays for the hinge their child's ray leaves below them (see

@@ -34,8 +34,8 @@ from scipy.optimize import least_squares
 from scipy.sparse import lil_matrix
 from scipy.spatial.transform import Rotation
 
-from .basis import dct_basis
-from .camera import CameraTrack, undistort
+from .basis import dct_basis, outside_projector
+from .camera import CameraTrack
 from .skeleton import JOINTS, LENGTH_FRACTION_OF_HEIGHT, TORSO, Skeleton, anthropometric_lengths
 from .tracks import Keypoints2D, Motion
 
@@ -189,11 +189,8 @@ def normalized_keypoints(cams: CameraTrack, kp: Keypoints2D, joints: tuple[str, 
     length in pixels, which turns normalised residuals back into pixels.
     """
     idx = [kp.joints.index(j) for j in joints]
-    uv = kp.points_px[:, idx]
+    xn = cams.normalized(kp.points_px[:, idx])
     K = cams.K()
-    Kinv = np.linalg.inv(K)
-    xn = np.einsum("fij,fnj->fni", Kinv[:, :2, :2], uv) + Kinv[:, None, :2, 2]
-    xn = undistort(xn, cams.intrinsics.dist)
     focal = 0.5 * (K[:, 0, 0] + K[:, 1, 1])
     return xn, focal
 
@@ -552,13 +549,6 @@ def camera_offsets(fit: TorsoFit, cams: CameraTrack) -> tuple[np.ndarray, np.nda
     return D, cams.centers_world()
 
 
-def _outside_projector(F: int, frames: np.ndarray, K: int) -> np.ndarray:
-    """Residual maker I - B (B^T B)^-1 B^T of a K-column DCT basis restricted to ``frames``."""
-    B = dct_basis(F, K)[frames]
-    Q, _ = np.linalg.qr(B)
-    return np.eye(len(frames)) - Q @ Q.T
-
-
 @dataclass(frozen=True)
 class ScaleEstimate:
     """Metres per camera unit, with how it was found.
@@ -585,7 +575,8 @@ def scale_by_trajectory_basis(D: np.ndarray, C: np.ndarray, frames: np.ndarray,
                               basis_sizes: tuple[int, ...] | None = None) -> ScaleEstimate:
     """The scale that makes the torso's world trajectory best spanned by a DCT basis.
 
-    For a basis size K and the residual maker P of the observed frames,
+    For a basis size K and the residual maker P of the observed frames
+    (:func:`artraj.basis.outside_projector`),
     ``sum_j || P (D_j + lam C) ||^2`` is quadratic in ``lam``, so
     ``lam_K = - sum_j <P C, P D_j> / (6 ||P C||^2)``, with standard deviation
     ``s_K / ||P C||`` where ``s_K`` is the residual RMS. A wrong scale adds a
@@ -606,7 +597,7 @@ def scale_by_trajectory_basis(D: np.ndarray, C: np.ndarray, frames: np.ndarray,
     for K in basis_sizes:
         if not 1 <= K < n - 2:
             continue
-        P = _outside_projector(F, frames, K)
+        P = outside_projector(dct_basis(F, K)[frames])
         PC = P @ Cf
         pc2 = float(np.sum(PC**2))
         if pc2 <= 1e-18:

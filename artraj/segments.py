@@ -41,7 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .basis import dct_basis
+from .basis import dct_basis, residual_outside_basis
 from .candidates import Candidates
 
 
@@ -169,25 +169,11 @@ def split_conflicts(
     return sorted(out)
 
 
-def _outside_basis(x: np.ndarray, k: int) -> float:
-    """Squared norm of the part of x (n, 3) outside a k-vector DCT basis over its n frames."""
-    n = len(x)
-    k = min(max(k, 1), n)
-    B = dct_basis(n, k)
-    r = x - B @ (B.T @ x)
-    return float(np.sum(r * r))
-
-
 def _outside_basis_seen(x: np.ndarray, seen: np.ndarray, k: int) -> float:
-    """As :func:`_outside_basis` over the seen rows only (least squares on those rows)."""
-    if seen.all():
-        return _outside_basis(x, k)
-    n = len(x)
+    """Squared norm of the part of x (n, 3) outside a k-vector DCT basis over its n frames, fitted
+    on the seen rows only."""
     k = min(max(k, 1), int(seen.sum()))
-    B = dct_basis(n, k)[seen]
-    coef, *_ = np.linalg.lstsq(B, x[seen], rcond=None)
-    r = x[seen] - B @ coef
-    return float(np.sum(r * r))
+    return residual_outside_basis(x, dct_basis(len(x), k), seen)
 
 
 def _poly_residual(t: np.ndarray, x: np.ndarray, degree: int) -> float:

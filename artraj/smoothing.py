@@ -53,7 +53,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .camera import CameraTrack, undistort
+from .camera import CameraTrack
 from .rig import HINGES, ROTATED, Rig, fit_rotations, parent_indices, rest_offsets, rig_positions
 from .skeleton import JOINTS, PARENTS
 from .tracks import Keypoints2D, Motion
@@ -413,9 +413,7 @@ def _pinhole_keypoints(cameras: CameraTrack, kp: Keypoints2D) -> np.ndarray:
     if not np.any(cameras.intrinsics.dist):
         return kp.points_px
     K = np.asarray(cameras.K())
-    Kinv = np.linalg.inv(K)
-    xn = np.einsum("fij,fnj->fni", Kinv[:, :2, :2], kp.points_px) + Kinv[:, None, :2, 2]
-    xn = undistort(xn, cameras.intrinsics.dist)
+    xn = cameras.normalized(kp.points_px)
     return np.einsum("fij,fnj->fni", K[:, :2, :2], xn) + K[:, None, :2, 2]
 
 
