@@ -74,6 +74,27 @@ def axis_rotation(angle_deg: np.ndarray, axis: str) -> np.ndarray:
     return R
 
 
+def rotation_onto(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(3, 3) the smallest rotation taking the direction of a (3,) onto that of b (3,).
+
+    Opposite directions have no smallest rotation: half a turn about an axis perpendicular to a
+    (a x X, or a x Y when a is near X). The export and the report both turn the world's up onto
+    the file's with this, so the viewer shows what the files hold.
+    """
+    from scipy.spatial.transform import Rotation
+
+    a = np.asarray(a, dtype=float) / np.linalg.norm(a)
+    b = np.asarray(b, dtype=float) / np.linalg.norm(b)
+    axis = np.cross(a, b)
+    s, c = np.linalg.norm(axis), float(np.dot(a, b))
+    if s < 1e-12:
+        if c > 0:
+            return np.eye(3)
+        perp = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
+        return Rotation.from_rotvec(np.pi * perp / np.linalg.norm(perp)).as_matrix()
+    return Rotation.from_rotvec(axis / s * np.arctan2(s, c)).as_matrix()
+
+
 def extrinsic_to_intrinsic(order: str) -> str:
     """The intrinsic order equal to an extrinsic one (the axes reversed).
 

@@ -81,24 +81,6 @@ def _world_up(text: str, cameras_path: Path):
     return v / np.linalg.norm(v), key
 
 
-def rotation_onto(a, b):
-    """(3, 3) the smallest rotation taking unit vector a onto unit vector b."""
-    import numpy as np
-    from scipy.spatial.transform import Rotation
-
-    a = np.asarray(a, dtype=float) / np.linalg.norm(a)
-    b = np.asarray(b, dtype=float) / np.linalg.norm(b)
-    axis = np.cross(a, b)
-    s, c = np.linalg.norm(axis), float(np.dot(a, b))
-    if s < 1e-12:
-        if c > 0:
-            return np.eye(3)
-        # opposite: half a turn about any axis perpendicular to a
-        perp = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
-        return Rotation.from_rotvec(np.pi * perp / np.linalg.norm(perp)).as_matrix()
-    return Rotation.from_rotvec(axis / s * np.arctan2(s, c)).as_matrix()
-
-
 def _skeleton_lengths(skel, motion, height_m: float):
     """(15,) bone lengths in metres: skeleton.json's, else the motion's median, else anthropometric."""
     import numpy as np
@@ -121,6 +103,7 @@ def main(run_dir: Path, *, formats: tuple[str, ...] = FORMATS, motion_path: Path
          height_m: float = 1.70, stretch: bool = False) -> dict[str, Path]:
     """Export a run's motion; returns {format: path written}."""
     import numpy as np
+    from artraj.kinematics import rotation_onto
     from artraj.retarget import exact_mask, rest_pose, solve_animation
     from artraj.skeleton import JOINTS, PARENTS
     from ..errors import InputError

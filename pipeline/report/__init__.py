@@ -123,8 +123,7 @@ def _render(run, files: Path, n_overlays: int) -> str:
     smoothed = "smoothing" in motion.diagnostics
 
     # 3D view data: joints rotated so that the world's up is +Y (as in the GLB).
-    Y = motion.positions_world @ _rotation_onto_y(up).T
-    positions = [None if not np.isfinite(x) else round(float(x), 4) for x in Y.reshape(-1)]
+    positions = [None if not np.isfinite(x) else round(float(x), 4) for x in viewer_positions(motion, up).reshape(-1)]
     glb = (run.export_dir / "motion.glb").exists()
     data = {"n_frames": motion.n_frames, "fps": motion.fps, "joints": list(motion.joints),
             "parents": [motion.joints.index(PARENTS[j]) if PARENTS[j] in motion.joints else -1 for j in motion.joints],
@@ -193,17 +192,11 @@ def _render(run, files: Path, n_overlays: int) -> str:
         motion_data=motion_data)
 
 
-def _rotation_onto_y(up):
-    """(3, 3) the smallest rotation taking ``up`` onto +Y (Rodrigues)."""
-    import numpy as np
+def viewer_positions(motion, up_world):
+    """(F, J, 3) the motion's joints turned so that ``up_world`` is +Y, as the export's motion.glb."""
+    from artraj.kinematics import rotation_onto
 
-    a = np.asarray(up, dtype=float) / np.linalg.norm(up)
-    b = np.array([0.0, 1.0, 0.0])
-    v, c = np.cross(a, b), float(a @ b)
-    if c < -1 + 1e-9:  # upside down: half a turn about X
-        return np.diag([1.0, -1.0, -1.0])
-    V = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
-    return np.eye(3) + V + V @ V / (1 + c)
+    return motion.positions_world @ rotation_onto(up_world, (0.0, 1.0, 0.0)).T
 
 
 def _frame_images(run) -> dict[int, Path]:

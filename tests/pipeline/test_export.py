@@ -341,6 +341,23 @@ def test_glb_holds_skeleton_skin_mesh_and_animation(tmp_path):
                            + [("pelvis", "translation"), ("neck", "translation"), ("head", "translation")])
 
 
+@pytest.mark.parametrize("up", ["-0.3,0.2,0.93", "0,-1,0", "1,0,0"])
+def test_report_viewer_turns_the_world_as_the_glb(up, tmp_path):
+    """The report's 3D view and motion.glb turn a world's up onto +Y the same way (upside down too)."""
+    from artraj.kinematics import rotation_onto
+    from pipeline.report import viewer_positions
+
+    truth = _truth(20)
+    up_world = np.array([float(v) for v in up.split(",")])
+    R = rotation_onto((0.0, 1.0, 0.0), up_world)  # a world whose up is up_world
+    tilted = Motion(truth.positions_world @ R.T, truth.fps, truth.joints, truth.units)
+    run = _run(tmp_path, tilted)
+    assert main(["export", str(run), "--format", "glb", f"--world-up={up}"]) == 0
+    X, _, _ = _glb_positions(run / "export" / "motion.glb")
+    assert _err(X, truth.positions_world).max() < TOL_M
+    assert _err(viewer_positions(tilted, up_world), X).max() < TOL_M
+
+
 @pytest.mark.skipif(NODE is None or not VALIDATOR.exists(),
                     reason="node or tools/js/node_modules/gltf-validator missing (make test installs them: "
                            "scripts/install_system_tools.sh)")
