@@ -71,15 +71,28 @@ import numpy as np
 from .candidates import Candidates
 
 
-@dataclass(frozen=True)
+#: a program's value and lower bound certify the optimum when they agree within this fraction of the
+#: value (plus ``CERTIFICATE_ABS_M2``): the one tolerance of every branch program's certificate
+CERTIFICATE_REL_TOL = 1e-6
+CERTIFICATE_ABS_M2 = 1e-12
+
+
+def certified(value: float, lower_bound: float, rel_tol: float = CERTIFICATE_REL_TOL) -> bool:
+    """Whether ``lower_bound`` proves ``value`` optimal within ``rel_tol`` (see ``CERTIFICATE_REL_TOL``)."""
+    gap = max(value - lower_bound, 0.0)
+    return gap <= rel_tol * max(abs(value), CERTIFICATE_ABS_M2) + CERTIFICATE_ABS_M2
+
+
+@dataclass(frozen=True, kw_only=True)
 class BranchSolution:
-    """Result of the branch program.
+    """Result of a branch program: this one, the segment program's (:class:`artraj.segments.SegmentSolution`)
+    and SCIP's (:class:`artraj.branch_scip.ScipSolution`) are all of this type.
 
     Attributes:
         sign: (F,) int8 in {-1, +1}; 0 for frames without a keypoint.
         value: E(sign), squared metres plus prior cost.
         lower_bound: certified lower bound on the optimum.
-        nodes: branch-and-bound nodes evaluated.
+        nodes: nodes evaluated (branch and bound), or segments chained (segment program).
         seconds: wall time.
         capped: True when the node cap cut the search (the gap may be > tol).
     """
@@ -89,14 +102,14 @@ class BranchSolution:
     lower_bound: float
     nodes: int
     seconds: float
-    capped: bool
+    capped: bool = False
 
     @property
     def gap(self) -> float:
         return max(self.value - self.lower_bound, 0.0)
 
-    def certified(self, rel_tol: float = 1e-6) -> bool:
-        return self.gap <= rel_tol * max(abs(self.value), 1e-12) + 1e-12
+    def certified(self, rel_tol: float = CERTIFICATE_REL_TOL) -> bool:
+        return certified(self.value, self.lower_bound, rel_tol)
 
 
 @dataclass(frozen=True)
@@ -557,7 +570,8 @@ def solve_branches(
         nodes += more
     sign = np.zeros(cand.n_frames, np.int8)
     sign[obs] = s.astype(np.int8)
-    return BranchSolution(sign, value, lower, nodes, time.perf_counter() - t0, capped)
+    return BranchSolution(sign=sign, value=value, lower_bound=lower, nodes=nodes,
+                          seconds=time.perf_counter() - t0, capped=capped)
 
 
 def energy(

@@ -16,19 +16,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .branch import build_quadratic
+from .branch import BranchSolution, build_quadratic
 from .candidates import Candidates
 
 
-@dataclass(frozen=True)
-class ScipSolution:
-    """SCIP's answer: signs (F,) int8 (0 where unobserved), E(sign), dual bound, wall time, status."""
+@dataclass(frozen=True, kw_only=True)
+class ScipSolution(BranchSolution):
+    """SCIP's answer as a :class:`artraj.branch.BranchSolution` (``lower_bound`` SCIP's dual bound,
+    ``nodes`` its branch-and-bound nodes, ``capped`` when a limit stopped it), and SCIP's status."""
 
-    sign: np.ndarray
-    value: float
-    dual_bound: float
-    seconds: float
     status: str
+
+    @property
+    def dual_bound(self) -> float:
+        """SCIP's name for ``lower_bound``."""
+        return self.lower_bound
 
 
 def solve_branches_scip(
@@ -75,4 +77,6 @@ def solve_branches_scip(
     value = float(q.energy(s[None])[0])
     sign = np.zeros(cand.n_frames, np.int8)
     sign[obs] = s.astype(np.int8)
-    return ScipSolution(sign, value, float(model.getDualbound()), time.perf_counter() - t0, str(model.getStatus()))
+    status = str(model.getStatus())
+    return ScipSolution(sign=sign, value=value, lower_bound=float(model.getDualbound()), nodes=int(model.getNNodes()),
+                        seconds=time.perf_counter() - t0, capped=status != "optimal", status=status)

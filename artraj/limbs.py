@@ -16,7 +16,7 @@ from enum import StrEnum
 import numpy as np
 
 from .basis import dct_basis, outside_projector
-from .branch import build_quadratic, flip_descent, solve_branches, viterbi_incumbent
+from .branch import BranchSolution, build_quadratic, flip_descent, solve_branches, viterbi_incumbent
 from .camera import CameraTrack
 from .candidates import Candidates, MissPolicy, ray_sphere_candidates
 from .priors import (
@@ -142,12 +142,7 @@ class LimbResult:
     radius_m: float
     radius_refined: bool
     positions_world: np.ndarray
-    sign: np.ndarray
-    bqp_value: float
-    bqp_lower_bound: float
-    bqp_nodes: int
-    bqp_seconds: float
-    bqp_capped: bool
+    branches: BranchSolution
     n_observed: int
     n_missed_rays: int
     miss_policy: str
@@ -158,8 +153,8 @@ class LimbResult:
     k_refine: int = 0
 
     def diagnostics(self) -> dict:
-        signs = self.sign[self.sign != 0]
-        gap = max(self.bqp_value - self.bqp_lower_bound, 0.0)
+        b = self.branches
+        signs = b.sign[b.sign != 0]
         return {
             "parent": self.parent,
             "basis_size": self.k,
@@ -167,14 +162,14 @@ class LimbResult:
             "length_m": round(self.radius_m, 6),
             "length_refined": self.radius_refined,
             "reconstructibility": _round(self.reconstructibility),
-            "program_value": _round(self.bqp_value),
-            "program_lower_bound": _round(self.bqp_lower_bound),
-            "optimality_gap": _round(gap),
-            "relative_gap": _round(gap / max(abs(self.bqp_value), 1e-300)),
-            "certified": bool(gap <= 1e-6 * max(abs(self.bqp_value), 1e-12) + 1e-12),
-            "fast_mode_capped": self.bqp_capped,
-            "program_nodes": self.bqp_nodes,
-            "program_seconds": round(self.bqp_seconds, 4),
+            "program_value": _round(b.value),
+            "program_lower_bound": _round(b.lower_bound),
+            "optimality_gap": _round(b.gap),
+            "relative_gap": _round(b.gap / max(abs(b.value), 1e-300)),
+            "certified": bool(b.certified()),
+            "fast_mode_capped": b.capped,
+            "program_nodes": b.nodes,
+            "program_seconds": round(b.seconds, 4),
             "branch_switches": int(np.sum(signs[1:] != signs[:-1])),
             "observed_frames": self.n_observed,
             "missed_rays": self.n_missed_rays,
@@ -183,14 +178,6 @@ class LimbResult:
             "cv_reprojection_px": {str(k): _round(v) for k, v in self.cv_errors_px.items()},
             "reprojection_rms_px": _round(self.reprojection_rms_px),
         }
-
-
-class _SegmentAsBranch:
-    """A segment solution seen through the fields LimbResult records."""
-
-    def __init__(self, seg) -> None:
-        self.sign, self.value, self.lower_bound = seg.sign, seg.value, seg.lower_bound
-        self.nodes, self.seconds, self.capped = len(seg.segments), seg.seconds, False
 
 
 def _round(x: float, digits: int = 6) -> float | None:
@@ -528,10 +515,9 @@ def reconstruct_limbs(
                 hinge = None
                 if child is not None and body is not None:
                     hinge = _ChildHinge(joint, cand, child, body, options, cams.up_world)
-                seg = solve_segments(cand, k, pp, pm, radius_m=radius, segment_cost=None if hinge is None else hinge.cost)
+                sol = solve_segments(cand, k, pp, pm, radius_m=radius, segment_cost=None if hinge is None else hinge.cost)
                 if hinge is not None:
-                    implied[CHILD[joint]] = hinge.implied_child(seg.segments, seg.segment_sign)
-                sol = _SegmentAsBranch(seg)
+                    implied[CHILD[joint]] = hinge.implied_child(sol.segments, sol.segment_sign)
             else:
                 sol = solve_branches(cand, theta, pp, pm, max_nodes=options.max_nodes)
             rel = cand.points(sol.sign.astype(float))
@@ -545,8 +531,7 @@ def reconstruct_limbs(
             terms.append(LimbTerm(pos[parent], kp, theta_fine, sph, refine_r, radius, free_k=k))
             level_results.append(
                 LimbResult(
-                    joint, parent, k, radius, refine_r, np.full((F, 3), np.nan), sol.sign, sol.value,
-                    sol.lower_bound, sol.nodes, sol.seconds, sol.capped, int(cand.observed.sum()),
+                    joint, parent, k, radius, refine_r, np.full((F, 3), np.nan), sol, int(cand.observed.sum()),
                     int(cand.missed.sum()), options.miss_policy.value, options.prior.value, cv,
                 )
             )

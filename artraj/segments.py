@@ -42,6 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .basis import dct_basis, residual_outside_basis
+from .branch import BranchSolution
 from .candidates import Candidates
 
 
@@ -56,34 +57,21 @@ CONFLICT_MAX_HALF_FRACTION = 0.5
 CONFLICT_MIN_FRAMES = 3
 
 
-@dataclass(frozen=True)
-class SegmentSolution:
-    """Result of the segment program.
+@dataclass(frozen=True, kw_only=True)
+class SegmentSolution(BranchSolution):
+    """Result of the segment program: a :class:`artraj.branch.BranchSolution` (``nodes`` = segments;
+    ``lower_bound`` equals ``value``, dynamic programming being exact) and the segments.
 
     Attributes:
-        sign: (F,) int8 in {-1, +1}; 0 for frames without a keypoint.
         segments: list of (start, stop) frame ranges of the decisive segments.
         segment_sign: (S,) signs chosen per segment.
-        value: E(sigma*) in m^2; ``lower_bound`` equals it (dynamic programming is exact).
         margin: (S,) energy increase when segment g alone is flipped and the rest re-optimised
             (min-marginal gap, m^2): how decided each segment is.
-        seconds: wall time.
     """
 
-    sign: np.ndarray
     segments: list[tuple[int, int]]
     segment_sign: np.ndarray
-    value: float
-    lower_bound: float
     margin: np.ndarray
-    seconds: float
-
-    @property
-    def gap(self) -> float:
-        return max(self.value - self.lower_bound, 0.0)
-
-    def certified(self, rel_tol: float = 1e-6) -> bool:
-        return self.gap <= rel_tol * max(abs(self.value), 1e-12) + 1e-12
 
 
 def decisive_segments(
@@ -255,7 +243,8 @@ def solve_segments(
     sigma, value, margin = _chain_viterbi(U, P)
     seg_sign = np.array([signs[i] for i in sigma], np.int8)
     sign = _fill_frames(cand, segs, seg_sign, pts, k_global)
-    return SegmentSolution(sign, segs, seg_sign, value, value, margin, time.perf_counter() - t0)
+    return SegmentSolution(sign=sign, value=value, lower_bound=value, nodes=len(segs),
+                           seconds=time.perf_counter() - t0, segments=segs, segment_sign=seg_sign, margin=margin)
 
 
 def _chain_viterbi(U: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
