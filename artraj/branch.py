@@ -70,7 +70,6 @@ import numpy as np
 
 from .candidates import Candidates
 
-
 #: a program's value and lower bound certify the optimum when they agree within this fraction of the
 #: value (plus ``CERTIFICATE_ABS_M2``): the one tolerance of every branch program's certificate
 CERTIFICATE_REL_TOL = 1e-6

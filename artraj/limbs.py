@@ -27,7 +27,7 @@ from .segments import TAU_FRACTION, decisive_segments, solve_segments
 from .refine import LimbTerm, project_points, refine_level
 from .skeleton import LIMB_JOINTS, PARENTS, TORSO, Skeleton
 from .spherical import fit_angles, fit_spherical, from_angles, pole_rotation, to_angles
-from .tracks import Keypoints2D, Motion
+from .tracks import Keypoints2D, Motion, json_number
 
 
 class Program(StrEnum):
@@ -161,11 +161,11 @@ class LimbResult:
             "refine_basis_size": self.k_refine or self.k,
             "length_m": round(self.radius_m, 6),
             "length_refined": self.radius_refined,
-            "reconstructibility": _round(self.reconstructibility),
-            "program_value": _round(b.value),
-            "program_lower_bound": _round(b.lower_bound),
-            "optimality_gap": _round(b.gap),
-            "relative_gap": _round(b.gap / max(abs(b.value), 1e-300)),
+            "reconstructibility": json_number(self.reconstructibility, sig=6),
+            "program_value": json_number(b.value, sig=6),
+            "program_lower_bound": json_number(b.lower_bound, sig=6),
+            "optimality_gap": json_number(b.gap, sig=6),
+            "relative_gap": json_number(b.gap / max(abs(b.value), 1e-300), sig=6),
             "certified": bool(b.certified()),
             "fast_mode_capped": b.capped,
             "program_nodes": b.nodes,
@@ -175,13 +175,9 @@ class LimbResult:
             "missed_rays": self.n_missed_rays,
             "miss_policy": self.miss_policy,
             "prior": self.prior,
-            "cv_reprojection_px": {str(k): _round(v) for k, v in self.cv_errors_px.items()},
-            "reprojection_rms_px": _round(self.reprojection_rms_px),
+            "cv_reprojection_px": {str(k): json_number(v, sig=6) for k, v in self.cv_errors_px.items()},
+            "reprojection_rms_px": json_number(self.reprojection_rms_px, sig=6),
         }
-
-
-def _round(x: float, digits: int = 6) -> float | None:
-    return None if not np.isfinite(x) else float(f"{x:.{digits}g}")
 
 
 def reconstructibility(

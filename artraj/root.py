@@ -37,7 +37,7 @@ from scipy.spatial.transform import Rotation
 from .basis import dct_basis, outside_projector
 from .camera import CameraTrack
 from .skeleton import JOINTS, LENGTH_FRACTION_OF_HEIGHT, TORSO, Skeleton, anthropometric_lengths
-from .tracks import Keypoints2D, Motion
+from .tracks import Keypoints2D, Motion, json_number
 
 log = logging.getLogger(__name__)
 
@@ -805,24 +805,28 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
         "l_shoulder": float(np.linalg.norm(S[ji["l_shoulder"]] - S[ji["neck"]])),
         "r_shoulder": float(np.linalg.norm(S[ji["r_shoulder"]] - S[ji["neck"]])),
     }
+
+    def r(x: float | None, decimals: int = 6) -> float | None:
+        return json_number(x, decimals=decimals)
+
     diag = {
-        "scale": {"value": _r(scale.scale), "sigma": _r(scale.sigma), "method": scale.method,
-                  "basis_size": scale.basis_size, "by_basis_size": {str(k): _r(v) for k, v in scale.by_k.items()}},
+        "scale": {"value": r(scale.scale), "sigma": r(scale.sigma), "method": scale.method,
+                  "basis_size": scale.basis_size, "by_basis_size": {str(k): r(v) for k, v in scale.by_k.items()}},
         "trajectory_basis_scale": None if basis_est is None else {
-            "value": _r(basis_est.scale), "sigma": _r(basis_est.sigma), "basis_size": basis_est.basis_size},
-        "floor_scale": None if floor_est is None else {"value": _r(floor_est.scale), "sigma": _r(floor_est.sigma)},
-        "floor_world": None if floor is None else {"normal": [_r(v) for v in floor[0]],
-                                                   "d_m": _r(floor[1] * scale.scale)},
-        "reprojection_rms_px": _r(fit.rms_px),
-        "reprojection_inlier_rms_px": _r(fit.inlier_rms_px),
+            "value": r(basis_est.scale), "sigma": r(basis_est.sigma), "basis_size": basis_est.basis_size},
+        "floor_scale": None if floor_est is None else {"value": r(floor_est.scale), "sigma": r(floor_est.sigma)},
+        "floor_world": None if floor is None else {"normal": [r(v) for v in floor[0]],
+                                                   "d_m": r(floor[1] * scale.scale)},
+        "reprojection_rms_px": r(fit.rms_px),
+        "reprojection_inlier_rms_px": r(fit.inlier_rms_px),
         "posed_frames": int(posed.sum()),
         "filled_frames": [int(f) for f in np.flatnonzero(filled)],
-        "shape_m": [[_r(v) for v in p] for p in S],
-        "torso_lengths_m": {k: _r(v) for k, v in lengths.items()},
-        "up_world": [_r(v) for v in up],
+        "shape_m": [[r(v) for v in p] for p in S],
+        "torso_lengths_m": {k: r(v) for k, v in lengths.items()},
+        "up_world": [r(v) for v in up],
         "frontal_or_back_frames": _frontal_or_back(fit, posed),
         "torso_proportions": None if proportions is None else {
-            k: _r(v, 4) for k, v in zip(("spine", "hip_width", "shoulder_width"), proportions["ratio"])},
+            k: r(v, 4) for k, v in zip(("spine", "hip_width", "shoulder_width"), proportions["ratio"])},
     }
     motion = Motion(X, kp.fps, TORSO_JOINTS, "m", diag)
     return RootResult(motion, metric, scale, fit, filled, lengths, diag)
@@ -903,10 +907,6 @@ def _leg_length(skeleton: Skeleton | None, height_m: float) -> float:
                 L[j] = skeleton.length(j)
     # Winter: ankle height 0.039 H
     return L["l_knee"] + L["l_ankle"] + 0.039 * height_m
-
-
-def _r(x: float, digits: int = 6) -> float | None:
-    return None if x is None or not np.isfinite(x) else round(float(x), digits)
 
 
 def torso_up(fit: TorsoFit, cams: CameraTrack) -> np.ndarray:

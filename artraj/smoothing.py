@@ -56,7 +56,7 @@ import numpy as np
 from .camera import CameraTrack
 from .rig import HINGES, ROTATED, Rig, fit_rotations, parent_indices, rest_offsets, rig_positions
 from .skeleton import JOINTS, PARENTS
-from .tracks import Keypoints2D, Motion
+from .tracks import Keypoints2D, Motion, json_number
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -417,11 +417,6 @@ def _pinhole_keypoints(cameras: CameraTrack, kp: Keypoints2D) -> np.ndarray:
     return np.einsum("fij,fnj->fni", K[:, :2, :2], xn) + K[:, None, :2, 2]
 
 
-def _number(x: float) -> float | None:
-    """A float for JSON diagnostics: None instead of NaN."""
-    return float(x) if np.isfinite(x) else None
-
-
 def _reprojection_rms_px(cameras: CameraTrack, kp: Keypoints2D, X: np.ndarray, use: np.ndarray) -> float:
     uv = cameras.project(X)
     err = np.linalg.norm(uv - kp.points_px, axis=-1)[use]
@@ -594,12 +589,12 @@ def smooth_motion(
         "graph_error_initial": float(initial_error),
         "graph_error_final": float(graph.error(result)),
         "iterations": iterations,
-        "reprojection_rms_px_before": _number(_reprojection_rms_px(cameras, keypoints, limbs.positions_world, use)),
-        "reprojection_rms_px_after": _number(_reprojection_rms_px(cameras, keypoints, X, use)),
-        "jitter_mps3_before": _number(jitter(limbs.positions_world, limbs.fps)),
-        "jitter_mps3_after": _number(jitter(X, limbs.fps)),
+        "reprojection_rms_px_before": json_number(_reprojection_rms_px(cameras, keypoints, limbs.positions_world, use)),
+        "reprojection_rms_px_after": json_number(_reprojection_rms_px(cameras, keypoints, X, use)),
+        "jitter_mps3_before": json_number(jitter(limbs.positions_world, limbs.fps)),
+        "jitter_mps3_after": json_number(jitter(X, limbs.fps)),
         "bridged_frames": int((~use.any(axis=1)).sum()),
-        "input_noise_m": _number(noise_m),
+        "input_noise_m": json_number(noise_m),
         "prior_sigma_m": float(prior_m),
         "seconds": {"build": round(t_build, 3), "solve": round(t_solve, 3),
                     "marginals": round(seconds - t_build - t_solve, 3), "total": round(seconds, 3)},
@@ -741,6 +736,6 @@ def _rigid_result(graph, result, X_points: np.ndarray, offsets: np.ndarray, F: i
     rig = Rig(off, sigma_L, R)
     gap = np.linalg.norm(X - X_points, axis=-1)
     diag = {"bone_lengths_m": {n: round(float(v), 6) for n, v in zip(JOINTS[1:], L)},
-            "bone_length_sigma_m": {n: _number(v) for n, v in zip(JOINTS[1:], sigma_L[1:])},
+            "bone_length_sigma_m": {n: json_number(v) for n, v in zip(JOINTS[1:], sigma_L[1:])},
             "kinematic_gap_m": float(gap.max())}
     return rig, X, diag

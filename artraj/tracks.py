@@ -12,6 +12,19 @@ import numpy as np
 from .skeleton import JOINTS
 
 
+def json_number(x: float | None, *, sig: int | None = None, decimals: int | None = None) -> float | None:
+    """A number for the JSON diagnostics of a stage: None for None, NaN or infinity; else rounded
+    to ``sig`` significant digits, then to ``decimals`` places (neither: as it is)."""
+    if x is None or not np.isfinite(x):
+        return None
+    x = float(x)
+    if sig is not None:
+        x = float(f"{x:.{sig}g}")
+    if decimals is not None:
+        x = round(x, decimals)
+    return x
+
+
 @dataclass(frozen=True)
 class Keypoints2D:
     """2D joints of one person over F frames.

@@ -107,6 +107,7 @@ def _render(run, files: Path, n_overlays: int) -> str:
 
     import numpy as np
     from artraj.skeleton import PARENTS
+    from artraj.tracks import json_number
 
     from ..formats import read_cameras, read_keypoints2d, read_motion
     from ..timings import read_timings
@@ -123,7 +124,7 @@ def _render(run, files: Path, n_overlays: int) -> str:
     smoothed = "smoothing" in motion.diagnostics
 
     # 3D view data: joints rotated so that the world's up is +Y (as in the GLB).
-    positions = [None if not np.isfinite(x) else round(float(x), 4) for x in viewer_positions(motion, up).reshape(-1)]
+    positions = [json_number(x, decimals=4) for x in viewer_positions(motion, up).reshape(-1)]
     glb = (run.export_dir / "motion.glb").exists()
     data = {"n_frames": motion.n_frames, "fps": motion.fps, "joints": list(motion.joints),
             "parents": [motion.joints.index(PARENTS[j]) if PARENTS[j] in motion.joints else -1 for j in motion.joints],
