@@ -229,13 +229,18 @@ def _parse_bone(block: list[tuple[int, list[str]]], name_: str) -> ASFBone:
     return ASFBone(name, direction / norm, length, axis, order, dof)
 
 
+def _read_lines(p: Path, kind: str) -> list[str]:
+    """The lines of a text file; InputError naming the file (an ASF or AMC: ``kind``) if unreadable."""
+    try:
+        return p.read_text(encoding="utf-8", errors="replace").splitlines()
+    except OSError as e:
+        raise InputError(f"cannot read {kind} file {p}: {e.strerror}") from None
+
+
 def read_asf(path: str | Path) -> ASF:
     """Read an ASF skeleton; InputError with file and line for a malformed one."""
     p = Path(path)
-    try:
-        lines = p.read_text(encoding="utf-8", errors="replace").splitlines()
-    except OSError as e:
-        raise InputError(f"cannot read ASF file {p}: {e.strerror}") from None
+    lines = _read_lines(p, "ASF")
     nm = p.name
     sec = _sections(lines)
     for key in ("root", "bonedata", "hierarchy"):
@@ -305,10 +310,7 @@ def read_amc(path: str | Path, asf: ASF | str | Path) -> AMC:
     """
     skel = asf if isinstance(asf, ASF) else read_asf(asf)
     p = Path(path)
-    try:
-        lines = p.read_text(encoding="utf-8", errors="replace").splitlines()
-    except OSError as e:
-        raise InputError(f"cannot read AMC file {p}: {e.strerror}") from None
+    lines = _read_lines(p, "AMC")
     nm = p.name
     width = {"root": len(skel.root_order)} | {b.name: len(b.dof) for b in skel.bones}
     slot = {"root": 0} | {b.name: i + 1 for i, b in enumerate(skel.bones)}
