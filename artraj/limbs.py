@@ -20,8 +20,7 @@ from .branch import BranchSolution, build_quadratic, flip_descent, solve_branche
 from .camera import CameraTrack
 from .candidates import Candidates, MissPolicy, ray_sphere_candidates
 from .priors import (
-    CORE_HALF_DEPTH_M, CORE_WIDTH_FRACTION, PriorKind, body_frames, candidate_costs, child_hinge_costs,
-    child_segment_choice, torso_costs,
+    PriorKind, PriorTuning, body_frames, candidate_costs, child_hinge_costs, child_segment_choice, torso_costs,
 )
 from .segments import TAU_FRACTION, decisive_segments, solve_segments
 from .refine import LimbTerm, project_points, refine_level
@@ -48,28 +47,45 @@ def default_options(prior: PriorKind = PriorKind.ANATOMICAL, **overrides) -> "Li
 
 
 @dataclass(frozen=True, kw_only=True)
+class LimbTuning:
+    """The limb stage's tuned numbers outside the priors (how each was set: docs/tuning-log.md).
+
+    Attributes:
+        cv_basis_sizes: how many basis sizes, spaced geometrically from ``k_min`` to the largest,
+            the frame program's cross-validation tries.
+        px_per_m: pixels per metre at the subject for a typical framing (focal ~1000 px at ~4 m);
+            only scales the smoothness of the initial angle fit, which the refinement then corrects.
+        length_from_rays_range: a bone length measured from the rays is kept within these factors
+            of the anthropometric one.
+        length_min_rays: with fewer observed rays than this, the anthropometric length.
+    """
+
+    cv_basis_sizes: int = 6
+    px_per_m: float = 250.0
+    length_from_rays_range: tuple[float, float] = (0.8, 1.25)
+    length_min_rays: int = 10
+
+
+@dataclass(frozen=True, kw_only=True)
 class LimbOptions:
-    """Options of the limb stage.
+    """Options of the limb stage (how the defaults were chosen: docs/tuning-log.md).
 
     Attributes:
         prior: "anatomical" (default) or "none" (the paper's pure method).
         prior_weight: scale of the anatomical costs against the segment program's crossing
-            terms (m^2 both); the crossings pick the right sign pair only about 70% of the time
-            at 2 px (measured with true parents), the priors nearly always, so the priors weigh
-            more (limb benchmark: 50.4 mm at 20, 49.5 at 100, no change beyond).
+            terms (m^2 both); the crossings pick the right sign pair only about 70% of the time,
+            the priors nearly always, so the priors weigh more.
         k: basis size for every limb; None chooses it per limb by cross-validation.
         k_min, k_max_fraction: range searched by cross-validation (K <= F * fraction) with the
             frame program; with the segment program, F * k_max_fraction is the program's basis.
         cv_folds: held-out folds for the cross-validation.
         free_k_fractions: with the segment program, the unpenalised basis sizes of the refinement
-            (fractions of F) among which cross-validation picks one per limb (limb benchmark: 49.3 mm
-            with the fixed 0.1, 49.1 with this choice).
+            (fractions of F) among which cross-validation picks one per limb.
         miss_policy: how a ray that misses the sphere is handled.
         refine: run the reprojection refinement.
         f_scale_px: robust loss scale (Huber) in pixels.
-        max_nodes: the frame program's node cap (fast mode beyond it). Limb benchmark, seed 0,
-            ``--prior none``: 31 of 72 limbs certified at 2048, 55 at 16384, 63 at 65536, every
-            one with the same signs (184.2 mm), at 28, 42 and 57 s of CPU for the 8 scenes.
+        max_nodes: the frame program's node cap (fast mode beyond it): more nodes certify more
+            limbs, at more CPU time.
         program: "segments" or "frames" (default: frames with prior none, else segments).
         refine_k_fraction: refinement basis K = F * fraction when larger than the program's
             (default 0 with prior none, else 0.25).
@@ -77,16 +93,16 @@ class LimbOptions:
             metre per frame^2 (default 0 with prior none, else 100).
         parent_choice_weight: with the segment program, a wrist (ankle) candidate farther than its
             mirror image from the wrist its elbow's (knee's) program chose pays this times r^2
-            (see :func:`_implied_costs`; 0 = off). Limb benchmark seeds 0, 1, 2: 39.9, 39.1, 43.2
-            -> 38.5, 38.6, 43.2 mm (0.03: 39.0, 38.5, 43.3; 0.3: 38.6, 38.6, 44.0; 1: 38.8, 38.6,
-            44.4); held-out playground jumps, seeds 0 and 1: 37.9, 40.8 -> 37.4, 41.0 mm.
+            (see :func:`_implied_costs`; 0 = off).
         length_percentile: a bone length not given is measured from the rays (this percentile
-            of the parent's distance to them, within 0.8 to 1.25 of the anthropometric length;
-            see ``_length_from_rays``) before the branch choice; 0 = the anthropometric length
-            (default 0 with prior none, the paper's method, else 75).
+            of the parent's distance to them, within ``tuning.length_from_rays_range`` of the
+            anthropometric length; see ``_length_from_rays``) before the branch choice; 0 = the
+            anthropometric length (default 0 with prior none, the paper's method, else 75).
         pose_prior: with ``prior="learned"``, the :class:`artraj.pose_prior.PosePrior`.
         learned_weight: scale of the learned prior's cost (m^2 per nat per m^2 of bone length).
         learned_limits: with the learned prior, also the hand-set joint limits.
+        prior_tuning: the anatomical priors' limits, bands and sizes (:class:`artraj.priors.PriorTuning`).
+        tuning: the stage's other tuned numbers (:class:`LimbTuning`).
     """
 
     prior: PriorKind = PriorKind.ANATOMICAL
@@ -108,6 +124,8 @@ class LimbOptions:
     pose_prior: object | None = None
     learned_weight: float = 0.03
     learned_limits: bool = False
+    prior_tuning: PriorTuning = field(default_factory=PriorTuning)
+    tuning: LimbTuning = field(default_factory=LimbTuning)
 
     def __post_init__(self) -> None:
         # Left as None, these follow the prior: with "none" the paper's pure method (frame-wise
@@ -197,8 +215,7 @@ def reconstructibility(
 
 
 #: limbs whose choice also pays for the hinge their child's ray leaves below them (see
-#: :func:`artraj.priors.child_hinge_costs`): on the limb benchmark, 61.4 -> 50.4 mm with the elbows
-#: added and the ray-miss term dropped from the cost.
+#: :func:`artraj.priors.child_hinge_costs`)
 CHILD = {"l_knee": "l_ankle", "r_knee": "r_ankle", "l_elbow": "l_wrist", "r_elbow": "r_wrist"}
 
 
@@ -223,9 +240,8 @@ def _priors(
         pp, pm = pp + cp, pm + cm
     if root is not None and parent_world is not None and joint.endswith(("elbow", "wrist")):
         # the arm does not pass through the torso (the hand through a slimmer core)
-        size = {} if joint.endswith("elbow") else {"width_fraction": CORE_WIDTH_FRACTION,
-                                                   "half_depth_m": CORE_HALF_DEPTH_M}
-        tp, tm = torso_costs((parent_world + dp, parent_world + dm), root, body, radius, opts.prior_weight, **size)
+        tp, tm = torso_costs((parent_world + dp, parent_world + dm), root, body, radius, opts.prior_weight,
+                             core=joint.endswith("wrist"), tuning=opts.prior_tuning)
         pp, pm = pp + tp, pm + tm
     pp[~cand.observed] = 0
     pm[~cand.observed] = 0
@@ -233,11 +249,11 @@ def _priors(
 
 
 def _model(opts: LimbOptions, up_world: np.ndarray | None = None) -> dict:
-    """The learned prior's arguments of :func:`artraj.priors.candidate_costs` (none without it)."""
+    """The tuning and the learned prior's arguments of :func:`artraj.priors.candidate_costs`."""
     if opts.prior is not PriorKind.LEARNED:
-        return {}
+        return {"tuning": opts.prior_tuning}
     return {"model": opts.pose_prior, "model_weight": opts.learned_weight, "limits": opts.learned_limits,
-            "up_world": up_world}
+            "up_world": up_world, "tuning": opts.prior_tuning}
 
 
 class _ChildHinge:
@@ -289,21 +305,12 @@ def _implied_costs(cand: Candidates, parent_world: np.ndarray, implied_world: np
     The elbow's program weighs the wrist's hinge below each elbow candidate, with one wrist sign per
     stretch of the wrist's own segments, so it has chosen a wrist as well as an elbow; the wrist's
     own program, around the refined elbow a few centimetres away, sees a hinge that tells its two
-    candidates apart less well. Measured over the decisive wrist and ankle frames of the limb
-    benchmark where the elbow's (knee's) program chose a side (seeds 0, 1; the candidates more than
-    2 cm apart), each deciding alone: the parent's choice is wrong in 379 of 2109 frames, the
-    wrist's (ankle's) own in 401; they disagree in 134. The cost is a small one, the size of a 1.8
-    degree joint-limit violation at the default prior weight, so the child's own limits still rule
-    where they speak.
+    candidates apart less well. The cost is a small one (at the default weights, the size of a 1.8
+    degree joint-limit violation), so the child's own limits still rule where they speak.
 
     Where the child's two candidates cost the parent's program the same, it has not chosen, and
-    nothing is implied (:func:`artraj.priors.child_segment_choice`). An earlier version took the
-    farther candidate there; that default alone was worth more than the choice (limb benchmark
-    39.2 mm over seeds 0 to 2 against 40.1 now), because with the camera above a joint the farther
-    candidate is the lower one and limbs hang more often than not: a posture prior, not an
-    anatomical one, so it is not used (a lower-candidate preference measured the same way: 38.5 mm
-    on the benchmark, 30.2 on the playground-jumps clip, no change on the rendered samples through
-    the whole pipeline).
+    nothing is implied (:func:`artraj.priors.child_segment_choice`): a default there (the farther,
+    i.e. lower, candidate) would be a posture prior, not an anatomical one.
     """
     F = cand.n_frames
     ok = cand.observed & np.all(np.isfinite(implied_world), axis=1)
@@ -333,7 +340,7 @@ def _cv_basis_size(
     F = cand.n_frames
     obs = np.flatnonzero(cand.observed)
     k_max = max(opts.k_min, int(opts.k_max_fraction * F))
-    ks = sorted(set(np.unique(np.geomspace(opts.k_min, k_max, num=6).round().astype(int))))
+    ks = sorted(set(np.unique(np.geomspace(opts.k_min, k_max, num=opts.tuning.cv_basis_sizes).round().astype(int))))
     errors: dict[int, float] = {}
     pp, pm = priors
     for k in ks:
@@ -406,18 +413,10 @@ def _ridge(opts: LimbOptions, radius: float, theta: np.ndarray) -> float:
     """Acceleration ridge of the initial angle fit, matched to the refinement's smoothness term.
 
     Converts ``accel_weight_px`` (pixels per metre per frame^2) into angle units with a typical
-    ``PX_PER_M`` so the initial fit and the refinement trade smoothness against data alike.
+    ``tuning.px_per_m`` so the initial fit and the refinement trade smoothness against data alike.
     """
-    return (opts.accel_weight_px * radius / PX_PER_M) ** 2 / radius**2 if opts.accel_weight_px > 0 else 0.0
-
-
-#: pixels per metre at the subject for a typical framing (focal ~1000 px at ~4 m); only scales
-#: the smoothness of the initial angle fit, which the refinement then corrects.
-PX_PER_M = 250.0
-
-
-#: a data length is kept within these factors of the anthropometric one
-LENGTH_FROM_RAYS_RANGE = (0.8, 1.25)
+    px_per_m = opts.tuning.px_per_m
+    return (opts.accel_weight_px * radius / px_per_m) ** 2 / radius**2 if opts.accel_weight_px > 0 else 0.0
 
 
 def _length_from_rays(joint: str, cand: Candidates, anthropometric_m: float, opts: LimbOptions) -> float:
@@ -427,19 +426,18 @@ def _length_from_rays(joint: str, cand: Candidates, anthropometric_m: float, opt
     length, and equal to it whenever the bone lies across the line of sight; a limb is seen so in a
     good share of any sequence (an arm hanging, a leg swinging past a side view), so the
     ``opts.length_percentile`` percentile of the distances measures the length, with the
-    anthropometric one (from the height) as the bounds (``LENGTH_FROM_RAYS_RANGE``). Subject 131 of
-    the CMU clips has upper arms and forearms 16% shorter than Winter's table gives for the height,
-    and a sphere that is too large puts the mirror candidates far apart and wrong (limb benchmark with
-    lengths from the height: 126 mm, 75 mm with this). Not used for the head (neck to nose), which
-    is seldom across the line of sight.
+    anthropometric one (from the height) as the bounds (``tuning.length_from_rays_range``). Subjects'
+    proportions differ from the height's table, and a sphere that is too large puts the mirror
+    candidates far apart and wrong. Not used for the head (neck to nose), which is seldom across the
+    line of sight.
     """
     if not opts.length_percentile or joint == "head":
         return anthropometric_m
     need = cand.radius_needed[cand.observed]
     need = need[np.isfinite(need)]
-    if len(need) < 10:
+    if len(need) < opts.tuning.length_min_rays:
         return anthropometric_m
-    lo, hi = LENGTH_FROM_RAYS_RANGE
+    lo, hi = opts.tuning.length_from_rays_range
     return float(np.clip(np.percentile(need, opts.length_percentile), lo * anthropometric_m, hi * anthropometric_m))
 
 

@@ -17,40 +17,10 @@ nothing.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from enum import StrEnum
 
 import numpy as np
-
-HIP_EXTENSION_DEG = 35.0
-HIP_ADDUCTION_DEG = 35.0
-KNEE_HYPEREXTENSION_DEG = 10.0
-SHOULDER_EXTENSION_DEG = 65.0
-ELBOW_HYPEREXTENSION_DEG = 15.0
-HEAD_BACKWARD_DEG = 25.0
-HIP_ROTATION_DEG = 40.0  # internal/external rotation turns the knee's hinge axis about the thigh
-#: internal/external rotation of the upper arm turns the elbow's hinge axis about it; 70 degrees is the
-#: clinical range of internal rotation (external reaches about 90). Measured on the six shipped CMU
-#: clips: the true forearm leaves the plane this allows in at most 1% of frames (by under 1 degree at
-#: the 95th percentile); on the limb benchmark it took the default from 63.8 to 61.4 mm.
-HUMERAL_ROTATION_DEG = 70.0
-#: a weak preference inside that range: a forearm turned beyond 40 degrees pays a tenth of the
-#: limit's cost for the excess. Not a limit (the true forearm of the CMU walk and hop clips is
-#: beyond it in 21-27% of frames, by a few degrees at the 95th percentile, at most 44); a
-#: tie-breaker where the limits say nothing, the mirror image being turned further more often
-#: than not. Limb benchmark: 48.1 -> 46.8 mm (seeds 1 and 2: 56.8 -> 51.2, 53.9 -> 53.3).
-HUMERAL_ROTATION_SOFT_DEG = 40.0
-#: the same kind of preference for the thigh: adduction (the knee across towards the other leg)
-#: beyond 15 degrees pays a tenth of the limit's cost for the excess. Where neither the hip's
-#: limits nor the shank's hinge decide a knee, its mirror image is adducted further more often
-#: than not. The true thigh of the six CMU clips in ../shared/data/mocap is beyond 15 degrees in at
-#: most 0.5% of frames (at most 15.2 degrees). Limb benchmark seeds 0, 1, 2: 45.2, 47.7, 51.0 -> 40.7, 39.7, 45.3 mm; the playground
-#: jumps clip (another subject, not in the benchmark; 4 windows x 4 cameras): 43.4 -> 37.9 mm
-#: (seed 1: 45.5 -> 40.8).
-HIP_ADDUCTION_SOFT_DEG = 15.0
-SOFT_WEIGHT = 0.1
-#: (the same band for the shank beyond 20 degrees of hip rotation was tried: the limb benchmark
-#: gained 0.1 mm (2.5 on seeds 1 and 2), but the tripod sample through the whole pipeline lost
-#: 13 mm of W- and PA-MPJPE, the root stage's noisy torso tilting the hip's frame)
 
 
 class PriorKind(StrEnum):
@@ -59,9 +29,63 @@ class PriorKind(StrEnum):
     LEARNED = "learned"  # bone-direction densities learned from motion capture (artraj.pose_prior)
 
 
-#: the learned prior's cost is capped at this many nats above the bone's most likely direction:
-#: beyond it the table's floor speaks, not the data
-NLL_CAP = 12.0
+@dataclass(frozen=True, kw_only=True)
+class PriorTuning:
+    """The tuned numbers of the anatomical priors (how each was set: docs/tuning-log.md).
+
+    Joint limits, degrees, beyond which a candidate pays ``weight * r^2 * violation^2``:
+        hip_extension_deg, hip_adduction_deg, knee_hyperextension_deg, shoulder_extension_deg,
+        elbow_hyperextension_deg, head_backward_deg: clinical ranges plus a margin.
+        hip_rotation_deg: internal/external rotation of the thigh, which turns the knee's hinge axis.
+        humeral_rotation_deg: the same for the upper arm and the elbow's hinge (the clinical range of
+            internal rotation).
+    Soft bands inside those limits, paying ``soft_weight`` times the limit's cost for the excess (a
+    tie-breaker where the limits say nothing: the mirror image lies beyond them more often than not):
+        humeral_rotation_soft_deg: the forearm's turn out of the unturned hinge plane.
+        hip_adduction_soft_deg: the thigh's adduction.
+    Where the limits fade out (a weight ``clip((x - start) / width, 0, 1)``):
+        sagittal_fade_start, sagittal_fade_width: of an extension limit, x the bone's length out of
+            the body's left axis (a bone raised sideways has no meaningful extension angle).
+        hinge_fade_start, hinge_fade_width: of the elbow's hyperextension, x the upper arm's length out
+            of the left axis (an arm held out sideways: its rotation, not the body, sets the hinge).
+        shoulder_extension_max_up: the shoulder's limit applies only with the upper arm's up
+            component below this (an arm raised high is not extended backwards).
+    The torso as an elliptic cylinder between pelvis and neck that the arm does not enter:
+        torso_width_fraction, torso_half_depth_m: for the elbows, half width a fraction of the narrower
+            of the shoulder and (``torso_hip_scale`` times) the hip half widths, half depth in metres;
+            inside the body, so a true elbow is never in it.
+        core_width_fraction, core_half_depth_m: a slimmer core for the wrists (hands touch the belly).
+    The learned prior:
+        nll_cap: its cost is capped at this many nats above the bone's most likely direction (beyond
+            it the table's floor speaks, not the data).
+    """
+
+    hip_extension_deg: float = 35.0
+    hip_adduction_deg: float = 35.0
+    knee_hyperextension_deg: float = 10.0
+    shoulder_extension_deg: float = 65.0
+    elbow_hyperextension_deg: float = 15.0
+    head_backward_deg: float = 25.0
+    hip_rotation_deg: float = 40.0
+    humeral_rotation_deg: float = 70.0
+    humeral_rotation_soft_deg: float = 40.0
+    hip_adduction_soft_deg: float = 15.0
+    soft_weight: float = 0.1
+    sagittal_fade_start: float = 0.3
+    sagittal_fade_width: float = 0.4
+    hinge_fade_start: float = 0.4
+    hinge_fade_width: float = 0.3
+    shoulder_extension_max_up: float = 0.5
+    torso_width_fraction: float = 0.75
+    torso_half_depth_m: float = 0.11
+    torso_hip_scale: float = 1.3
+    core_width_fraction: float = 0.55
+    core_half_depth_m: float = 0.07
+    nll_cap: float = 12.0
+
+
+#: the defaults, for callers that do not tune
+DEFAULT_TUNING = PriorTuning()
 
 
 def body_frames(root_world: dict[str, np.ndarray]) -> np.ndarray:
@@ -83,12 +107,11 @@ def _over(angle_rad: np.ndarray, limit_deg: float) -> np.ndarray:
     return np.clip(angle_rad - np.radians(limit_deg), 0.0, None)
 
 
-def _sagittal(u: np.ndarray) -> np.ndarray:
+def _sagittal(u: np.ndarray, t: PriorTuning) -> np.ndarray:
     """(F,) weight in [0, 1] of an extension angle: how far the bone lies out of the body's
     left axis. A bone raised sideways has a sagittal projection near zero and an arbitrary
-    extension angle (measured on the walking clip: an arm held out sideways read as 170 deg
-    of extension), so the limit fades out there."""
-    return np.clip((np.hypot(u[:, 1], u[:, 2]) - 0.3) / 0.4, 0.0, 1.0)
+    extension angle, so the limit fades out there."""
+    return np.clip((np.hypot(u[:, 1], u[:, 2]) - t.sagittal_fade_start) / t.sagittal_fade_width, 0.0, 1.0)
 
 
 def _out_of_hinge(upper: np.ndarray, lower: np.ndarray, axis_rotation_deg: float) -> np.ndarray:
@@ -109,13 +132,12 @@ def _out_of_hinge(upper: np.ndarray, lower: np.ndarray, axis_rotation_deg: float
     return np.clip(np.arcsin(np.clip(side, 0, 1)) - np.arcsin(np.clip(allowed, 0, 1)), 0.0, None)
 
 
-def _hinge_defined(upper: np.ndarray) -> np.ndarray:
+def _hinge_defined(upper: np.ndarray, t: PriorTuning) -> np.ndarray:
     """(F,) weight in [0, 1]: how well the body's left axis defines a hinge axis for ``upper``.
     Zero with the bone within about 45 degrees of that axis (an arm held out sideways, where
-    the humerus' rotation sets the axis: the true forearm of the CMU walk clip 131_01 points
-    anywhere then)."""
+    the humerus' rotation sets the axis and the forearm may point anywhere)."""
     w = np.sqrt(np.clip(1.0 - upper[:, 0] ** 2, 0.0, 1.0))
-    return np.clip((w - 0.4) / 0.3, 0.0, 1.0)
+    return np.clip((w - t.hinge_fade_start) / t.hinge_fade_width, 0.0, 1.0)
 
 
 def _behind_hinge(upper: np.ndarray, lower: np.ndarray) -> np.ndarray:
@@ -134,7 +156,8 @@ def _behind_hinge(upper: np.ndarray, lower: np.ndarray) -> np.ndarray:
     return np.clip(-np.einsum("fi,fi->f", lower, front), 0.0, 1.0)
 
 
-def violation(joint: str, rel_body: np.ndarray, parent_bone_body: np.ndarray | None) -> np.ndarray:
+def violation(joint: str, rel_body: np.ndarray, parent_bone_body: np.ndarray | None,
+              tuning: PriorTuning = DEFAULT_TUNING) -> np.ndarray:
     """(F,) joint-limit violation in radians of the bone ``rel_body`` (F, 3), body axes.
 
     Args:
@@ -142,38 +165,41 @@ def violation(joint: str, rel_body: np.ndarray, parent_bone_body: np.ndarray | N
         rel_body: unit vectors parent -> joint in body axes.
         parent_bone_body: unit vectors grandparent -> parent (for hinges), or None.
     """
+    t = tuning
     u = rel_body
     side = 1.0 if joint.startswith("l_") else -1.0
     if joint.endswith("knee"):  # hip: a ball joint with limited extension and adduction
         ext = np.arctan2(-u[:, 2], -u[:, 1])
         add = np.arcsin(np.clip(-side * u[:, 0], -1, 1))
-        return np.hypot(_over(ext, HIP_EXTENSION_DEG) * _sagittal(u), _over(add, HIP_ADDUCTION_DEG))
+        return np.hypot(_over(ext, t.hip_extension_deg) * _sagittal(u, t), _over(add, t.hip_adduction_deg))
     if joint.endswith("ankle"):  # knee hinge about the body's left axis; flexion takes the shank backwards
         bend = np.einsum("fi,fi->f", np.cross(parent_bone_body, u), np.array([1.0, 0, 0])[None])
-        hyper = _over(np.arcsin(np.clip(-bend, -1, 1)), KNEE_HYPEREXTENSION_DEG)
-        return np.hypot(hyper, _out_of_hinge(parent_bone_body, u, HIP_ROTATION_DEG))
+        hyper = _over(np.arcsin(np.clip(-bend, -1, 1)), t.knee_hyperextension_deg)
+        return np.hypot(hyper, _out_of_hinge(parent_bone_body, u, t.hip_rotation_deg))
     if joint.endswith("elbow"):  # shoulder: limited extension (arm behind the body)
         ext = np.arctan2(-u[:, 2], -u[:, 1])
-        return _over(ext, SHOULDER_EXTENSION_DEG) * (u[:, 1] < 0.5) * _sagittal(u)
+        return _over(ext, t.shoulder_extension_deg) * (u[:, 1] < t.shoulder_extension_max_up) * _sagittal(u, t)
     if joint.endswith("wrist"):  # elbow: flexion, in the hinge plane that the upper arm's rotation
         # allows, and hardly any hyperextension
-        hyper = _over(np.arcsin(_behind_hinge(parent_bone_body, u)), ELBOW_HYPEREXTENSION_DEG) * _hinge_defined(parent_bone_body)
-        return np.hypot(hyper, _out_of_hinge(parent_bone_body, u, HUMERAL_ROTATION_DEG))
+        hyper = (_over(np.arcsin(_behind_hinge(parent_bone_body, u)), t.elbow_hyperextension_deg)
+                 * _hinge_defined(parent_bone_body, t))
+        return np.hypot(hyper, _out_of_hinge(parent_bone_body, u, t.humeral_rotation_deg))
     if joint == "head":  # the head point (nose) sits above and in front of the neck
         back = np.arctan2(-u[:, 2], u[:, 1])
-        return _over(back, HEAD_BACKWARD_DEG)
+        return _over(back, t.head_backward_deg)
     return np.zeros(len(u))
 
 
-def preference(joint: str, rel_body: np.ndarray, parent_bone_body: np.ndarray | None) -> np.ndarray:
+def preference(joint: str, rel_body: np.ndarray, parent_bone_body: np.ndarray | None,
+               tuning: PriorTuning = DEFAULT_TUNING) -> np.ndarray:
     """(F,) radians beyond the soft band of a joint's range (zero for joints without one): the
-    forearm's turn out of the unturned hinge plane beyond ``HUMERAL_ROTATION_SOFT_DEG``, the
-    thigh's adduction beyond ``HIP_ADDUCTION_SOFT_DEG``."""
+    forearm's turn out of the unturned hinge plane beyond ``humeral_rotation_soft_deg``, the
+    thigh's adduction beyond ``hip_adduction_soft_deg``."""
     if parent_bone_body is not None and joint.endswith("wrist"):
-        return _out_of_hinge(parent_bone_body, rel_body, HUMERAL_ROTATION_SOFT_DEG)
+        return _out_of_hinge(parent_bone_body, rel_body, tuning.humeral_rotation_soft_deg)
     if joint.endswith("knee"):
         side = 1.0 if joint.startswith("l_") else -1.0
-        return _over(np.arcsin(np.clip(-side * rel_body[:, 0], -1, 1)), HIP_ADDUCTION_SOFT_DEG)
+        return _over(np.arcsin(np.clip(-side * rel_body[:, 0], -1, 1)), tuning.hip_adduction_soft_deg)
     return np.zeros(len(rel_body))
 
 
@@ -189,11 +215,12 @@ def candidate_costs(
     model_weight: float = 1.0,
     limits: bool = True,
     up_world: np.ndarray | None = None,
+    tuning: PriorTuning = DEFAULT_TUNING,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(F,) prior costs of the + and - candidates of every frame, in m^2: the joint limits'
-    violation and, at ``SOFT_WEIGHT``, the soft band's excess (:func:`preference`); with a
+    violation and, at ``tuning.soft_weight``, the soft band's excess (:func:`preference`); with a
     learned ``model``, ``model_weight * r^2`` times its -log density above the bone's most
-    likely direction (capped at ``NLL_CAP``), and the limits only if ``limits``.
+    likely direction (capped at ``tuning.nll_cap``), and the limits only if ``limits``.
 
     Args:
         candidates_rel_world: (d_plus, d_minus), each (F, 3), relative to the parent.
@@ -214,10 +241,11 @@ def candidate_costs(
         u = to_body(d)
         cost = np.zeros(len(u))
         if model is None or limits:
-            v2 = violation(joint, u, parent_b) ** 2 + SOFT_WEIGHT * preference(joint, u, parent_b) ** 2
+            v2 = (violation(joint, u, parent_b, tuning) ** 2
+                  + tuning.soft_weight * preference(joint, u, parent_b, tuning) ** 2)
             cost += weight * radius_m**2 * v2
         if model is not None:
-            excess = np.clip(model.nll(joint, u, parent_b, up_b) - model.nll_floor(joint), 0.0, NLL_CAP)
+            excess = np.clip(model.nll(joint, u, parent_b, up_b) - model.nll_floor(joint), 0.0, tuning.nll_cap)
             cost += model_weight * radius_m**2 * excess
         out.append(np.nan_to_num(cost))
     return out[0], out[1]
@@ -242,18 +270,13 @@ def child_hinge_costs(
     frame program pays the smaller of the two per frame (linear in the signs); the segment
     program keeps one child sign per stretch (:func:`child_segment_choice`).
 
-    ``model`` (``model``, ``model_weight``, ``limits``) is passed on to :func:`candidate_costs`.
+    ``model`` (``model``, ``model_weight``, ``limits``, ``tuning``) is passed on to
+    :func:`candidate_costs`. How far the child's ray misses the sphere is not a cost: a candidate
+    nearer the camera always lies nearer the child's ray, so the miss measures depth, not truth.
 
     Returns, per candidate of ``candidates_rel_world``, ``(costs, child_candidates)``: ``costs``
     (2, F) for the child's + and - candidate around that knee (elbow) candidate,
     ``child_candidates`` the child's ray-sphere candidates there.
-
-    Measured on the limb benchmark's scenes with the true torso, over the decisive segments, the
-    per-frame smaller cost favours the true elbow in 941 frames against 40, the true knee in 1074
-    against 98. How far the child's ray misses the sphere (once added here) favoured the wrong
-    candidate, 1270 frames against 274 for the elbows and 483 against 381 for the knees: a
-    candidate nearer the camera always lies nearer the child's ray, so the miss measures depth,
-    not truth.
     """
     from .candidates import ray_sphere_candidates
 
@@ -281,10 +304,8 @@ def child_segment_choice(
 
     Inside one of the child's own decisive segments (``child_segments``, the stretches between its
     grazes around this knee candidate) the child keeps one sign, so the stretch pays the better of
-    its two signs summed there; other frames pay the better per frame. ``frames`` (F,) bool marks
-    the stretch. With the true hips and shoulders this is right more often than the per-frame
-    minimum: 1041 decisive elbow frames against 24 (941 against 40 per frame), knees 1131 against
-    98 (1074 against 98).
+    its two signs summed there; other frames pay the better per frame (right more often than the
+    per-frame minimum). ``frames`` (F,) bool marks the stretch.
 
     Returns ``(cost, child_sign)``: ``child_sign`` (F,) int8, the child's better sign (+1 for
     ``costs[0]``, -1 for ``costs[1]``) on ``frames``; 0 where the two cost the same (the hinge
@@ -314,18 +335,6 @@ def child_segment_choice(
     return total + float(np.minimum(costs[0], costs[1])[rest].sum()), sign
 
 
-#: the torso as an elliptic cylinder between pelvis and neck: half width a fraction of the
-#: narrower of the shoulder and (scaled) hip half widths, half depth in metres. Kept inside
-#: the body so a true elbow is never in it (measured: 0% of decisive frames on the benchmark
-#: clips, against 0-44% for the mirror image).
-TORSO_WIDTH_FRACTION = 0.75
-TORSO_HALF_DEPTH_M = 0.11
-#: a slimmer core for the hands, which may touch the belly (the larger cylinder held 10% of the
-#: true wrists on the hop clip, this one none)
-CORE_WIDTH_FRACTION = 0.55
-CORE_HALF_DEPTH_M = 0.07
-
-
 def torso_costs(
     candidates_world: tuple[np.ndarray, np.ndarray],
     root_world: dict[str, np.ndarray],
@@ -333,19 +342,23 @@ def torso_costs(
     radius_m: float,
     weight: float = 1.0,
     *,
-    width_fraction: float = TORSO_WIDTH_FRACTION,
-    half_depth_m: float = TORSO_HALF_DEPTH_M,
+    core: bool = False,
+    tuning: PriorTuning = DEFAULT_TUNING,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(F,) costs of the + and - candidates (world points, (F, 3) each) for entering the torso.
+    """(F,) costs of the + and - candidates (world points, (F, 3) each) for entering the torso
+    (the slimmer core with ``core``, for the hands; sizes from ``tuning``).
 
     The violation is how deep the point lies inside the torso's elliptic cross-section
     (0 on its surface, 1 on its axis), costed ``weight * r^2 * v^2`` like the angle limits.
     """
+    t = tuning
+    width_fraction, half_depth_m = ((t.core_width_fraction, t.core_half_depth_m) if core
+                                    else (t.torso_width_fraction, t.torso_half_depth_m))
     mid = 0.5 * (root_world["neck"] + root_world["pelvis"])
     half_len = 0.5 * np.linalg.norm(root_world["neck"] - root_world["pelvis"], axis=1)
     half_sh = 0.5 * np.linalg.norm(root_world["l_shoulder"] - root_world["r_shoulder"], axis=1)
     half_hip = 0.5 * np.linalg.norm(root_world["l_hip"] - root_world["r_hip"], axis=1)
-    ax = width_fraction * np.minimum(half_sh, 1.3 * half_hip)
+    ax = width_fraction * np.minimum(half_sh, t.torso_hip_scale * half_hip)
     out = []
     for Y in candidates_world:
         b = np.einsum("fij,fj->fi", body_world, Y - mid)

@@ -112,7 +112,7 @@ def test_knee_hinge_plane_prior():
 
 
 def test_elbow_hinge_plane_prior():
-    from artraj.priors import HUMERAL_ROTATION_DEG, violation
+    from artraj.priors import DEFAULT_TUNING, violation
 
     upper = np.array([[0.0, -1.0, 0.0]])  # the arm hanging; body axes: x left, y up, z forward
     flexed = np.array([[0.0, -np.cos(1.2), np.sin(1.2)]])  # forearm forward, 69 deg of flexion
@@ -123,7 +123,7 @@ def test_elbow_hinge_plane_prior():
     assert violation("l_wrist", across, upper)[0] == pytest.approx(0.0, abs=1e-12)
     # straight out sideways (90 degrees of rotation): out of plane by what 70 degrees does not allow
     sideways = np.array([[np.sin(1.2), -np.cos(1.2), 0.0]])
-    expected = 1.2 - np.arcsin(np.sin(1.2) * np.sin(np.radians(HUMERAL_ROTATION_DEG)))
+    expected = 1.2 - np.arcsin(np.sin(1.2) * np.sin(np.radians(DEFAULT_TUNING.humeral_rotation_deg)))
     assert violation("l_wrist", sideways, upper)[0] == pytest.approx(expected, rel=1e-9)
     assert violation("r_wrist", sideways * [[-1, 1, 1]], upper)[0] == pytest.approx(expected, rel=1e-9)
 
@@ -300,7 +300,7 @@ def test_wrist_hinge_cue_picks_the_elbow_branch_on_mocap(walk_scene):
 def test_forearm_turned_far_pays_a_little():
     # 60 degrees of humeral rotation is within the 70-degree limit (no violation) but beyond the
     # soft band's 40: a tenth of the limit's cost for the excess
-    from artraj.priors import SOFT_WEIGHT, candidate_costs, preference, violation
+    from artraj.priors import DEFAULT_TUNING, candidate_costs, preference, violation
 
     upper = np.array([[0.0, -1.0, 0.0]])
     psi = np.radians(60)
@@ -310,25 +310,27 @@ def test_forearm_turned_far_pays_a_little():
     assert preference("l_wrist", across, upper)[0] == pytest.approx(excess, rel=1e-9)
     assert preference("l_ankle", across, upper)[0] == 0.0  # no band for the shank
     cp, _ = candidate_costs("l_wrist", (across, across), np.eye(3)[None], upper, 0.25, 100.0)
-    assert cp[0] == pytest.approx(100.0 * 0.25**2 * SOFT_WEIGHT * excess**2, rel=1e-9)
+    assert cp[0] == pytest.approx(100.0 * 0.25**2 * DEFAULT_TUNING.soft_weight * excess**2, rel=1e-9)
 
 
 def test_thigh_adducted_beyond_the_soft_band_pays_a_little():
     # body axes x left, y up, z forward; the left thigh hanging, turned by a degrees towards the
     # right leg (adduction) or away from it (abduction)
-    from artraj.priors import HIP_ADDUCTION_DEG, HIP_ADDUCTION_SOFT_DEG, preference, violation
+    from artraj.priors import DEFAULT_TUNING, preference, violation
+
+    limit_deg, soft_deg = DEFAULT_TUNING.hip_adduction_deg, DEFAULT_TUNING.hip_adduction_soft_deg
 
     def thigh(add_deg: float) -> np.ndarray:
         a = np.radians(add_deg)
         return np.array([[-np.sin(a), -np.cos(a), 0.0]])
 
-    assert preference("l_knee", thigh(HIP_ADDUCTION_SOFT_DEG - 5), None)[0] == 0.0
+    assert preference("l_knee", thigh(soft_deg - 5), None)[0] == 0.0
     assert preference("l_knee", thigh(-40.0), None)[0] == 0.0  # abduction: no band
-    assert preference("l_knee", thigh(25.0), None)[0] == pytest.approx(np.radians(25.0 - HIP_ADDUCTION_SOFT_DEG))
+    assert preference("l_knee", thigh(25.0), None)[0] == pytest.approx(np.radians(25.0 - soft_deg))
     assert violation("l_knee", thigh(25.0), None)[0] == 0.0  # inside the limit: a preference only
-    assert violation("l_knee", thigh(HIP_ADDUCTION_DEG + 5), None)[0] == pytest.approx(np.radians(5))
+    assert violation("l_knee", thigh(limit_deg + 5), None)[0] == pytest.approx(np.radians(5))
     # the right thigh mirrors it: adduction turns it towards +x
-    assert preference("r_knee", thigh(-25.0), None)[0] == pytest.approx(np.radians(25.0 - HIP_ADDUCTION_SOFT_DEG))
+    assert preference("r_knee", thigh(-25.0), None)[0] == pytest.approx(np.radians(25.0 - soft_deg))
 
 
 @pytest.fixture(scope="module")
