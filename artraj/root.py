@@ -46,6 +46,54 @@ TORSO_JOINTS: tuple[str, ...] = TORSO
 
 
 @dataclass(frozen=True, kw_only=True)
+class RootTuning:
+    """The root stage's tuned numbers (how they were set: docs/tuning-log.md, docs/root.md).
+
+    Attributes:
+        truncate_sigmas: the planar-flip choice's costs (reprojection, head, knee) are truncated at
+            this many sigmas, so one bad keypoint cannot decide a frame.
+        knee_ahead_m: how far in front of the pelvis the knee cost looks for the torso's facing in
+            the image.
+        bridge_gaps_frames: the torso's turn is kept smooth across gaps of up to this many frames.
+        inlier_hubers: a residual within this many ``huber_px`` counts for the inlier RMS.
+        floor_upright_deg, floor_min_upright_frames: the floor scale uses the frames whose spine is
+            within ``floor_upright_deg`` of the floor's normal, when there are at least this many.
+        proportions_percentile: the percentile of a bone's foreshortened lengths taken as its length.
+        proportions_max_change: fitted proportions further than this from the table are refused.
+        proportions_facing_deg: the widths are measured on frames facing the camera (or turned away)
+            within this angle.
+        proportions_min_frames: a length needs this many frames, else the table's.
+        facing_max_angle_deg: the diagnostics count frames facing (or turned away) within this angle.
+        floor_bins: :func:`find_floor`'s height histogram has this many bins over the height span.
+        floor_level_fraction: the floor is the lowest bin with at least this fraction of the fullest.
+        floor_band_bins: the plane is fitted to the points within this many bins of that level.
+        floor_inlier_bins: a point within this many bins of a plane is its inlier.
+        floor_ransac_iterations: RANSAC samples of the floor plane.
+    """
+
+    truncate_sigmas: float = 3.0
+    knee_ahead_m: float = 0.2
+    bridge_gaps_frames: int = 3
+    inlier_hubers: float = 3.0
+    floor_upright_deg: float = 25.0
+    floor_min_upright_frames: int = 10
+    proportions_percentile: float = 90.0
+    proportions_max_change: float = 0.25
+    proportions_facing_deg: float = 45.0
+    proportions_min_frames: int = 10
+    facing_max_angle_deg: float = 60.0
+    floor_bins: int = 60
+    floor_level_fraction: float = 0.3
+    floor_band_bins: float = 12.0
+    floor_inlier_bins: float = 0.5
+    floor_ransac_iterations: int = 400
+
+
+#: the defaults, for the functions called outside :func:`reconstruct_root`
+DEFAULT_ROOT_TUNING = RootTuning()
+
+
+@dataclass(frozen=True, kw_only=True)
 class RootOptions:
     """Options of the root stage.
 
@@ -103,6 +151,7 @@ class RootOptions:
     knee_sigma_m: float = 0.03
     fit_proportions: bool = True
     stationary_accel_sigma_m: float = 0.01
+    tuning: RootTuning = field(default_factory=RootTuning)
 
 
 @dataclass(frozen=True)
@@ -204,7 +253,8 @@ def pnp_poses(template: np.ndarray, xn: np.ndarray, R_cam_world: np.ndarray | No
               min_points: int = 4, focal_px: np.ndarray | float = 1000.0, head_body: np.ndarray | None = None,
               head_xn: np.ndarray | None = None, sigma_px: float = 5.0, head_sigma_m: float = 0.06,
               turn_sigma_rad: float = 0.05, rigid_sigma_m: float = 0.0, legs_xn: np.ndarray | None = None,
-              knee_sigma_m: float = 0.03) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+              knee_sigma_m: float = 0.03, tuning: RootTuning = DEFAULT_ROOT_TUNING
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per-frame torso pose in camera coordinates from the 2D keypoints.
 
     A planar object seen in perspective has two PnP solutions that can both
@@ -213,7 +263,7 @@ def pnp_poses(template: np.ndarray, xn: np.ndarray, R_cam_world: np.ndarray | No
     picks the sequence with the least cost, a sum of negative log-likelihoods:
 
     - the torso's reprojection error over its spread, ``sigma_px`` and
-      ``rigid_sigma_m`` at the torso's depth (truncated at 3 sigma); on real
+      ``rigid_sigma_m`` at the torso's depth (truncated at ``tuning.truncate_sigmas``); on real
       detections both solutions usually fit within the noise;
     - where the head keypoint is seen (``head_xn``), its distance in metres
       from where ``head_body`` puts it, over ``head_sigma_m`` (truncated): the
@@ -242,6 +292,7 @@ def pnp_poses(template: np.ndarray, xn: np.ndarray, R_cam_world: np.ndarray | No
     Rc = np.broadcast_to(np.eye(3), (F, 3, 3)) if R_cam_world is None else R_cam_world
     focal = np.broadcast_to(np.asarray(focal_px, dtype=float), (F,))
     use_head = head_body is not None and head_xn is not None
+    cap = tuning.truncate_sigmas**2  # each cost truncated at this many sigmas
     sols_R = np.full((F, 2, 3, 3), np.nan)
     sols_t = np.full((F, 2, 3), np.nan)
     cost = np.full((F, 2), np.inf)
@@ -264,14 +315,14 @@ def pnp_poses(template: np.ndarray, xn: np.ndarray, R_cam_world: np.ndarray | No
                 continue
             sigma = np.hypot(sigma_px, rigid_sigma_m * focal[f] / t[2])
             r = (_project(Xc) - img) * focal[f] / sigma
-            c = float(np.sum(np.minimum(np.sum(r**2, axis=-1), 9.0)))
+            c = float(np.sum(np.minimum(np.sum(r**2, axis=-1), cap)))
             if use_head and np.all(np.isfinite(head_xn[f])):
                 H = R @ head_body + t
                 if H[2] > 0:
                     e_m = float(np.linalg.norm(_project(H) - head_xn[f])) * H[2]
-                    c += min((e_m / head_sigma_m) ** 2, 9.0)
+                    c += min((e_m / head_sigma_m) ** 2, cap)
             if legs_xn is not None:
-                c += _knee_cost(R, t, legs_xn[f], knee_sigma_m)
+                c += _knee_cost(R, t, legs_xn[f], knee_sigma_m, tuning)
             sols_R[f, k], sols_t[f, k] = R, t
             cost[f, k] = c
     ok = np.isfinite(cost).any(axis=1)
@@ -303,16 +354,16 @@ def pnp_poses(template: np.ndarray, xn: np.ndarray, R_cam_world: np.ndarray | No
     return R_out, t_out, ok
 
 
-def _knee_cost(R: np.ndarray, t: np.ndarray, legs: np.ndarray, sigma_m: float) -> float:
+def _knee_cost(R: np.ndarray, t: np.ndarray, legs: np.ndarray, sigma_m: float, tuning: RootTuning) -> float:
     """The cost of knees bent backwards for a torso pose (R, t): legs (2, 3, 2) hip, knee, ankle normalised."""
     ok = np.isfinite(legs).all(axis=(1, 2))
     if not ok.any():
         return 0.0
     z = max(float(t[2]), 1e-3)
     centre = t / z
-    ahead = R[:, 2] * 0.2 + t  # 20 cm forward of the pelvis
+    ahead = R[:, 2] * tuning.knee_ahead_m + t  # a point in front of the pelvis
     f_img = ahead[:2] / ahead[2] - centre[:2]
-    side = float(np.linalg.norm(f_img)) * z / 0.2  # 1 seen side-on, 0 from the front or back
+    side = float(np.linalg.norm(f_img)) * z / tuning.knee_ahead_m  # 1 seen side-on, 0 from the front or back
     if side < 1e-3:
         return 0.0
     fhat = f_img / np.linalg.norm(f_img)
@@ -327,7 +378,7 @@ def _knee_cost(R: np.ndarray, t: np.ndarray, legs: np.ndarray, sigma_m: float) -
         across = float(fhat @ normal)  # how far the facing crosses the leg in the image: none when along it
         d = knee - hip
         backwards = max(0.0, -float(d @ normal) * np.sign(across)) * z  # metres at the torso's depth
-        c += min(side * abs(across) * (backwards / sigma_m) ** 2, 9.0)
+        c += min(side * abs(across) * (backwards / sigma_m) ** 2, tuning.truncate_sigmas**2)
     return c
 
 
@@ -463,7 +514,7 @@ def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0
     n_par = 6 * n + 18
     Rcf = np.ascontiguousarray(Rc[frames])
     gap = np.diff(frames).astype(float)
-    pair = np.flatnonzero(gap <= 3)  # consecutive frames (small gaps bridged)
+    pair = np.flatnonzero(gap <= options.tuning.bridge_gaps_frames)  # consecutive frames (small gaps bridged)
     trip = np.flatnonzero((gap[:-1] == 1) & (gap[1:] == 1)) if n > 2 else np.zeros(0, int)
     turn_w = 1.0 / (options.turn_sigma_rad * gap[pair])[:, None]
     acc_w = 1.0 / options.accel_sigma_m
@@ -532,7 +583,7 @@ def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0
     r = sol.fun[: 2 * n_obs].reshape(-1, 2) * sigma_obs[:, None]  # back to pixels
     e = np.linalg.norm(r, axis=1)
     rms = float(np.sqrt(np.mean(e**2)))
-    inl = e < 3 * options.huber_px
+    inl = e < options.tuning.inlier_hubers * options.huber_px
     inlier_rms = float(np.sqrt(np.mean(e[inl] ** 2))) if inl.any() else float("nan")
     return TorsoFit(S, R, t, posed, rms, inlier_rms)
 
@@ -712,6 +763,7 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
     BENCHMARKS.md), else from the trajectory-basis search; both are reported.
     """
     F = kp.n_frames
+    tuning = options.tuning
     if options.definition not in DEFINITIONS:
         raise ValueError(f"definition {options.definition!r}: expected one of {sorted(DEFINITIONS)}")
     definition = DEFINITIONS[options.definition]
@@ -729,14 +781,14 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
                           head_body=head_body, head_xn=head_xn, legs_xn=legs_xn,
                           knee_sigma_m=options.knee_sigma_m,
                           head_sigma_m=options.head_sigma_m, turn_sigma_rad=options.turn_sigma_rad,
-                          rigid_sigma_m=options.rigid_sigma_m)
+                          rigid_sigma_m=options.rigid_sigma_m, tuning=options.tuning)
     ba_options = options
     if _stationary(cams) and not np.isfinite(options.accel_sigma_m):
         ba_options = replace(options, accel_sigma_m=options.stationary_accel_sigma_m)
     fit = bundle_adjust(template, xn, focal, R0, t0, ba_options, Rc, head_body=head_body, head_xn=head_xn)
     proportions = None
     if options.fit_proportions and not _torso_given(skeleton):
-        proportions = subject_proportions(kp, cams, fit, definition, options.height_m)
+        proportions = subject_proportions(kp, cams, fit, definition, options.height_m, tuning)
         if proportions is not None:
             # the first fit's turns kept (its planar-flip choice), its depths scaled with the spine
             grow = proportions["template"][3, 1] / template[3, 1]
@@ -752,16 +804,16 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
     D, C = camera_offsets(fit, cams)
     floor_est = None
     if floor is None and scene_points is not None and len(scene_points):
-        floor = find_floor(scene_points, torso_up(fit, cams), C[frames])
+        floor = find_floor(scene_points, torso_up(fit, cams), C[frames], tuning=tuning)
     if floor is not None:
         leg = _leg_length(skeleton, options.height_m)
         # the pelvis stands at that height only when the torso is upright (not crouching, bending, lying):
         # those frames alone, when there are enough of them
         spine = D[frames, TORSO_JOINTS.index("neck")] - D[frames, TORSO_JOINTS.index("pelvis")]
         with np.errstate(invalid="ignore"):
-            upright = (spine @ floor[0]) / np.linalg.norm(spine, axis=1) > np.cos(np.radians(25))
-        floor_est = scale_by_floor(D, C, frames[upright] if upright.sum() >= 10 else frames, floor,
-                                   options.pelvis_height_fraction * leg)
+            upright = (spine @ floor[0]) / np.linalg.norm(spine, axis=1) > np.cos(np.radians(tuning.floor_upright_deg))
+        use = frames[upright] if upright.sum() >= tuning.floor_min_upright_frames else frames
+        floor_est = scale_by_floor(D, C, use, floor, options.pelvis_height_fraction * leg)
     basis_est = None
     if _stationary(cams):
         scale = ScaleEstimate(1.0, 0.0, "stationary")
@@ -824,7 +876,7 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
         "shape_m": [[r(v) for v in p] for p in S],
         "torso_lengths_m": {k: r(v) for k, v in lengths.items()},
         "up_world": [r(v) for v in up],
-        "frontal_or_back_frames": _frontal_or_back(fit, posed),
+        "frontal_or_back_frames": _frontal_or_back(fit, posed, tuning.facing_max_angle_deg),
         "torso_proportions": None if proportions is None else {
             k: r(v, 4) for k, v in zip(("spine", "hip_width", "shoulder_width"), proportions["ratio"])},
     }
@@ -839,18 +891,18 @@ def _torso_given(skeleton: Skeleton | None) -> bool:
 
 
 def subject_proportions(kp: Keypoints2D, cams: CameraTrack, fit: TorsoFit, definition: KeypointDefinition,
-                        height_m: float, percentile: float = 90.0, max_change: float = 0.25) -> dict | None:
+                        height_m: float, tuning: RootTuning = DEFAULT_ROOT_TUNING) -> dict | None:
     """The subject's torso, fitted from the sequence: its spine and widths against its legs.
 
-    Every bone's image length times the torso's depth is its length foreshortened; its ``percentile``
-    over the frames is about its length where it is seen side-on. The legs (hip to knee to ankle) and the
+    Every bone's image length times the torso's depth is its length foreshortened; its
+    ``tuning.proportions_percentile`` over the frames is about its length where it is seen side-on. The legs (hip to knee to ankle) and the
     spine together stand for a fixed fraction of the height, ``0.491 + definition.spine``; the common
     factor that maps them onto it corrects the depth of the first fit, and the spine and the widths
     follow. A subject's torso varies about the table by several per cent (rigs and people differ), which
     a template from the height alone cannot follow. The widths are measured on the frames that face the
-    camera or turn their back to it (the table's where there are fewer than 10). Returns {"template",
+    camera or turn their back to it (the table's where there are too few). Returns {"template",
     "ratio" (each length over the table's)}, or None when the legs or the spine are not seen or a length
-    moves more than ``max_change``.
+    moves more than ``tuning.proportions_max_change``.
     """
     need = ("pelvis", "l_hip", "r_hip", "neck", "l_shoulder", "r_shoulder", "l_knee", "r_knee", "l_ankle", "r_ankle")
     if not all(j in kp.joints for j in need):
@@ -861,12 +913,13 @@ def subject_proportions(kp: Keypoints2D, cams: CameraTrack, fit: TorsoFit, defin
     # the widths are seen side-on only from the front or the back: those frames alone measure them
     with np.errstate(invalid="ignore"):
         ray = fit.t / np.linalg.norm(fit.t, axis=1, keepdims=True)
-        facing = np.abs(np.sum(fit.R[:, :, 2] * ray, axis=1)) > np.cos(np.radians(45))
+        facing = np.abs(np.sum(fit.R[:, :, 2] * ray, axis=1)) > np.cos(np.radians(tuning.proportions_facing_deg))
 
     def length(a: str, b: str, frames: np.ndarray | None = None) -> float:
         v = np.linalg.norm(P[a] - P[b], axis=-1) * z
         v = v[np.isfinite(v) & (True if frames is None else frames)]
-        return float(np.percentile(v, percentile)) if len(v) >= 10 else float("nan")
+        enough = len(v) >= tuning.proportions_min_frames
+        return float(np.percentile(v, tuning.proportions_percentile)) if enough else float("nan")
 
     thigh = 0.5 * (length("l_hip", "l_knee") + length("r_hip", "r_knee"))
     shank = 0.5 * (length("l_knee", "l_ankle") + length("r_knee", "r_ankle"))
@@ -879,7 +932,7 @@ def subject_proportions(kp: Keypoints2D, cams: CameraTrack, fit: TorsoFit, defin
     table = np.array([definition.spine, 2 * definition.hip_half, 2 * definition.shoulder_half]) * height_m
     ratio = np.array([spine, hips, shoulders]) / k / table
     ratio = np.where(np.isfinite(ratio), ratio, 1.0)  # widths never seen from the front: the table's
-    if np.any(np.abs(ratio - 1) > max_change):
+    if np.any(np.abs(ratio - 1) > tuning.proportions_max_change):
         log.info("root: the torso's proportions from the images (%s of the table) are implausible; the table's kept",
                  np.round(ratio, 2).tolist())
         return None
@@ -888,7 +941,7 @@ def subject_proportions(kp: Keypoints2D, cams: CameraTrack, fit: TorsoFit, defin
     return {"template": torso_template(None, height_m, d), "ratio": ratio}
 
 
-def _frontal_or_back(fit: TorsoFit, posed: np.ndarray, max_angle_deg: float = 60.0) -> int:
+def _frontal_or_back(fit: TorsoFit, posed: np.ndarray, max_angle_deg: float) -> int:
     """Posed frames whose torso faces the camera, or turns its back, within ``max_angle_deg``: the frames
     that fix its turn (seen edge-on, a torso's two planar solutions both fit)."""
     f = np.flatnonzero(posed)
@@ -919,7 +972,8 @@ def torso_up(fit: TorsoFit, cams: CameraTrack) -> np.ndarray:
 
 
 def find_floor(points: np.ndarray, up: np.ndarray, camera_centres: np.ndarray, *, max_tilt_deg: float = 25.0,
-               min_points: int = 50, seed: int = 0) -> tuple[np.ndarray, float] | None:
+               min_points: int = 50, seed: int = 0, tuning: RootTuning = DEFAULT_ROOT_TUNING
+               ) -> tuple[np.ndarray, float] | None:
     """The floor plane ``n . X = d`` among structure-from-motion points, or None.
 
     ``up`` need only be rough (the torso's mean spine direction leans with the
@@ -942,21 +996,21 @@ def find_floor(points: np.ndarray, up: np.ndarray, camera_centres: np.ndarray, *
     span = top - np.percentile(h[below], 1)
     if span <= 0:
         return None
-    width = span / 60
+    width = span / tuning.floor_bins
     bins = np.arange(top - span, top + width, width)
     counts, edges = np.histogram(h[below], bins=bins)
     # the floor is the lowest of the well-populated levels: a camera passing close by sees more of a box's
     # or a table's top than of the floor, which is nonetheless below them
-    k = int(np.flatnonzero(counts >= 0.3 * counts.max())[0])
+    k = int(np.flatnonzero(counts >= tuning.floor_level_fraction * counts.max())[0])
     level = 0.5 * (edges[k] + edges[k + 1])
-    region = P[below & (np.abs(h - level) < 12 * width)]
+    region = P[below & (np.abs(h - level) < tuning.floor_band_bins * width)]
     if len(region) < min_points:
         return None
     rng = np.random.default_rng(seed)
     cos_max = np.cos(np.radians(max_tilt_deg))
-    tol = 0.5 * width
+    tol = tuning.floor_inlier_bins * width
     best_n, best_d, best_count = None, 0.0, 0
-    for _ in range(400):
+    for _ in range(tuning.floor_ransac_iterations):
         a, b, c = region[rng.choice(len(region), 3, replace=False)]
         n = np.cross(b - a, c - a)
         norm = np.linalg.norm(n)
