@@ -34,9 +34,8 @@ def laplacian_eigenvalues(n_frames: int, k: int) -> np.ndarray:
 
 
 #: weight of the acceleration at frames without a keypoint, relative to ``accel_weight_px``: with
-#: nothing else there, no term left 25-frame gaps to the basis (a foot 0.6 m off). Limb benchmark,
-#: mean error with our branches / with the true branches: 0 -> 49.5 / 19.9 mm, 3 -> 49.3 / 19.9,
-#: 10 -> 49.3 / 20.6 (a stronger term starts to bend the frames beside a gap)
+#: nothing else there, the basis alone bridges a gap (a foot swung far off); a stronger term starts
+#: to bend the frames beside a gap (docs/tuning-log.md)
 GAP_FACTOR = 3.0
 
 
@@ -58,12 +57,9 @@ def gap_rows(theta: np.ndarray, seen: np.ndarray) -> np.ndarray:
 
     The acceleration alone bridges a short gap as the motion goes on (a dropped frame in a
     swing), but across a long one it carries the end velocities on, so a limb that turned back
-    unseen is swung out the other way: 477 mm off at a 27-frame gap in a walking ankle, the shank
-    thrown forwards and outwards while the true one hung bent. What a limb does through a long gap
-    is unknown; the velocity rows bring it there by the shortest way. Limb benchmark, mean error
-    at the unseen frames, seeds 0, 1, 2: 108, 89, 94 mm with the acceleration alone, 78, 72, 64 mm
-    with both; all frames 40.7, 39.7, 45.3 -> 39.9, 39.1, 43.2 mm. Velocity rows at every unseen
-    frame instead measured 40.4, 39.1, 44.1 (they stop the motion through a single dropped frame).
+    unseen is swung out the other way. What a limb does through a long gap is unknown; the
+    velocity rows bring it there by the shortest way. They are not used for short gaps, where
+    they would stop the motion through a single dropped frame (docs/tuning-log.md).
     """
     n = len(theta)
     if n < 3:

@@ -16,8 +16,8 @@ speed; SCIP is the reference it is checked against):
 
 * Incumbent: Viterbi over the chain surrogate ``sum |d_t - d_t'|^2`` (first
   differences: the DCT vectors are eigenvectors of the path Laplacian), then
-  single-flip descent on the exact E. That starts 1.09-1.67x above the
-  optimum on the F = 300 benchmark instances, so a first pass of the branch
+  single-flip descent on the exact E. That can start well above the
+  optimum, so a first pass of the branch
   and bound below keeps only ``BEAM`` live nodes per level (a beam search);
   its best leaf is the incumbent of the second, full pass (if the first was
   not already exact).
@@ -34,9 +34,8 @@ speed; SCIP is the reference it is checked against):
   first: their along-ray term is sign-free and convex.
 * Branching frame: strong branching per level (:func:`_choose_frame`): the
   free frame whose children leave the fewest sampled live nodes under the
-  incumbent. Against the greedy fixed order it replaced (most informative
-  along-ray frame first), it certifies all six F = 300 benchmark instances
-  where that order certified two.
+  incumbent; it certifies instances that a greedy fixed order (most
+  informative along-ray frame first) leaves uncertified.
 * Dominance cuts: some optimal pair (s, beta) has every s_t a best response to
   beta (flipping a non-best s_t at fixed beta cannot raise the energy), i.e.
   ``s_t (a_t^T beta - tau_t) >= 0`` with ``a_t = G_t^T v_t`` and
@@ -138,8 +137,8 @@ class _Quadratic:
 def _quad_rows(R: np.ndarray, M: np.ndarray) -> np.ndarray:
     """(B,) quadratic forms r_b^T M r_b of the rows of R (B, n), through one matrix product.
 
-    (A three-operand ``einsum`` is not dispatched to BLAS and took 70% of the branch and
-    bound's time at F = 300.)
+    (A three-operand ``einsum`` is not dispatched to BLAS, and was most of the branch and
+    bound's time.)
     """
     return np.sum((R @ M) * R, axis=1)
 
@@ -268,14 +267,15 @@ REFRESH_LEVELS = 16
 #: live nodes sampled to choose a level's branching frame
 CHOICE_SAMPLE = 128
 #: live nodes per level of the first, capped pass, whose best leaf is the second pass's incumbent
-#: (Viterbi plus flips starts 1.09-1.67x above the optimum on the F = 300 benchmark instances)
 BEAM = 64
 #: newest branched frames whose dominance cuts a node keeps
 N_CUTS = 24
 #: levels between roundings of the best node into a candidate incumbent, in the full pass (the
 #: beam pass does not round: its leaves are its incumbent, and rounding there cost more than it
-#: found: F = 300 benchmark instances 0.31-0.96 s with it, 0.30-0.71 s without)
+#: found)
 ROUND_EVERY = 4
+#: a rounded node within this fraction above the incumbent is polished by single flips
+ROUND_POLISH_FRACTION = 0.05
 
 
 def _choose_frame(
@@ -287,8 +287,7 @@ def _choose_frame(
     A child fixing frame t to sign s raises its parent's least-squares bound by
     ``(y_t - s l_t)^2 / (1 + q_t)`` (y_t = a_t^T N_L^-1 R, q_t = a_t^T N_L^-1 a_t). The chosen
     frame leaves the fewest sampled children under ``ub``; ties go to the larger sum of the
-    smaller raises. (The greedy fixed order this replaced left 4 of 6 F = 300 benchmark
-    instances uncertified at the node cap; this choice certifies them with 3-10x fewer nodes.)
+    smaller raises.
     """
     if len(R) > CHOICE_SAMPLE:
         sel = np.random.default_rng(len(R)).choice(len(R), CHOICE_SAMPLE, replace=False)
@@ -472,7 +471,7 @@ def _branch_and_bound(
             u_i = A @ (Ninv @ child_R(np.array([i]))[0])
             s_try = np.where(s_i != 0, s_i, np.where(u_i >= 0, 1, -1)).astype(float)
             e_try = float(q.energy(s_try[None])[0])
-            if e_try < best_e * (1 + 0.05):  # close to the incumbent: polish it
+            if e_try < best_e * (1 + ROUND_POLISH_FRACTION):  # close to the incumbent: polish it
                 s_try = flip_descent(q, s_try)
                 e_try = float(q.energy(s_try[None])[0])
             if e_try < best_e:
@@ -554,8 +553,8 @@ def solve_branches(
         rel_tol: relative tolerance of the certificate.
         bound: "least_squares" (the free frames' along-ray terms dropped) or "envelope" (also their
             convex envelope, on levels with at least ``envelope_min_nodes`` live nodes, by
-            ``envelope_steps`` majorise-minimise steps). On the F = 300 benchmark instances both
-            certify all six; least squares in 0.30 to 0.72 s, the envelope in 0.30 to 12 s.
+            ``envelope_steps`` majorise-minimise steps): stronger at depth but dearer per node, so
+            least squares is the default.
     """
     if bound not in ("least_squares", "envelope"):
         raise ValueError(f"bound must be 'least_squares' or 'envelope', not {bound!r}")

@@ -18,8 +18,8 @@ The program over the segment signs ``sigma_g`` is a chain:
   optionally (``smooth_weight``) the part of its trajectory outside a DCT basis
   of the global basis' cut-off frequency (eq. 10 restricted to the segment).
   Off by default: inside one segment both mirror images are about equally
-  smooth, and on the CMU benchmark clips with true parents the term lowered
-  the share of frames on the right branch from 0.65 to 0.58.
+  smooth, and the term lowered the share of frames on the right branch
+  (docs/tuning-log.md).
 * ``P_g``: how smoothly the trajectory crosses the graze between g and g+1:
   the residual of a low-order polynomial in time fitted to the last and first
   frames of the two segments, for each of the four sign pairs, in m^2. A sign
@@ -82,8 +82,8 @@ def decisive_segments(
     A run starts as consecutive observed frames with half chord >= tau_m. Two runs are merged
     (with the frames between them) when the gap is at most ``max_gap`` frames, all seen, with
     half chords above ``tau_low_m``: a dip of ``l_t`` from noise, not a graze. A gap with an
-    unseen frame always splits (the limb may have crossed the ray there: measured on the
-    benchmark clips, merging across missing frames put true crossings inside segments).
+    unseen frame always splits (the limb may have crossed the ray there: merging across
+    missing frames put true crossings inside segments).
     """
     half = np.nan_to_num(cand.half, nan=0.0)
     tau_low_m = 0.4 * tau_m if tau_low_m is None else tau_low_m
@@ -121,12 +121,8 @@ def split_conflicts(
     signs and pays prior costs on either. Such a segment is split at the interior local minimum
     of ``l_t`` (below ``max_half_m``) that most lowers the priors' cost when each part takes its
     better sign, if by more than ``min_gain``; the parts are split again the same way. The split
-    does not choose the signs: the chain does, with the crossing term across the dip.
-
-    Measured on the limb benchmark (seeds 0, 1, 2): 46.8, 51.2, 53.3 mm without, 45.2, 47.7,
-    51.0 mm with. Of the splits with prior cost above 5 m^2 on the unsplit segment, nearly all
-    are at true sign changes; below 1 they are at true changes about half the time (a split
-    only lets the chain switch there).
+    does not choose the signs: the chain does, with the crossing term across the dip (a
+    split only lets the chain switch there).
     """
     half = np.nan_to_num(cand.half, nan=0.0)
     seen = cand.observed

@@ -75,18 +75,17 @@ class SmoothingOptions:
     # (0 = plain least squares), solved by reweighting (``jerk_reweights`` re-solves after the first).
     jerk_huber_k: float = 1.0
     jerk_reweights: int = 3
-    # Prior to the limb result, metres (used where it has no sigma_m). Not weak: on the limb benchmark a
-    # 10 cm prior raises the mean error by up to 6 mm (the limb errors are mirror flips that smoothing
-    # cannot undo, and the jerk prior bends correct stretches); with 5 mm the error improves a little while
-    # the jitter is halved (docs/smoothing.md).
+    # Prior to the limb result, metres (used where it has no sigma_m). Not weak: the limb errors are mirror
+    # flips that smoothing cannot undo, and with a loose prior the jerk term bends correct stretches
+    # (docs/smoothing.md, docs/tuning-log.md).
     sigma_prior_m: float = 0.005
     # ... or this multiple of the input's own frame-to-frame noise (frame_noise_m) where that is larger: the
     # root stage's torso on real video jitters by centimetres in depth, and a 5 mm prior would keep it.
     prior_noise_factor: float = 2.0
     min_score: float = 0.05  # keypoints with a lower score are ignored
     max_iterations: int = 100
-    # stop when the graph error falls by less than this fraction; 1e-3 stopped 2 of 3 rounds early on the
-    # rendered tripod sample (limb input at 178 px RMS: reprojection 28 px after, against 4.6 px at 1e-4)
+    # stop when the graph error falls by less than this fraction (a looser one stopped rounds early on a
+    # bad limb input: docs/tuning-log.md)
     relative_error_tol: float = 1e-4
     marginals: bool = True
     # Rigid skeleton (the default): the graph is over the root's pose and the joint rotations with one
@@ -96,8 +95,8 @@ class SmoothingOptions:
     sigma_hinge_rad: float = 0.05  # knee and elbow: off-hinge part of their rotation, radians
     sigma_length_m: float = 0.01  # prior of each bone length to its estimate from the input, metres
     sigma_rotation_rad: float = 1.0  # weak prior of each rotation to its start (fixes a straight limb's twist)
-    # rigid: Gauss-Newton steps after each reweighting of the jerk, at most (1 gave the same result as
-    # converging each re-solve on the limb benchmark's walk, in 7 steps instead of 13)
+    # rigid: Gauss-Newton steps after each reweighting of the jerk, at most (one gives the same result as
+    # converging each re-solve, in fewer steps)
     reweight_steps: int = 1
 
     def __post_init__(self) -> None:
