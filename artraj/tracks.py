@@ -5,6 +5,7 @@ Missing values are NaN (with the masks below), never dropped and never zero.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -15,7 +16,7 @@ from .skeleton import JOINTS
 def json_number(x: float | None, *, sig: int | None = None, decimals: int | None = None) -> float | None:
     """A number for the JSON diagnostics of a stage: None for None, NaN or infinity; else rounded
     to ``sig`` significant digits, then to ``decimals`` places (neither: as it is)."""
-    if x is None or not np.isfinite(x):
+    if x is None or not math.isfinite(x):
         return None
     x = float(x)
     if sig is not None:

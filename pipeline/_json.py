@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from artraj.tracks import json_number
+
 from .errors import InputError
 
 
@@ -244,15 +246,10 @@ def rounded(values: np.ndarray, decimals: int | None = None, sig: int | None = N
     """
 
     def one(x: float) -> float | None:
-        if math.isnan(x):
-            return None
-        if not math.isfinite(x):
+        if math.isinf(x):
             return x
-        if sig is not None:
-            x = float(f"{x:.{sig}g}")
-        if decimals is not None:
-            x = round(x, decimals)
-        return x + 0.0  # no "-0.0" in files
+        y = json_number(x, sig=sig, decimals=decimals)
+        return None if y is None else y + 0.0  # no "-0.0" in files
 
     return np.vectorize(one, otypes=[object])(np.asarray(values, dtype=float)).tolist()
 
