@@ -5,7 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from artraj.basis import dct_basis, laplacian_eigenvalues, residual_outside_basis
+from artraj.basis import (
+    dct_basis,
+    laplacian_eigenvalues,
+    outside_projector,
+    residual_outside_basis,
+)
 from artraj.candidates import ray_sphere_candidates
 
 
@@ -37,6 +42,22 @@ def test_residual_outside_basis_zero_for_spanned() -> None:
     observed = np.ones(40, bool)
     observed[::3] = False
     assert residual_outside_basis(x, theta, observed) == pytest.approx(0.0, abs=1e-20)
+
+
+def test_outside_projector_is_the_least_squares_residual_maker() -> None:
+    """P = I - Q Q^T on the observed rows: idempotent, symmetric, and P x the lstsq residual."""
+    rng = np.random.default_rng(0)
+    theta = dct_basis(60, 8)
+    observed = rng.random(60) > 0.3
+    P = outside_projector(theta, observed)
+    n = int(observed.sum())
+    assert P.shape == (n, n)
+    np.testing.assert_allclose(P @ P, P, atol=1e-12)
+    np.testing.assert_allclose(P, P.T, atol=1e-12)
+    x = rng.normal(size=(60, 3))
+    coef, *_ = np.linalg.lstsq(theta[observed], x[observed], rcond=None)
+    np.testing.assert_allclose(P @ x[observed], x[observed] - theta[observed] @ coef, atol=1e-12)
+    assert residual_outside_basis(x, theta, observed) == pytest.approx(float(np.sum((P @ x[observed]) ** 2)))
 
 
 def _ray_through(center: np.ndarray, point: np.ndarray) -> np.ndarray:

@@ -99,3 +99,16 @@ def test_fk_rejects_bad_input() -> None:
         forward_kinematics([-1, 0], np.zeros((3, 3)), R)
     with pytest.raises(ValueError, match=r"local_rotations.shape"):
         forward_kinematics([-1, 0], np.zeros((2, 3)), np.zeros((1, 2, 3)))
+
+
+def test_rotation_onto_takes_a_onto_b_also_when_opposite():
+    from artraj.kinematics import rotation_onto
+
+    rng = np.random.default_rng(0)
+    pairs = [tuple(rng.normal(size=(2, 3))) for _ in range(5)] + [((0, -1, 0), (0, 1, 0)), ((1, 0, 0), (-2, 0, 0))]
+    for a, b in pairs:
+        R = rotation_onto(a, b)
+        np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+        assert np.linalg.det(R) > 0
+        np.testing.assert_allclose(R @ (np.asarray(a) / np.linalg.norm(a)), np.asarray(b) / np.linalg.norm(b), atol=1e-12)
+    np.testing.assert_allclose(rotation_onto((0, 0, 2), (0, 0, 1)), np.eye(3))

@@ -7,6 +7,8 @@ import itertools
 import numpy as np
 import pytest
 
+from artraj.basis import dct_basis
+from artraj.branch import BranchSolution, certified, solve_branches
 from artraj.candidates import Candidates, ray_sphere_candidates
 from artraj.segments import _chain_viterbi, decisive_segments, solve_segments
 
@@ -113,3 +115,16 @@ def test_a_segment_whose_priors_want_two_signs_is_split_at_its_dip():
     # priors that agree on one sign leave the segment whole
     agree = solve_segments(cand, 4, pp, np.zeros(F), radius_m=LENGTH_M)
     assert agree.segments == [(0, F)]
+
+
+def test_both_programs_return_a_branch_solution_with_one_certificate():
+    """The limb stage reads either program's answer the same way: sign, value, bound, certificate."""
+    cand, _, _ = swing(40, np.random.default_rng(0), noise_rad=0.002)
+    seg = solve_segments(cand, 4, radius_m=LENGTH_M)
+    frames = solve_branches(cand, dct_basis(40, 4))
+    for sol in (seg, frames):
+        assert isinstance(sol, BranchSolution)
+        assert sol.sign.shape == (40,) and sol.certified() == certified(sol.value, sol.lower_bound)
+        assert sol.certified() and sol.gap == pytest.approx(0.0, abs=1e-9 * max(sol.value, 1.0))
+    assert seg.nodes == len(seg.segments) and not seg.capped
+    assert not certified(1.0, 1.0 - 1e-5) and certified(1.0, 1.0 - 1e-7)
