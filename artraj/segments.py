@@ -48,6 +48,10 @@ from .candidates import Candidates
 
 #: a frame is decisive when its half chord is at least this fraction of the bone length
 TAU_FRACTION = 0.2
+#: two runs of decisive frames are one segment across a gap of at most this many frames, all seen
+#: with half chords above this fraction of the threshold (a dip of l_t from noise, not a graze)
+MERGE_MAX_GAP_FRAMES = 4
+MERGE_TAU_LOW_FRACTION = 0.4
 #: a segment is split at an interior dip of l_t when its two halves, each on its better sign,
 #: pay this much less prior cost (m^2, weighted) than the whole on one sign (None: never split)
 CONFLICT_GAIN = 0.01
@@ -75,7 +79,7 @@ class SegmentSolution(BranchSolution):
 
 
 def decisive_segments(
-    cand: Candidates, tau_m: float, tau_low_m: float | None = None, max_gap: int = 4
+    cand: Candidates, tau_m: float, tau_low_m: float | None = None, max_gap: int = MERGE_MAX_GAP_FRAMES
 ) -> list[tuple[int, int]]:
     """Runs [start, stop) of frames that share one sign.
 
@@ -86,7 +90,7 @@ def decisive_segments(
     missing frames put true crossings inside segments).
     """
     half = np.nan_to_num(cand.half, nan=0.0)
-    tau_low_m = 0.4 * tau_m if tau_low_m is None else tau_low_m
+    tau_low_m = MERGE_TAU_LOW_FRACTION * tau_m if tau_low_m is None else tau_low_m
     ok = cand.observed & (half >= tau_m)
     edges = np.diff(np.concatenate([[0], ok.astype(np.int8), [0]]))
     starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)

@@ -676,6 +676,10 @@ def _project_onto_skeleton(values, offsets: np.ndarray, F: int):
     return out
 
 
+#: a rigid Gauss-Newton step that raises the error is halved at most this many times, then the solve stops
+_STEP_HALVINGS = 6
+
+
 def _solve_on_skeleton(graph, values, ordering, offsets: np.ndarray, F: int, options: SmoothingOptions,
                        max_steps: int):
     """Gauss-Newton on the rigid graph, each step followed by a retraction onto the skeleton.
@@ -688,7 +692,7 @@ def _solve_on_skeleton(graph, values, ordering, offsets: np.ndarray, F: int, opt
     followed by resetting the points to the forward kinematics of the new
     rotations, lengths and root: the iterate is always a rigid skeleton and
     the step is the Gauss-Newton step over the rotations, root and lengths.
-    A step that raises the error is halved (up to 6 times). Stops when the
+    A step that raises the error is halved (up to ``_STEP_HALVINGS`` times). Stops when the
     error falls by less than ``relative_error_tol`` or after
     ``max_iterations``. Returns the values and the number of steps taken.
     """
@@ -696,7 +700,7 @@ def _solve_on_skeleton(graph, values, ordering, offsets: np.ndarray, F: int, opt
     n = 0
     for n in range(1, max_steps + 1):
         delta = graph.linearize(values).optimize(ordering)
-        for _ in range(7):
+        for _ in range(_STEP_HALVINGS + 1):
             trial = _project_onto_skeleton(values.retract(delta), offsets, F)
             new_error = graph.error(trial)
             if new_error <= error:
