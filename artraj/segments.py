@@ -18,8 +18,8 @@ The program over the segment signs ``sigma_g`` is a chain:
   optionally (``smooth_weight``) the part of its trajectory outside a DCT basis
   of the global basis' cut-off frequency (eq. 10 restricted to the segment).
   Off by default: inside one segment both mirror images are about equally
-  smooth, and on the CMU benchmark clips with true parents the term lowered
-  the share of frames on the right branch from 0.65 to 0.58.
+  smooth, and the term lowered the share of frames on the right branch
+  (docs/tuning-log.md).
 * ``P_g``: how smoothly the trajectory crosses the graze between g and g+1:
   the residual of a low-order polynomial in time fitted to the last and first
   frames of the two segments, for each of the four sign pairs, in m^2. A sign
@@ -41,12 +41,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .basis import dct_basis
+from .basis import dct_basis, residual_outside_basis
+from .branch import BranchSolution
 from .candidates import Candidates
 
 
 #: a frame is decisive when its half chord is at least this fraction of the bone length
 TAU_FRACTION = 0.2
+#: two runs of decisive frames are one segment across a gap of at most this many frames, all seen
+#: with half chords above this fraction of the threshold (a dip of l_t from noise, not a graze)
+MERGE_MAX_GAP_FRAMES = 4
+MERGE_TAU_LOW_FRACTION = 0.4
 #: a segment is split at an interior dip of l_t when its two halves, each on its better sign,
 #: pay this much less prior cost (m^2, weighted) than the whole on one sign (None: never split)
 CONFLICT_GAIN = 0.01
@@ -56,49 +61,36 @@ CONFLICT_MAX_HALF_FRACTION = 0.5
 CONFLICT_MIN_FRAMES = 3
 
 
-@dataclass(frozen=True)
-class SegmentSolution:
-    """Result of the segment program.
+@dataclass(frozen=True, kw_only=True)
+class SegmentSolution(BranchSolution):
+    """Result of the segment program: a :class:`artraj.branch.BranchSolution` (``nodes`` = segments;
+    ``lower_bound`` equals ``value``, dynamic programming being exact) and the segments.
 
     Attributes:
-        sign: (F,) int8 in {-1, +1}; 0 for frames without a keypoint.
         segments: list of (start, stop) frame ranges of the decisive segments.
         segment_sign: (S,) signs chosen per segment.
-        value: E(sigma*) in m^2; ``lower_bound`` equals it (dynamic programming is exact).
         margin: (S,) energy increase when segment g alone is flipped and the rest re-optimised
             (min-marginal gap, m^2): how decided each segment is.
-        seconds: wall time.
     """
 
-    sign: np.ndarray
     segments: list[tuple[int, int]]
     segment_sign: np.ndarray
-    value: float
-    lower_bound: float
     margin: np.ndarray
-    seconds: float
-
-    @property
-    def gap(self) -> float:
-        return max(self.value - self.lower_bound, 0.0)
-
-    def certified(self, rel_tol: float = 1e-6) -> bool:
-        return self.gap <= rel_tol * max(abs(self.value), 1e-12) + 1e-12
 
 
 def decisive_segments(
-    cand: Candidates, tau_m: float, tau_low_m: float | None = None, max_gap: int = 4
+    cand: Candidates, tau_m: float, tau_low_m: float | None = None, max_gap: int = MERGE_MAX_GAP_FRAMES
 ) -> list[tuple[int, int]]:
     """Runs [start, stop) of frames that share one sign.
 
     A run starts as consecutive observed frames with half chord >= tau_m. Two runs are merged
     (with the frames between them) when the gap is at most ``max_gap`` frames, all seen, with
     half chords above ``tau_low_m``: a dip of ``l_t`` from noise, not a graze. A gap with an
-    unseen frame always splits (the limb may have crossed the ray there: measured on the
-    benchmark clips, merging across missing frames put true crossings inside segments).
+    unseen frame always splits (the limb may have crossed the ray there: merging across
+    missing frames put true crossings inside segments).
     """
     half = np.nan_to_num(cand.half, nan=0.0)
-    tau_low_m = 0.4 * tau_m if tau_low_m is None else tau_low_m
+    tau_low_m = MERGE_TAU_LOW_FRACTION * tau_m if tau_low_m is None else tau_low_m
     ok = cand.observed & (half >= tau_m)
     edges = np.diff(np.concatenate([[0], ok.astype(np.int8), [0]]))
     starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
@@ -133,12 +125,8 @@ def split_conflicts(
     signs and pays prior costs on either. Such a segment is split at the interior local minimum
     of ``l_t`` (below ``max_half_m``) that most lowers the priors' cost when each part takes its
     better sign, if by more than ``min_gain``; the parts are split again the same way. The split
-    does not choose the signs: the chain does, with the crossing term across the dip.
-
-    Measured on the limb benchmark (seeds 0, 1, 2): 46.8, 51.2, 53.3 mm without, 45.2, 47.7,
-    51.0 mm with. Of the splits with prior cost above 5 m^2 on the unsplit segment, nearly all
-    are at true sign changes; below 1 they are at true changes about half the time (a split
-    only lets the chain switch there).
+    does not choose the signs: the chain does, with the crossing term across the dip (a
+    split only lets the chain switch there).
     """
     half = np.nan_to_num(cand.half, nan=0.0)
     seen = cand.observed
@@ -169,25 +157,11 @@ def split_conflicts(
     return sorted(out)
 
 
-def _outside_basis(x: np.ndarray, k: int) -> float:
-    """Squared norm of the part of x (n, 3) outside a k-vector DCT basis over its n frames."""
-    n = len(x)
-    k = min(max(k, 1), n)
-    B = dct_basis(n, k)
-    r = x - B @ (B.T @ x)
-    return float(np.sum(r * r))
-
-
 def _outside_basis_seen(x: np.ndarray, seen: np.ndarray, k: int) -> float:
-    """As :func:`_outside_basis` over the seen rows only (least squares on those rows)."""
-    if seen.all():
-        return _outside_basis(x, k)
-    n = len(x)
+    """Squared norm of the part of x (n, 3) outside a k-vector DCT basis over its n frames, fitted
+    on the seen rows only."""
     k = min(max(k, 1), int(seen.sum()))
-    B = dct_basis(n, k)[seen]
-    coef, *_ = np.linalg.lstsq(B, x[seen], rcond=None)
-    r = x[seen] - B @ coef
-    return float(np.sum(r * r))
+    return residual_outside_basis(x, dct_basis(len(x), k), seen)
 
 
 def _poly_residual(t: np.ndarray, x: np.ndarray, degree: int) -> float:
@@ -269,7 +243,8 @@ def solve_segments(
     sigma, value, margin = _chain_viterbi(U, P)
     seg_sign = np.array([signs[i] for i in sigma], np.int8)
     sign = _fill_frames(cand, segs, seg_sign, pts, k_global)
-    return SegmentSolution(sign, segs, seg_sign, value, value, margin, time.perf_counter() - t0)
+    return SegmentSolution(sign=sign, value=value, lower_bound=value, nodes=len(segs),
+                           seconds=time.perf_counter() - t0, segments=segs, segment_sign=seg_sign, margin=margin)
 
 
 def _chain_viterbi(U: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:

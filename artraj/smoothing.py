@@ -53,10 +53,10 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .camera import CameraTrack, undistort
+from .camera import CameraTrack
 from .rig import HINGES, ROTATED, Rig, fit_rotations, parent_indices, rest_offsets, rig_positions
 from .skeleton import JOINTS, PARENTS
-from .tracks import Keypoints2D, Motion
+from .tracks import Keypoints2D, Motion, json_number
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -75,18 +75,17 @@ class SmoothingOptions:
     # (0 = plain least squares), solved by reweighting (``jerk_reweights`` re-solves after the first).
     jerk_huber_k: float = 1.0
     jerk_reweights: int = 3
-    # Prior to the limb result, metres (used where it has no sigma_m). Not weak: on the limb benchmark a
-    # 10 cm prior raises the mean error by up to 6 mm (the limb errors are mirror flips that smoothing
-    # cannot undo, and the jerk prior bends correct stretches); with 5 mm the error improves a little while
-    # the jitter is halved (docs/smoothing.md).
+    # Prior to the limb result, metres (used where it has no sigma_m). Not weak: the limb errors are mirror
+    # flips that smoothing cannot undo, and with a loose prior the jerk term bends correct stretches
+    # (docs/smoothing.md, docs/tuning-log.md).
     sigma_prior_m: float = 0.005
     # ... or this multiple of the input's own frame-to-frame noise (frame_noise_m) where that is larger: the
     # root stage's torso on real video jitters by centimetres in depth, and a 5 mm prior would keep it.
     prior_noise_factor: float = 2.0
     min_score: float = 0.05  # keypoints with a lower score are ignored
     max_iterations: int = 100
-    # stop when the graph error falls by less than this fraction; 1e-3 stopped 2 of 3 rounds early on the
-    # rendered tripod sample (limb input at 178 px RMS: reprojection 28 px after, against 4.6 px at 1e-4)
+    # stop when the graph error falls by less than this fraction (a looser one stopped rounds early on a
+    # bad limb input: docs/tuning-log.md)
     relative_error_tol: float = 1e-4
     marginals: bool = True
     # Rigid skeleton (the default): the graph is over the root's pose and the joint rotations with one
@@ -96,8 +95,8 @@ class SmoothingOptions:
     sigma_hinge_rad: float = 0.05  # knee and elbow: off-hinge part of their rotation, radians
     sigma_length_m: float = 0.01  # prior of each bone length to its estimate from the input, metres
     sigma_rotation_rad: float = 1.0  # weak prior of each rotation to its start (fixes a straight limb's twist)
-    # rigid: Gauss-Newton steps after each reweighting of the jerk, at most (1 gave the same result as
-    # converging each re-solve on the limb benchmark's walk, in 7 steps instead of 13)
+    # rigid: Gauss-Newton steps after each reweighting of the jerk, at most (one gives the same result as
+    # converging each re-solve, in fewer steps)
     reweight_steps: int = 1
 
     def __post_init__(self) -> None:
@@ -413,15 +412,8 @@ def _pinhole_keypoints(cameras: CameraTrack, kp: Keypoints2D) -> np.ndarray:
     if not np.any(cameras.intrinsics.dist):
         return kp.points_px
     K = np.asarray(cameras.K())
-    Kinv = np.linalg.inv(K)
-    xn = np.einsum("fij,fnj->fni", Kinv[:, :2, :2], kp.points_px) + Kinv[:, None, :2, 2]
-    xn = undistort(xn, cameras.intrinsics.dist)
+    xn = cameras.normalized(kp.points_px)
     return np.einsum("fij,fnj->fni", K[:, :2, :2], xn) + K[:, None, :2, 2]
-
-
-def _number(x: float) -> float | None:
-    """A float for JSON diagnostics: None instead of NaN."""
-    return float(x) if np.isfinite(x) else None
 
 
 def _reprojection_rms_px(cameras: CameraTrack, kp: Keypoints2D, X: np.ndarray, use: np.ndarray) -> float:
@@ -596,12 +588,12 @@ def smooth_motion(
         "graph_error_initial": float(initial_error),
         "graph_error_final": float(graph.error(result)),
         "iterations": iterations,
-        "reprojection_rms_px_before": _number(_reprojection_rms_px(cameras, keypoints, limbs.positions_world, use)),
-        "reprojection_rms_px_after": _number(_reprojection_rms_px(cameras, keypoints, X, use)),
-        "jitter_mps3_before": _number(jitter(limbs.positions_world, limbs.fps)),
-        "jitter_mps3_after": _number(jitter(X, limbs.fps)),
+        "reprojection_rms_px_before": json_number(_reprojection_rms_px(cameras, keypoints, limbs.positions_world, use)),
+        "reprojection_rms_px_after": json_number(_reprojection_rms_px(cameras, keypoints, X, use)),
+        "jitter_mps3_before": json_number(jitter(limbs.positions_world, limbs.fps)),
+        "jitter_mps3_after": json_number(jitter(X, limbs.fps)),
         "bridged_frames": int((~use.any(axis=1)).sum()),
-        "input_noise_m": _number(noise_m),
+        "input_noise_m": json_number(noise_m),
         "prior_sigma_m": float(prior_m),
         "seconds": {"build": round(t_build, 3), "solve": round(t_solve, 3),
                     "marginals": round(seconds - t_build - t_solve, 3), "total": round(seconds, 3)},
@@ -684,6 +676,10 @@ def _project_onto_skeleton(values, offsets: np.ndarray, F: int):
     return out
 
 
+#: a rigid Gauss-Newton step that raises the error is halved at most this many times, then the solve stops
+_STEP_HALVINGS = 6
+
+
 def _solve_on_skeleton(graph, values, ordering, offsets: np.ndarray, F: int, options: SmoothingOptions,
                        max_steps: int):
     """Gauss-Newton on the rigid graph, each step followed by a retraction onto the skeleton.
@@ -696,7 +692,7 @@ def _solve_on_skeleton(graph, values, ordering, offsets: np.ndarray, F: int, opt
     followed by resetting the points to the forward kinematics of the new
     rotations, lengths and root: the iterate is always a rigid skeleton and
     the step is the Gauss-Newton step over the rotations, root and lengths.
-    A step that raises the error is halved (up to 6 times). Stops when the
+    A step that raises the error is halved (up to ``_STEP_HALVINGS`` times). Stops when the
     error falls by less than ``relative_error_tol`` or after
     ``max_iterations``. Returns the values and the number of steps taken.
     """
@@ -704,7 +700,7 @@ def _solve_on_skeleton(graph, values, ordering, offsets: np.ndarray, F: int, opt
     n = 0
     for n in range(1, max_steps + 1):
         delta = graph.linearize(values).optimize(ordering)
-        for _ in range(7):
+        for _ in range(_STEP_HALVINGS + 1):
             trial = _project_onto_skeleton(values.retract(delta), offsets, F)
             new_error = graph.error(trial)
             if new_error <= error:
@@ -743,6 +739,6 @@ def _rigid_result(graph, result, X_points: np.ndarray, offsets: np.ndarray, F: i
     rig = Rig(off, sigma_L, R)
     gap = np.linalg.norm(X - X_points, axis=-1)
     diag = {"bone_lengths_m": {n: round(float(v), 6) for n, v in zip(JOINTS[1:], L)},
-            "bone_length_sigma_m": {n: _number(v) for n, v in zip(JOINTS[1:], sigma_L[1:])},
+            "bone_length_sigma_m": {n: json_number(v) for n, v in zip(JOINTS[1:], sigma_L[1:])},
             "kinematic_gap_m": float(gap.max())}
     return rig, X, diag
