@@ -1,4 +1,5 @@
 # Two commands: `make demo` and `make test`. Both build .venv from nothing.
+# `make bench`: the default benchmarks (python -m benchmarks, from this folder) into BENCHMARKS.md.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -35,7 +36,7 @@ test: $(VENV)/.installed-test
 	$(BIN)/python -m pytest -q
 
 bench: $(VENV)/.installed-test tools/js/node_modules/.package-lock.json
-	nice -n 10 $(BIN)/python -m pipeline.bench_all
+	nice -n 10 $(BIN)/python -m benchmarks
 
 clean:
 	rm -rf $(VENV) runs

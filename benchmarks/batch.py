@@ -1,4 +1,4 @@
-"""``python -m pipeline.bench_batch``: the figures of ``artraj batch`` (issue 25) on this machine.
+"""``python -m benchmarks batch``: the figures of ``artraj batch`` (issue 25) on this machine.
 
 1. N copies of a shipped sample run one after the other with ``artraj run``
    and the options a batch task gets (``--set cameras.threads=1``, the one

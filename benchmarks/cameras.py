@@ -93,8 +93,9 @@ def _render(out: Path, clip: Path, extra, kind: str, frames: int, size: str, see
 def bench_one(run: Path, extra: tuple[str, ...] = ()) -> dict:
     """Run the camera stage on a rendered run folder (a child process) and compare with its truth."""
     import numpy as np
+
+    from pipeline.formats import read_cameras
     from sfm.evaluate import pose_errors
-    from .formats import read_cameras
 
     (run / "cameras.json").unlink(missing_ok=True)
     t = _child(["cameras", str(run), *extra])
@@ -168,7 +169,7 @@ def run(quick: bool = False, seed: int = 0, keep: Path | None = None, corpus: Pa
     cases = [("walk", "orbit90"), ("walk", "stationary_near")] if quick else [
         (s, k) for s in ("walk", "lambada", "jacks") for k in KINDS]
     root = Path(tempfile.mkdtemp(prefix="artraj_bench_cameras_")) if keep is None else keep
-    lines = [f"# Camera benchmark (artraj bench cameras{' --quick' if quick else ''}, seed {seed})", "",
+    lines = [f"# Camera benchmark (python -m benchmarks cameras{' --quick' if quick else ''}, seed {seed})", "",
              f"{frames} frames at {size}, hand-held jitter, intrinsics.json given; walk = {WALK.name}, "
              f"lambada = CMU 55_02, jacks = CMU 14_06 (from $ARTRAJ_CORPUS). Load: 1-minute load average "
              f"of the 2-core machine at the end of each run.", ""]
@@ -233,7 +234,7 @@ def _scaling(root: Path, clip: Path, extra, seed: int) -> list[str]:
 if __name__ == "__main__":
     import argparse
 
-    p = argparse.ArgumentParser(prog="python -m pipeline.bench_cameras", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m benchmarks cameras", description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="40 frames at 480x270: walk orbit90 and stationary_near")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--keep", type=Path, default=None, help="keep (and reuse) the rendered run folders here")

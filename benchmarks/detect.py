@@ -1,4 +1,4 @@
-"""``artraj bench detect``: the detect stage's speed, memory and hit rate on real 1088x1920 video.
+"""``python -m benchmarks detect``: the detect stage's speed, memory and hit rate on real 1088x1920 video.
 
 Each view of Pose2Sim's multi-person demo (``../shared/data/real``; without
 it, the one view shipped in ``tests/data/real``) is detected twice in a

@@ -28,13 +28,11 @@ of subjects outside the prior's development split (none of 05, 07, 13, 55,
 dance balance on one bent leg, bending over to scoop. Without it, the shipped
 playground-jumps clip alone. Settings were not chosen on these cases.
 
-    python -m pipeline.bench_e2e [--quick] [--keep DIR]
+    python -m benchmarks e2e [--quick] [--keep DIR]
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import subprocess
 import sys
@@ -43,6 +41,9 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from .output import Output
+from .registry import Settings
 
 ROOT = Path(__file__).resolve().parent.parent
 SHIPPED = ROOT / "data_samples" / "mocap" / "cmu01_01_playground_jumps_mb.bvh"
@@ -70,7 +71,7 @@ def cases(quick: bool) -> list[tuple[Path, int, str]]:
 
 def standing_height(skeleton_json: Path) -> float:
     from artraj.skeleton import JOINTS, LENGTH_FRACTION_OF_HEIGHT
-    from .formats import read_skeleton
+    from pipeline.formats import read_skeleton
 
     L = read_skeleton(skeleton_json).lengths_m
     chain = ("l_knee", "l_ankle", "neck", "head")
@@ -80,10 +81,11 @@ def standing_height(skeleton_json: Path) -> float:
 def stage_errors(run: Path, truth: Path) -> dict:
     """The per-stage figures of one finished run against its truth folder."""
     from artraj.skeleton import TORSO
+    from pipeline.demo import compare_with_truth
+    from pipeline.formats import read_cameras, read_motion
     from sfm.evaluate import pose_errors
-    from .bench_real import torso_axes
-    from .demo import compare_with_truth
-    from .formats import read_cameras, read_motion
+
+    from .real import torso_axes
 
     cams = read_cameras(run / "cameras.json")
     tcams = read_cameras(truth / "cameras.json")
@@ -113,7 +115,7 @@ def stage_errors(run: Path, truth: Path) -> dict:
 
 
 def run_case(clip: Path, start: int, kind: str, work: Path, seed: int = 0, max_frames: int = FRAMES) -> dict:
-    from .mocap import load_mocap
+    from pipeline.mocap import load_mocap
 
     name = f"{clip.stem}_{kind}"
     inp, out = work / f"in_{name}", work / f"run_{name}"
@@ -145,7 +147,16 @@ def run_case(clip: Path, start: int, kind: str, work: Path, seed: int = 0, max_f
     return r
 
 
-def compute(quick: bool = False, keep: Path | None = None, seed: int = 0) -> dict:
+def add_arguments(p) -> None:
+    p.add_argument("--keep", type=Path, default=None, help="keep the rendered inputs and runs in this folder")
+
+
+def compute(settings: Settings, out: Output) -> dict:
+    """Every case in turn (each run is a child process with its own stage processes)."""
+    return measure(settings.quick, settings.options.get("keep"), settings.seed)
+
+
+def measure(quick: bool = False, keep: Path | None = None, seed: int = 0) -> dict:
     kinds = KINDS[:1] if quick else KINDS  # quick: the still camera alone (no structure from motion)
     rows = []
     t0 = time.perf_counter()
@@ -168,12 +179,12 @@ def _f(v, fmt: str) -> str:
     return "-" if v is None or (isinstance(v, float) and not np.isfinite(v)) else format(v, fmt)
 
 
-def render(data: dict, command: str) -> str:
+def render(data: dict, command: str, out: Output | None = None) -> str:
     n = 60 if data["quick"] else FRAMES
     lines = [SECTION_TITLE, "",
              f"Command: `{command}`. Each clip rendered by `artraj render` ({n} frames at 30 fps or the clip's "
              "length, 960x540, detector-like keypoints) and run by `artraj run --height-m H` with the subject's "
-             "height given (`pipeline/bench_e2e.py` says how each figure is measured). "
+             "height given (`benchmarks/e2e.py` says how each figure is measured). "
              + ("Clips from the CMU corpus (`ARTRAJ_CORPUS`), subjects outside the prior's development split."
                 if data["corpus"] else "Without the CMU corpus: the shipped playground-jumps clip only."), "",
              "| clip | camera | exit | cam rot deg / centre % / placed | torso depth err | torso orientation deg "
@@ -226,24 +237,3 @@ def _discussion(data: dict) -> str:
                  "depth go wrong, and with them the floor-based scale; a rendered room has few straight lines, so a "
                  "still camera's up often falls back to the leaning spine.")
     return " ".join(p for p in parts if p)
-
-
-def run(quick: bool = False, seed: int = 0) -> str:
-    return render(compute(quick, seed=seed), "python -m pipeline.bench_e2e" + (" --quick" if quick else ""))
-
-
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m pipeline.bench_e2e", description=__doc__.splitlines()[0])
-    p.add_argument("--quick", action="store_true", help="one clip, the still camera, 60 frames")
-    p.add_argument("--keep", type=Path, help="keep the rendered inputs and runs in DIR")
-    p.add_argument("--json", type=Path, help="also write the records as JSON")
-    a = p.parse_args(argv)
-    data = compute(a.quick, a.keep)
-    if a.json:
-        a.json.write_text(json.dumps(data, indent=1))
-    print(render(data, "python -m pipeline.bench_e2e" + (" --quick" if a.quick else "")))
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -29,9 +29,8 @@ from pathlib import Path
 import numpy as np
 
 from artraj.skeleton import JOINTS
-
-from .keypoints.convert import import_keypoints
-from .keypoints.layouts import BODY_25
+from pipeline.keypoints.convert import import_keypoints
+from pipeline.keypoints.layouts import BODY_25
 
 SIZE = (1280, 720)
 #: joint offsets from the pelvis of a standing person 200 px tall, y down.

@@ -19,11 +19,21 @@ import numpy as np
 
 from artraj.candidates import ray_sphere_candidates
 from artraj.limbs import default_options, reconstruct_limbs
+from artraj.metrics import relative_error
 from artraj.priors import PriorKind
-from artraj.skeleton import JOINTS, LIMB_JOINTS, PARENTS, TORSO, Skeleton, bone_lengths_from_positions
+from artraj.skeleton import (
+    JOINTS,
+    LIMB_JOINTS,
+    PARENTS,
+    TORSO,
+    Skeleton,
+    bone_lengths_from_positions,
+)
 from artraj.synthetic import CameraKind, SceneOptions, make_scene
+from pipeline.mocap import load_mocap
 
-from .mocap import load_mocap
+from .output import Output
+from .registry import Settings
 
 CLIPS = Path(__file__).resolve().parent.parent / "data_samples" / "mocap"
 DEFAULT_CLIPS = (("cmu131_01_walk_bvh11.bvh", 60), ("cmu131_03_hop_bvh11.bvh", 90))
@@ -41,7 +51,7 @@ def stage_cpu_seconds(repeats: int = 3, seed: int = 0, prior: PriorKind = PriorK
     root = scene.motion.subset(TORSO)
     extra = {}
     if prior is PriorKind.LEARNED:  # the stage's default, with the shipped prior
-        from .prior import load_prior
+        from pipeline.prior import load_prior
 
         extra["pose_prior"] = load_prior()
     best = float("inf")
@@ -67,38 +77,21 @@ def oracle(scene, lengths: np.ndarray) -> np.ndarray:
     return err
 
 
-def relative_error(est: np.ndarray, truth: np.ndarray) -> float:
-    """Mean over limbs of ||X - X_hat|| / ||X|| of the relative trajectories."""
-    out = []
-    for j in LIMB_JOINTS:
-        i, p = JOINTS.index(j), JOINTS.index(PARENTS[j])
-        x = truth[:, i] - truth[:, p]
-        xh = est[:, i] - est[:, p]
-        out.append(np.linalg.norm(x - xh) / np.linalg.norm(x))
-    return float(np.mean(out))
-
-
 #: windows of a clip that the limb stage's defaults were not tuned on (another subject, another
-#: activity): ``artraj bench limbs-heldout``, a check that the benchmark's figures carry over
+#: activity): ``python -m benchmarks limbs-heldout``, a check that the benchmark's figures carry over
 HELDOUT_CLIPS = tuple(("cmu01_01_playground_jumps_mb.bvh", start) for start in (10, 180, 350, 520))
 
 
-def run(quick: bool = False, seed: int = 0, *, clips: tuple[tuple[str, int], ...] = DEFAULT_CLIPS,
-        name: str = "limbs", speed: bool = True) -> str:
+def measure(quick: bool = False, seed: int = 0, *, clips: tuple[tuple[str, int], ...] = DEFAULT_CLIPS,
+            speed: bool = True) -> dict:
+    """One record per clip and camera kind: each prior's mean limb error (mm), relative error
+    (:func:`artraj.metrics.relative_error`) and seconds, the oracle's error, branches certified;
+    and, when ``speed`` and not ``quick``, the stage's CPU seconds on 300 frames."""
     clips = clips[:1] if quick else clips
     kinds = [CameraKind.STATIONARY_FAR, CameraKind.ORBIT90] if quick else list(CameraKind)
     frames = 60 if quick else 150
-    lines = [
-        f"# Limb benchmark (artraj bench {name}{' --quick' if quick else ''}, seed {seed})",
-        "",
-        f"{frames} frames at 30 fps, 2 px noise, 5% missing, true cameras, torso and bone lengths.",
-        "",
-        "| clip | camera | prior none mm | default mm | oracle mm | rel. err none | rel. err default | certified | s default |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
     li = [JOINTS.index(j) for j in LIMB_JOINTS]
-    windows = len({c for c, _ in clips}) < len(clips)  # several windows of one clip: name the start
-    totals = {"none": [], "anatomical": [], "oracle": []}
+    rows = []
     for clip, start in clips:
         motion = load_mocap(CLIPS / clip)
         for kind in kinds:
@@ -108,35 +101,54 @@ def run(quick: bool = False, seed: int = 0, *, clips: tuple[tuple[str, int], ...
             lengths = bone_lengths_from_positions(truth)
             skel = Skeleton(lengths_m=lengths)
             root = scene.motion.subset(TORSO)
-            row, rel, cert, secs = {}, {}, 0, {}
+            row = {"clip": clip, "start": start, "camera": kind.value, "mm": {}, "rel": {}, "s": {}}
             for prior in (PriorKind.NONE, PriorKind.ANATOMICAL):
                 t0 = time.perf_counter()
-                opts = default_options(prior)
-                est, results = reconstruct_limbs(scene.cameras, scene.keypoints, root, skel, opts)
-                secs[prior.value] = time.perf_counter() - t0
+                est, results = reconstruct_limbs(scene.cameras, scene.keypoints, root, skel, default_options(prior))
+                row["s"][prior.value] = time.perf_counter() - t0
                 err = np.linalg.norm(est.positions_world[:, li] - truth[:, li], axis=-1)
-                row[prior.value] = 1000 * float(np.mean(err))
-                rel[prior.value] = relative_error(est.positions_world, truth)
+                row["mm"][prior.value] = 1000 * float(np.mean(err))
+                row["rel"][prior.value] = relative_error(est.positions_world, truth)
                 if prior is PriorKind.ANATOMICAL:
-                    cert = sum(r.diagnostics()["certified"] for r in results)
-            seconds = secs["anatomical"]
-            orc = 1000 * float(np.nanmean(oracle(scene, lengths)[:, li]))
-            for k in ("none", "anatomical"):
-                totals[k].append(row[k])
-            totals["oracle"].append(orc)
-            label = f"{clip} from {start}" if windows else clip
-            lines.append(
-                f"| {label} | {kind.value} | {row['none']:.1f} | {row['anatomical']:.1f} | {orc:.1f} | "
-                f"{rel['none']:.3f} | {rel['anatomical']:.3f} | {cert}/{len(LIMB_JOINTS)} | {seconds:.1f} |"
-            )
+                    row["certified"] = int(sum(r.diagnostics()["certified"] for r in results))
+            row["oracle_mm"] = 1000 * float(np.nanmean(oracle(scene, lengths)[:, li]))
+            rows.append(row)
+    data = {"quick": quick, "seed": seed, "frames": frames, "rows": rows}
+    if speed and not quick:
+        data["speed_s"] = {"learned": stage_cpu_seconds(), "anatomical": stage_cpu_seconds(prior=PriorKind.ANATOMICAL)}
+    return data
+
+
+def compute(settings: Settings, out: Output) -> dict:
+    return measure(settings.quick, settings.seed)
+
+
+def render(data: dict, command: str, out: Output | None = None) -> str:
+    rows = data["rows"]
+    lines = [
+        f"# Limb benchmark (`{command}`, seed {data['seed']})",
+        "",
+        f"{data['frames']} frames at 30 fps, 2 px noise, 5% missing, true cameras, torso and bone lengths.",
+        "",
+        "| clip | camera | prior none mm | default mm | oracle mm | rel. err none | rel. err default | certified | s default |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    windows = len({r["clip"] for r in rows}) < len({(r["clip"], r["start"]) for r in rows})  # name the start
+    for r in rows:
+        label = f"{r['clip']} from {r['start']}" if windows else r["clip"]
+        lines.append(
+            f"| {label} | {r['camera']} | {r['mm']['none']:.1f} | {r['mm']['anatomical']:.1f} | {r['oracle_mm']:.1f} | "
+            f"{r['rel']['none']:.3f} | {r['rel']['anatomical']:.3f} | {r['certified']}/{len(LIMB_JOINTS)} | "
+            f"{r['s']['anatomical']:.1f} |")
     lines += [
         "",
-        f"Mean over scenes: prior none {np.mean(totals['none']):.1f} mm, default {np.mean(totals['anatomical']):.1f} mm, "
-        f"oracle {np.mean(totals['oracle']):.1f} mm.",
+        f"Mean over scenes: prior none {np.mean([r['mm']['none'] for r in rows]):.1f} mm, "
+        f"default {np.mean([r['mm']['anatomical'] for r in rows]):.1f} mm, "
+        f"oracle {np.mean([r['oracle_mm'] for r in rows]):.1f} mm.",
     ]
-    if speed and not quick:
-        cpu = stage_cpu_seconds()
-        lines += ["", f"Stage speed: {SPEED_FRAMES} frames x 15 joints ({SPEED_CLIP}, orbit90) in {cpu:.2f} s of CPU "
-                      f"with the learned prior (the stage's default), {stage_cpu_seconds(prior=PriorKind.ANATOMICAL):.2f} s "
+    if "speed_s" in data:
+        sp = data["speed_s"]
+        lines += ["", f"Stage speed: {SPEED_FRAMES} frames x 15 joints ({SPEED_CLIP}, orbit90) in {sp['learned']:.2f} s "
+                      f"of CPU with the learned prior (the stage's default), {sp['anatomical']:.2f} s "
                       f"with the hand-set rules (best of 3, process time; target {SPEED_TARGET_S:.0f} s on one core)."]
     return "\n".join(lines)

@@ -1,17 +1,19 @@
-"""``artraj bench limbs-heldout``: the limb benchmark on windows of a clip outside it.
+"""``python -m benchmarks limbs-heldout``: the limb benchmark on windows of a clip outside it.
 
 The limb stage's defaults (priors, soft bands, thresholds) were measured on
-:data:`pipeline.bench_limbs.DEFAULT_CLIPS`. This runs the same table on four
+:data:`benchmarks.limbs.DEFAULT_CLIPS`. This runs the same table on four
 150-frame windows of the CMU playground-jumps clip (another subject, another
-activity; :data:`pipeline.bench_limbs.HELDOUT_CLIPS`), so a default that only
+activity; :data:`benchmarks.limbs.HELDOUT_CLIPS`), so a default that only
 fits the benchmark's own clips shows here.
 """
 
 from __future__ import annotations
 
-from .bench_limbs import HELDOUT_CLIPS
-from .bench_limbs import run as _run
+from .limbs import HELDOUT_CLIPS, measure
+from .limbs import render as render  # the same table
+from .output import Output
+from .registry import Settings
 
 
-def run(quick: bool = False, seed: int = 0) -> str:
-    return _run(quick, seed, clips=HELDOUT_CLIPS, name="limbs-heldout", speed=False)
+def compute(settings: Settings, out: Output) -> dict:
+    return measure(settings.quick, settings.seed, clips=HELDOUT_CLIPS, speed=False)

@@ -1,4 +1,4 @@
-"""``artraj bench prior``: the limb stage's branch choice tested on subjects it never saw.
+"""``python -m benchmarks prior``: the limb stage's branch choice tested on subjects it never saw.
 
 Issue 19, items 3 and 5. The corpus (:mod:`pipeline.corpus`; ``--corpus DIR``, default
 ``$ARTRAJ_CORPUS``, else the shipped ``data_samples/mocap``, a smoke set only) is split by
@@ -15,7 +15,7 @@ subject:
   same sessions) always in one fold; each fold is tested with a prior trained on every
   subject not in it, the development subjects included.
 
-Test scenes are built exactly as ``artraj bench limbs`` builds them (``make_scene`` with
+Test scenes are built exactly as ``python -m benchmarks limbs`` builds them (``make_scene`` with
 :class:`artraj.synthetic.SceneOptions`): :data:`WINDOW_FRAMES` frames at 30 fps, every camera
 kind, 2 px noise, 5% missing, true torso, cameras and bone lengths. Each test clip gives one
 window (centred), or two (at a third and two thirds) when it holds 450 frames or more; at
@@ -28,24 +28,23 @@ default rules), ``learned`` (:class:`artraj.pose_prior.PosePrior` fitted on the 
 training clips as `artraj prior build` fits them, ``default_options(PriorKind.LEARNED, pose_prior=...)``;
 fitted once per training set in a worker, pickled to a temporary file that the scene workers
 load once each; left out with a note when that module is not there) and the per-frame ``oracle`` (the candidate nearest the truth,
-:func:`pipeline.bench_limbs.oracle`). Error: mean 3D error of the limb joints (head, elbows,
+:func:`benchmarks.limbs.oracle`). Error: mean 3D error of the limb joints (head, elbows,
 wrists, knees, ankles), mm.
 
 How the figures are averaged: a family's figure is the mean over the folds that test it of
 the fold's mean over that family's scenes; ``all`` is the mean of the family figures (each
 family weighs the same, whatever its number of scenes); a camera group's figure is the mean
 over families of the same fold-averaged figure restricted to the group. The limb
-benchmark's own clips (:data:`pipeline.bench_limbs.DEFAULT_CLIPS`, subject 131, read from
+benchmark's own clips (:data:`benchmarks.limbs.DEFAULT_CLIPS`, subject 131, read from
 ``data_samples/mocap`` with that benchmark's seeds) are one row beside the table, with the
 learned prior trained on every subject but the development ones: a reference, not the target.
 
-    python -m pipeline.bench_prior [--split dev|report] [--corpus DIR] [--folds 4] [--jobs 2]
+    python -m benchmarks.prior [--split dev|report] [--corpus DIR] [--folds 4] [--jobs 2]
                                    [--methods none,anatomical,learned,oracle] [--quick] [--out FILE]
 """
 
 from __future__ import annotations
 
-import argparse
 import functools
 import importlib
 import importlib.util
@@ -62,16 +61,24 @@ import numpy as np
 
 from artraj.limbs import default_options, reconstruct_limbs
 from artraj.priors import PriorKind
-from artraj.skeleton import JOINTS, LIMB_JOINTS, TORSO, Skeleton, bone_lengths_from_positions
+from artraj.skeleton import (
+    JOINTS,
+    LIMB_JOINTS,
+    TORSO,
+    Skeleton,
+    bone_lengths_from_positions,
+)
 from artraj.synthetic import CameraKind, SceneOptions, make_scene
 from artraj.tracks import Motion
+from pipeline.corpus import FAMILIES, Clip, Corpus, load_corpus, subject_key
+from pipeline.errors import InputError
+from pipeline.mocap import load_mocap
 
-from .bench_limbs import CLIPS as SHIPPED_CLIPS
-from .bench_limbs import DEFAULT_CLIPS, oracle
-from .bench_pool import default_jobs, pool_map
-from .corpus import FAMILIES, Clip, Corpus, load_corpus, subject_key
-from .errors import InputError
-from .mocap import load_mocap
+from .limbs import CLIPS as SHIPPED_CLIPS
+from .limbs import DEFAULT_CLIPS, oracle
+from .output import Output
+from .pool import default_jobs, pool_map
+from .registry import Settings
 
 #: development subjects: settings may be chosen on these (``--split dev``), never on the others
 DEV_SUBJECTS = ("05", "07", "13", "55", "131")
@@ -94,6 +101,7 @@ CAMERA_GROUPS: dict[str, tuple[CameraKind, ...]] = {
 }
 QUICK_KINDS = (CameraKind.STATIONARY_FAR, CameraKind.ORBIT90)
 ENV_CORPUS = "ARTRAJ_CORPUS"
+TITLE = "## 6. The learned prior, leave subjects out"
 
 
 # ---- the split ---------------------------------------------------------------------------------
@@ -307,8 +315,7 @@ def fit_prior(clips: Sequence[Clip]):
     """A PosePrior fitted on ``clips``' positions as ``artraj prior build`` fits it (one frame in
     :data:`pipeline.prior.DEFAULT_STEP`)."""
     from artraj.pose_prior import PosePrior
-
-    from .prior import DEFAULT_STEP
+    from pipeline.prior import DEFAULT_STEP
 
     return PosePrior.fit([c.positions_world[::DEFAULT_STEP] for c in clips])
 
@@ -326,10 +333,11 @@ def _corpus_dir(corpus: str | Path | None) -> tuple[Path, str | None]:
                            f"a smoke set only (three subjects, no dance), not a measurement")
 
 
-def run(quick: bool = False, seed: int = 0, *, corpus: str | Path | None = None, split: str | None = None,
-        folds: int = K_FOLDS, jobs: int | None = None, methods: Sequence[str] | None = None,
-        windows_per_family: int | None = None, cache_dir: str | Path | None = None) -> str:
-    """The benchmark's Markdown report (module docstring).
+def measure(quick: bool = False, seed: int = 0, *, corpus: str | Path | None = None, split: str | None = None,
+            folds: int = K_FOLDS, jobs: int | None = None, methods: Sequence[str] | None = None,
+            windows_per_family: int | None = None, cache_dir: str | Path | None = None) -> dict:
+    """The benchmark's records (module docstring): every scene's errors, with the split, folds,
+    windows, prior fits and corpus they came from (JSON-serialisable; :func:`render` draws the tables).
 
     ``quick``: the first fold only, one 60-frame window, two cameras (stationary_far, orbit90),
     no benchmark-clips row; the split defaults to ``dev`` then (on the shipped clips: test 131,
@@ -381,8 +389,50 @@ def run(quick: bool = False, seed: int = 0, *, corpus: str | Path | None = None,
         records = pool_map(run_point, points + bench_points, jobs, cost=lambda p: p.frames * len(p.methods))
     corpus_records, bench_records = records[:len(points)], records[len(points):]
     wall = time.perf_counter() - t_start
-    return _report(data, split, fold_list, windows, corpus_records, bench_records, methods, notes, fits,
-                   quick=quick, seed=seed, jobs=jobs, frames=frames, cap=cap, wall_s=wall, kinds=kinds)
+    return {
+        "split": split, "quick": quick, "seed": seed, "jobs": jobs, "frames": frames, "cap": cap,
+        "kinds": [k.value for k in kinds], "methods": list(methods), "notes": notes, "wall_s": wall,
+        "corpus": {"root": str(data.root), "summary": data.summary(), "fps": data.fps,
+                   "failures": [list(f) for f in data.failures], "n_clips": len(data.clips),
+                   "trials": {s: [c.trial for c in data.clips if c.subject == s] for s in data.subjects()}},
+        "folds": [{"name": f.name, "test": list(f.test)} for f in fold_list],
+        "windows": {name: [f"{w.clip}@{w.start}" for w in ws] for name, ws in windows.items()},
+        "fits": {name: {k: v for k, v in fit.items() if k != "path"} | {"prior": Path(fit["path"]).name}
+                 for name, fit in fits.items()},
+        "records": corpus_records, "bench": bench_records,
+    }
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--corpus", type=Path, default=None,
+                   help=f"the motion-capture corpus (default ${ENV_CORPUS}, else the shipped clips, a smoke set)")
+    p.add_argument("--split", choices=["dev", "report"], default=None,
+                   help="the development subjects, or the folds over the others (default report; dev with --quick)")
+    p.add_argument("--folds", type=int, default=K_FOLDS, help=f"folds of the report split (default {K_FOLDS})")
+    p.add_argument("--methods", default=",".join(METHODS), help="comma-separated, of " + ", ".join(METHODS))
+    p.add_argument("--windows-per-family", type=int, default=None,
+                   help=f"windows per family and fold (default {WINDOWS_PER_FAMILY})")
+    p.add_argument("--cache-dir", type=Path, default=None, help="the corpus's cache of loaded clips")
+
+
+def command_options(settings: Settings) -> list[str]:
+    o = settings.options
+    out = [f"--split {o['split']}"] if o.get("split") else []
+    if o.get("folds", K_FOLDS) != K_FOLDS:
+        out.append(f"--folds {o['folds']}")
+    if o.get("methods", ",".join(METHODS)) != ",".join(METHODS):
+        out.append(f"--methods {o['methods']}")
+    if o.get("windows_per_family") is not None:
+        out.append(f"--windows-per-family {o['windows_per_family']}")
+    return out
+
+
+def compute(settings: Settings, out: Output) -> dict:
+    o = settings.options
+    return measure(settings.quick, settings.seed, corpus=o.get("corpus"), split=o.get("split"),
+                   folds=o.get("folds", K_FOLDS), jobs=settings.jobs,
+                   methods=[m for m in o.get("methods", ",".join(METHODS)).split(",") if m],
+                   windows_per_family=o.get("windows_per_family"), cache_dir=o.get("cache_dir"))
 
 
 BENCH_ROW = "benchmark clips"
@@ -419,7 +469,7 @@ def _fit_priors(data: Corpus, trains: dict[str, tuple[str, ...]], tmp: Path, job
 
 
 def _benchmark_points(methods: tuple[str, ...], seed: int, prior_path: str | None) -> list[ScenePoint]:
-    """The limb benchmark's own scenes (its clips, windows and seed), as ``artraj bench limbs``."""
+    """The limb benchmark's own scenes (its clips, windows and seed), as ``python -m benchmarks limbs``."""
     out = []
     for clip, start in DEFAULT_CLIPS:
         motion = load_mocap(SHIPPED_CLIPS / clip)
@@ -465,18 +515,21 @@ def _cell(v: float) -> str:
     return f"{v:.1f}" if np.isfinite(v) else "-"
 
 
-def _report(data: Corpus, split: str, fold_list: list[Fold], windows: dict, records: list[dict],
-            bench: list[dict], methods: tuple[str, ...], notes: list[str], fits: dict, *, quick: bool, seed: int,
-            jobs: int, frames: int, cap: int, wall_s: float, kinds: Sequence[CameraKind]) -> str:
+def render(data: dict, command: str, out: Output | None = None) -> str:
+    """The Markdown report from :func:`measure`'s records."""
+    records, bench, methods = data["records"], data["bench"], tuple(data["methods"])
+    fits, corpus, jobs = data["fits"], data["corpus"], data["jobs"]
+    kinds = [CameraKind(k) for k in data["kinds"]]
     fig = figures(records, methods)
     families = [f for f in sorted({r["family"] for r in records}, key=_family_order)]
     scenes = {f: sum(r["family"] == f for r in records) for f in families}
-    cmd = f"artraj bench prior{' --quick' if quick else ''} --split {split}"
-    lines = [f"# Leave-subjects-out limb benchmark ({cmd}, seed {seed})", ""]
-    lines += [f"Corpus `{data.root}`: {data.summary()}."]
-    lines += [f"Note: {n}." for n in notes]
-    lines += ["", f"{frames} frames at {data.fps:g} fps, cameras {', '.join(k.value for k in kinds)}, 2 px noise, "
-              f"5% missing, true torso, cameras and bone lengths; at most {cap} window{'s' if cap != 1 else ''} per family and fold. "
+    lines = [TITLE, "", f"Command: `{command}` with `{ENV_CORPUS}` set to the corpus (seed {data['seed']}).", ""]
+    lines += [f"Corpus `{corpus['root']}`: {corpus['summary']}."]
+    lines += [f"Note: {n}." for n in data["notes"]]
+    cap = data["cap"]
+    lines += ["", f"{data['frames']} frames at {corpus['fps']:g} fps, cameras {', '.join(k.value for k in kinds)}, "
+              f"2 px noise, 5% missing, true torso, cameras and bone lengths; at most {cap} window"
+              f"{'s' if cap != 1 else ''} per family and fold. "
               f"Mean limb error (head, elbows, wrists, knees, ankles), mm; a family's figure is the mean over the folds "
               f"that test it, `all` the mean of the families.", ""]
     heads = " | ".join(f"{m} mm" for m in methods)
@@ -504,55 +557,45 @@ def _report(data: Corpus, split: str, fold_list: list[Fold], windows: dict, reco
             lines.append(f"| {f} | " + " | ".join(_cell(fig[f][m] - fig[f]["oracle"]) for m in others) + " |")
     lines += ["", "Folds:", "", f"| fold | test subjects | scenes | {heads} | prior fit s |",
               "|---|---|---|" + "---|" * len(methods) + "---|"]
-    for fold in fold_list:
-        rs = [r for r in records if r["fold"] == fold.name]
+    for fold in data["folds"]:
+        rs = [r for r in records if r["fold"] == fold["name"]]
         means = " | ".join(_cell(np.mean([r["errors"][m] for r in rs]) if rs else np.nan) for m in methods)
-        fit = fits.get(fold.name)
-        lines.append(f"| {fold.name} | {' '.join(fold.test)} | {len(rs)} | {means} | "
+        fit = fits.get(fold["name"])
+        lines.append(f"| {fold['name']} | {' '.join(fold['test'])} | {len(rs)} | {means} | "
                      f"{_cell(fit['seconds']) if fit else '-'} |")
     cpu = {m: sum(r["seconds"][m] for r in records + bench) for m in methods}
-    lines += ["", f"Time: {wall_s:.0f} s wall on {jobs} worker process{'es' if jobs > 1 else ''} "
+    lines += ["", f"Time: {data['wall_s']:.0f} s wall on {jobs} worker process{'es' if jobs > 1 else ''} "
               f"({len(records) + len(bench)} scenes); CPU s per method: "
               + ", ".join(f"{m} {cpu[m]:.0f}" for m in methods) + "."]
-    for path in dict.fromkeys(f["path"] for f in fits.values()):
-        names = [n for n, f in fits.items() if f["path"] == path]
+    for prior in dict.fromkeys(f["prior"] for f in fits.values()):
+        names = [n for n, f in fits.items() if f["prior"] == prior]
         fit = fits[names[0]]
         lines.append(f"Prior of {', '.join(names)}: {fit['clips']} clips, {fit['frames']} frames, fitted in "
                      f"{fit['seconds']:.1f} s, {fit['bytes'] / 1e6:.2f} MB pickled.")
-    if data.failures:
-        lines += ["", f"Files that failed to load ({len(data.failures)}):"]
-        lines += [f"- `{f}`: {e}" for f, e in data.failures]
+    if corpus["failures"]:
+        lines += ["", f"Files that failed to load ({len(corpus['failures'])}):"]
+        lines += [f"- `{f}`: {e}" for f, e in corpus["failures"]]
     lines += ["", "Test windows (clip@start frame):"]
-    for fold in fold_list:
-        lines.append(f"- {fold.name}: " + ", ".join(f"{w.clip}@{w.start}" for w in windows[fold.name]))
-    lines += ["", f"Clips used ({len(data.clips)}), by subject:"]
-    for s in data.subjects():
-        lines.append(f"- {s}: " + " ".join(c.trial for c in data.clips if c.subject == s))
+    for fold in data["folds"]:
+        lines.append(f"- {fold['name']}: " + ", ".join(data["windows"][fold["name"]]))
+    lines += ["", f"Clips used ({corpus['n_clips']}), by subject:"]
+    for subject, trials in corpus["trials"].items():
+        lines.append(f"- {subject}: " + " ".join(trials))
+    lines += ["", _discussion(fig, families, methods), ""]
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m pipeline.bench_prior", description=__doc__.split("\n\n")[0])
-    p.add_argument("--split", choices=["dev", "report"], default=None,
-                   help="dev: the development subjects; report: K folds over the others (default; dev with --quick)")
-    p.add_argument("--corpus", type=Path, default=None, help=f"corpus directory (default ${ENV_CORPUS}, else the shipped clips)")
-    p.add_argument("--folds", type=int, default=K_FOLDS)
-    p.add_argument("--jobs", type=int, default=None, help="worker processes (default 2)")
-    p.add_argument("--methods", default=",".join(METHODS), help="comma-separated, of " + ", ".join(METHODS))
-    p.add_argument("--windows-per-family", type=int, default=None)
-    p.add_argument("--cache-dir", type=Path, default=None)
-    p.add_argument("--quick", action="store_true")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", type=Path, default=None, help="also write the report to this file")
-    a = p.parse_args(argv)
-    text = run(a.quick, a.seed, corpus=a.corpus, split=a.split, folds=a.folds, jobs=a.jobs,
-               methods=[m for m in a.methods.split(",") if m], windows_per_family=a.windows_per_family,
-               cache_dir=a.cache_dir)
-    print(text)
-    if a.out:
-        a.out.write_text(text + "\n")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
+def _discussion(fig: dict[str, dict[str, float]], families: list[str], methods: Sequence[str]) -> str:
+    """What the table shows and where the learned prior falls short of the oracle."""
+    parts = ["**What it shows.** The limb stage's branch choice on CMU subjects that neither the learned prior "
+             "nor any setting was chosen on, with the true torso and cameras: the paper's method, the hand-set "
+             "rules, the learned prior and the per-frame oracle side by side."]
+    if "learned" in methods and "oracle" in methods:
+        gaps = {f: fig[f]["learned"] - fig[f]["oracle"] for f in families}
+        parts.append("**Where it fails.** Families more than 12 mm above the oracle: "
+                     + (", ".join(f"{f} ({g:.1f} mm)" for f, g in gaps.items() if g > 12) or "none")
+                     + ". The corpus lacks real acrobatics (flips, cartwheels): that family is subject 01's "
+                     "playground clips alone.")
+    else:
+        parts.append("**Where it fails.** The learned column is missing (see the note above).")
+    return " ".join(parts)

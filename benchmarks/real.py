@@ -36,16 +36,13 @@ background.
 Without the data (a fresh clone without ``../shared``) or without MediaPipe
 the check is skipped with a message.
 
-    python -m pipeline.bench_real [--quick] [--views cam01,cam02] [--detector auto|artraj|mediapipe]
+    python -m benchmarks.real [--quick] [--views cam01,cam02] [--detector auto|artraj|mediapipe]
                                   [--keep DIR]
 """
 
 from __future__ import annotations
 
-import argparse
 import importlib.util
-import json
-import os
 import shutil
 import subprocess
 import sys
@@ -57,8 +54,12 @@ from pathlib import Path
 
 import numpy as np
 
+from artraj.metrics import pa_mpjpe, w_mpjpe
 from artraj.skeleton import JOINTS, PARENTS
 from artraj.tracks import Keypoints2D
+
+from .output import Output
+from .registry import Settings
 
 ROOT = Path(__file__).resolve().parent.parent
 DATA = ROOT.parent / "shared" / "data" / "real" / "pose2sim_demo_multiperson"
@@ -138,8 +139,8 @@ def detect_mediapipe(video: Path, crop: tuple[int, int, int, int], first_box: tu
 
 
 def keypoints_from_mediapipe(raw: np.ndarray, image_size: tuple[int, int], fps: float) -> Keypoints2D:
-    from .keypoints.layouts import MEDIAPIPE_33
-    from .keypoints.mapping import to_artraj15
+    from pipeline.keypoints.layouts import MEDIAPIPE_33
+    from pipeline.keypoints.mapping import to_artraj15
 
     k = to_artraj15(MEDIAPIPE_33, raw, threshold=SCORE_THRESHOLD)
     return Keypoints2D(k[..., :2], k[..., 2], image_size, fps)
@@ -147,7 +148,7 @@ def keypoints_from_mediapipe(raw: np.ndarray, image_size: tuple[int, int], fps: 
 
 def detect_with_stage(video: Path, person_px: tuple[int, int], work: Path) -> Keypoints2D:
     """``artraj detect DIR --person X,Y`` on a folder holding the video; its keypoints2d.json."""
-    from .formats import read_keypoints2d
+    from pipeline.formats import read_keypoints2d
 
     work.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(video, work / f"video{video.suffix}")
@@ -208,7 +209,7 @@ class Reference:
 
 
 def build_reference(cameras, detections: list[Keypoints2D]) -> Reference:
-    from . import pose2sim
+    from pipeline import pose2sim
 
     P = np.stack([k.points_px for k in detections])
     W = np.stack([np.where(k.scores >= SCORE_THRESHOLD, k.scores, 0.0) for k in detections])
@@ -248,14 +249,6 @@ def bone_lengths(X: np.ndarray) -> dict[str, tuple[float, float]]:
 # --- scores --------------------------------------------------------------------------------------
 
 
-def _aligned_error(E: np.ndarray, T: np.ndarray) -> np.ndarray:
-    """Per-point distance after the similarity (Umeyama) that best maps E (N, 3) onto T (N, 3)."""
-    from .demo import umeyama
-
-    s, R, t = umeyama(E, T)
-    return np.linalg.norm(s * E @ R.T + t - T, axis=-1)
-
-
 def mpjpe_mm(est: np.ndarray, ref: np.ndarray, mask: np.ndarray | None = None) -> dict:
     """PA-MPJPE (a similarity per frame) and WA-MPJPE (one for the sequence), mm, all joints.
 
@@ -266,15 +259,14 @@ def mpjpe_mm(est: np.ndarray, ref: np.ndarray, mask: np.ndarray | None = None) -
     ok = np.isfinite(est).all(-1) & np.isfinite(ref).all(-1)
     if mask is not None:
         ok &= mask
-    wa = _aligned_error(est[ok], ref[ok]).mean() if ok.sum() >= 3 else np.nan
-    pa = [_aligned_error(est[f, ok[f]], ref[f, ok[f]]).mean() for f in range(len(est)) if ok[f].sum() >= MIN_JOINTS_PA]
-    return {"pa_mm": 1000 * float(np.mean(pa)) if pa else float("nan"), "wa_mm": 1000 * float(wa),
-            "frames_scored": len(pa), "joints_scored": int(ok.sum())}
+    pa, frames = pa_mpjpe(est, ref, ok, min_joints=MIN_JOINTS_PA)
+    return {"pa_mm": 1000 * pa, "wa_mm": 1000 * w_mpjpe(est, ref, ok), "frames_scored": frames,
+            "joints_scored": int(ok.sum())}
 
 
 def mean_pose(X: np.ndarray, iterations: int = 5) -> np.ndarray:
     """(J, 3): the generalised Procrustes mean of the pelvis-centred poses (rotations only, no scale)."""
-    from .demo import umeyama
+    from artraj.metrics import umeyama
 
     ok = np.isfinite(X).all(-1).all(-1)
     Y = X[ok] - X[ok, :1]  # the pelvis is joint 0
@@ -301,8 +293,7 @@ def limbs_on_reference(camera, keypoints: Keypoints2D, ref: Reference, fps: floa
     from artraj.priors import PriorKind
     from artraj.skeleton import TORSO, Skeleton
     from artraj.tracks import Motion
-
-    from .prior import load_prior
+    from pipeline.prior import load_prior
 
     X = ref.points_world
     F = X.shape[0]
@@ -353,8 +344,7 @@ def root_figures(run_dir: Path, camera, ref: Reference) -> dict | None:
     frame-to-frame jitter (mm), orientation error (degrees; a planar flip is an error over 45), the up
     direction's error (degrees) and where up came from; None when the run has no root.json."""
     from artraj.skeleton import TORSO
-
-    from .formats import read_cameras, read_root
+    from pipeline.formats import read_cameras, read_root
 
     run = Path(run_dir)
     if not (run / "root.json").is_file() or not (run / "cameras.json").is_file():
@@ -388,9 +378,9 @@ def root_figures(run_dir: Path, camera, ref: Reference) -> dict | None:
 
 def run_view(view: str, camera, detections: ViewDetections, ref: Reference, work: Path) -> dict:
     """``artraj run`` on the view alone, scored against the reference and beside the constant pose."""
-    from .formats import read_motion, write_keypoints2d
-    from .pose2sim import write_intrinsics_json
-    from .timings import read_timings
+    from pipeline.formats import read_motion, write_keypoints2d
+    from pipeline.pose2sim import write_intrinsics_json
+    from pipeline.timings import read_timings
 
     inp, out = work / f"input_{view}", work / f"run_{view}"
     inp.mkdir(parents=True, exist_ok=True)
@@ -428,10 +418,10 @@ def run_view(view: str, camera, detections: ViewDetections, ref: Reference, work
 # --- the whole check ------------------------------------------------------------------------------
 
 
-def compute(quick: bool = False, views: tuple[str, ...] | None = None, detector: str = "auto",
+def measure(quick: bool = False, views: tuple[str, ...] | None = None, detector: str = "auto",
             keep: Path | None = None) -> dict:
     """Detect, triangulate, reconstruct and score; returns the records behind the table."""
-    from . import pose2sim
+    from pipeline import pose2sim
 
     reason = skip_reason()
     if reason:
@@ -469,23 +459,48 @@ def compute(quick: bool = False, views: tuple[str, ...] | None = None, detector:
         "seconds": time.perf_counter() - t0}
 
 
-def _command(quick: bool, views: list[str] | None = None, via: str = "bench_all") -> str:
-    if via == "bench_all":
-        return "python -m pipeline.bench_all" + (" --quick" if quick else "") + " --only real"
-    cmd = "python -m pipeline.bench_real" + (" --quick" if quick else "")
-    if views and tuple(views) != (QUICK_VIEWS if quick else VIEWS):
-        cmd += f" --views {','.join(views)}"
-    return cmd
+def add_arguments(p) -> None:
+    p.add_argument("--views", default=None, help=f"comma-separated views to reconstruct (default {','.join(VIEWS)}; "
+                                                 f"with --quick {','.join(QUICK_VIEWS)})")
+    p.add_argument("--detector", choices=("auto", "artraj", "mediapipe"), default="auto",
+                   help="auto: the detect stage if installed, else MediaPipe on a crop here")
+    p.add_argument("--keep", type=Path, default=None, help="keep the input and run folders under this folder")
 
 
-def render(data: dict, command: str | None = None) -> str:
+def _views(settings: Settings) -> tuple[str, ...] | None:
+    given = settings.options.get("views")
+    if not given:
+        return None
+    views = tuple(v.strip() for v in given.split(",") if v.strip())
+    bad = [v for v in views if v not in VIEWS]
+    if bad:
+        raise SystemExit(f"--views {given}: unknown {bad}; expected some of {', '.join(VIEWS)}")
+    return views
+
+
+def command_options(settings: Settings) -> list[str]:
+    views = _views(settings)
+    out = []
+    if views and views != (QUICK_VIEWS if settings.quick else VIEWS):
+        out.append(f"--views {','.join(views)}")
+    if settings.options.get("detector", "auto") != "auto":
+        out.append(f"--detector {settings.options['detector']}")
+    return out
+
+
+def compute(settings: Settings, out: Output) -> dict:
+    """Detect, triangulate, reconstruct and score (``settings.seed`` is unused: nothing here is random)."""
+    return measure(settings.quick, _views(settings), settings.options.get("detector", "auto"),
+                   settings.options.get("keep"))
+
+
+def render(data: dict, command: str, out: Output | None = None) -> str:
     """The section's Markdown: the reference's quality, then the per-view table and a discussion."""
-    command = command or _command(data.get("quick", False))
     lines = [SECTION_TITLE, ""]
     if "skipped" in data:
         lines += [f"Command: `{command}`. Skipped: {data['skipped']}.", "",
                   "**What it shows.** Nothing on this machine: the check needs Pose2Sim's demo videos "
-                  f"in `{DATA.name}` under `../shared/data/real/` (see `pipeline/bench_real.py`).", "",
+                  f"in `{DATA.name}` under `../shared/data/real/` (see `benchmarks/real.py`).", "",
                   "**Where it fails.** Not run.", ""]
         return "\n".join(lines)
     ref = data["reference"]
@@ -497,7 +512,7 @@ def render(data: dict, command: str | None = None) -> str:
         + ", ".join(sorted({p['detector'] for p in ref['per_view'].values()}))
         + f". Reference: weighted DLT from the largest subset of views reprojecting within {MAX_ERROR_PX:.0f} px, "
         f"scores >= {SCORE_THRESHOLD}, at least 2 views, whole-body left/right mirrors of a view undone first "
-        "(`pipeline/pose2sim.py`, `pipeline/bench_real.py`).",
+        "(`pipeline/pose2sim.py`, `benchmarks/real.py`).",
         "",
         "| view | frames with the man | mirrored frames undone | detections used "
         "| reprojection px (used: mean / median) | all detections: median px |",
@@ -590,35 +605,3 @@ def _discussion(data: dict) -> str:
                  "detector's noise only on the views it kept per joint: MediaPipe's keypoints disagree between "
                  "views by 10-30 px (hips and shoulders are surface points that move with the viewpoint).")
     return " ".join(parts)
-
-
-def run(quick: bool = False, seed: int = 0) -> str:
-    """``artraj bench real``: the section's Markdown (``seed`` is unused: nothing here is random)."""
-    return render(compute(quick=quick), _command(quick, via="bench_real"))
-
-
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--quick", action="store_true", help=f"reconstruct {', '.join(QUICK_VIEWS)} alone")
-    p.add_argument("--views", default=None, help=f"comma-separated views to reconstruct (default {','.join(VIEWS)})")
-    p.add_argument("--detector", choices=("auto", "artraj", "mediapipe"), default="auto",
-                   help="auto: the detect stage if installed, else MediaPipe on a crop here")
-    p.add_argument("--keep", type=Path, default=None, help="keep the input and run folders under this folder")
-    p.add_argument("--json", type=Path, default=None, help="also write the records as JSON")
-    args = p.parse_args(argv)
-    views = None
-    if args.views:
-        views = tuple(v.strip() for v in args.views.split(",") if v.strip())
-        bad = [v for v in views if v not in VIEWS]
-        if bad:
-            p.error(f"--views {args.views}: unknown {bad}; expected some of {', '.join(VIEWS)}")
-    data = compute(quick=args.quick, views=views, detector=args.detector, keep=args.keep)
-    if args.json:
-        args.json.write_text(json.dumps(data, indent=1) + "\n")
-    print(render(data, _command(args.quick, list(views) if views else None, via="bench_real")))
-    return 0
-
-
-if __name__ == "__main__":
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    sys.exit(main())

@@ -1,53 +1,85 @@
-"""``artraj bench``: benchmarks that print the project's measured figures.
+"""The one list of the project's benchmarks: name, module, default set, what each measures.
 
-``artraj bench WHAT [--quick]`` runs one benchmark module's ``run`` and prints
-its table; ``make bench`` (``python -m pipeline.bench_all``) runs them all
-into BENCHMARKS.md. ``artraj bench prior`` also takes ``--corpus DIR`` (default
-``$ARTRAJ_CORPUS``), ``--split dev|report`` and ``--jobs N``.
+``python -m benchmarks`` (``make bench``) runs the entries with ``default=True``, in this order,
+and renders ``BENCHMARKS.md`` from their records; ``python -m benchmarks NAME`` runs one entry.
+
+A benchmark module provides
+
+- ``compute(settings: Settings, out: Output) -> dict``: the records, JSON-serialisable (plain
+  dicts, lists, numbers, strings);
+- ``render(records: dict, command: str, out: Output) -> str``: Markdown from those records alone
+  (and the plots it draws into ``out``), never from earlier Markdown;
+- optionally ``add_arguments(parser)``: its own options, which arrive in ``settings.options``.
+
+Entries marked ``text_only`` have not been converted yet: their module's ``run(quick, seed)``
+returns the Markdown directly and they store no records (``batch``: ``main(argv)``, its own
+command line).
 """
 
 from __future__ import annotations
 
-import argparse
-import importlib
-from pathlib import Path
-
-HELP = "benchmarks that print the project's measured figures"
-
-#: benchmark -> (module, what it measures)
-BENCHMARKS: dict[str, tuple[str, str]] = {
-    "limbs": ("pipeline.bench_limbs", "limb accuracy per camera kind: prior none, default, per-frame oracle"),
-    "limbs-heldout": ("pipeline.bench_limbs_heldout", "the limb table on windows of a clip the defaults were not tuned on"),
-    "prior": ("pipeline.bench_prior", "the limb stage on CMU subjects held out, by activity family: paper, "
-                                      "current rules, learned prior, oracle"),
-    "branch": ("pipeline.bench_branch", "the exact branch program against SCIP and alone up to F = 1,000"),
-    "root": ("pipeline.bench_root", "torso accuracy and the metric scale"),
-    "smooth": ("pipeline.bench_smooth", "smoothing: error and jitter against the limb stage, speed"),
-    "cameras": ("pipeline.bench_cameras", "the camera stage on rendered videos against the true cameras"),
-    "render": ("pipeline.bench_render", "renderer speed and texture"),
-    "keypoints": ("pipeline.bench_keypoints", "keypoint import: following one person in a crowd"),
-    "real": ("pipeline.bench_real", "real video: each Pose2Sim view alone against a four-view reference"),
-    "detect": ("pipeline.bench_detect", "the detect stage on real 1088x1920 video: frames/s, memory, person found"),
-}
+from dataclasses import dataclass, field
 
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("what", choices=list(BENCHMARKS), help="; ".join(f"{k}: {v[1]}" for k, v in BENCHMARKS.items()))
-    p.add_argument("--quick", action="store_true", help="a small subset (smoke check)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--corpus", type=Path, default=None,
-                   help="prior: the motion-capture corpus (default $ARTRAJ_CORPUS, else the shipped clips, a smoke set)")
-    p.add_argument("--split", choices=["dev", "report"], default=None,
-                   help="prior: the development subjects, or the folds over the others (default report; dev with --quick)")
-    p.add_argument("--jobs", type=int, default=None, help="prior: worker processes (default 2)")
+@dataclass(frozen=True)
+class Settings:
+    """What one benchmark run is given: the common options and the benchmark's own."""
+
+    quick: bool = False
+    seed: int = 0
+    jobs: int = 1
+    options: dict = field(default_factory=dict)
 
 
-def run(args: argparse.Namespace) -> int:
-    module = importlib.import_module(BENCHMARKS[args.what][0])
-    if args.what == "branch":
-        print(module.run(quick=args.quick))
-    elif args.what == "prior":
-        print(module.run(quick=args.quick, seed=args.seed, corpus=args.corpus, split=args.split, jobs=args.jobs))
-    else:
-        print(module.run(quick=args.quick, seed=args.seed))
-    return 0
+@dataclass(frozen=True)
+class Benchmark:
+    name: str
+    module: str
+    default: bool
+    help: str
+    text_only: bool = False
+
+
+BENCHMARKS: tuple[Benchmark, ...] = (
+    Benchmark("figure3", "benchmarks.figure3", True,
+              "the paper's Figure 3 (a)-(d) on synthetic scenes from the CMU clips, with plots"),
+    Benchmark("baselines", "benchmarks.baselines", True,
+              "the paper's method, the default, smoothing and four baselines on the limb benchmark's scenes"),
+    Benchmark("branch", "benchmarks.branch", True,
+              "the exact branch program against SCIP and alone up to F = 1,000, with a plot"),
+    Benchmark("pipeline", "benchmarks.samples", True,
+              "`artraj run` on the embedded samples: stage times, memory, W-/PA-MPJPE"),
+    Benchmark("real", "benchmarks.real", True,
+              "real video: each Pose2Sim view alone against a four-view reference"),
+    Benchmark("prior", "benchmarks.prior", True,
+              "the limb stage on CMU subjects held out, by activity family: paper, rules, learned prior, oracle"),
+    Benchmark("e2e", "benchmarks.e2e", True,
+              "the whole pipeline on rendered CMU clips that are not walks, per-stage errors"),
+    Benchmark("limbs", "benchmarks.limbs", False,
+              "limb accuracy per camera kind: prior none, default, per-frame oracle"),
+    Benchmark("limbs-heldout", "benchmarks.limbs_heldout", False,
+              "the limb table on windows of a clip the defaults were not tuned on"),
+    Benchmark("root", "benchmarks.root", False, "torso accuracy and the metric scale", text_only=True),
+    Benchmark("smooth", "benchmarks.smooth", False,
+              "smoothing: error and jitter against the limb stage, speed", text_only=True),
+    Benchmark("cameras", "benchmarks.cameras", False,
+              "the camera stage on rendered videos against the true cameras", text_only=True),
+    Benchmark("render", "benchmarks.render", False, "renderer speed and texture", text_only=True),
+    Benchmark("keypoints", "benchmarks.keypoints", False,
+              "keypoint import: following one person in a crowd", text_only=True),
+    Benchmark("detect", "benchmarks.detect", False,
+              "the detect stage on real 1088x1920 video: frames/s, memory, person found", text_only=True),
+    Benchmark("batch", "benchmarks.batch", False,
+              "`artraj batch` on local Ray against single runs (its own options: --inputs, --sample)",
+              text_only=True),
+)
+
+BY_NAME: dict[str, Benchmark] = {b.name: b for b in BENCHMARKS}
+DEFAULT: tuple[str, ...] = tuple(b.name for b in BENCHMARKS if b.default)
+
+
+def get(name: str) -> Benchmark:
+    try:
+        return BY_NAME[name]
+    except KeyError:
+        raise KeyError(f"unknown benchmark {name!r}; expected one of {', '.join(BY_NAME)}") from None

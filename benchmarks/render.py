@@ -8,7 +8,7 @@ shared machine the wall clock also counts other people's work; run it under
 ``taskset -c 0`` to hold it to one core), the time to build the room, and
 the median number of OpenCV SIFT keypoints outside the person mask.
 
-    python -m pipeline.bench_render [--quick]
+    python -m benchmarks render [--quick]
 """
 
 from __future__ import annotations
@@ -36,9 +36,10 @@ def _sift_outside(frames_dir: Path, masks_dir: Path, n_frames: int) -> float:
 
 def run(quick: bool = False, seed: int = 0) -> str:
     import numpy as np
+
     from artraj.synthetic import CameraKind, SceneOptions
-    from .mocap import load_mocap
-    from .rendering.renderer import make_rendered_scene, room_for, write_frames
+    from pipeline.mocap import load_mocap
+    from pipeline.rendering.renderer import make_rendered_scene, room_for, write_frames
 
     n_frames = 30 if quick else 150
     kinds = [CameraKind.ORBIT90] if quick else [CameraKind.ORBIT90, CameraKind.STATIONARY_NEAR]

@@ -10,7 +10,7 @@ torso's orientation error and its planar flips (frames over 45 degrees off);
 and, with the cameras put in unknown units (1 unit = 0.37 m), the error of the recovered scale by
 the floor plane (the true floor given) and by the trajectory-basis search.
 
-    python -m pipeline.bench_root [--quick]
+    python -m benchmarks root [--quick]
 """
 
 from __future__ import annotations
@@ -23,10 +23,15 @@ import numpy as np
 
 from artraj.camera import CameraTrack
 from artraj.root import RootOptions, reconstruct_root
-from artraj.skeleton import JOINTS, LENGTH_FRACTION_OF_HEIGHT, TORSO, Skeleton, bone_lengths_from_positions
+from artraj.skeleton import (
+    JOINTS,
+    LENGTH_FRACTION_OF_HEIGHT,
+    TORSO,
+    Skeleton,
+    bone_lengths_from_positions,
+)
 from artraj.synthetic import UP_WORLD, CameraKind, SceneOptions, make_scene
-
-from .mocap import load_mocap
+from pipeline.mocap import load_mocap
 
 CLIPS = Path(__file__).resolve().parent.parent / "data_samples" / "mocap"
 DEFAULT_CLIPS = (("cmu131_01_walk_bvh11.bvh", 60), ("cmu131_03_hop_bvh11.bvh", 90),
@@ -36,7 +41,7 @@ UNIT_M = 0.37
 
 def _orientation_error_deg(est: np.ndarray, truth: np.ndarray) -> np.ndarray:
     """Per frame, the angle between the torso frames (hips, shoulders, spine) of (F, 6, 3) torsos."""
-    from .bench_real import torso_axes
+    from .real import torso_axes
 
     cos = (np.trace(np.einsum("fji,fjk->fik", torso_axes(est, TORSO), torso_axes(truth, TORSO)), axis1=1,
                     axis2=2) - 1) / 2
@@ -47,7 +52,7 @@ def run(quick: bool = False, seed: int = 0) -> str:
     clips = DEFAULT_CLIPS[:1] if quick else DEFAULT_CLIPS
     kinds = [CameraKind.STATIONARY_FAR, CameraKind.ORBIT90] if quick else list(CameraKind)
     frames = 60 if quick else 150
-    lines = [f"# Root benchmark (python -m pipeline.bench_root{' --quick' if quick else ''}, seed {seed})", "",
+    lines = [f"# Root benchmark (python -m benchmarks root{' --quick' if quick else ''}, seed {seed})", "",
              f"{frames} frames at 30 fps, 2 px noise, 5% missing. Torso error: median over joints and frames, "
              "% of the camera distance. Scale error: cameras in unknown units (1 unit = 0.37 m).", "",
              "| clip | camera | lengths given | height only | orientation median / p90 deg | flipped frames "
@@ -110,7 +115,7 @@ def run(quick: bool = False, seed: int = 0) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m pipeline.bench_root", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m benchmarks root", description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true")
     p.add_argument("--seed", type=int, default=0)
     a = p.parse_args(argv)

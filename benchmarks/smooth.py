@@ -1,6 +1,6 @@
 """The smoothing benchmark: the limb benchmark's scenes, before and after smoothing.
 
-For every scene of :mod:`pipeline.bench_limbs` (its clips, camera kinds,
+For every scene of :mod:`benchmarks.limbs` (its clips, camera kinds,
 frame counts and seed; true cameras, torso and bone lengths, 2 px noise, 5%
 missing), runs the limb stage (default options) and then the smoothing graph,
 and prints the mean joint error of the articulated joints and the jitter
@@ -11,7 +11,7 @@ least halved. Then times the smoothing of 300 frames x 15 joints (a
 plus 3 cm Gaussian noise: the graph and the solver are the same whatever the
 input's error), best of 3 runs, wall clock and process CPU time.
 
-Run: ``python -m pipeline.bench_smooth [--quick]`` (or ``artraj bench smooth``
+Run: ``python -m benchmarks smooth [--quick]`` (or ``python -m benchmarks smooth``
 once hooked into :mod:`pipeline.bench`).
 """
 
@@ -27,13 +27,19 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 
 from artraj.limbs import LimbOptions, reconstruct_limbs  # noqa: E402
-from artraj.skeleton import JOINTS, LIMB_JOINTS, TORSO, Skeleton, bone_lengths_from_positions  # noqa: E402
+from artraj.skeleton import (  # noqa: E402
+    JOINTS,
+    LIMB_JOINTS,
+    TORSO,
+    Skeleton,
+    bone_lengths_from_positions,
+)
 from artraj.smoothing import SmoothingOptions, jitter, smooth_motion  # noqa: E402
 from artraj.synthetic import CameraKind, SceneOptions, make_scene  # noqa: E402
 from artraj.tracks import Motion  # noqa: E402
+from pipeline.mocap import load_mocap  # noqa: E402
 
-from .bench_limbs import CLIPS, DEFAULT_CLIPS  # noqa: E402
-from .mocap import load_mocap  # noqa: E402
+from .limbs import CLIPS, DEFAULT_CLIPS  # noqa: E402
 
 TIMING_CLIP = "cmu01_01_playground_jumps_mb.bvh"  # the one shipped clip with 300 frames at 30 fps
 TIMING_FRAMES = 300
@@ -46,7 +52,7 @@ def _mean_error_mm(X: np.ndarray, truth: np.ndarray) -> float:
 
 
 def scenes(quick: bool, seed: int):
-    """The limb benchmark's scenes (same clips, kinds, frames and seed as :func:`pipeline.bench_limbs.run`)."""
+    """The limb benchmark's scenes (same clips, kinds, frames and seed as :func:`benchmarks.limbs.run`)."""
     clips = DEFAULT_CLIPS[:1] if quick else DEFAULT_CLIPS
     kinds = [CameraKind.STATIONARY_FAR, CameraKind.ORBIT90] if quick else list(CameraKind)
     frames = 60 if quick else 150
@@ -75,7 +81,7 @@ def time_300(options: SmoothingOptions, repeats: int = 3, seed: int = 0) -> tupl
 
 def run(quick: bool = False, seed: int = 0, options: SmoothingOptions = SmoothingOptions()) -> str:
     lines = [
-        f"# Smoothing benchmark (python -m pipeline.bench_smooth{' --quick' if quick else ''}, seed {seed})",
+        f"# Smoothing benchmark (python -m benchmarks smooth{' --quick' if quick else ''}, seed {seed})",
         "",
         "The limb benchmark's scenes; limb stage with default options, then `artraj smooth` defaults.",
         "Error: mean over the articulated joints (mm). Jitter: mean |third difference| x fps^3 (m/s^3), all joints.",

@@ -43,7 +43,12 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "render": ("pipeline.render", "render a synthetic video with ground truth from motion capture"),
     "synth": ("pipeline.synth", "write a synthetic run folder (with ground truth) from motion capture"),
     "demo": ("pipeline.demo", "run the most complete pipeline on the embedded sample"),
-    "bench": ("pipeline.bench", "benchmarks that print the project's measured figures"),
+}
+#: commands that left the installed package, and where they went
+MOVED: dict[str, str] = {
+    "bench": "the benchmarks are not installed with artraj; from the repository root run "
+             "`python -m benchmarks NAME [--quick]` (`python -m benchmarks --list` lists them, "
+             "`make bench` runs the default set into BENCHMARKS.md)",
 }
 
 
@@ -73,6 +78,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    given = sys.argv[1:] if argv is None else argv
+    moved = next((a for a in given if not a.startswith("-")), None)
+    if moved in MOVED:
+        print(f"artraj {moved}: {MOVED[moved]}", file=sys.stderr)
+        return 2
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(

@@ -34,43 +34,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"the subject's height (default {SAMPLE_HEIGHT_M}, the sample's)")
 
 
-def umeyama(A, B):
-    """Similarity (s, R, t) minimising |s R A + t - B|^2 (Umeyama 1991); A, B (N, 3)."""
-    import numpy as np
-
-    ma, mb = A.mean(0), B.mean(0)
-    A0, B0 = A - ma, B - mb
-    U, S, Vt = np.linalg.svd(B0.T @ A0 / len(A))
-    d = np.ones(3)
-    if np.linalg.det(U @ Vt) < 0:
-        d[-1] = -1
-    R = U @ np.diag(d) @ Vt
-    s = float((S * d).sum() / A0.var(0).sum())
-    return s, R, mb - s * R @ ma
-
-
 def compare_with_truth(run_dir: Path, truth_dir: Path) -> dict:
-    """W-MPJPE, PA-MPJPE (mm) and the scale of the camera path against the truth."""
-    import numpy as np
+    """W-MPJPE, PA-MPJPE (mm; :mod:`artraj.metrics`, all joints) and the scale of the camera path
+    against the truth."""
+    from artraj.metrics import pa_mpjpe, w_mpjpe
     from sfm.evaluate import pose_errors
+
     from .formats import read_cameras, read_motion
 
     est = read_motion(run_dir / "motion.json")
     truth = read_motion(truth_dir / "motion.json").subset(est.joints)
     E, T = est.positions_world, truth.positions_world
-    ok = np.isfinite(E).all(-1) & np.isfinite(T).all(-1)
-    s, R, t = umeyama(E[ok], T[ok])
-    w = np.linalg.norm(s * E[ok] @ R.T + t - T[ok], axis=-1).mean()
-    pa = []
-    for f in range(est.n_frames):
-        m = ok[f]
-        if m.sum() >= 3:
-            s2, R2, t2 = umeyama(E[f, m], T[f, m])
-            pa.append(np.linalg.norm(s2 * E[f, m] @ R2.T + t2 - T[f, m], axis=-1).mean())
+    w = w_mpjpe(E, T)
+    pa, _ = pa_mpjpe(E, T)
     # the camera path's scale as the camera benchmark measures it (rotation from the orientations, so a
     # straight path is fine too); NaN for a camera that does not travel
     cam_scale = pose_errors(read_cameras(run_dir / "cameras.json"), read_cameras(truth_dir / "cameras.json")).scale
-    return {"w_mpjpe_mm": 1000 * w, "pa_mpjpe_mm": 1000 * float(np.mean(pa)), "camera_scale": cam_scale}
+    return {"w_mpjpe_mm": 1000 * w, "pa_mpjpe_mm": 1000 * pa, "camera_scale": cam_scale}
 
 
 def run(args: argparse.Namespace) -> int:

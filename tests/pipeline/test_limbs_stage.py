@@ -91,7 +91,7 @@ def test_every_subcommand_has_help(capsys):
     import importlib
 
     names = available_commands()
-    assert {"limbs", "synth", "demo", "bench", "root"} <= set(names)
+    assert {"limbs", "synth", "demo", "root"} <= set(names) and "bench" not in names
     for name, (module, _) in names.items():
         mod = importlib.import_module(module)
         assert hasattr(mod, "add_arguments") and hasattr(mod, "run"), module
@@ -108,3 +108,10 @@ def test_demo_refuses_to_replace_a_folder_it_did_not_make(tmp_path, capsys):
     assert main(["demo", "--out", str(out)]) == 2
     assert "not an earlier demo folder" in capsys.readouterr().err
     assert (out / "precious.txt").read_text() == "keep me"
+
+
+def test_bench_command_points_at_the_benchmarks_package(capsys):
+    """The benchmarks left the installed package: ``artraj bench`` says where they went."""
+    assert main(["bench", "limbs", "--quick"]) == 2
+    assert "python -m benchmarks" in capsys.readouterr().err
+
