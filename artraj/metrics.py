@@ -22,9 +22,12 @@ import numpy as np
 
 from .skeleton import JOINTS, LIMB_JOINTS, PARENTS
 
-#: joints indices of the articulated limbs (children) and of their parents, in ``LIMB_JOINTS`` order
-LIMB_IDX = tuple(JOINTS.index(j) for j in LIMB_JOINTS)
-PARENT_IDX = tuple(JOINTS.index(PARENTS[j]) for j in LIMB_JOINTS)
+#: (9,) indices into JOINTS of the articulated limbs' joints and of their parents, in ``LIMB_JOINTS``
+#: order; integer arrays (read-only) so that ``X[:, LIMB_IDX]`` selects joints
+LIMB_IDX = np.array([JOINTS.index(j) for j in LIMB_JOINTS])
+PARENT_IDX = np.array([JOINTS.index(PARENTS[j]) for j in LIMB_JOINTS])
+LIMB_IDX.setflags(write=False)
+PARENT_IDX.setflags(write=False)
 
 
 def _check_points(a: np.ndarray, b: np.ndarray) -> None:

@@ -107,11 +107,11 @@ LONG_F, MAX_NODES_LONG = 600, 1 << 12
 ENVELOPE_MAX_F = 300
 
 
-def _scip_sizes(quick: bool) -> tuple[int, ...]:
+def scip_sizes(quick: bool) -> tuple[int, ...]:
     return (20,) if quick else (20, 30, 40, 50, 60)
 
 
-def _ours_sizes(quick: bool) -> list[tuple[int, int]]:
+def ours_sizes(quick: bool) -> list[tuple[int, int]]:
     if quick:
         return [(100, 5), (150, 7), (300, 10)]
     return [(100, 5), (150, 7), (300, 5), (300, 10), (300, 15), (600, 20), (600, 30), (1000, 33), (1000, 50)]
@@ -135,12 +135,12 @@ def compute(settings: Settings, out: Output) -> dict:
     rng = np.random.default_rng(SEED)
     t0 = time.perf_counter()
     scip_tasks = []
-    for n_frames in _scip_sizes(quick):
+    for n_frames in scip_sizes(quick):
         for moving in (True, False):
             cand, rel = limb_scene(n_frames, rng, moving=moving)
             scip_tasks.append((cand, rel, moving))
     ours_tasks = []
-    for n_frames, k in _ours_sizes(quick):
+    for n_frames, k in ours_sizes(quick):
         for moving in (True, False):
             cand, rel = limb_scene(n_frames, rng, moving=moving)
             ours_tasks.append((cand, rel, moving, k, _node_cap(n_frames, quick)))

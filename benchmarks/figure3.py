@@ -155,7 +155,7 @@ def run_figure3_task(task: Fig3Task) -> list[dict] | dict:
     return rec
 
 
-def _fig3_cost(task: Fig3Task) -> float:
+def task_cost(task: Fig3Task) -> float:
     """Rough CPU cost, for longest-first scheduling: the refinement costs several discrete stages."""
     return task.spec.frames * (4.0 if task.panel == "c_refined" else 1.0)
 
@@ -220,7 +220,7 @@ def compute(settings: Settings, out: Output) -> dict:
     t0 = time.perf_counter()
     tasks = figure3_tasks(quick, seed)
     results = iter(pool_map(run_figure3_task, [t for panel in tasks.values() for t in panel], jobs,
-                            cost=_fig3_cost))
+                            cost=task_cost))
     got = {panel: [next(results) for _ in panel_tasks] for panel, panel_tasks in tasks.items()}
     a = [rec for scene_recs in got["a"] for rec in scene_recs]
     return {"quick": quick, "seed": seed, "a": a, "b": got["b"], "c_fixed": got["c_fixed"],

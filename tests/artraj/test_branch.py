@@ -75,13 +75,13 @@ def test_f300_certified_with_either_bound() -> None:
     # the branch benchmark's F = 300, K = 5 stationary-camera instance: the solver of 2026-12-13
     # (a fixed branching order, one pass) hit the node cap there with a gap of 5%; the level-wise
     # strong branching certifies it with the least-squares bound, and the envelope bound agrees
-    from pipeline.bench_branch import _ours_sizes, _scip_sizes, limb_scene
+    from benchmarks.branch import ours_sizes, scip_sizes, limb_scene
 
     rng = np.random.default_rng(2011)
-    for n in _scip_sizes(False):  # draw the instances in the benchmark's order
+    for n in scip_sizes(False):  # draw the instances in the benchmark's order
         for mv in (True, False):
             limb_scene(n, rng, moving=mv)
-    for n, _ in _ours_sizes(False)[:2]:
+    for n, _ in ours_sizes(False)[:2]:
         for mv in (True, False):
             limb_scene(n, rng, moving=mv)
     limb_scene(300, rng, moving=True)

@@ -178,7 +178,7 @@ def test_a_gap_is_bridged_without_swinging():
 def _benchmark_scene(clip: str, camera: str, seed: int, n_frames: int, start_frame: int):
     """A scene as the limb benchmark draws it (a shipped CMU clip, 2 px noise, 5% missing)."""
     from artraj.synthetic import CameraKind, SceneOptions, make_scene
-    from pipeline.bench_limbs import CLIPS
+    from benchmarks.limbs import CLIPS
     from pipeline.mocap import load_mocap
 
     return make_scene(load_mocap(CLIPS / clip), np.random.default_rng(seed),

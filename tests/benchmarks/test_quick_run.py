@@ -1,4 +1,4 @@
-"""Smoke check of ``make bench``: ``python -m pipeline.bench_all --quick --out TMP`` end to end.
+"""Smoke check of ``make bench``: ``python -m benchmarks --quick --out TMP`` end to end.
 
 One run (about 30-60 s on 2 cores: every section on small subsets, the pipeline on walk_tripod),
 then checks on what it wrote: every section with its command, tables that parse, relations between
@@ -19,8 +19,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline import bench_all, bench_paper
-from pipeline.bench_pool import default_jobs
+from benchmarks import baselines, figure3
+from benchmarks.pool import default_jobs
+from benchmarks.registry import DEFAULT
 from pipeline.report import THREE_DIR
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -37,7 +38,8 @@ SECTION_TITLES = {
 
 def _repo_outputs() -> dict[str, str]:
     """Hashes of the committed benchmark outputs (which the --out run must leave alone)."""
-    paths = [ROOT / "BENCHMARKS.md", *sorted((ROOT / "docs" / "bench").rglob("*"))]
+    paths = [ROOT / "BENCHMARKS.md", *sorted((ROOT / "docs" / "bench").rglob("*")),
+             *sorted((ROOT / "benchmarks" / "records").glob("*.json"))]
     return {str(p): hashlib.sha256(p.read_bytes()).hexdigest() for p in paths if p.is_file()}
 
 
@@ -46,13 +48,19 @@ def quick_run(tmp_path_factory) -> tuple[Path, float]:
     out = tmp_path_factory.mktemp("bench_quick")
     before = _repo_outputs()
     t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "pipeline.bench_all", "--quick", "--out", str(out)], cwd=ROOT,
+    proc = subprocess.run([sys.executable, "-m", "benchmarks", "--quick", "--out", str(out)], cwd=ROOT,
                           capture_output=True, text=True, timeout=900)  # a hang guard, not a timing test
     wall = time.perf_counter() - t0
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert _repo_outputs() == before, "--out run changed the repository's BENCHMARKS.md or docs/bench/"
-    print(f"bench_all --quick: {wall:.0f} s wall")
+    assert _repo_outputs() == before, "--out run changed the repository's BENCHMARKS.md, records or docs/bench/"
+    print(f"python -m benchmarks --quick: {wall:.0f} s wall")
     return out, wall
+
+
+def _records(out: Path, name: str, whole: bool = False) -> dict:
+    """The stored records of benchmark ``name`` (or the whole stored document)."""
+    doc = json.loads((out / "benchmarks" / "records" / f"{name}.json").read_text())
+    return doc if whole else doc["records"]
 
 
 def _table(md: str, header_start: str) -> list[list[str]]:
@@ -77,21 +85,22 @@ def test_every_section_is_there_with_its_command_and_timing(quick_run):
     out, _ = quick_run
     md = (out / "BENCHMARKS.md").read_text()
     header = {r[0]: r for r in _table(md, "| section | run | seed |")}
-    assert list(header) == list(bench_all.SECTIONS)
+    assert list(header) == list(DEFAULT)
     for name, (_, run, seed, jobs, seconds, finished, commit) in header.items():
         assert run == "--quick" and seed == "0" and commit
         assert int(jobs) == (1 if name == "pipeline" else default_jobs())
         assert 0 <= float(seconds) < 600 and finished.endswith("UTC")
         text = _section(md, name)
-        assert f"Command: `python -m pipeline.bench_all --quick --only {name}`" in text
+        assert f"Command: `python -m benchmarks {name} --quick`" in text
         assert "**What it shows.**" in text and "**Where" in text  # the discussion: what it shows, where it fails
-        assert (out / "docs" / "bench" / "sections" / f"{name}.md").is_file()
+        doc = _records(out, name, whole=True)
+        assert doc["benchmark"] == name and doc["quick"] and doc["command"] == f"python -m benchmarks {name} --quick"
 
 
 def test_figure3_records_and_tables(quick_run):
     out, _ = quick_run
-    data = json.loads((out / "docs" / "bench" / "sections" / "figure3.json").read_text())
-    tasks = bench_paper.figure3_tasks(quick=True, seed=0)
+    data = _records(out, "figure3")
+    tasks = figure3.figure3_tasks(quick=True, seed=0)
     assert len(data["a"]) == 9 * len(tasks["a"])  # one record per limb and scene
     for panel in ("b", "c_fixed", "c_refined", "d"):
         assert len(data[panel]) == len(tasks[panel])
@@ -116,7 +125,7 @@ def test_figure3_records_and_tables(quick_run):
         assert group in ("stationary", "moving") and int(n) == 1
         assert float(med) == pytest.approx(float(mean)) and 0 < float(med) < 2 and 10 < float(mm) < 1000
     # quoting this run's baselines (figure3 is redrawn once they exist)
-    base = json.loads((out / "docs" / "bench" / "sections" / "baselines.json").read_text())
+    base = _records(out, "baselines")
     none = np.mean([r["none"]["rel"] for _, _, r in base["per_scene"]])
     assert f"gives {none:.3f} (`--prior none`)" in _section(md, "figure3").split("Against the paper", 1)[1]
 
@@ -126,7 +135,7 @@ def test_baselines_order_oracle_default_paper(quick_run):
     md = (out / "BENCHMARKS.md").read_text()
     rows = {r[0]: [float(v) for v in r[1:]] for r in _table(md, "| method | error mm |")}
     by = {key: dict(zip(("mm", "rel", "right", "bone", "jitter", "s"), rows[label]))
-          for key, label in bench_paper.METHODS}
+          for key, label in baselines.METHODS}
 
     def mm(m):
         return by[m]["mm"]
@@ -151,11 +160,11 @@ def test_baselines_order_oracle_default_paper(quick_run):
     assert bone("none") < 1 and bone("default") < 1 and bone("nearest") < 1 and bone("dct") > 50
     # smoothing must not make things worse and must lower the jitter
     assert mm("smoothed") < 1.1 * mm("default") and by["smoothed"]["jitter"] < by["default"]["jitter"]
-    data = json.loads((out / "docs" / "bench" / "sections" / "baselines.json").read_text())
+    data = _records(out, "baselines")
     assert data["frames"] == 60 and len(data["per_scene"]) == 2
     for _, _, r in data["per_scene"]:
         assert r["oracle"]["mm"] < r["default"]["mm"] < r["none"]["mm"]
-        # the cross-check against pipeline.bench_limbs.oracle (seen frames only vs all frames)
+        # the cross-check against benchmarks.limbs.oracle (seen frames only vs all frames)
         assert r["oracle"]["mm_bench_limbs"] == pytest.approx(r["oracle"]["mm"], rel=0.2)
 
 
@@ -177,8 +186,9 @@ def test_branch_ours_equals_scip_and_certified_optima_beat_the_truth(quick_run):
         if certified == "True":
             # a certified optimum is at most the energy of the true branch sequence
             assert float(e_ratio) >= 1 - 1e-4
-    scip, alone = bench_all.parse_branch_tables(md)
-    assert len(scip) == 2 and len(alone) == len(ours)
+    data = _records(out, "branch")
+    assert len(data["scip"]) == 2 and len(data["ours"]) == len(ours)
+    assert [r["F"] for r in data["ours"]] == [int(r[0]) for r in ours]
 
 
 @pytest.mark.skipif(not (THREE_DIR / "build" / "three.module.js").is_file(),

@@ -11,7 +11,8 @@ import pytest
 
 from artraj.camera import Intrinsics, look_at
 from artraj.skeleton import JOINTS
-from pipeline import bench_real, pose2sim
+from benchmarks import real as bench_real
+from pipeline import pose2sim
 from pipeline.errors import InputError
 from pipeline.formats import read_intrinsics
 
@@ -186,11 +187,11 @@ def test_scores_of_a_similar_copy_and_of_the_mean_pose():
 
 def test_the_check_is_skipped_without_the_data(tmp_path, monkeypatch):
     monkeypatch.setattr(bench_real, "DATA", tmp_path / "absent")
-    data = bench_real.compute(quick=True)
+    data = bench_real.measure(quick=True)
     assert "absent" in data["skipped"]
-    md = bench_real.render(data, "python -m pipeline.bench_all --quick --only real")
+    md = bench_real.render(data, "python -m benchmarks real --quick")
     assert md.startswith(bench_real.SECTION_TITLE) and "Skipped" in md
-    assert "Command: `python -m pipeline.bench_all --quick --only real`" in md
+    assert "Command: `python -m benchmarks real --quick`" in md
     assert "**What it shows.**" in md and "**Where" in md
 
 

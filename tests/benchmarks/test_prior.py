@@ -1,4 +1,4 @@
-"""``artraj bench prior``: the subject split and the quick table on the shipped clips."""
+"""``python -m benchmarks prior``: the subject split and the quick table on the shipped clips."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline import bench_prior
-from pipeline.bench_prior import DEV_SUBJECTS, fold_subjects, make_folds, select_windows, window_starts
+from benchmarks import prior as bench_prior
+from benchmarks.prior import DEV_SUBJECTS, fold_subjects, make_folds, select_windows, window_starts
 
 #: the subjects of the CMU corpus gathered for issue 19
 CORPUS_SUBJECTS = ["01", "02", "03", "05", "06", "07", "08", "09", "10", "12", "13", "14", "16", "49", "55",
@@ -63,8 +63,9 @@ def test_windows_capped_per_family_and_spread_over_subjects() -> None:
 
 def test_quick_run_prints_every_method_with_finite_numbers(tmp_path, monkeypatch) -> None:
     monkeypatch.delenv(bench_prior.ENV_CORPUS, raising=False)
-    text = bench_prior.run(quick=True, jobs=1, cache_dir=tmp_path, methods=("none", "anatomical", "oracle"))
-    assert "a smoke set only" in text and "--split dev" in text
+    data = bench_prior.measure(quick=True, jobs=1, cache_dir=tmp_path, methods=("none", "anatomical", "oracle"))
+    text = bench_prior.render(data, "python -m benchmarks prior --quick")
+    assert "a smoke set only" in text and data["split"] == "dev"
     header = next(line for line in text.splitlines() if line.startswith("| family |"))
     assert header.split("|")[2:5] == [" none mm ", " anatomical mm ", " oracle mm "]
     row = next(line for line in text.splitlines() if line.startswith("| **all** |"))
@@ -78,18 +79,25 @@ def test_quick_run_prints_every_method_with_finite_numbers(tmp_path, monkeypatch
 
 def test_learned_column_left_out_with_a_note_when_the_prior_is_missing(tmp_path, monkeypatch) -> None:
     monkeypatch.setattr(bench_prior, "learned_status", lambda: "artraj.pose_prior is not there yet")
-    text = bench_prior.run(quick=True, jobs=1, cache_dir=tmp_path, methods=("anatomical", "learned", "oracle"))
+    data = bench_prior.measure(quick=True, jobs=1, cache_dir=tmp_path, methods=("anatomical", "learned", "oracle"))
+    text = bench_prior.render(data, "python -m benchmarks prior --quick")
     assert "Note: learned prior left out: artraj.pose_prior is not there yet." in text
     header = next(line for line in text.splitlines() if line.startswith("| family |"))
     assert "learned" not in header and "anatomical mm" in header
 
 
-def test_cli(tmp_path, monkeypatch, capsys) -> None:
-    from pipeline.cli import main
+def test_command_line_writes_records_and_benchmarks_md(tmp_path, monkeypatch) -> None:
+    import json
+
+    from benchmarks.runner import main
 
     monkeypatch.delenv(bench_prior.ENV_CORPUS, raising=False)
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))  # the shipped clips' cache goes to the user cache
-    assert main(["bench", "prior", "--quick", "--jobs", "1"]) == 0
-    out = capsys.readouterr().out
-    assert "artraj bench prior --quick --split dev" in out and "| **all** |" in out
+    out = tmp_path / "out"
+    assert main(["prior", "--quick", "--jobs", "1", "--split", "dev", "--out", str(out)]) == 0
+    doc = json.loads((out / "benchmarks" / "records" / "prior.json").read_text())
+    assert doc["command"] == "python -m benchmarks prior --split dev --quick" and doc["records"]["split"] == "dev"
+    md = (out / "BENCHMARKS.md").read_text()
+    assert "Command: `python -m benchmarks prior --split dev --quick`" in md and "| **all** |" in md
+    assert "**Where it fails.**" in md
     assert list(tmp_path.glob("artraj/corpus/*/*.npz"))
