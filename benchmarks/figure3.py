@@ -1,4 +1,4 @@
-"""The paper's Figure 3 and the baselines table, on synthetic scenes from the shipped CMU clips.
+"""The paper's Figure 3 (a)-(d), on synthetic scenes from the shipped CMU clips.
 
 Figure 3 of Park & Sheikh (ICCV 2011), reproduced with :mod:`artraj.synthetic`
 scenes (true cameras, true torso, 2 px noise, 5% missing unless swept):

@@ -39,8 +39,8 @@ benchmark's own clips (:data:`benchmarks.limbs.DEFAULT_CLIPS`, subject 131, read
 ``data_samples/mocap`` with that benchmark's seeds) are one row beside the table, with the
 learned prior trained on every subject but the development ones: a reference, not the target.
 
-    python -m benchmarks.prior [--split dev|report] [--corpus DIR] [--folds 4] [--jobs 2]
-                                   [--methods none,anatomical,learned,oracle] [--quick] [--out FILE]
+    python -m benchmarks prior [--split dev|report] [--corpus DIR] [--folds 4] [--jobs 2]
+                               [--methods none,anatomical,learned,oracle] [--windows-per-family N] [--quick]
 """
 
 from __future__ import annotations

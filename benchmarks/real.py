@@ -28,7 +28,7 @@ background.
    configuration; the subject's height is not given).
 4. **Scores** against the reference, all 15 joints, in mm: PA-MPJPE (one
    similarity per frame) and WA-MPJPE (one similarity for the whole
-   sequence), both by :func:`pipeline.demo.umeyama`; side by side with the
+   sequence), both by :func:`artraj.metrics.umeyama` (:func:`artraj.metrics.pa_mpjpe`, :func:`~artraj.metrics.w_mpjpe`); side by side with the
    trivial answer, the reference's own mean pose (pelvis-centred, each frame
    rotated onto it, averaged: a generalised Procrustes mean) held constant over
    the sequence and scored the same way, on the same frames and joints.
@@ -36,8 +36,8 @@ background.
 Without the data (a fresh clone without ``../shared``) or without MediaPipe
 the check is skipped with a message.
 
-    python -m benchmarks.real [--quick] [--views cam01,cam02] [--detector auto|artraj|mediapipe]
-                                  [--keep DIR]
+    python -m benchmarks real [--quick] [--views cam01,cam02] [--detector auto|artraj|mediapipe]
+                              [--keep DIR]
 """
 
 from __future__ import annotations
