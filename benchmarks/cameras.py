@@ -36,6 +36,9 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from .output import Output
+from .registry import Settings
+
 ROOT = Path(__file__).resolve().parent.parent
 WALK = ROOT / "data_samples" / "mocap" / "cmu131_01_walk_bvh11.bvh"
 KINDS = ("orbit90", "walkby", "stationary_near", "stationary_far")
@@ -160,66 +163,94 @@ def _profile_table(rows: list[tuple[str, dict]]) -> list[str]:
     return out
 
 
-def run(quick: bool = False, seed: int = 0, keep: Path | None = None, corpus: Path | None = None,
-        scaling: bool | None = None) -> str:
-    """The benchmark report (markdown). ``keep``: render into (and reuse renders from) this folder."""
+def add_arguments(p) -> None:
+    p.add_argument("--keep", type=Path, default=None, help="keep (and reuse) the rendered run folders here")
+    p.add_argument("--corpus", type=Path, default=None, help="the CMU corpus (default $ARTRAJ_CORPUS)")
+    p.add_argument("--no-scaling", action="store_true", help="leave out the 150/600/1,800-frame runs")
+
+
+def compute(settings: Settings, out: Output) -> dict:
+    o = settings.options
+    return measure(settings.quick, settings.seed, keep=o.get("keep"), corpus=o.get("corpus"),
+                   scaling=False if o.get("no_scaling") else None)
+
+
+def measure(quick: bool = False, seed: int = 0, keep: Path | None = None, corpus: Path | None = None,
+            scaling: bool | None = None) -> dict:
+    """The benchmark's records: one per case, per alternative front end or mapper, per length.
+    ``keep``: render into (and reuse renders from) this folder."""
     frames, size = (40, "480x270") if quick else (150, "960x540")
     corpus = corpus or (Path(os.environ["ARTRAJ_CORPUS"]) if os.environ.get("ARTRAJ_CORPUS") else None)
     scaling = (not quick) if scaling is None else scaling
     cases = [("walk", "orbit90"), ("walk", "stationary_near")] if quick else [
         (s, k) for s in ("walk", "lambada", "jacks") for k in KINDS]
     root = Path(tempfile.mkdtemp(prefix="artraj_bench_cameras_")) if keep is None else keep
-    lines = [f"# Camera benchmark (python -m benchmarks cameras{' --quick' if quick else ''}, seed {seed})", "",
-             f"{frames} frames at {size}, hand-held jitter, intrinsics.json given; walk = {WALK.name}, "
-             f"lambada = CMU 55_02, jacks = CMU 14_06 (from $ARTRAJ_CORPUS). Load: 1-minute load average "
-             f"of the 2-core machine at the end of each run.", ""]
-    skipped = []
+    data = {"quick": quick, "seed": seed, "frames": frames, "size": size, "accuracy": [], "skipped": [],
+            "alternatives": [], "scaling": None}
     try:
-        acc = []
         for subject, kind in cases:
             clip = _clip(subject, corpus)
             if clip is None:
-                skipped.append(subject)
+                data["skipped"].append(subject)
                 continue
             run_dir = root / f"{subject}_{kind}_{frames}"
             _render(run_dir, *clip, kind, frames, size, seed)
-            acc.append((subject, kind, bench_one(run_dir)))
-        lines += ["## Accuracy", ""] + _accuracy_table(acc)
-        if skipped:
-            lines += ["", f"Not run (no corpus clip): {', '.join(sorted(set(skipped)))}."]
-        prof = [(f"{s} {k}", r) for s, k, r in acc if k in MOVING]
+            data["accuracy"].append([subject, kind, bench_one(run_dir)])
         if not quick:
             base = root / f"walk_orbit90_{frames}"
             for label, extra in (("walk orbit90, --features sift (COLMAP's SIFT on every frame)", ("--features", "sift")),
                                  ("walk orbit90, --mapper incremental", ("--mapper", "incremental"))):
-                r = bench_one(base, extra)
-                prof.append((label, r))
-                acc_line = _accuracy_table([("walk", "orbit90", r)])[-1].replace(
-                    "| orbit90 |", f"| orbit90, {label.split(', ', 1)[1]} |")
-                lines += ["", acc_line] if r["code"] == 0 else []
+                data["alternatives"].append([label, bench_one(base, extra)])
             bench_one(base)  # leave the default's cameras.json
-        lines += ["", "## Where the time goes (seconds per step, from cameras.json diagnostics)", ""]
-        lines += _profile_table(prof)
         if scaling and corpus is not None and (corpus / LONG[0]).exists():
-            lines += ["", "## Length: CMU 14_06 read at 89 fps, orbit90, 960x540", ""]
-            lines += _scaling(root, corpus / LONG[0], LONG[1], seed)
+            data["scaling"] = _scaling(root, corpus / LONG[0], LONG[1], seed)
     finally:
         if keep is None:
             shutil.rmtree(root, ignore_errors=True)
+    return data
+
+
+def render(data: dict, command: str, out: Output | None = None) -> str:
+    lines = [f"# Camera benchmark (`{command}`, seed {data['seed']})", "",
+             f"{data['frames']} frames at {data['size']}, hand-held jitter, intrinsics.json given; walk = {WALK.name}, "
+             f"lambada = CMU 55_02, jacks = CMU 14_06 (from $ARTRAJ_CORPUS). Load: 1-minute load average "
+             f"of the 2-core machine at the end of each run.", ""]
+    acc = [tuple(a) for a in data["accuracy"]]
+    lines += ["## Accuracy", ""] + _accuracy_table(acc)
+    if data["skipped"]:
+        lines += ["", f"Not run (no corpus clip): {', '.join(sorted(set(data['skipped'])))}."]
+    prof = [(f"{s} {k}", r) for s, k, r in acc if k in MOVING]
+    for label, r in data["alternatives"]:
+        prof.append((label, r))
+        acc_line = _accuracy_table([("walk", "orbit90", r)])[-1].replace(
+            "| orbit90 |", f"| orbit90, {label.split(', ', 1)[1]} |")
+        lines += ["", acc_line] if r["code"] == 0 else []
+    lines += ["", "## Where the time goes (seconds per step, from cameras.json diagnostics)", ""]
+    lines += _profile_table(prof)
+    if data["scaling"] is not None:
+        lines += ["", "## Length: CMU 14_06 read at 89 fps, orbit90, 960x540", ""]
+        lines += _scaling_table(data["scaling"])
     lines += ["", "Targets (issue 24): 150 frames of a moving camera <= 30 s; 1,800 frames <= 6 min, linear; "
               "rotation <= 0.1 deg, centre <= 0.5% of the path, >= 98% registered on every case; "
               "peak memory at 1,800 frames <= 3 GB; stationary cameras reported stationary."]
     return "\n".join(lines)
 
 
-def _scaling(root: Path, clip: Path, extra, seed: int) -> list[str]:
-    out = ["| frames | keyframes | registered | rot. err. deg | centre err. % | stage wall s (load) | "
-           "ms per frame | CPU s | peak RSS MB | tracks s | matching s | mapping s | global BA s | registration s |",
-           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+def _scaling(root: Path, clip: Path, extra, seed: int) -> list[list]:
+    """[frames, record] of the camera stage on 150, 600 and 1,800 frames of ``clip``."""
+    out = []
     for n in (150, 600, 1800):
         run_dir = root / f"long_{n}"
         _render(run_dir, clip, extra, "orbit90", n, "960x540", seed)
-        r = bench_one(run_dir)
+        out.append([n, bench_one(run_dir)])
+    return out
+
+
+def _scaling_table(rows: list[list]) -> list[str]:
+    out = ["| frames | keyframes | registered | rot. err. deg | centre err. % | stage wall s (load) | "
+           "ms per frame | CPU s | peak RSS MB | tracks s | matching s | mapping s | global BA s | registration s |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for n, r in rows:
         if r["code"] != 0:
             out.append(f"| {n} | failed: {r['error']} | | | | {r['wall_s']:.1f} ({r['load']:.1f}) | | | | | | | | |")
             continue
@@ -229,16 +260,3 @@ def _scaling(root: Path, clip: Path, extra, seed: int) -> list[str]:
                    f"{r['peak_mb']:.0f} | {s.get('tracks', 0):.1f} | {s.get('matching', 0):.1f} | "
                    f"{s.get('mapping', 0):.1f} | {s.get('bundle_adjustment', 0):.1f} | {s.get('registration', 0):.1f} |")
     return out
-
-
-if __name__ == "__main__":
-    import argparse
-
-    p = argparse.ArgumentParser(prog="python -m benchmarks cameras", description=__doc__.splitlines()[0])
-    p.add_argument("--quick", action="store_true", help="40 frames at 480x270: walk orbit90 and stationary_near")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--keep", type=Path, default=None, help="keep (and reuse) the rendered run folders here")
-    p.add_argument("--corpus", type=Path, default=None, help="the CMU corpus (default $ARTRAJ_CORPUS)")
-    p.add_argument("--no-scaling", action="store_true", help="leave out the 150/600/1,800-frame runs")
-    a = p.parse_args()
-    print(run(quick=a.quick, seed=a.seed, keep=a.keep, corpus=a.corpus, scaling=False if a.no_scaling else None))

@@ -18,6 +18,9 @@ import subprocess
 import sys
 from pathlib import Path
 
+from .output import Output
+from .registry import Settings
+
 ROOT = Path(__file__).resolve().parent.parent
 SHARED = ROOT.parent / "shared" / "data" / "real" / "pose2sim_demo_multiperson" / "videos"
 SHIPPED = ROOT / "tests" / "data" / "real" / "pose2sim_cam02.mp4"
@@ -55,32 +58,32 @@ def measure(video: Path, person: str, work: Path) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def run(quick: bool = False, seed: int = 0) -> str:
+def compute(settings: Settings, out: Output) -> dict:
+    """One record per view and ``--person`` choice (``settings.seed`` is unused: nothing is random)."""
     import tempfile
 
-    del seed  # nothing random
     chosen = views()
-    if quick:
+    if settings.quick:
         chosen = dict(list(chosen.items())[:1])
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for name, video in chosen.items():
             for person in ("auto", MAN.get(name, "auto")):
                 r = measure(video, person, Path(tmp))
-                load = os.getloadavg()[0]
-                rows.append(f"| {name} | {person} | {r['frames_with_person']}/{r['frames']} | "
-                            f"{r['frames'] / r['seconds']:.1f} | {r['wall_s']:.1f} | {load:.1f} | {r['swaps_repaired']} | "
-                            f"{r['jump_frames'] or '-'} | {r['peak_mb']:.0f} |")
+                rows.append({"view": name, "person": person, "load": os.getloadavg()[0]} | r)
                 if person == "auto" and MAN.get(name, "auto") == "auto":
                     break
-    source = str(SHARED) if SHARED.is_dir() else str(SHIPPED)
-    head = [f"Detect stage (`artraj detect`, MediaPipe Pose full, CPU) on {source}: frames/s of the "
-            "detection loop (decoding included, the model's loading not), wall clock; the stage's seconds with the "
-            "model's loading; peak resident memory of its process.", "",
-            "| view | --person | frames with the person | frames/s | stage s | load avg | swaps repaired | jump frames "
-            "| peak MB |", "|---|---|---|---|---|---|---|---|---|"]
-    return "\n".join(head + rows)
+    return {"quick": settings.quick, "source": str(SHARED) if SHARED.is_dir() else str(SHIPPED), "rows": rows}
 
 
-if __name__ == "__main__":
-    print(run(quick="--quick" in sys.argv))
+def render(data: dict, command: str, out: Output | None = None) -> str:
+    lines = [f"Detect stage (`artraj detect`, MediaPipe Pose full, CPU; `{command}`) on {data['source']}: frames/s "
+             "of the detection loop (decoding included, the model's loading not), wall clock; the stage's seconds "
+             "with the model's loading; peak resident memory of its process.", "",
+             "| view | --person | frames with the person | frames/s | stage s | load avg | swaps repaired | jump frames "
+             "| peak MB |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in data["rows"]:
+        lines.append(f"| {r['view']} | {r['person']} | {r['frames_with_person']}/{r['frames']} | "
+                     f"{r['frames'] / r['seconds']:.1f} | {r['wall_s']:.1f} | {r['load']:.1f} | {r['swaps_repaired']} | "
+                     f"{r['jump_frames'] or '-'} | {r['peak_mb']:.0f} |")
+    return "\n".join(lines)

@@ -32,6 +32,9 @@ from artraj.skeleton import JOINTS
 from pipeline.keypoints.convert import import_keypoints
 from pipeline.keypoints.layouts import BODY_25
 
+from .output import Output
+from .registry import Settings
+
 SIZE = (1280, 720)
 #: joint offsets from the pelvis of a standing person 200 px tall, y down.
 _TEMPLATE = {"pelvis": (0, 0), "l_hip": (12, 0), "r_hip": (-12, 0), "neck": (0, -70), "l_shoulder": (22, -70),
@@ -105,22 +108,21 @@ def score(imported: np.ndarray, truth: np.ndarray, detected: np.ndarray, p: int,
 SETTINGS = ((3, 2.0, 0.1), (6, 3.0, 0.25))
 
 
-def run(quick: bool = False, seed: int = 0) -> str:
-    n_scenes, n_frames = (2, 100) if quick else (8, 300)
-    rng = np.random.default_rng(seed)
-    lines = []
-    for n_people, noise_px, miss in SETTINGS:
-        lines += _run_setting(rng, n_scenes, n_frames, n_people, noise_px, miss)
-    return "\n".join(lines)
+def compute(settings: Settings, out: Output) -> dict:
+    """One record per setting of :data:`SETTINGS`: the per-crowd and total right/switched/lost counts."""
+    n_scenes, n_frames = (2, 100) if settings.quick else (8, 300)
+    rng = np.random.default_rng(settings.seed)
+    settings_out = [_run_setting(rng, n_scenes, n_frames, n_people, noise_px, miss)
+                    for n_people, noise_px, miss in SETTINGS]
+    return {"quick": settings.quick, "seed": settings.seed, "scenes": n_scenes, "frames": n_frames,
+            "settings": settings_out}
 
 
 def _run_setting(rng: np.random.Generator, n_scenes: int, n_frames: int, n_people: int, noise_px: float,
-                 miss: float) -> list[str]:
-    counts = np.zeros(3)
+                 miss: float) -> dict:
+    crowds = []
     seconds, frames_read = 0.0, 0
-    lines = [f"keypoint import: {n_scenes} crowds of {n_people} people, {n_frames} frames each, OpenPose BODY_25, "
-             f"{noise_px:g} px noise, {miss:.0%} missed"]
-    for s in range(n_scenes):
+    for _ in range(n_scenes):
         truth = crowd(rng, n_people, n_frames)
         with tempfile.TemporaryDirectory() as tmp:
             folder = Path(tmp)
@@ -133,14 +135,25 @@ def _run_setting(rng: np.random.Generator, n_scenes: int, n_frames: int, n_peopl
                 seconds += time.process_time() - t0
                 frames_read += n_frames
                 scene += score(kp.points_px, truth, detected, followed(kp.points_px, truth))
-        counts += scene
-        lines.append(f"  crowd {s}: right {scene[0] / scene.sum():.1%}, switched {scene[1] / scene.sum():.1%}, "
-                     f"lost {scene[2] / scene.sum():.1%}")
-    total = counts.sum()
-    lines.append(f"all: right {counts[0] / total:.2%}, switched {counts[1] / total:.2%}, lost {counts[2] / total:.2%} "
-                 f"of {int(total)} person-frames; import {1e3 * seconds / frames_read:.2f} ms CPU per frame "
-                 f"({n_people} people per frame)")
-    return lines
+        crowds.append([int(c) for c in scene])  # right, switched, lost person-frames
+    return {"people": n_people, "noise_px": noise_px, "missed": miss, "crowds": crowds,
+            "cpu_ms_per_frame": 1e3 * seconds / frames_read}
+
+
+def render(data: dict, command: str, out: Output | None = None) -> str:
+    lines = [f"Keypoint import benchmark (`{command}`, seed {data['seed']})", ""]
+    for st in data["settings"]:
+        lines.append(f"keypoint import: {data['scenes']} crowds of {st['people']} people, {data['frames']} frames "
+                     f"each, OpenPose BODY_25, {st['noise_px']:g} px noise, {st['missed']:.0%} missed")
+        for s, scene in enumerate(st["crowds"]):
+            n = sum(scene)
+            lines.append(f"  crowd {s}: right {scene[0] / n:.1%}, switched {scene[1] / n:.1%}, lost {scene[2] / n:.1%}")
+        counts = np.sum(st["crowds"], axis=0)
+        total = counts.sum()
+        lines.append(f"all: right {counts[0] / total:.2%}, switched {counts[1] / total:.2%}, lost "
+                     f"{counts[2] / total:.2%} of {int(total)} person-frames; import {st['cpu_ms_per_frame']:.2f} ms "
+                     f"CPU per frame ({st['people']} people per frame)")
+    return "\n".join(lines)
 
 
 def followed(imported: np.ndarray, truth: np.ndarray) -> int:
@@ -148,13 +161,3 @@ def followed(imported: np.ndarray, truth: np.ndarray) -> int:
     pelvis = JOINTS.index("pelvis")
     f = int(np.flatnonzero(np.isfinite(imported[:, pelvis, 0]))[0])
     return int(np.argmin(np.linalg.norm(truth[:, f, pelvis] - imported[f, pelvis], axis=-1)))
-
-
-if __name__ == "__main__":
-    import argparse
-
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--seed", type=int, default=0)
-    a = ap.parse_args()
-    print(run(quick=a.quick, seed=a.seed))

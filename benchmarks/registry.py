@@ -11,9 +11,8 @@ A benchmark module provides
   (and the plots it draws into ``out``), never from earlier Markdown;
 - optionally ``add_arguments(parser)``: its own options, which arrive in ``settings.options``.
 
-Entries marked ``text_only`` have not been converted yet: their module's ``run(quick, seed)``
-returns the Markdown directly and they store no records (``batch``: ``main(argv)``, its own
-command line).
+``batch`` is the one exception (``text_only``): it times ``artraj batch`` against single runs as
+child processes and prints as it goes; its module's ``main(argv)`` takes its own command line.
 """
 
 from __future__ import annotations
@@ -59,16 +58,16 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "limb accuracy per camera kind: prior none, default, per-frame oracle"),
     Benchmark("limbs-heldout", "benchmarks.limbs_heldout", False,
               "the limb table on windows of a clip the defaults were not tuned on"),
-    Benchmark("root", "benchmarks.root", False, "torso accuracy and the metric scale", text_only=True),
+    Benchmark("root", "benchmarks.root", False, "torso accuracy and the metric scale"),
     Benchmark("smooth", "benchmarks.smooth", False,
-              "smoothing: error and jitter against the limb stage, speed", text_only=True),
+              "smoothing: error and jitter against the limb stage, speed"),
     Benchmark("cameras", "benchmarks.cameras", False,
-              "the camera stage on rendered videos against the true cameras", text_only=True),
-    Benchmark("render", "benchmarks.render", False, "renderer speed and texture", text_only=True),
+              "the camera stage on rendered videos against the true cameras"),
+    Benchmark("render", "benchmarks.render", False, "renderer speed and texture"),
     Benchmark("keypoints", "benchmarks.keypoints", False,
-              "keypoint import: following one person in a crowd", text_only=True),
+              "keypoint import: following one person in a crowd"),
     Benchmark("detect", "benchmarks.detect", False,
-              "the detect stage on real 1088x1920 video: frames/s, memory, person found", text_only=True),
+              "the detect stage on real 1088x1920 video: frames/s, memory, person found"),
     Benchmark("batch", "benchmarks.batch", False,
               "`artraj batch` on local Ray against single runs (its own options: --inputs, --sample)",
               text_only=True),

@@ -13,10 +13,12 @@ the median number of OpenCV SIFT keypoints outside the person mask.
 
 from __future__ import annotations
 
-import argparse
 import tempfile
 import time
 from pathlib import Path
+
+from .output import Output
+from .registry import Settings
 
 CLIP = Path(__file__).resolve().parents[1] / "data_samples" / "mocap" / "cmu131_01_walk_bvh11.bvh"
 
@@ -34,21 +36,19 @@ def _sift_outside(frames_dir: Path, masks_dir: Path, n_frames: int) -> float:
     return float(np.median(counts))
 
 
-def run(quick: bool = False, seed: int = 0) -> str:
+def compute(settings: Settings, out: Output) -> dict:
+    """One record per camera kind: room build, drawing and drawing + encoding times, SIFT, occlusion."""
     import numpy as np
 
     from artraj.synthetic import CameraKind, SceneOptions
     from pipeline.mocap import load_mocap
     from pipeline.rendering.renderer import make_rendered_scene, room_for, write_frames
 
+    quick, seed = settings.quick, settings.seed
     n_frames = 30 if quick else 150
     kinds = [CameraKind.ORBIT90] if quick else [CameraKind.ORBIT90, CameraKind.STATIONARY_NEAR]
     motion = load_mocap(CLIP)
-    rows = [f"artraj render benchmark: CMU 131_01 walk, {n_frames} frames from frame 60 at 30 fps, 960x540",
-            "",
-            "| camera | room build s (CPU) | drawing frames/s (CPU) | drawing + encoding frames/s (CPU) "
-            "| SIFT keypoints outside the person (median) | joints occluded |",
-            "|---|---|---|---|---|---|"]
+    rows = []
     for kind in kinds:
         rng_scene, rng_room = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2))
         opts = SceneOptions(camera=kind, fps=30.0, n_frames=n_frames, start_frame=60, width=960, height=540)
@@ -61,19 +61,23 @@ def run(quick: bool = False, seed: int = 0) -> str:
             st = write_frames(d, scene, room, frames_dir=d / "frames", video_path=d / "video.mp4",
                               masks_dir=d / "masks")
             sift = _sift_outside(d / "frames", d / "masks", n_frames)
-        F = st.n_frames
-        rows.append(f"| {kind.value} | {room_s:.1f} ({room_cpu:.1f}) | {F / st.render_s:.1f} ({F / st.render_cpu_s:.1f}) "
-                    f"| {F / st.total_s:.1f} ({F / st.total_cpu_s:.1f}) | {sift:.0f} | {100 * (st.hidden > 0).mean():.1f}% |")
-    return "\n".join(rows)
+        rows.append({"camera": kind.value, "frames": st.n_frames, "room_s": room_s, "room_cpu_s": room_cpu,
+                     "render_s": st.render_s, "render_cpu_s": st.render_cpu_s, "total_s": st.total_s,
+                     "total_cpu_s": st.total_cpu_s, "sift_outside": sift,
+                     "occluded": float((st.hidden > 0).mean())})
+    return {"quick": quick, "seed": seed, "frames": n_frames, "rows": rows}
 
 
-def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--quick", action="store_true", help="30 frames, orbit only")
-    p.add_argument("--seed", type=int, default=0)
-    a = p.parse_args()
-    print(run(quick=a.quick, seed=a.seed))
-
-
-if __name__ == "__main__":
-    main()
+def render(data: dict, command: str, out: Output | None = None) -> str:
+    lines = [f"artraj render benchmark (`{command}`): CMU 131_01 walk, {data['frames']} frames from frame 60 at "
+             "30 fps, 960x540",
+             "",
+             "| camera | room build s (CPU) | drawing frames/s (CPU) | drawing + encoding frames/s (CPU) "
+             "| SIFT keypoints outside the person (median) | joints occluded |",
+             "|---|---|---|---|---|---|"]
+    for r in data["rows"]:
+        F = r["frames"]
+        lines.append(f"| {r['camera']} | {r['room_s']:.1f} ({r['room_cpu_s']:.1f}) | {F / r['render_s']:.1f} "
+                     f"({F / r['render_cpu_s']:.1f}) | {F / r['total_s']:.1f} ({F / r['total_cpu_s']:.1f}) | "
+                     f"{r['sift_outside']:.0f} | {100 * r['occluded']:.1f}% |")
+    return "\n".join(lines)

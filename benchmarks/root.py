@@ -15,7 +15,6 @@ the floor plane (the true floor given) and by the trajectory-basis search.
 
 from __future__ import annotations
 
-import argparse
 import time
 from pathlib import Path
 
@@ -33,6 +32,9 @@ from artraj.skeleton import (
 from artraj.synthetic import UP_WORLD, CameraKind, SceneOptions, make_scene
 from pipeline.mocap import load_mocap
 
+from .output import Output
+from .registry import Settings
+
 CLIPS = Path(__file__).resolve().parent.parent / "data_samples" / "mocap"
 DEFAULT_CLIPS = (("cmu131_01_walk_bvh11.bvh", 60), ("cmu131_03_hop_bvh11.bvh", 90),
                  ("cmu01_01_playground_jumps_mb.bvh", 0))
@@ -48,16 +50,13 @@ def _orientation_error_deg(est: np.ndarray, truth: np.ndarray) -> np.ndarray:
     return np.degrees(np.arccos(np.clip(cos, -1, 1)))
 
 
-def run(quick: bool = False, seed: int = 0) -> str:
+def compute(settings: Settings, out: Output) -> dict:
+    """One record per clip and camera kind, the medians over all scenes, and the stage's CPU time."""
+    quick, seed = settings.quick, settings.seed
     clips = DEFAULT_CLIPS[:1] if quick else DEFAULT_CLIPS
     kinds = [CameraKind.STATIONARY_FAR, CameraKind.ORBIT90] if quick else list(CameraKind)
     frames = 60 if quick else 150
-    lines = [f"# Root benchmark (python -m benchmarks root{' --quick' if quick else ''}, seed {seed})", "",
-             f"{frames} frames at 30 fps, 2 px noise, 5% missing. Torso error: median over joints and frames, "
-             "% of the camera distance. Scale error: cameras in unknown units (1 unit = 0.37 m).", "",
-             "| clip | camera | lengths given | height only | orientation median / p90 deg | flipped frames "
-             "| scale err, floor | scale err, basis search | s |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    rows = []
     given_all, height_all, floor_all, basis_all, orient_all, flips = [], [], [], [], [], [0, 0]
     for clip, start in clips:
         motion = load_mocap(CLIPS / clip)
@@ -90,38 +89,48 @@ def run(quick: bool = False, seed: int = 0) -> str:
             bs = np.nan if bs is None else bs / UNIT_M - 1
             floor_all.append(abs(fl))
             basis_all.append(abs(bs))
-            lines.append(f"| {clip} | {kind.value} | {np.median(rel[0]) * 100:.2f}% | {np.median(rel[1]) * 100:.2f}% "
-                         f"| {np.median(ang):.1f} / {np.percentile(ang, 90):.1f} | {int(np.sum(ang > 45))} of "
-                         f"{len(ang)} | {fl * 100:+.1f}% | {bs * 100:+.1f}% | {time.perf_counter() - t0:.1f} |")
+            rows.append({"clip": clip, "camera": kind.value, "given_rel": float(np.median(rel[0])),
+                         "height_rel": float(np.median(rel[1])), "orientation_deg": float(np.median(ang)),
+                         "orientation_p90_deg": float(np.percentile(ang, 90)), "flipped": int(np.sum(ang > 45)),
+                         "frames": len(ang), "floor_scale_err": float(fl), "basis_scale_err": float(bs),
+                         "s": time.perf_counter() - t0})
     # the stage's own cost, 300 frames (the issue's unit): CPU time of this process, so a shared machine's
     # other jobs do not count
     long = make_scene(load_mocap(CLIPS / clips[0][0]), np.random.default_rng(seed),
                       SceneOptions(camera=CameraKind.STATIONARY_FAR, n_frames=300, fps=60.0, start_frame=0))
     cpu = {}
-    for name, opts in (("with proportions", RootOptions(fit_proportions=True)),
+    for name, opts in (("with_proportions", RootOptions(fit_proportions=True)),
                        ("without", RootOptions(fit_proportions=False))):
         c0 = time.process_time()
         reconstruct_root(long.cameras, long.keypoints, None, opts)
         cpu[name] = time.process_time() - c0
-    lines += ["", f"Root stage on 300 frames (a still camera, CPU s): {cpu['with proportions']:.2f} with the torso's "
+    summary = {"given_rel": float(np.median(np.concatenate(given_all))),
+               "height_rel": float(np.median(np.concatenate(height_all))),
+               "floor_scale_err": float(np.median(floor_all)), "basis_scale_err": float(np.nanmedian(basis_all)),
+               "orientation_deg": float(np.median(np.concatenate(orient_all))), "flipped": flips[0],
+               "frames": flips[1]}
+    return {"quick": quick, "seed": seed, "frames": frames, "rows": rows, "cpu_300_s": cpu, "summary": summary}
+
+
+def render(data: dict, command: str, out: Output | None = None) -> str:
+    lines = [f"# Root benchmark (`{command}`, seed {data['seed']})", "",
+             f"{data['frames']} frames at 30 fps, 2 px noise, 5% missing. Torso error: median over joints and frames, "
+             "% of the camera distance. Scale error: cameras in unknown units (1 unit = 0.37 m).", "",
+             "| clip | camera | lengths given | height only | orientation median / p90 deg | flipped frames "
+             "| scale err, floor | scale err, basis search | s |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in data["rows"]:
+        lines.append(f"| {r['clip']} | {r['camera']} | {r['given_rel'] * 100:.2f}% | {r['height_rel'] * 100:.2f}% "
+                     f"| {r['orientation_deg']:.1f} / {r['orientation_p90_deg']:.1f} | {r['flipped']} of "
+                     f"{r['frames']} | {r['floor_scale_err'] * 100:+.1f}% | {r['basis_scale_err'] * 100:+.1f}% "
+                     f"| {r['s']:.1f} |")
+    cpu, sm = data["cpu_300_s"], data["summary"]
+    lines += ["", f"Root stage on 300 frames (a still camera, CPU s): {cpu['with_proportions']:.2f} with the torso's "
               f"proportions fitted (a given height), {cpu['without']:.2f} without."]
-    lines += ["", f"Median torso error over all scenes: {np.median(np.concatenate(given_all)) * 100:.2f}% with the "
-              f"lengths, {np.median(np.concatenate(height_all)) * 100:.2f}% from the height alone. "
-              f"Median |scale error|: floor {np.median(floor_all) * 100:.1f}%, "
-              f"trajectory-basis search {np.nanmedian(basis_all) * 100:.1f}%. Torso orientation (height only): "
-              f"median {np.median(np.concatenate(orient_all)):.1f} deg; planar flips (over 45 deg off) in "
-              f"{flips[0]} of {flips[1]} frames."]
+    lines += ["", f"Median torso error over all scenes: {sm['given_rel'] * 100:.2f}% with the "
+              f"lengths, {sm['height_rel'] * 100:.2f}% from the height alone. "
+              f"Median |scale error|: floor {sm['floor_scale_err'] * 100:.1f}%, "
+              f"trajectory-basis search {sm['basis_scale_err'] * 100:.1f}%. Torso orientation (height only): "
+              f"median {sm['orientation_deg']:.1f} deg; planar flips (over 45 deg off) in "
+              f"{sm['flipped']} of {sm['frames']} frames."]
     return "\n".join(lines)
-
-
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m benchmarks root", description=__doc__.splitlines()[0])
-    p.add_argument("--quick", action="store_true")
-    p.add_argument("--seed", type=int, default=0)
-    a = p.parse_args(argv)
-    print(run(a.quick, a.seed))
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -151,14 +151,15 @@ def _list() -> str:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    first = _parser(None).parse_known_args(argv)[0].name
+    # which benchmark, before its own options are known (and before --help answers)
+    first = _parser(None).parse_known_args([a for a in argv if a not in ("-h", "--help")])[0].name
     bench = BY_NAME.get(first) if first else None
     if first and bench is None:
         _parser(None).error(f"unknown benchmark {first!r}; expected one of {', '.join(BY_NAME)} (--list)")
-    if bench is not None and bench.name == "batch":
-        # its own command line (sample, inputs, waiting for free cores)
+    if bench is not None and bench.text_only:
+        # its own command line (batch: sample, inputs, waiting for free cores)
         rest = list(argv)
-        rest.remove("batch")
+        rest.remove(bench.name)
         return module_of(bench).main(rest)
     parser = _parser(bench)
     args = parser.parse_args(argv)
@@ -171,9 +172,6 @@ def main(argv: list[str] | None = None) -> int:
     common = {"name", "list", "quick", "seed", "jobs", "out", "render_only"}
     settings = Settings(quick=args.quick, seed=args.seed, jobs=args.jobs,
                         options={k: v for k, v in vars(args).items() if k not in common})
-    if bench is not None and bench.text_only:
-        print(module_of(bench).run(quick=args.quick, seed=args.seed))
-        return 0
     names = DEFAULT if bench is None else (bench.name,)
     if not args.render_only:
         for name in names:

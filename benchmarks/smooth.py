@@ -21,7 +21,6 @@ import os
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as the CLI does: small matrices
 
-import argparse  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -40,6 +39,8 @@ from artraj.tracks import Motion  # noqa: E402
 from pipeline.mocap import load_mocap  # noqa: E402
 
 from .limbs import CLIPS, DEFAULT_CLIPS  # noqa: E402
+from .output import Output  # noqa: E402
+from .registry import Settings  # noqa: E402
 
 TIMING_CLIP = "cmu01_01_playground_jumps_mb.bvh"  # the one shipped clip with 300 frames at 30 fps
 TIMING_FRAMES = 300
@@ -79,19 +80,10 @@ def time_300(options: SmoothingOptions, repeats: int = 3, seed: int = 0) -> tupl
     return best_wall, best_cpu
 
 
-def run(quick: bool = False, seed: int = 0, options: SmoothingOptions = SmoothingOptions()) -> str:
-    lines = [
-        f"# Smoothing benchmark (python -m benchmarks smooth{' --quick' if quick else ''}, seed {seed})",
-        "",
-        "The limb benchmark's scenes; limb stage with default options, then `artraj smooth` defaults.",
-        "Error: mean over the articulated joints (mm). Jitter: mean |third difference| x fps^3 (m/s^3), all joints.",
-        "",
-        "| clip | camera | limbs mm | smoothed mm | limbs jitter | smoothed jitter | jitter ratio | truth jitter "
-        "| reproj px before/after | torso moved mm | smooth s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    ok_err = ok_jit = True
+def measure(quick: bool = False, seed: int = 0, options: SmoothingOptions = SmoothingOptions()) -> dict:
+    """One record per scene (limb stage, then smoothing with ``options``) and the 300-frame timing."""
     ti = [JOINTS.index(j) for j in TORSO]
+    rows = []
     for clip, kind, scene in scenes(quick, seed):
         truth = scene.motion.positions_world
         skel = Skeleton(lengths_m=bone_lengths_from_positions(truth))
@@ -100,16 +92,42 @@ def run(quick: bool = False, seed: int = 0, options: SmoothingOptions = Smoothin
         res = smooth_motion(limbs, scene.cameras, scene.keypoints, skel.lengths_m, options)
         seconds = time.perf_counter() - t0
         X = res.motion.positions_world
-        e0, e1 = _mean_error_mm(limbs.positions_world, truth), _mean_error_mm(X, truth)
-        j0, j1 = jitter(limbs.positions_world, limbs.fps), jitter(X, limbs.fps)
-        ok_err &= e1 <= e0
-        ok_jit &= j1 <= 0.5 * j0
         d = res.diagnostics
-        torso_mm = 1000 * float(np.mean(np.linalg.norm(X[:, ti] - limbs.positions_world[:, ti], axis=-1)))
-        lines.append(f"| {clip} | {kind.value} | {e0:.1f} | {e1:.1f} | {j0:.0f} | {j1:.0f} | {j1 / j0:.2f} | "
-                     f"{jitter(truth, limbs.fps):.0f} | {d['reprojection_rms_px_before']:.1f} / "
-                     f"{d['reprojection_rms_px_after']:.1f} | {torso_mm:.1f} | {seconds:.1f} |")
+        rows.append({"clip": clip, "camera": kind.value,
+                     "limbs_mm": _mean_error_mm(limbs.positions_world, truth), "smoothed_mm": _mean_error_mm(X, truth),
+                     "limbs_jitter": jitter(limbs.positions_world, limbs.fps), "smoothed_jitter": jitter(X, limbs.fps),
+                     "truth_jitter": jitter(truth, limbs.fps),
+                     "reprojection_px": [d["reprojection_rms_px_before"], d["reprojection_rms_px_after"]],
+                     "torso_moved_mm": 1000 * float(np.mean(np.linalg.norm(X[:, ti] - limbs.positions_world[:, ti],
+                                                                           axis=-1))),
+                     "s": seconds})
     wall, cpu = time_300(options)
+    return {"quick": quick, "seed": seed, "rows": rows, "time_300": {"wall_s": wall, "cpu_s": cpu}}
+
+
+def compute(settings: Settings, out: Output) -> dict:
+    return measure(settings.quick, settings.seed)
+
+
+def render(data: dict, command: str, out: Output | None = None) -> str:
+    lines = [
+        f"# Smoothing benchmark (`{command}`, seed {data['seed']})",
+        "",
+        "The limb benchmark's scenes; limb stage with default options, then `artraj smooth` defaults.",
+        "Error: mean over the articulated joints (mm). Jitter: mean |third difference| x fps^3 (m/s^3), all joints.",
+        "",
+        "| clip | camera | limbs mm | smoothed mm | limbs jitter | smoothed jitter | jitter ratio | truth jitter "
+        "| reproj px before/after | torso moved mm | smooth s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in data["rows"]:
+        j0, j1 = r["limbs_jitter"], r["smoothed_jitter"]
+        lines.append(f"| {r['clip']} | {r['camera']} | {r['limbs_mm']:.1f} | {r['smoothed_mm']:.1f} | {j0:.0f} | "
+                     f"{j1:.0f} | {j1 / j0:.2f} | {r['truth_jitter']:.0f} | {r['reprojection_px'][0]:.1f} / "
+                     f"{r['reprojection_px'][1]:.1f} | {r['torso_moved_mm']:.1f} | {r['s']:.1f} |")
+    ok_err = all(r["smoothed_mm"] <= r["limbs_mm"] for r in data["rows"])
+    ok_jit = all(r["smoothed_jitter"] <= 0.5 * r["limbs_jitter"] for r in data["rows"])
+    wall, cpu = data["time_300"]["wall_s"], data["time_300"]["cpu_s"]
     lines += [
         "",
         f"Smoothed error never worse than the limb stage's: {'yes' if ok_err else 'NO'}. "
@@ -120,14 +138,6 @@ def run(quick: bool = False, seed: int = 0, options: SmoothingOptions = Smoothin
         f"{TIMING_FRAMES} frames x 15 joints (with marginals), best of 3: {wall:.2f} s wall, {cpu:.2f} s CPU "
         f"(target {TIMING_TARGET_S:g} s: {'met' if wall < TIMING_TARGET_S else 'NOT met'} on the wall clock, "
         f"{'met' if cpu < TIMING_TARGET_S else 'NOT met'} in CPU time; the machine is shared, so the wall clock "
-        f"includes waiting for the CPU).",
+        "includes waiting for the CPU).",
     ]
     return "\n".join(lines)
-
-
-if __name__ == "__main__":
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="the limb benchmark's quick subset")
-    parser.add_argument("--seed", type=int, default=0)
-    args = parser.parse_args()
-    print(run(quick=args.quick, seed=args.seed))

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
+from artraj.baselines import (
+    nearest_previous_signs,
+    trajectory_basis_cv,
+    trajectory_basis_points,
+)
 from artraj.basis import dct_basis
 from artraj.candidates import Candidates, ray_sphere_candidates
-from artraj.baselines import nearest_previous_signs, trajectory_basis_cv, trajectory_basis_points
 
 
 def _orbit_rays(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -7,7 +7,14 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from artraj.metrics import (
-    LIMB_IDX, PARENT_IDX, aligned_distances, limb_relative_errors, pa_mpjpe, relative_error, umeyama, w_mpjpe,
+    LIMB_IDX,
+    PARENT_IDX,
+    aligned_distances,
+    limb_relative_errors,
+    pa_mpjpe,
+    relative_error,
+    umeyama,
+    w_mpjpe,
 )
 from artraj.skeleton import JOINTS, LIMB_JOINTS, PARENTS
 

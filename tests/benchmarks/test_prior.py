@@ -8,7 +8,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from benchmarks import prior as bench_prior
-from benchmarks.prior import DEV_SUBJECTS, fold_subjects, make_folds, select_windows, window_starts
+from benchmarks.prior import (
+    DEV_SUBJECTS,
+    fold_subjects,
+    make_folds,
+    select_windows,
+    window_starts,
+)
 
 #: the subjects of the CMU corpus gathered for issue 19
 CORPUS_SUBJECTS = ["01", "02", "03", "05", "06", "07", "08", "09", "10", "12", "13", "14", "16", "49", "55",
