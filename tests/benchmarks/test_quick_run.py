@@ -22,6 +22,7 @@ import pytest
 from benchmarks import baselines, figure3
 from benchmarks.pool import default_jobs
 from benchmarks.registry import DEFAULT
+from benchmarks.runner import SERIAL
 from pipeline.report import THREE_DIR
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -88,7 +89,7 @@ def test_every_section_is_there_with_its_command_and_timing(quick_run):
     assert list(header) == list(DEFAULT)
     for name, (_, run, seed, jobs, seconds, finished, commit) in header.items():
         assert run == "--quick" and seed == "0" and commit
-        assert int(jobs) == (1 if name == "pipeline" else default_jobs())
+        assert int(jobs) == (1 if name in SERIAL else default_jobs())  # real, e2e, pipeline: child processes
         assert 0 <= float(seconds) < 600 and finished.endswith("UTC")
         text = _section(md, name)
         assert f"Command: `python -m benchmarks {name} --quick`" in text
