@@ -5,6 +5,8 @@ come from structure from motion, so the pose errors here align first:
 
 - :func:`umeyama`: the similarity ``(s, R, t)`` minimising
   ``sum_n |s R a_n + t - b_n|^2`` (Umeyama, PAMI 1991, eq. 40-42);
+- :func:`mpjpe`: the mean joint distance as it stands (the benchmarks with true cameras,
+  where estimate and truth share the world frame and its scale);
 - :func:`w_mpjpe`: one similarity for the whole sequence, then the mean joint
   distance (where the body is, how big, and its pose);
 - :func:`pa_mpjpe`: one similarity per frame (Procrustes-aligned MPJPE: the pose
@@ -80,6 +82,25 @@ def _finite_joints(est: np.ndarray, truth: np.ndarray, mask: np.ndarray | None) 
             raise ValueError(f"{mask.shape=} but expected {ok.shape} (F, J)")
         ok &= mask
     return ok
+
+
+def mpjpe(est: np.ndarray, truth: np.ndarray, joints: np.ndarray | None = None) -> float:
+    """Mean joint distance without alignment (truth units): estimate and truth in one world frame.
+
+    Args:
+        est, truth: (F, J, 3) joint positions.
+        joints: indices of the joints to score (e.g. :data:`LIMB_IDX`); default all.
+
+    Returns:
+        The mean over frames and joints finite in both; NaN when none is.
+    """
+    if est.ndim != 3 or est.shape[-1] != 3 or est.shape != truth.shape:
+        raise ValueError(f"{est.shape=} and {truth.shape=} but expected two (F, J, 3) arrays of one shape")
+    if joints is not None:
+        est, truth = est[:, joints], truth[:, joints]
+    d = np.linalg.norm(est - truth, axis=-1)
+    d = d[np.isfinite(d)]
+    return float(d.mean()) if d.size else float("nan")
 
 
 def w_mpjpe(est: np.ndarray, truth: np.ndarray, mask: np.ndarray | None = None) -> float:

@@ -27,7 +27,7 @@ import numpy as np  # noqa: E402
 
 from artraj.basis import dct_basis  # noqa: E402
 from artraj.limbs import LimbOptions, reconstruct_limbs, reconstructibility  # noqa: E402
-from artraj.metrics import LIMB_IDX, PARENT_IDX, limb_relative_errors  # noqa: E402
+from artraj.metrics import LIMB_IDX, PARENT_IDX, limb_relative_errors, mpjpe  # noqa: E402
 from artraj.priors import PriorKind  # noqa: E402
 from artraj.skeleton import LENGTH_FRACTION_OF_HEIGHT, LIMB_JOINTS, Skeleton  # noqa: E402
 from artraj.synthetic import CameraKind  # noqa: E402
@@ -97,7 +97,7 @@ def _fig3_b(spec: SceneSpec, ratio: float) -> dict:
                                DISCRETE)
     X = est.positions_world
     return {"rel": float(np.nanmean(limb_relative_errors(X, T))),
-            "mm": 1000 * float(np.nanmean(np.linalg.norm(X[:, LIMB_IDX] - T[:, LIMB_IDX], axis=-1)))}
+            "mm": 1000 * mpjpe(X, T, LIMB_IDX)}
 
 
 def best_height(lengths: np.ndarray) -> float:

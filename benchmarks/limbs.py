@@ -19,7 +19,7 @@ import numpy as np
 
 from artraj.candidates import ray_sphere_candidates
 from artraj.limbs import default_options, reconstruct_limbs
-from artraj.metrics import relative_error
+from artraj.metrics import mpjpe, relative_error
 from artraj.priors import PriorKind
 from artraj.skeleton import (
     JOINTS,
@@ -106,8 +106,7 @@ def measure(quick: bool = False, seed: int = 0, *, clips: tuple[tuple[str, int],
                 t0 = time.perf_counter()
                 est, results = reconstruct_limbs(scene.cameras, scene.keypoints, root, skel, default_options(prior))
                 row["s"][prior.value] = time.perf_counter() - t0
-                err = np.linalg.norm(est.positions_world[:, li] - truth[:, li], axis=-1)
-                row["mm"][prior.value] = 1000 * float(np.mean(err))
+                row["mm"][prior.value] = 1000 * mpjpe(est.positions_world, truth, li)
                 row["rel"][prior.value] = relative_error(est.positions_world, truth)
                 if prior is PriorKind.ANATOMICAL:
                     row["certified"] = int(sum(r.diagnostics()["certified"] for r in results))

@@ -60,6 +60,7 @@ from pathlib import Path
 import numpy as np
 
 from artraj.limbs import default_options, reconstruct_limbs
+from artraj.metrics import mpjpe
 from artraj.priors import PriorKind
 from artraj.skeleton import (
     JOINTS,
@@ -286,7 +287,7 @@ def run_point(p: ScenePoint) -> dict:
             errors[method] = 1000 * float(np.nanmean(oracle(scene, lengths)[:, li]))
         else:
             est, _ = reconstruct_limbs(scene.cameras, scene.keypoints, root, skel, _options(method, p.prior_path))
-            errors[method] = 1000 * float(np.mean(np.linalg.norm(est.positions_world[:, li] - truth[:, li], axis=-1)))
+            errors[method] = 1000 * mpjpe(est.positions_world, truth, li)
         seconds[method] = time.process_time() - t0
     return {"fold": p.fold, "family": p.family, "clip": p.clip, "start": p.start, "kind": p.kind.value,
             "errors": errors, "seconds": seconds}

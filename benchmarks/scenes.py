@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from artraj.candidates import ray_sphere_candidates
-from artraj.metrics import LIMB_IDX, PARENT_IDX, limb_relative_errors
+from artraj.metrics import LIMB_IDX, PARENT_IDX, limb_relative_errors, mpjpe
 from artraj.skeleton import JOINTS, TORSO, bone_lengths_from_positions
 from artraj.smoothing import jitter
 from artraj.synthetic import CameraKind, Scene, SceneOptions, make_scene
@@ -57,12 +57,11 @@ def branch_sides(X: np.ndarray, scene: Scene, lengths: np.ndarray) -> tuple[np.n
 def metrics(X: np.ndarray, scene: Scene, lengths: np.ndarray) -> dict[str, float]:
     """Mean limb-joint error (mm), relative error, right-branch share, bone length error (mm), jitter."""
     T = scene.motion.positions_world
-    err = np.linalg.norm(X[:, LIMB_IDX] - T[:, LIMB_IDX], axis=-1)
     bone = np.linalg.norm(X[:, LIMB_IDX] - X[:, PARENT_IDX], axis=-1) - lengths[LIMB_IDX]
     es, ts = branch_sides(X, scene, lengths)
     counted = ts != 0
     return {
-        "mm": 1000 * float(np.nanmean(err)),
+        "mm": 1000 * mpjpe(X, T, LIMB_IDX),
         "rel": float(np.nanmean(limb_relative_errors(X, T))),
         "right": float(np.mean(es[counted] == ts[counted])) if counted.any() else float("nan"),
         "bone_mm": 1000 * float(np.nanmean(np.abs(bone))),

@@ -11,8 +11,7 @@ least halved. Then times the smoothing of 300 frames x 15 joints (a
 plus 3 cm Gaussian noise: the graph and the solver are the same whatever the
 input's error), best of 3 runs, wall clock and process CPU time.
 
-Run: ``python -m benchmarks smooth [--quick]`` (or ``python -m benchmarks smooth``
-once hooked into :mod:`pipeline.bench`).
+Run: ``python -m benchmarks smooth [--quick]``.
 """
 
 from __future__ import annotations
@@ -26,6 +25,7 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 
 from artraj.limbs import LimbOptions, reconstruct_limbs  # noqa: E402
+from artraj.metrics import mpjpe  # noqa: E402
 from artraj.skeleton import (  # noqa: E402
     JOINTS,
     LIMB_JOINTS,
@@ -49,7 +49,7 @@ TIMING_TARGET_S = 5.0
 
 def _mean_error_mm(X: np.ndarray, truth: np.ndarray) -> float:
     li = [JOINTS.index(j) for j in LIMB_JOINTS]
-    return 1000 * float(np.mean(np.linalg.norm(X[:, li] - truth[:, li], axis=-1)))
+    return 1000 * mpjpe(X, truth, li)
 
 
 def scenes(quick: bool, seed: int):

@@ -11,6 +11,7 @@ from artraj.metrics import (
     PARENT_IDX,
     aligned_distances,
     limb_relative_errors,
+    mpjpe,
     pa_mpjpe,
     relative_error,
     umeyama,
@@ -94,3 +95,15 @@ def test_relative_error_of_the_limbs():
     assert relative_error(noisy, T) == pytest.approx(np.mean(limb_relative_errors(noisy, T)))
     with pytest.raises(ValueError, match="expected"):
         limb_relative_errors(T[:, :14], T[:, :14])
+
+
+def test_mpjpe_without_alignment_scores_the_joints_given():
+    rng = np.random.default_rng(4)
+    T = rng.normal(size=(6, 15, 3))
+    E = T.copy()
+    E[:, LIMB_IDX, 0] += 0.05  # every limb joint 5 cm off along x, the torso exact
+    assert mpjpe(E, T, LIMB_IDX) == pytest.approx(0.05)
+    assert mpjpe(E, T) == pytest.approx(0.05 * len(LIMB_IDX) / 15)
+    E[0, LIMB_IDX[0]] = np.nan  # left out, not counted as zero
+    assert mpjpe(E, T, LIMB_IDX) == pytest.approx(0.05)
+    assert np.isnan(mpjpe(np.full_like(T, np.nan), T))
