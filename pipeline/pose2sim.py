@@ -1,6 +1,6 @@
 """Calibrated multi-view data as Pose2Sim ships it: Qualisys calibration, weighted DLT triangulation.
 
-The development check on real video (``pipeline.bench_real``) triangulates a
+The development check on real video (``benchmarks.real``) triangulates a
 multi-view reference from the four calibrated views of Pose2Sim's demo. This
 module reads their calibration and triangulates.
 

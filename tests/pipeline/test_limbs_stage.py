@@ -91,7 +91,7 @@ def test_every_subcommand_has_help(capsys):
     import importlib
 
     names = available_commands()
-    assert {"limbs", "synth", "demo", "bench", "root"} <= set(names)
+    assert {"limbs", "synth", "demo", "root"} <= set(names) and "bench" not in names
     for name, (module, _) in names.items():
         mod = importlib.import_module(module)
         assert hasattr(mod, "add_arguments") and hasattr(mod, "run"), module
@@ -132,3 +132,10 @@ def test_the_root_stages_cameras_and_skeleton_are_read_before_the_given_ones(run
     with caplog.at_level("WARNING"):
         assert run.latest_cameras() == run.cameras_metric
     assert "cameras_metric.json is older than cameras.json" in caplog.text and "artraj root" in caplog.text
+
+
+def test_bench_command_points_at_the_benchmarks_package(capsys):
+    """The benchmarks left the installed package: ``artraj bench`` says where they went."""
+    assert main(["bench", "limbs", "--quick"]) == 2
+    assert "python -m benchmarks" in capsys.readouterr().err
+
