@@ -378,7 +378,7 @@ def run(args: argparse.Namespace) -> int:
     inputs = find_batch_inputs(args.inputs, runs_dir)
     sets = list(args.set)
     cfg = resolve_config(args.config, sets)  # a bad --config or --set stops the batch before any run
-    if cfg.get("cameras", {}).get("threads") == -1:  # COLMAP's default, all cores: one task's share instead
+    if cfg["cameras"].threads == -1:  # COLMAP's default, all cores: one task's share instead
         sets.append(f"cameras.threads={args.cpus_per_task}")
         cfg = resolve_config(args.config, sets)
     run_args = (["--config", str(Path(args.config).resolve())] if args.config else []) + [

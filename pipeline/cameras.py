@@ -38,47 +38,79 @@ import argparse
 import logging
 import shutil
 import time
+from dataclasses import dataclass
+from enum import StrEnum
 from pathlib import Path
+
+from .options import add_dataclass_arguments, config_from_args, config_to_dict, option
 
 HELP = "estimate camera poses by structure from motion (pycolmap)"
 log = logging.getLogger(__name__)
 
 
+class Mode(StrEnum):
+    AUTO = "auto"  # detect a stationary camera
+    SFM = "sfm"
+    STATIONARY = "stationary"
+
+
+class Features(StrEnum):
+    TRACKS = "tracks"  # corners tracked through the video, keyframes mapped
+    SIFT = "sift"  # COLMAP's SIFT on every frame
+
+
+class Mapper(StrEnum):
+    GLOBAL = "global"  # GLOMAP
+    INCREMENTAL = "incremental"
+
+
+@dataclass(frozen=True, kw_only=True)
+class Config:
+    """The camera stage's options: ``artraj cameras``'s flags, the ``[cameras]`` table of a configuration.
+
+    None: the core's default (:class:`sfm.colmap.SfmOptions`, :class:`sfm.tracks.TrackOptions`,
+    :class:`sfm.track_sfm.TrackSfmOptions`, :class:`sfm.stationary.StationaryOptions`).
+    """
+
+    mode: Mode = option(Mode.AUTO, "auto: detect a stationary camera (default); sfm / stationary: force either")
+    stride: int = option(1, "use every N-th frame; the others are interpolated")
+    max_size: int | None = option(None, "longer image side for extraction and SIFT, pixels (default: frames as they "
+                                        "are, SIFT at <= 1600)")
+    features: Features = option(Features.TRACKS, "tracks: corners tracked through the video, keyframes mapped "
+                                                  "(default); sift: COLMAP's SIFT on every frame")
+    mapper: Mapper = option(Mapper.GLOBAL, "COLMAP's mapper for the keyframes (tracks only): global (GLOMAP, "
+                                           "default) or incremental")
+    camera_model: str | None = option(None, "COLMAP camera model when estimated (default SIMPLE_RADIAL)")
+    refine_intrinsics: bool = option(False, "refine intrinsics.json's values in bundle adjustment")
+    max_features: int | None = option(None, "tracked corners per frame (default 1000), or SIFT features per frame "
+                                            "(default 1024)")
+    overlap: int | None = option(None, "keyframes matched with this many following keyframes (default 6), or SIFT "
+                                       "frames with this many successors (default 4)")
+    loop_detection: Path | None = option(None, "also match loop closures, with this COLMAP vocabulary tree file",
+                                         metavar="VOCAB_TREE")
+    stationary_parallax: float | None = option(None, "largest parallax of a stationary camera, fraction of the image "
+                                                     "diagonal (default 0.015)")
+    stationary_turn: float | None = option(None, "largest view motion (turn) of a stationary camera, fraction of the "
+                                                 "image diagonal (default 0.15)")
+    threads: int = option(-1, "COLMAP threads (default: all cores)")
+    seed: int = option(0)
+    keep_database: bool = option(False, "keep COLMAP's database.db in RUN/sfm/")
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("run", type=Path, help="run folder")
-    p.add_argument("--mode", choices=["auto", "sfm", "stationary"], default="auto",
-                   help="auto: detect a stationary camera (default); sfm / stationary: force either")
-    p.add_argument("--stride", type=int, default=1, help="use every N-th frame; the others are interpolated")
-    p.add_argument("--max-size", type=int, default=None,
-                   help="longer image side for extraction and SIFT, pixels (default: frames as they are, SIFT at <= 1600)")
-    p.add_argument("--features", choices=["tracks", "sift"], default="tracks",
-                   help="tracks: corners tracked through the video, keyframes mapped (default); sift: COLMAP's SIFT on every frame")
-    p.add_argument("--mapper", choices=["global", "incremental"], default="global",
-                   help="COLMAP's mapper for the keyframes (tracks only): global (GLOMAP, default) or incremental")
-    p.add_argument("--camera-model", default=None, help="COLMAP camera model when estimated (default SIMPLE_RADIAL)")
-    p.add_argument("--refine-intrinsics", action="store_true", help="refine intrinsics.json's values in bundle adjustment")
-    p.add_argument("--max-features", type=int, default=None, help="tracked corners per frame (default 1000), or SIFT features per frame (default 1024)")
-    p.add_argument("--overlap", type=int, default=None, help="keyframes matched with this many following keyframes (default 6), or SIFT frames with this many successors (default 4)")
-    p.add_argument("--loop-detection", type=Path, default=None, metavar="VOCAB_TREE",
-                   help="also match loop closures, with this COLMAP vocabulary tree file")
-    p.add_argument("--stationary-parallax", type=float, default=None,
-                   help="largest parallax of a stationary camera, fraction of the image diagonal (default 0.015)")
-    p.add_argument("--stationary-turn", type=float, default=None,
-                   help="largest view motion (turn) of a stationary camera, fraction of the image diagonal (default 0.15)")
-    p.add_argument("--threads", type=int, default=-1, help="COLMAP threads (default: all cores)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--keep-database", action="store_true", help="keep COLMAP's database.db in RUN/sfm/")
+    add_dataclass_arguments(p, Config)
 
 
-def main(run_dir: Path, *, mode: str = "auto", stride: int = 1, max_size: int | None = None,
-         sfm_options=None, stationary_options=None, keep_database: bool = False,
-         features: str = "tracks", track_options=None, track_sfm_options=None,
-         verbose: bool = False, progress: bool | None = None) -> Path:
+def main(run_dir: Path, *, mode: str, stride: int, max_size: int | None, sfm_options=None, stationary_options=None,
+         keep_database: bool, features: str, track_options=None, track_sfm_options=None, verbose: bool = False,
+         progress: bool | None = None, config: Config | None = None) -> Path:
     """Run the camera stage on a run folder; returns the cameras.json written.
 
     ``features``: "tracks" (``track_options``: :class:`sfm.tracks.TrackOptions`,
     ``track_sfm_options``: :class:`sfm.track_sfm.TrackSfmOptions`, whose ``sfm``
-    is replaced by ``sfm_options``) or "sift" (``sfm_options`` alone).
+    is replaced by ``sfm_options``) or "sift" (``sfm_options`` alone). ``config``, the stage's options
+    these come from, is recorded in the diagnostics.
     """
     import numpy as np
     from artraj.camera import CameraTrack
@@ -159,6 +191,8 @@ def main(run_dir: Path, *, mode: str = "auto", stride: int = 1, max_size: int | 
                 if not keep_database or leftover.name == "pairs.txt":
                     leftover.unlink(missing_ok=True)
         diagnostics["seconds_total"] = round(time.perf_counter() - t_start, 2)
+        if config is not None:
+            diagnostics["config"] = config_to_dict(config)  # the [cameras] options as given
         cams = CameraTrack(intrinsics, T, units="unknown")
         _replace_dir(tmp, run.root / "sfm")
     except BaseException:
@@ -376,7 +410,8 @@ def _motion_check(frames, mask_dir, options) -> dict:
             "frames_checked": c.frames_checked, "reason": c.reason}
 
 
-def run(args: argparse.Namespace) -> int:
+def run_stage(config: Config, run_dir: Path, *, verbose: bool = False) -> Path:
+    """The camera stage with the core's options made from ``config``; returns the cameras.json written."""
     from sfm.colmap import SfmOptions
     from sfm.stationary import StationaryOptions
 
@@ -385,29 +420,34 @@ def run(args: argparse.Namespace) -> int:
 
     from .errors import InputError
 
-    for flag, value in (("--max-features", args.max_features), ("--overlap", args.overlap)):
+    for flag, value in (("--max-features", config.max_features), ("--overlap", config.overlap)):
         if value is not None and value < 1:
             raise InputError(f"{flag} {value}: expected a positive integer")
     sfm = SfmOptions()
-    tracking, track_sfm = TrackOptions(), TrackSfmOptions(mapper=args.mapper)
+    tracking, track_sfm = TrackOptions(), TrackSfmOptions(mapper=config.mapper)
     changes = {}
-    if args.camera_model is not None:
-        changes["camera_model"] = args.camera_model.upper()
-    if args.max_features is not None:
-        changes["max_num_features"] = args.max_features
-        tracking = _replace(tracking, max_corners=args.max_features)
-    if args.overlap is not None:
-        changes["overlap"] = args.overlap
-        track_sfm = _replace(track_sfm, overlap=args.overlap)
-    if args.loop_detection is not None:
-        changes.update(loop_detection=True, vocab_tree_path=args.loop_detection)
-    changes.update(refine_intrinsics=args.refine_intrinsics, num_threads=args.threads, seed=args.seed)
+    if config.camera_model is not None:
+        changes["camera_model"] = config.camera_model.upper()
+    if config.max_features is not None:
+        changes["max_num_features"] = config.max_features
+        tracking = _replace(tracking, max_corners=config.max_features)
+    if config.overlap is not None:
+        changes["overlap"] = config.overlap
+        track_sfm = _replace(track_sfm, overlap=config.overlap)
+    if config.loop_detection is not None:
+        changes.update(loop_detection=True, vocab_tree_path=config.loop_detection)
+    changes.update(refine_intrinsics=config.refine_intrinsics, num_threads=config.threads, seed=config.seed)
     stationary = StationaryOptions()
-    if args.stationary_parallax is not None:
-        stationary = _replace(stationary, max_parallax=args.stationary_parallax)
-    if args.stationary_turn is not None:
-        stationary = _replace(stationary, max_motion=args.stationary_turn)
-    main(args.run, mode=args.mode, stride=args.stride, max_size=args.max_size, sfm_options=_replace(sfm, **changes),
-         stationary_options=stationary, keep_database=args.keep_database, features=args.features,
-         track_options=tracking, track_sfm_options=track_sfm, verbose=getattr(args, "verbose", False))
+    if config.stationary_parallax is not None:
+        stationary = _replace(stationary, max_parallax=config.stationary_parallax)
+    if config.stationary_turn is not None:
+        stationary = _replace(stationary, max_motion=config.stationary_turn)
+    return main(run_dir, mode=config.mode, stride=config.stride, max_size=config.max_size,
+                sfm_options=_replace(sfm, **changes), stationary_options=stationary, keep_database=config.keep_database,
+                features=config.features, track_options=tracking, track_sfm_options=track_sfm, verbose=verbose,
+                config=config)
+
+
+def run(args: argparse.Namespace) -> int:
+    run_stage(config_from_args(Config, args), args.run, verbose=getattr(args, "verbose", False))
     return 0

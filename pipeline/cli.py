@@ -2,7 +2,9 @@
 
 Each subcommand lives in its own module exposing ``add_arguments(parser)``
 and ``run(args) -> int``; those modules keep their heavy imports inside
-``run`` so that ``artraj --help`` stays fast.
+``run`` so that ``artraj --help`` stays fast. A stage's module also has its
+options' ``Config`` and ``run_stage(config, RUN)``, which ``artraj run`` calls
+(:mod:`pipeline.runner`).
 """
 
 from __future__ import annotations
@@ -13,6 +15,8 @@ import importlib.util
 import logging
 import os
 import sys
+from collections.abc import Callable
+from typing import Any
 
 # The math core works on many small matrices (30 x 30 and the like), where a
 # threaded BLAS spends more time waking threads than computing (measured: the
@@ -23,9 +27,10 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from .errors import InputError
 
 #: subcommand -> module (in pipeline order, then tools). Commands whose
-#: module is not in this checkout yet (work in progress on another issue) are
-#: left out of the parser; ``tests/pipeline/test_cli.py`` checks that every
-#: listed module that exists has working ``--help``.
+#: module is not in this checkout are left out of the parser; a module that
+#: exists but does not import, or lacks ``add_arguments``, is an error
+#: (:func:`build_parser`). ``tests/pipeline/test_limbs_stage.py``
+#: (``test_every_subcommand_has_help``) runs every command's ``--help``.
 COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("pipeline.run", "the whole pipeline: from a video folder to exported motion"),
     "batch": ("pipeline.batch", "the whole pipeline on every input of a folder, as Ray tasks (local or a cluster)"),
@@ -55,7 +60,12 @@ def available_commands() -> dict[str, tuple[str, str]]:
     }
 
 
+class BrokenCommand(ImportError):
+    """A command's module is there but cannot be used: it fails to import, or has no ``add_arguments``."""
+
+
 def build_parser() -> argparse.ArgumentParser:
+    """The ``artraj`` parser with every available command; :class:`BrokenCommand` if one cannot be loaded."""
     parser = argparse.ArgumentParser(
         prog="artraj",
         description="3D articulated motion from a monocular video, by geometry.",
@@ -63,9 +73,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="store_true", help="more log output")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module, help_) in available_commands().items():
-        mod = importlib.import_module(module)
-        if not hasattr(mod, "add_arguments"):  # a module still being written; the test suite catches it
-            continue
+        try:
+            mod = importlib.import_module(module)
+        except Exception as e:  # any failure at import: say which command, keep the cause
+            raise BrokenCommand(f"artraj {name}: module {module} does not import: {type(e).__name__}: {e}") from e
+        if not hasattr(mod, "add_arguments") or not hasattr(mod, "run"):
+            raise BrokenCommand(f"artraj {name}: module {module} has no add_arguments(parser) and run(args)")
         p = sub.add_parser(name, help=help_, description=help_)
         p.set_defaults(_module=module)
         mod.add_arguments(p)
@@ -73,7 +86,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    try:
+        parser = build_parser()
+    except BrokenCommand as e:  # this checkout is broken: every command says so, not just the broken one
+        print(f"artraj: error: {e}", file=sys.stderr)
+        return 1
     args = parser.parse_args(argv)
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO,
@@ -82,16 +99,26 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
+    return report_errors(args.command, _run_command, args)
+
+
+def report_errors(command: str, fn: Callable[..., int | None], *args: Any) -> int:
+    """``fn(*args)``'s exit status, its expected failures printed as one line of ``artraj COMMAND``.
+
+    An InputError (bad input) is 2, Ctrl-C 130, an OSError (the system's
+    fault: a full disk, a read-only folder) 1; anything else is a bug and
+    propagates with its traceback.
+    """
     try:
-        return int(_run_command(args) or 0)
+        return int(fn(*args) or 0)
     except InputError as e:
-        print(f"artraj {args.command}: error: {e}", file=sys.stderr)
+        print(f"artraj {command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"artraj {args.command}: interrupted", file=sys.stderr)
+        print(f"artraj {command}: interrupted", file=sys.stderr)
         return 130
-    except OSError as e:  # the system's fault, not the input's: a full disk, a read-only folder
-        print(f"artraj {args.command}: error: {os_error_line(e)}", file=sys.stderr)
+    except OSError as e:
+        print(f"artraj {command}: error: {os_error_line(e)}", file=sys.stderr)
         return 1
 
 

@@ -25,29 +25,44 @@ from __future__ import annotations
 import argparse
 import logging
 import time
+from dataclasses import dataclass
+from enum import StrEnum
 from pathlib import Path
+
+from .options import add_dataclass_arguments, config_from_args, config_to_dict, option
 
 HELP = "detect the person's 2D keypoints in RUN's video or frames (MediaPipe Pose, CPU)"
 log = logging.getLogger(__name__)
 
-BACKENDS = ("mediapipe", "rtmpose")
-MODELS = ("full", "lite", "heavy")
+
+class Backend(StrEnum):
+    MEDIAPIPE = "mediapipe"  # ships its model, runs offline
+    RTMPOSE = "rtmpose"  # rtmlib; downloads its models on first use
+
+
+class Model(StrEnum):
+    FULL = "full"
+    LITE = "lite"
+    HEAVY = "heavy"
+
+
+
+@dataclass(frozen=True, kw_only=True)
+class Config:
+    """The detect stage's options: ``artraj detect``'s flags, the ``[detect]`` table of a configuration."""
+
+    backend: Backend = option(Backend.MEDIAPIPE, "mediapipe (default: ships its model, runs offline) or rtmpose "
+                                                 "(rtmlib; downloads its models on first use)")
+    model: Model = option(Model.FULL, "model size (default full; MediaPipe's wheel ships only full)")
+    person: str = option("auto", "who to follow: auto (the detector's most prominent person), or X,Y: a pixel on "
+                                 "the person in the first frame", metavar="auto|X,Y")
+    threshold: float = option(0.3, "keypoints scoring below this are null (default %(default)s)")
+    no_repair_swaps: bool = option(False, "keep the detector's left/right labels as they are")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("run", type=Path, help="run folder with video.* or frames/")
-    p.add_argument("--backend", choices=BACKENDS, default="mediapipe",
-                   help="mediapipe (default: ships its model, runs offline) or rtmpose (rtmlib; downloads its "
-                        "models on first use)")
-    p.add_argument("--model", choices=MODELS, default="full",
-                   help="model size (default full; MediaPipe's wheel ships only full)")
-    p.add_argument("--person", default="auto", metavar="auto|X,Y",
-                   help="who to follow: auto (the detector's most prominent person), or X,Y: a pixel on the "
-                        "person in the first frame")
-    p.add_argument("--threshold", type=float, default=0.3,
-                   help="keypoints scoring below this are null (default 0.3)")
-    p.add_argument("--no-repair-swaps", dest="repair_swaps", action="store_false",
-                   help="keep the detector's left/right labels as they are")
+    add_dataclass_arguments(p, Config)
 
 
 def parse_person(text: str) -> tuple[float, float] | None:
@@ -100,8 +115,8 @@ def _source(run_dir: Path):
     return str(frames_dir), frames[-1][0] + 1, None, DEFAULT_FPS, images()
 
 
-def detect(run_dir: Path, *, backend: str = "mediapipe", model: str = "full", person: str = "auto",
-           threshold: float = 0.3, repair: bool = True):
+def detect(run_dir: Path, *, backend: str = Config.backend, model: str = Config.model, person: str = Config.person,
+           threshold: float = Config.threshold, repair: bool = not Config.no_repair_swaps):
     """Detect and follow one person in RUN's video or frames.
 
     Returns:
@@ -214,11 +229,18 @@ def _ranges(frames) -> str:
     return ", ".join(out)
 
 
-def run(args: argparse.Namespace) -> int:
+def run_stage(config: Config, run_dir: Path) -> Path:
+    """Detect the person in RUN's video or frames; returns the keypoints2d.json written."""
     from .formats import RunFolder, write_keypoints2d
 
-    kp, record = detect(args.run, backend=args.backend, model=args.model, person=args.person,
-                        threshold=args.threshold, repair=args.repair_swaps)
-    out = write_keypoints2d(RunFolder(args.run).keypoints2d, kp, detector=record)
+    kp, record = detect(run_dir, backend=config.backend, model=config.model, person=config.person,
+                        threshold=config.threshold, repair=not config.no_repair_swaps)
+    record["config"] = config_to_dict(config)  # the [detect] options as given
+    out = write_keypoints2d(RunFolder(run_dir).keypoints2d, kp, detector=record)
     log.info("wrote %s", out)
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    run_stage(config_from_args(Config, args), args.run)
     return 0

@@ -16,7 +16,10 @@ import argparse
 import logging
 import re
 import shutil
+from dataclasses import dataclass
 from pathlib import Path
+
+from .options import add_dataclass_arguments, config_from_args, option
 
 HELP = "extract video frames into RUN/frames"
 log = logging.getLogger(__name__)
@@ -26,12 +29,19 @@ IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
 _FRAME_NAME = re.compile(r"^(\d+)$")
 
 
+@dataclass(frozen=True, kw_only=True)
+class Config:
+    """The frames stage's options: ``artraj frames``'s flags, the ``[frames]`` table of a configuration."""
+
+    video: Path | None = option(None, "video to read (default: the one RUN/video.* file)")
+    stride: int = option(1, "keep every N-th frame (default 1: all)")
+    max_size: int | None = option(None, "shrink frames to at most this many pixels on the longer side")
+    jpeg_quality: int = option(95)
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("run", type=Path, help="run folder")
-    p.add_argument("--video", type=Path, default=None, help="video to read (default: the one RUN/video.* file)")
-    p.add_argument("--stride", type=int, default=1, help="keep every N-th frame (default 1: all)")
-    p.add_argument("--max-size", type=int, default=None, help="shrink frames to at most this many pixels on the longer side")
-    p.add_argument("--jpeg-quality", type=int, default=95)
+    add_dataclass_arguments(p, Config)
 
 
 def find_video(run_dir: Path) -> Path:
@@ -157,10 +167,17 @@ def _replace_dir(new: Path, target: Path) -> None:
     replace_dir(new, target)
 
 
-def run(args: argparse.Namespace) -> int:
+def run_stage(config: Config, run_dir: Path) -> Path:
+    """Extract RUN's video (or ``config.video``) into RUN/frames; returns that folder."""
     from .formats import RunFolder
 
-    run_ = RunFolder(args.run)
-    video = args.video if args.video is not None else find_video(args.run)
-    extract_frames(video, run_.frames_dir, stride=args.stride, max_size=args.max_size, jpeg_quality=args.jpeg_quality)
+    run_ = RunFolder(run_dir)
+    video = config.video if config.video is not None else find_video(run_dir)
+    extract_frames(video, run_.frames_dir, stride=config.stride, max_size=config.max_size,
+                   jpeg_quality=config.jpeg_quality)
+    return run_.frames_dir
+
+
+def run(args: argparse.Namespace) -> int:
+    run_stage(config_from_args(Config, args), args.run)
     return 0

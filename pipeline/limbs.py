@@ -15,41 +15,55 @@ from __future__ import annotations
 import argparse
 import logging
 import time
+from dataclasses import dataclass
 from pathlib import Path
+
+from artraj.candidates import MissPolicy
+from artraj.limbs import Program
+from artraj.priors import PriorKind
+
+from .options import add_dataclass_arguments, config_from_args, config_to_dict, option
+from .ranges import DEFAULT_HEIGHT_M
 
 HELP = "reconstruct the articulated joints (Park & Sheikh 2011)"
 log = logging.getLogger(__name__)
 
 
+@dataclass(frozen=True, kw_only=True)
+class Config:
+    """The limb stage's options: ``artraj limbs``'s flags, the ``[limbs]`` table of a configuration."""
+
+    prior: PriorKind = option(PriorKind.LEARNED,
+                              "learned: bone-direction densities from CMU motion capture (default, docs/prior.md); "
+                              "anatomical: hand-set joint limits; none: the paper's pure method",
+                              choices=(PriorKind.LEARNED, PriorKind.ANATOMICAL, PriorKind.NONE))
+    prior_file: Path | None = option(None, "the learned prior (default: the one shipped, "
+                                           "artraj/data/pose_prior.npz; `artraj prior build` makes one)",
+                                     metavar="PRIOR")
+    program: Program | None = option(None, "branch program: one sign per segment between grazes (default with the "
+                                           "anatomical prior) or per frame, eq. 10-12 (the paper's; default with "
+                                           "--prior none)")
+    basis_size: int | None = option(None, "K for every limb (default: cross-validation)")
+    height_m: float = option(DEFAULT_HEIGHT_M, "subject height for unknown bone lengths")
+    miss_policy: MissPolicy = option(MissPolicy.TANGENT)
+    no_refine: bool = option(False, "skip the reprojection refinement")
+    length_percentile: float | None = option(None, "bone lengths not in skeleton.json measured from the rays (this "
+                                                   "percentile of the parent's distance to them, bounded by the "
+                                                   "height's); 0 = from the height alone (default 75, 0 with "
+                                                   "--prior none)")
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("run", type=Path, help="run folder")
-    p.add_argument("--prior", choices=["learned", "anatomical", "none"], default="learned",
-                   help="learned: bone-direction densities from CMU motion capture (default, docs/prior.md); "
-                        "anatomical: hand-set joint limits; none: the paper's pure method")
-    p.add_argument("--prior-file", type=Path, default=None, metavar="PRIOR",
-                   help="the learned prior (default: the one shipped, artraj/data/pose_prior.npz; "
-                        "`artraj prior build` makes one)")
-    p.add_argument("--program", choices=["segments", "frames"], default=None,
-                   help="branch program: one sign per segment between grazes (default with the anatomical prior) "
-                        "or per frame, eq. 10-12 (the paper's; default with --prior none)")
-    p.add_argument("--basis-size", type=int, default=None, help="K for every limb (default: cross-validation)")
-    p.add_argument("--height-m", type=float, default=1.70, help="subject height for unknown bone lengths")
-    p.add_argument("--miss-policy", choices=["tangent", "radius"], default="tangent")
-    p.add_argument("--no-refine", action="store_true", help="skip the reprojection refinement")
-    p.add_argument("--length-percentile", type=float, default=None,
-                   help="bone lengths not in skeleton.json measured from the rays (this percentile of the parent's "
-                        "distance to them, bounded by the height's); 0 = from the height alone "
-                        "(default 75, 0 with --prior none)")
+    add_dataclass_arguments(p, Config)
 
 
-def main(run_dir: Path, *, prior: str = "learned", basis_size: int | None = None, height_m: float = 1.70,
-         miss_policy: str = "tangent", refine: bool = True, program: str | None = None,
-         length_percentile: float | None = None, prior_file: Path | None = None) -> Path:
+def run_stage(config: Config, run_dir: Path) -> Path:
     """Run the limb stage on a run folder; returns the motion.json written."""
+    prior, basis_size, height_m, program = config.prior, config.basis_size, config.height_m, config.program
+    length_percentile = config.length_percentile
     import numpy as np
-    from artraj.candidates import MissPolicy
-    from artraj.limbs import Program, default_options, reconstruct_limbs
-    from artraj.priors import PriorKind
+    from artraj.limbs import default_options, reconstruct_limbs
     from artraj.skeleton import JOINTS, TORSO
     from . import checks
     from .errors import InputError
@@ -96,17 +110,18 @@ def main(run_dir: Path, *, prior: str = "learned", basis_size: int | None = None
     if prior == "learned":
         from .prior import load_prior
 
-        extra["pose_prior"] = load_prior(prior_file)
+        extra["pose_prior"] = load_prior(config.prior_file)
     if length_percentile is not None:
         extra["length_percentile"] = length_percentile
     try:
-        opts = default_options(PriorKind(prior), k=basis_size, miss_policy=MissPolicy(miss_policy), refine=refine,
+        opts = default_options(prior, k=basis_size, miss_policy=config.miss_policy, refine=not config.no_refine,
                                **extra)
     except ValueError as e:
         raise InputError(f"option: {e}") from None
     t0 = time.perf_counter()
     motion, results = reconstruct_limbs(cams, kp, root, skel, opts, height_m=height_m)
     motion.diagnostics["seconds"] = round(time.perf_counter() - t0, 3)
+    motion.diagnostics["config"] = config_to_dict(config)  # the [limbs] options as given (options: the core's)
     out = write_motion(run.motion, motion)
     write_motion(run.motion_limbs, motion)
     for r in results:
@@ -128,7 +143,5 @@ def _reorder(kp):
 
 
 def run(args: argparse.Namespace) -> int:
-    main(args.run, prior=args.prior, basis_size=args.basis_size, height_m=args.height_m,
-         miss_policy=args.miss_policy, refine=not args.no_refine, program=args.program,
-         length_percentile=args.length_percentile, prior_file=args.prior_file)
+    run_stage(config_from_args(Config, args), args.run)
     return 0

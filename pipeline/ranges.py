@@ -33,6 +33,8 @@ POSITION_ABS = 1e5
 BONE_LENGTH_M = (0.02, 1.5)
 #: a person's height, metres
 HEIGHT_M = (0.5, 2.5)
+#: the subject's height when it is not given, metres: an adult's (the stages' --height-m default)
+DEFAULT_HEIGHT_M = 1.70
 #: a joint's marginal standard deviation (``sigma_m``), metres
 SIGMA_M_MAX = 1e3
 

@@ -32,25 +32,59 @@ import argparse
 import hashlib
 import logging
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
+from enum import StrEnum
 from pathlib import Path
+
+from .options import add_dataclass_arguments, config_from_args, config_to_dict, option
+from .ranges import DEFAULT_HEIGHT_M
 
 HELP = "reconstruct the torso and align it to the world, in metres"
 log = logging.getLogger(__name__)
 
 
+class Floor(StrEnum):
+    """Whether the scale may come from a floor plane."""
+
+    AUTO = "auto"  # a floor plane among the SfM points in RUN/sfm, when there is one
+    NONE = "none"
+
+
+class Up(StrEnum):
+    """The world's up for a stationary camera without one."""
+
+    AUTO = "auto"  # the scene's vertical lines in RUN/frames, else the spine
+    LINES = "lines"
+    SPINE = "spine"
+
+
+class KeypointDefinition(StrEnum):
+    """Where the keypoints sit on the body."""
+
+    AUTO = "auto"  # from keypoints2d.json's detector record; joint-centres when there is none
+    JOINT_CENTRES = "joint-centres"
+    MEDIAPIPE = "mediapipe"
+    COCO = "coco"
+
+
+@dataclass(frozen=True, kw_only=True)
+class Config:
+    """The root stage's options: ``artraj root``'s flags, the ``[root]`` table of a configuration."""
+
+    height_m: float | None = option(None, "subject height in metres, for lengths not in skeleton.json "
+                                          f"(default {DEFAULT_HEIGHT_M:.2f})")
+    floor: Floor = option(Floor.AUTO, "look for a floor plane among the SfM points in RUN/sfm (default) or not")
+    up: Up = option(Up.AUTO, "the world's up for a stationary camera without one: auto (the scene's vertical lines "
+                             "in RUN/frames, else the spine), lines, or spine (default auto)")
+    keypoints: KeypointDefinition = option(KeypointDefinition.AUTO,
+                                           "where the keypoints sit on the body: auto (from keypoints2d.json's "
+                                           "detector record; joint-centres when there is none), or as named "
+                                           "(default auto)")
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("run", type=Path, help="run folder")
-    p.add_argument("--height-m", type=float, default=None,
-                   help="subject height in metres, for lengths not in skeleton.json (default 1.70)")
-    p.add_argument("--floor", choices=["auto", "none"], default="auto",
-                   help="look for a floor plane among the SfM points in RUN/sfm (default) or not")
-    p.add_argument("--up", choices=["auto", "lines", "spine"], default="auto",
-                   help="the world's up for a stationary camera without one: auto (the scene's vertical lines "
-                        "in RUN/frames, else the spine), lines, or spine (default auto)")
-    p.add_argument("--keypoints", choices=["auto", "joint-centres", "mediapipe", "coco"], default="auto",
-                   help="where the keypoints sit on the body: auto (from keypoints2d.json's detector record; "
-                        "joint-centres when there is none), or as named (default auto)")
+    add_dataclass_arguments(p, Config)
 
 
 def _sha256(path: Path) -> str:
@@ -137,7 +171,7 @@ def up_from_lines(run_dir: Path, cams, kp, rough_up_world, n_images: int = 6):
 
 #: adult height when none is given: a population's mean and standard deviation (metres); the torso's
 #: depth scales with it, so its relative uncertainty is the depth's
-ASSUMED_HEIGHT_M, ASSUMED_HEIGHT_SD_M = 1.70, 0.09
+ASSUMED_HEIGHT_M, ASSUMED_HEIGHT_SD_M = DEFAULT_HEIGHT_M, 0.09
 
 
 def _height_record(given, height_m: float, height_given: bool, skeleton_path: Path) -> dict:
@@ -168,10 +202,10 @@ def _height_record(given, height_m: float, height_given: bool, skeleton_path: Pa
             "depth_uncertainty_pct": round(100 * ASSUMED_HEIGHT_SD_M / ASSUMED_HEIGHT_M, 1)}
 
 
-def main(run_dir: Path, *, height_m: float | None = None, floor: str = "auto", up: str = "auto",
-         keypoints: str = "auto") -> Path:
-    """Run the root stage on a run folder; returns the root.json written. ``height_m`` None: not
-    given (1.70 m assumed, and said so with its uncertainty)."""
+def run_stage(config: Config, run_dir: Path) -> Path:
+    """Run the root stage on a run folder; returns the root.json written. ``config.height_m`` None: not
+    given (``ASSUMED_HEIGHT_M`` assumed, and said so with its uncertainty)."""
+    height_m, floor, up, keypoints = config.height_m, config.floor, config.up, config.keypoints
     from .checks import root_stage
 
     height_given = height_m is not None
@@ -262,6 +296,7 @@ def main(run_dir: Path, *, height_m: float | None = None, floor: str = "auto", u
     seconds = time.perf_counter() - t0
 
     diag["cameras_source"] = cams_path.name
+    diag["config"] = config_to_dict(config)  # the [root] options as given
     diag["seconds"] = round(seconds, 3)
     diag["skeleton_given_m"] = None if given is None else [None if not np.isfinite(v) else float(v) for v in given]
 
@@ -298,5 +333,5 @@ def main(run_dir: Path, *, height_m: float | None = None, floor: str = "auto", u
 
 
 def run(args: argparse.Namespace) -> int:
-    main(args.run, height_m=args.height_m, floor=args.floor, up=args.up, keypoints=args.keypoints)
+    run_stage(config_from_args(Config, args), args.run)
     return 0

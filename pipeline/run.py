@@ -23,7 +23,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", type=Path, help="TOML file: a table per stage, long option names as keys")
     p.add_argument("--set", action="append", default=[], metavar="STAGE.OPTION=VALUE",
                    help="override one option, e.g. --set limbs.prior=none (repeatable)")
-    p.add_argument("--height-m", type=float, help="subject height in metres (root and limbs)")
+    p.add_argument("--height-m", type=float, help="subject height in metres (root, limbs and export)")
     p.add_argument("--from", dest="from_stage", choices=STAGE_NAMES, help="run again from this stage on")
     p.add_argument("--only", choices=STAGE_NAMES, help="run just this stage")
     p.add_argument("--force", action="store_true", help="run every stage even if nothing changed")
@@ -36,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
 
     sets = list(args.set)
     if args.height_m is not None:
-        sets += [f"root.height-m={args.height_m}", f"limbs.height-m={args.height_m}"]
+        sets += [f"{stage}.height-m={args.height_m}" for stage in ("root", "limbs", "export")]
     cfg = resolve_config(args.config, sets)
     t0 = time.perf_counter()
     try:

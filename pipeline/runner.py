@@ -1,8 +1,8 @@
 """The pipeline runner behind ``artraj run``: stages in order, skipped when nothing changed.
 
-Every stage is run through the same command-line entry point as
-``artraj STAGE RUN ...`` (so nothing is implemented twice and a stage behaves
-the same alone or chained). The runner:
+Every stage is run through the same entry point as ``artraj STAGE RUN ...``:
+its module's ``run_stage(config, RUN)`` with its ``Config`` (so nothing is
+implemented twice and a stage behaves the same alone or chained). The runner:
 
 - prepares RUN from INPUT (never modifying INPUT): copies the video or the
   image frames, intrinsics.json, skeleton.json and cameras.json when given,
@@ -19,18 +19,18 @@ the same alone or chained). The runner:
 - records each stage's seconds in ``RUN/timings.json`` (:mod:`pipeline.timings`) and writes
   ``RUN/config.toml`` (the configuration used).
 
-Configuration: each stage's options and their defaults are its command-line
-options (one definition, in the stage's ``add_arguments``); a TOML file has a
-table per stage with the long option names as keys, e.g.
-``[limbs] prior = "none"``; ``--set limbs.prior=none`` and the run's own flags
-override the file.
+Configuration: each stage's options and their defaults are the fields of its
+``Config`` dataclass (one definition; the command-line flags are made from it,
+:mod:`pipeline.options`); a TOML file has a table per stage with the long
+option names as keys, e.g. ``[limbs] prior = "none"``; ``--set
+limbs.prior=none`` and the run's own flags override the file.
 """
 
 from __future__ import annotations
 
-import argparse
 import functools
 import hashlib
+import importlib
 import json
 import math
 import logging
@@ -42,6 +42,7 @@ from typing import Any
 
 from .atomic import write_text_atomic
 from .errors import InputError
+from .options import config_from_dict, config_to_dict
 from .timings import record_stage
 
 log = logging.getLogger(__name__)
@@ -81,38 +82,28 @@ STAGE_NAMES = tuple(s.name for s in STAGES)
 # --- configuration ----------------------------------------------------------
 
 
-@functools.cache
-def _stage_parsers() -> dict[str, argparse.ArgumentParser]:
-    """Each available stage's own argument parser (the CLI's), built once."""
-    from .cli import build_parser
+#: {stage: its Config}: the resolved options of every stage but prepare
+Configuration = dict[str, Any]
 
-    parser = build_parser()
-    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))  # noqa: SLF001
-    return {stage: sub.choices[stage] for stage in STAGE_NAMES[1:] if stage in sub.choices}
+
+@functools.cache
+def stage_modules() -> dict[str, Any]:
+    """{stage: its module} (``pipeline.cli.COMMANDS``) for every stage but prepare, imported once."""
+    from .cli import COMMANDS
+
+    return {stage: importlib.import_module(COMMANDS[stage][0]) for stage in STAGE_NAMES[1:]}
 
 
 def stage_defaults() -> dict[str, dict[str, Any]]:
-    """{stage: {option: default}} from each available stage's own argument parser."""
-    out: dict[str, dict[str, Any]] = {}
-    for stage, stage_parser in _stage_parsers().items():
-        opts: dict[str, Any] = {}
-        for a in stage_parser._actions:  # noqa: SLF001
-            if not a.option_strings or a.dest in ("help", "out"):
-                continue
-            long = max(a.option_strings, key=len).lstrip("-")
-            default = a.default
-            if isinstance(default, Path):
-                default = str(default)
-            opts[long] = default
-        out[stage] = opts
-    return out
+    """{stage: {option: default}}: each stage's ``Config()`` as its TOML table."""
+    return {stage: config_to_dict(module.Config()) for stage, module in stage_modules().items()}
 
 
-def resolve_config(toml_path: Path | None, overrides: list[str]) -> dict[str, dict[str, Any]]:
-    """Defaults, then the TOML file, then ``stage.option=value`` overrides; unknown keys are errors."""
+def resolve_config(toml_path: Path | None, overrides: list[str]) -> Configuration:
+    """Defaults, then the TOML file, then ``stage.option=value`` overrides; unknown keys and bad values are errors."""
     import tomllib
 
-    cfg = stage_defaults()
+    cfg = {stage: module.Config() for stage, module in stage_modules().items()}
     layers: list[tuple[str, dict]] = []
     if toml_path is not None:
         try:
@@ -136,13 +127,13 @@ def resolve_config(toml_path: Path | None, overrides: list[str]) -> dict[str, di
                 raise InputError(f"{where}: [{stage}]: unknown stage; expected one of {', '.join(cfg)}")
             if not isinstance(table, dict):
                 raise InputError(f"{where}: {stage}: expected a table of options")
-            for opt, value in table.items():
-                name = opt.replace("_", "-")
-                if name not in cfg[stage]:
-                    raise InputError(f"{where}: {stage}.{opt}: unknown option; expected one of "
-                                     f"{', '.join(cfg[stage])}")
-                cfg[stage][name] = value
+            cfg[stage] = config_from_dict(type(cfg[stage]), table, where=f"{where}: {stage}", base=cfg[stage])
     return cfg
+
+
+def stage_options(cfg: Configuration, stage: str) -> dict[str, Any]:
+    """A stage's resolved options as its TOML table ({} for prepare, which has none): what its stamp hashes."""
+    return config_to_dict(cfg[stage]) if stage in cfg else {}
 
 
 def _parse_value(text: str) -> Any:
@@ -154,37 +145,30 @@ def _parse_value(text: str) -> Any:
         return text
 
 
-def to_toml(cfg: dict[str, dict[str, Any]]) -> str:
+def to_toml(cfg: Configuration) -> str:
     """The configuration as TOML (options left at None are written as comments)."""
     lines = ["# artraj configuration (artraj config --print); one table per stage, long option names as keys"]
-    for stage, opts in cfg.items():
+    for stage in cfg:
         lines += ["", f"[{stage}]"]
-        for k, v in opts.items():
+        for k, v in stage_options(cfg, stage).items():
             lines.append(f"# {k} = (unset)" if v is None else f"{k} = {json.dumps(v)}")
     return "\n".join(lines) + "\n"
 
 
-def stage_argv(stage: str, run_dir: Path, opts: dict[str, Any]) -> list[str]:
-    """The ``artraj`` argument list of a stage from its resolved options."""
-    actions = {max(a.option_strings, key=len).lstrip("-"): a
-               for a in _stage_parsers()[stage]._actions if a.option_strings}  # noqa: SLF001
-    argv = [stage, str(run_dir)]
-    for k, v in opts.items():
-        a = actions[k]
-        if v is None or v == a.default:
-            continue
-        flag = f"--{k}"
-        if isinstance(a, argparse._StoreTrueAction):  # noqa: SLF001
-            if v:
-                argv.append(flag)
-        elif isinstance(a, argparse._StoreFalseAction):  # noqa: SLF001
-            if not v:
-                argv.append(flag)
-        elif isinstance(v, list):
-            argv += [flag, ",".join(map(str, v))]
-        else:
-            argv += [flag, str(v)]
-    return argv
+def call_stage(stage: str, config: Any, run_dir: Path) -> int:
+    """Run one stage on RUN with its Config, its outputs one unit; its exit status as ``artraj STAGE``'s.
+
+    An input error, a refused write or Ctrl-C is printed as ``artraj STAGE``
+    prints it (:func:`pipeline.cli.report_errors`) and is its status (2, 1, 130).
+    """
+    from .atomic import one_unit
+    from .cli import report_errors
+
+    def unit() -> None:
+        with one_unit(run_dir):
+            stage_modules()[stage].run_stage(config, run_dir)
+
+    return report_errors(stage, unit)
 
 
 # --- preparing RUN from INPUT ----------------------------------------------
@@ -373,7 +357,7 @@ def _is_current(stage: Stage, done: dict, stamp: str, run_dir: Path, found: Inpu
         _file_sha(run_dir / o) == h for o, h in done.get("owned", {}).items())
 
 
-def pending_stages(input_path: Path, run_dir: Path, cfg: dict[str, dict[str, Any]]) -> list[str]:
+def pending_stages(input_path: Path, run_dir: Path, cfg: Configuration) -> list[str]:
     """The stages ``artraj run INPUT --out RUN`` would run now; empty when RUN is up to date.
 
     The same stamps and checks as the run itself, read only (no lock, nothing
@@ -388,13 +372,13 @@ def pending_stages(input_path: Path, run_dir: Path, cfg: dict[str, dict[str, Any
     for stage in STAGES:
         if applicable(stage.name, run_dir, found):
             continue
-        previous = stamp = _stamp(stage.name, cfg.get(stage.name, {}), previous, _version())
+        previous = stamp = _stamp(stage.name, stage_options(cfg, stage.name), previous, _version())
         if not _is_current(stage, state.get(stage.name, {}), stamp, run_dir, found):
             pending.append(stage.name)
     return pending
 
 
-def run_pipeline(input_path: Path, run_dir: Path, cfg: dict[str, dict[str, Any]], *, from_stage: str | None = None,
+def run_pipeline(input_path: Path, run_dir: Path, cfg: Configuration, *, from_stage: str | None = None,
                  only: str | None = None, force: bool = False) -> list[dict]:
     """Run the stages under RUN's lock; returns one row per stage {name, status, seconds}.
 
@@ -419,10 +403,8 @@ def run_pipeline(input_path: Path, run_dir: Path, cfg: dict[str, dict[str, Any]]
         return _run_stages(found, run_dir, cfg, from_stage, only, force)
 
 
-def _run_stages(found: InputFiles, run_dir: Path, cfg: dict[str, dict[str, Any]], from_stage: str | None,
+def _run_stages(found: InputFiles, run_dir: Path, cfg: Configuration, from_stage: str | None,
                 only: str | None, force: bool) -> list[dict]:
-    from .cli import main as cli_main
-
     write_text_atomic(run_dir / "config.toml", to_toml(cfg))
     state = _load_state(run_dir)
     rows: list[dict] = []
@@ -433,8 +415,7 @@ def _run_stages(found: InputFiles, run_dir: Path, cfg: dict[str, dict[str, Any]]
         if why_not:
             rows.append({"name": stage.name, "status": f"left out ({why_not})", "seconds": 0.0})
             continue
-        opts = cfg.get(stage.name, {})
-        stamp = _stamp(stage.name, opts, previous, _version())
+        stamp = _stamp(stage.name, stage_options(cfg, stage.name), previous, _version())
         previous = stamp
         owned = () if stage.name == "prepare" and found.keypoints is None else stage.owned
         wanted = (only is None or only == stage.name)
@@ -452,7 +433,7 @@ def _run_stages(found: InputFiles, run_dir: Path, cfg: dict[str, dict[str, Any]]
         if stage.name == "prepare":
             prepare(found, run_dir)
         else:
-            code = cli_main(stage_argv(stage.name, run_dir, opts))
+            code = call_stage(stage.name, cfg[stage.name], run_dir)
             if code:
                 raise StageFailed(stage.name, f"exit {code} (its message is above); outputs of earlier stages "
                                               f"are kept in {run_dir}; fix it and run again to resume here", code)

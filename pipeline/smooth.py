@@ -25,46 +25,68 @@ from __future__ import annotations
 import argparse
 import logging
 import time
+from dataclasses import dataclass
 from pathlib import Path
+
+from artraj.smoothing import SmoothingOptions
+
+from .options import add_dataclass_arguments, config_from_args, config_to_dict, option
 
 HELP = "smooth the 3D joints with a GTSAM factor graph"
 log = logging.getLogger(__name__)
 
+_D = SmoothingOptions()  # the defaults are the core's
+
+
+@dataclass(frozen=True, kw_only=True)
+class Config:
+    """The smoothing stage's options: ``artraj smooth``'s flags, the ``[smooth]`` table of a configuration."""
+
+    smoothing: float = option(_D.smoothing, "smoothing factor: divides the jerk sigma; 0 = no smoothness factors "
+                                            "(default %(default)g)")
+    sigma_px: float = option(_D.sigma_px, "keypoint noise, pixels (default %(default)g)")
+    sigma_jerk: float = option(_D.sigma_jerk_mps3, "joint jerk sigma at smoothing 1, m/s^3 (default %(default)g)")
+    jerk_huber_k: float = option(_D.jerk_huber_k, "Huber threshold of the jerk, in jerk sigmas; 0 = plain least "
+                                                  "squares (default %(default)g)")
+    jerk_reweights: int = option(_D.jerk_reweights, "re-solves with the jerk's Huber weights updated "
+                                                    "(default %(default)s)")
+    huber_k: float = option(_D.huber_k, "Huber threshold of the reprojection, in sigma-px (default %(default)g)")
+    sigma_bone_m: float = option(_D.sigma_bone_m, "bone-length sigma, metres (default %(default)g)")
+    sigma_prior_m: float = option(_D.sigma_prior_m, "prior to the limb result where it has no sigma_m, metres "
+                                                    "(default %(default)g)")
+    prior_noise_factor: float = option(_D.prior_noise_factor,
+                                       "prior to the limb result at least this many times its own measured "
+                                       "frame-to-frame noise; 0 = always --sigma-prior-m (default %(default)g)")
+    no_marginals: bool = option(False, "skip the marginal standard deviations")
+    free_points: bool = option(False, "smooth free 3-D points with soft bone lengths (--sigma-bone-m) instead of "
+                                      "the rigid skeleton (joint rotations, one length per bone); motion.json then "
+                                      "has no rotations")
+
+    def smoothing_options(self) -> SmoothingOptions:
+        """The core's options (its other fields at their defaults); a value it refuses is an InputError."""
+        from .errors import InputError
+
+        try:
+            return SmoothingOptions(smoothing=self.smoothing, sigma_px=self.sigma_px,
+                                    sigma_jerk_mps3=self.sigma_jerk, jerk_huber_k=self.jerk_huber_k,
+                                    jerk_reweights=self.jerk_reweights, huber_k=self.huber_k,
+                                    prior_noise_factor=self.prior_noise_factor, sigma_bone_m=self.sigma_bone_m,
+                                    sigma_prior_m=self.sigma_prior_m, marginals=not self.no_marginals,
+                                    rigid=not self.free_points)
+        except ValueError as e:
+            raise InputError(f"option: {e}") from None
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from artraj.smoothing import SmoothingOptions
-
-    d = SmoothingOptions()
     p.add_argument("run", type=Path, help="run folder")
-    p.add_argument("--smoothing", type=float, default=d.smoothing,
-                   help=f"smoothing factor: divides the jerk sigma; 0 = no smoothness factors (default {d.smoothing:g})")
-    p.add_argument("--sigma-px", type=float, default=d.sigma_px, help=f"keypoint noise, pixels (default {d.sigma_px:g})")
-    p.add_argument("--sigma-jerk", type=float, default=d.sigma_jerk_mps3,
-                   help=f"joint jerk sigma at smoothing 1, m/s^3 (default {d.sigma_jerk_mps3:g})")
-    p.add_argument("--jerk-huber-k", type=float, default=d.jerk_huber_k,
-                   help=f"Huber threshold of the jerk, in jerk sigmas; 0 = plain least squares (default {d.jerk_huber_k:g})")
-    p.add_argument("--jerk-reweights", type=int, default=d.jerk_reweights,
-                   help=f"re-solves with the jerk's Huber weights updated (default {d.jerk_reweights})")
-    p.add_argument("--huber-k", type=float, default=d.huber_k,
-                   help=f"Huber threshold of the reprojection, in sigma-px (default {d.huber_k:g})")
-    p.add_argument("--sigma-bone-m", type=float, default=d.sigma_bone_m,
-                   help=f"bone-length sigma, metres (default {d.sigma_bone_m:g})")
-    p.add_argument("--sigma-prior-m", type=float, default=d.sigma_prior_m,
-                   help=f"prior to the limb result where it has no sigma_m, metres (default {d.sigma_prior_m:g})")
-    p.add_argument("--prior-noise-factor", type=float, default=d.prior_noise_factor,
-                   help="prior to the limb result at least this many times its own measured frame-to-frame noise; "
-                        f"0 = always --sigma-prior-m (default {d.prior_noise_factor:g})")
-    p.add_argument("--no-marginals", action="store_true", help="skip the marginal standard deviations")
-    p.add_argument("--free-points", action="store_true",
-                   help="smooth free 3-D points with soft bone lengths (--sigma-bone-m) instead of the rigid "
-                        "skeleton (joint rotations, one length per bone); motion.json then has no rotations")
+    add_dataclass_arguments(p, Config)
 
 
-def main(run_dir: Path, options=None) -> Path:
+def run_stage(config: Config, run_dir: Path) -> Path:
     """Smooth a run folder's limb result; returns the motion.json written."""
     import numpy as np
     from artraj.skeleton import bone_lengths_from_positions
-    from artraj.smoothing import SmoothingOptions, smooth_motion
+    from artraj.smoothing import smooth_motion
     from artraj.tracks import Keypoints2D
     from .atomic import write_bytes_atomic
     from .errors import InputError
@@ -74,7 +96,7 @@ def main(run_dir: Path, options=None) -> Path:
     from .timings import record_stage
 
     t0 = time.perf_counter()
-    options = options or SmoothingOptions()
+    options = config.smoothing_options()
     run = RunFolder(run_dir)
     # motion.json without diagnostics.smoothing is a fresh limb result (the limb stage writes motion.json):
     # it becomes motion_limbs.json, replacing an older one. A smoothed motion.json is never taken as input.
@@ -127,6 +149,7 @@ def main(run_dir: Path, options=None) -> Path:
                 lengths[i] = skel.length(j)
 
     result = smooth_motion(limbs, cams, kp, lengths, options)
+    result.diagnostics["config"] = config_to_dict(config)  # the [smooth] options as given (options: the core's)
     out = write_motion(run.motion, result.motion, result.rig)
     seconds = time.perf_counter() - t0
     record_stage(run.root, "smooth", seconds)
@@ -147,15 +170,5 @@ def main(run_dir: Path, options=None) -> Path:
 
 
 def run(args: argparse.Namespace) -> int:
-    from artraj.smoothing import SmoothingOptions
-    from .errors import InputError
-
-    try:
-        options = SmoothingOptions(smoothing=args.smoothing, sigma_px=args.sigma_px, sigma_jerk_mps3=args.sigma_jerk,
-                                   jerk_huber_k=args.jerk_huber_k, jerk_reweights=args.jerk_reweights,
-                                   huber_k=args.huber_k, prior_noise_factor=args.prior_noise_factor, sigma_bone_m=args.sigma_bone_m, sigma_prior_m=args.sigma_prior_m,
-                                   marginals=not args.no_marginals, rigid=not args.free_points)
-    except ValueError as e:
-        raise InputError(f"option: {e}") from None
-    main(args.run, options)
+    run_stage(config_from_args(Config, args), args.run)
     return 0

@@ -19,7 +19,11 @@ from __future__ import annotations
 
 import argparse
 import logging
+from dataclasses import dataclass
 from pathlib import Path
+
+from ..options import add_dataclass_arguments, config_from_args, option
+from ..ranges import DEFAULT_HEIGHT_M
 
 HELP = "write BVH and glTF (GLB) files"
 log = logging.getLogger(__name__)
@@ -32,30 +36,34 @@ AXES: dict[str, tuple[float, float, float]] = {
 }
 
 
+@dataclass(frozen=True, kw_only=True)
+class Config:
+    """The export stage's options: ``artraj export``'s flags, the ``[export]`` table of a configuration."""
+
+    format: str = option(",".join(FORMATS), "comma-separated list of bvh, glb (default: both)")
+    motion: Path | None = option(None, "motion file to export (default: RUN/motion.json)")
+    skeleton: Path | None = option(None, "skeleton file (default: RUN/skeleton.json)")
+    units: str = option("m", "BVH length unit (default m)", choices=tuple(UNIT_SCALE))
+    up: str = option("y", "BVH up axis (default y, Blender's importer default)", choices=("y", "z"))
+    world_up: str = option("auto", "up in the motion's world: auto (cameras.json up_world, else +y), "
+                                   "x, y, z, -x, -y, -z, or 'X,Y,Z'")
+    stretch: bool = option(False, "solve the rotations from the positions and give joints whose distance to their "
+                                  "parent varies per-frame translations (raw motion capture), even when motion.json "
+                                  "has the smoothing stage's rigid skeleton (by default that is written as it is: "
+                                  "fixed offsets, rotations only)")
+    rigid: bool = option(False, "for a motion without a rigid skeleton: rotations only, never stretch translations "
+                                "(joints whose distance to their parent varies are then placed at the skeleton's "
+                                "bone length)")
+    stretch_tol_mm: float = option(0.5, "a joint whose offset from its parent departs from the rest pose by more "
+                                        "than this gets per-frame translations (default %(default)s mm)")
+    height_m: float = option(DEFAULT_HEIGHT_M, "subject height for bone lengths known neither from skeleton.json "
+                                               "nor from the motion")
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("run", type=Path, help="run folder")
-    p.add_argument("--format", default="bvh,glb", help="comma-separated list of bvh, glb (default: both)")
-    p.add_argument("--motion", type=Path, default=None, help="motion file to export (default: RUN/motion.json)")
-    p.add_argument("--skeleton", type=Path, default=None, help="skeleton file (default: RUN/skeleton.json)")
+    add_dataclass_arguments(p, Config)
     p.add_argument("--out", type=Path, default=None, help="output folder (default: RUN/export)")
-    p.add_argument("--units", choices=list(UNIT_SCALE), default="m", help="BVH length unit (default m)")
-    p.add_argument("--up", choices=["y", "z"], default="y", help="BVH up axis (default y, Blender's importer default)")
-    p.add_argument("--world-up", default="auto",
-                   help="up in the motion's world: auto (cameras.json up_world, else +y), "
-                        "x, y, z, -x, -y, -z, or 'X,Y,Z'")
-    p.add_argument("--stretch", action="store_true",
-                   help="solve the rotations from the positions and give joints whose distance to their parent "
-                        "varies per-frame translations (raw motion capture), even when motion.json has the "
-                        "smoothing stage's rigid skeleton (by default that is written as it is: fixed offsets, "
-                        "rotations only)")
-    p.add_argument("--rigid", action="store_true",
-                   help="for a motion without a rigid skeleton: rotations only, never stretch translations (joints "
-                        "whose distance to their parent varies are then placed at the skeleton's bone length)")
-    p.add_argument("--stretch-tol-mm", type=float, default=0.5,
-                   help="a joint whose offset from its parent departs from the rest pose by more than this gets "
-                        "per-frame translations (default 0.5 mm)")
-    p.add_argument("--height-m", type=float, default=1.70,
-                   help="subject height for bone lengths known neither from skeleton.json nor from the motion")
 
 
 def _world_up(text: str, cameras_path: Path):
@@ -115,11 +123,12 @@ def _skeleton_lengths(skel, motion, height_m: float):
     return lengths, X
 
 
-def main(run_dir: Path, *, formats: tuple[str, ...] = FORMATS, motion_path: Path | None = None,
-         skeleton_path: Path | None = None, out_dir: Path | None = None, units: str = "m", up: str = "y",
-         world_up: str = "auto", rigid: bool = False, stretch_tol_mm: float = 0.5,
-         height_m: float = 1.70, stretch: bool = False) -> dict[str, Path]:
-    """Export a run's motion; returns {format: path written}."""
+def run_stage(config: Config, run_dir: Path, *, out_dir: Path | None = None) -> dict[str, Path]:
+    """Export a run's motion into ``out_dir`` (default RUN/export); returns {format: path written}."""
+    formats = tuple(f.strip().lower() for f in config.format.split(",") if f.strip())
+    motion_path, skeleton_path, units, up, world_up = config.motion, config.skeleton, config.units, config.up, \
+        config.world_up
+    rigid, stretch, stretch_tol_mm, height_m = config.rigid, config.stretch, config.stretch_tol_mm, config.height_m
     import numpy as np
     from artraj.retarget import exact_mask, rest_pose, solve_animation
     from artraj.skeleton import JOINTS, PARENTS
@@ -243,8 +252,5 @@ def rig_animation(rig, root_world, R_file_world, up: str, scale: float):
 
 
 def run(args: argparse.Namespace) -> int:
-    formats = tuple(f.strip().lower() for f in args.format.split(",") if f.strip())
-    main(args.run, formats=formats, motion_path=args.motion, skeleton_path=args.skeleton, out_dir=args.out,
-         units=args.units, up=args.up, world_up=args.world_up, rigid=args.rigid,
-         stretch_tol_mm=args.stretch_tol_mm, height_m=args.height_m, stretch=args.stretch)
+    run_stage(config_from_args(Config, args), args.run, out_dir=args.out)
     return 0

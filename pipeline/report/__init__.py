@@ -22,7 +22,10 @@ from __future__ import annotations
 
 import argparse
 import logging
+from dataclasses import dataclass
 from pathlib import Path
+
+from ..options import add_dataclass_arguments, config_from_args, option
 
 HELP = "write an HTML report of a run"
 log = logging.getLogger(__name__)
@@ -43,11 +46,17 @@ THREE_FILES: dict[str, str] = {
 FILES_DIR = "report_files"
 
 
+@dataclass(frozen=True, kw_only=True)
+class Config:
+    """The report stage's options: ``artraj report``'s flags, the ``[report]`` table of a configuration."""
+
+    frames: int = option(6, "how many frames to show with keypoint overlays (default %(default)s)")
+    three_dir: Path | None = option(None, f"the three npm package to copy from (default {THREE_DIR})")
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("run", type=Path, help="run folder")
-    p.add_argument("--frames", type=int, default=6, help="how many frames to show with keypoint overlays (default 6)")
-    p.add_argument("--three-dir", type=Path, default=None,
-                   help=f"the three npm package to copy from (default {THREE_DIR})")
+    add_dataclass_arguments(p, Config)
 
 
 def check_three(three_dir: Path) -> None:
@@ -59,8 +68,9 @@ def check_three(three_dir: Path) -> None:
         raise InputError(f"{three_dir}: three.js files missing ({', '.join(missing)}); install them with {INSTALL_HINT}")
 
 
-def main(run_dir: Path, *, n_overlays: int = 6, three_dir: Path | None = None) -> Path:
+def run_stage(config: Config, run_dir: Path) -> Path:
     """Write ``RUN/export/report.html`` and its ``report_files/``; returns the HTML path."""
+    n_overlays, three_dir = config.frames, config.three_dir
     import shutil
 
     from ..atomic import replace_dir, temp_path_for, write_text_atomic
@@ -95,7 +105,7 @@ def main(run_dir: Path, *, n_overlays: int = 6, three_dir: Path | None = None) -
 
 
 def run(args: argparse.Namespace) -> int:
-    main(args.run, n_overlays=args.frames, three_dir=args.three_dir)
+    run_stage(config_from_args(Config, args), args.run)
     return 0
 
 

@@ -59,16 +59,16 @@ def test_killed_run_resumes_at_the_stage_it_was_in(rendered, tmp_path, monkeypat
 
     out = tmp_path / "run"
     cfg = resolve_config(None, [])
-    real = pipeline.limbs.run
+    real = pipeline.limbs.run_stage
 
-    def killed(args):
+    def killed(config, run_dir):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(pipeline.limbs, "run", killed)
+    monkeypatch.setattr(pipeline.limbs, "run_stage", killed)
     with pytest.raises(Exception):
         run_pipeline(rendered, out, cfg)
     assert (out / "root.json").exists() and not (out / "motion.json").exists()
-    monkeypatch.setattr(pipeline.limbs, "run", real)
+    monkeypatch.setattr(pipeline.limbs, "run_stage", real)
     st = _statuses(run_pipeline(rendered, out, cfg))
     assert st["prepare"] == "up to date" and st["root"] == "up to date" and st["limbs"] == "ran"
 
@@ -81,10 +81,10 @@ def test_failing_stage_names_itself_and_keeps_earlier_outputs(rendered, tmp_path
     root_before = (out / "root.json").read_bytes()
     motion_before = (out / "motion.json").read_bytes()
 
-    def fails(args):
+    def fails(config, run_dir):
         raise InputError("something is wrong with the limbs")
 
-    monkeypatch.setattr(pipeline.limbs, "run", fails)
+    monkeypatch.setattr(pipeline.limbs, "run_stage", fails)
     capsys.readouterr()
     assert main(["run", str(rendered), "--out", str(out), "--from", "limbs"]) == 2  # a stage's input error is the run's (exit 2)
     err = capsys.readouterr().err
@@ -97,8 +97,8 @@ def test_config_file_and_overrides(tmp_path, capsys):
     cfg_file = tmp_path / "artraj.toml"
     cfg_file.write_text('[limbs]\nprior = "none"\n[root]\nheight_m = 1.8\n')
     cfg = resolve_config(cfg_file, ["root.height-m=1.6"])
-    assert cfg["limbs"]["prior"] == "none"
-    assert cfg["root"]["height-m"] == 1.6
+    assert cfg["limbs"].prior == "none"
+    assert cfg["root"].height_m == 1.6
     assert main(["config", "--print", "--config", str(cfg_file)]) == 0
     printed = capsys.readouterr().out
     assert 'prior = "none"' in printed and "height-m = 1.8" in printed
