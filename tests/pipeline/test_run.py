@@ -11,7 +11,7 @@ import pytest
 
 from pipeline.cli import main
 from pipeline.errors import InputError
-from pipeline.runner import resolve_config, run_pipeline
+from pipeline.runner import resolve_config, run_pipeline, stage_options
 
 CLIP = Path(__file__).resolve().parents[2] / "data_samples" / "mocap" / "cmu131_01_walk_bvh11.bvh"
 
@@ -39,6 +39,10 @@ def test_run_then_nothing_changed_skips_everything(rendered, tmp_path):
     assert st["prepare"] == "ran" and st["root"] == "ran" and st["limbs"] == "ran"
     assert st["cameras"].startswith("left out") and st["frames"].startswith("left out")
     assert (out / "motion.json").exists() and (out / "timings.json").exists() and (out / "config.toml").exists()
+    # the stages record their options as resolved (the tables of config.toml)
+    diag = json.loads((out / "motion.json").read_text())["diagnostics"]
+    assert diag["config"] == stage_options(cfg, "limbs") and diag["smoothing"]["config"] == stage_options(cfg, "smooth")
+    assert json.loads((out / "root.json").read_text())["diagnostics"]["config"] == stage_options(cfg, "root")
     t0 = time.perf_counter()
     rows = run_pipeline(rendered, out, cfg)
     assert time.perf_counter() - t0 < 5.0
