@@ -88,10 +88,11 @@ Configuration = dict[str, Any]
 
 @functools.cache
 def stage_modules() -> dict[str, Any]:
-    """{stage: its module} (``pipeline.cli.COMMANDS``) for every stage but prepare, imported once."""
-    from .cli import COMMANDS
+    """{stage: its module} (``pipeline.cli.COMMANDS``) for every stage but prepare in this checkout, imported once."""
+    from .cli import available_commands
 
-    return {stage: importlib.import_module(COMMANDS[stage][0]) for stage in STAGE_NAMES[1:]}
+    commands = available_commands()
+    return {stage: importlib.import_module(commands[stage][0]) for stage in STAGE_NAMES[1:] if stage in commands}
 
 
 def stage_defaults() -> dict[str, dict[str, Any]]:
