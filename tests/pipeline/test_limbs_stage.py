@@ -86,12 +86,13 @@ def test_root_lacking_a_parent_joint(run_dir, capsys):
 
 
 def test_every_subcommand_has_help(capsys):
-    from pipeline.cli import available_commands
+    from pipeline.cli import available_commands, build_parser
 
     import importlib
 
     names = available_commands()
     assert {"limbs", "synth", "demo", "bench", "root"} <= set(names)
+    build_parser()  # a command whose module does not import fails here, naming it (BrokenCommand)
     for name, (module, _) in names.items():
         mod = importlib.import_module(module)
         assert hasattr(mod, "add_arguments") and hasattr(mod, "run"), module
