@@ -120,8 +120,8 @@ def run_stage(config: Config, run_dir: Path) -> Path:
         raise InputError(f"option: {e}") from None
     t0 = time.perf_counter()
     motion, results = reconstruct_limbs(cams, kp, root, skel, opts, height_m=height_m)
-    motion.diagnostics["seconds"] = round(time.perf_counter() - t0, 3)
     motion.diagnostics["config"] = config_to_dict(config)  # the [limbs] options as given (options: the core's)
+    motion.diagnostics["seconds"] = round(time.perf_counter() - t0, 3)
     out = write_motion(run.motion, motion)
     write_motion(run.motion_limbs, motion)
     for r in results:

@@ -39,14 +39,14 @@ def test_run_then_nothing_changed_skips_everything(rendered, tmp_path):
     assert st["prepare"] == "ran" and st["root"] == "ran" and st["limbs"] == "ran"
     assert st["cameras"].startswith("left out") and st["frames"].startswith("left out")
     assert (out / "motion.json").exists() and (out / "timings.json").exists() and (out / "config.toml").exists()
-    # the stages record their options as resolved (the tables of config.toml)
-    diag = json.loads((out / "motion.json").read_text())["diagnostics"]
-    assert diag["config"] == stage_options(cfg, "limbs") and diag["smoothing"]["config"] == stage_options(cfg, "smooth")
-    assert json.loads((out / "root.json").read_text())["diagnostics"]["config"] == stage_options(cfg, "root")
     t0 = time.perf_counter()
     rows = run_pipeline(rendered, out, cfg)
     assert time.perf_counter() - t0 < 5.0
     assert all(s in ("up to date",) or s.startswith("left out") for s in _statuses(rows).values())
+    # the stages record their options as resolved (the tables of config.toml)
+    diag = json.loads((out / "motion.json").read_text())["diagnostics"]
+    assert diag["config"] == stage_options(cfg, "limbs") and diag["smoothing"]["config"] == stage_options(cfg, "smooth")
+    assert json.loads((out / "root.json").read_text())["diagnostics"]["config"] == stage_options(cfg, "root")
     # a changed option re-runs that stage and the ones after it, not the ones before
     rows = run_pipeline(rendered, out, resolve_config(None, ["limbs.prior=none"]))
     st = _statuses(rows)
