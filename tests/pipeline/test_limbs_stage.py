@@ -90,9 +90,9 @@ def test_every_subcommand_has_help(capsys):
 
     import importlib
 
+    build_parser()  # a command whose module does not import fails here, naming it (BrokenCommand)
     names = available_commands()
     assert {"limbs", "synth", "demo", "bench", "root"} <= set(names)
-    build_parser()  # a command whose module does not import fails here, naming it (BrokenCommand)
     for name, (module, _) in names.items():
         mod = importlib.import_module(module)
         assert hasattr(mod, "add_arguments") and hasattr(mod, "run"), module
