@@ -102,15 +102,17 @@ def main(argv: list[str] | None = None) -> int:
     return report_errors(args.command, _run_command, args)
 
 
-def report_errors(command: str, fn: Callable[..., int | None], *args: Any) -> int:
+def report_errors(command: str, fn: Callable[..., Any], *args: Any) -> int:
     """``fn(*args)``'s exit status, its expected failures printed as one line of ``artraj COMMAND``.
 
-    An InputError (bad input) is 2, Ctrl-C 130, an OSError (the system's
-    fault: a full disk, a read-only folder) 1; anything else is a bug and
-    propagates with its traceback.
+    ``fn`` returns its status, or anything not an int (None, the path a stage
+    wrote) for 0. An InputError (bad input) is 2, Ctrl-C 130, an OSError (the
+    system's fault: a full disk, a read-only folder) 1; anything else is a bug
+    and propagates with its traceback.
     """
     try:
-        return int(fn(*args) or 0)
+        status = fn(*args)
+        return status if isinstance(status, int) else 0
     except InputError as e:
         print(f"artraj {command}: error: {e}", file=sys.stderr)
         return 2

@@ -267,7 +267,8 @@ def prepare(found: InputFiles, run_dir: Path) -> None:
 
 def _copy_inputs(found: InputFiles, run_dir: Path) -> None:
     from .atomic import copy_atomic, replace_dir, temp_path_for
-    from .cli import main as cli_main
+    from .cli import report_errors
+    from .keypoints import import_into
 
     for name, src in found.extras.items():
         copy_atomic(src, run_dir / name)
@@ -287,7 +288,7 @@ def _copy_inputs(found: InputFiles, run_dir: Path) -> None:
     if fmt == "artraj":
         copy_atomic(path, run_dir / "keypoints2d.json")
     else:
-        code = cli_main(["keypoints", str(path), "--format", fmt, "--out", str(run_dir)])
+        code = report_errors("keypoints", import_into, path, run_dir, fmt)
         if code:
             raise StageFailed("prepare", f"converting {path} ({fmt}) failed (exit {code})", code)
 

@@ -55,22 +55,29 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-gap", type=int, default=30, help="frames a followed person may be missing and be found again")
 
 
-def run(args: argparse.Namespace) -> int:
+def import_into(path: Path, run_dir: Path, format: str = "auto", **options: Any) -> Path:
+    """Import a keypoint file as RUN/keypoints2d.json; returns the file written.
+
+    ``options``: those of :func:`import_keypoints` (image size, fps, person, ...).
+    The source format is recorded as the file's ``detector.backend``: the root
+    stage places the torso by the detector's own keypoint definitions
+    (MediaPipe's and COCO's hips are not joint centres).
+    """
     from ..formats import RunFolder, write_keypoints2d
-    from ..synth import parse_size
-    from .convert import import_keypoints
+    from .convert import detect_format, import_keypoints
 
-    kp = import_keypoints(
-        args.input, args.format, run_dir=args.out, image_size=parse_size(args.size) if args.size else None,
-        fps=args.fps, n_frames=args.frames, threshold=args.threshold, person=args.person,
-        first_id=args.first_id, coco_images=args.coco_images, min_iou=args.min_iou, max_gap=args.max_gap,
-    )
-    # the source format is recorded: the root stage places the torso by the detector's own keypoint
-    # definitions (MediaPipe's and COCO's hips are not joint centres)
-    from .convert import detect_format
-
-    fmt = args.format or detect_format(args.input)
-    out = write_keypoints2d(RunFolder(args.out).keypoints2d, kp,
-                            detector={"backend": fmt, "imported_from": Path(args.input).name})
+    kp = import_keypoints(path, format, run_dir=run_dir, **options)
+    fmt = detect_format(path) if format == "auto" else format
+    out = write_keypoints2d(RunFolder(run_dir).keypoints2d, kp,
+                            detector={"backend": fmt, "imported_from": Path(path).name})
     log.info("wrote %s", out)
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..synth import parse_size
+
+    import_into(args.input, args.out, args.format, image_size=parse_size(args.size) if args.size else None,
+                fps=args.fps, n_frames=args.frames, threshold=args.threshold, person=args.person,
+                first_id=args.first_id, coco_images=args.coco_images, min_iou=args.min_iou, max_gap=args.max_gap)
     return 0

@@ -114,6 +114,30 @@ def test_config_file_and_overrides(tmp_path, capsys):
         resolve_config(None, ["nosuch.x=1"])
 
 
+def test_keypoints_of_another_format_are_converted_in_prepare(rendered, tmp_path, capsys):
+    """INPUT's keypoints as CSV: prepare imports them (pipeline.keypoints.import_into) as keypoints2d.json."""
+    doc = json.loads((rendered / "keypoints2d.json").read_text())
+    rows = ["frame,joint,x,y,score"] + [f"{f['index']},{j},{p[0]},{p[1]},1" for f in doc["frames"]
+                                        for j, p in zip(doc["joints"], f["points"]) if p is not None]
+    d = tmp_path / "in"
+    d.mkdir()
+    for name in ("video.mp4", "intrinsics.json", "cameras.json"):
+        if (rendered / name).exists():
+            shutil.copyfile(rendered / name, d / name)
+    shutil.copytree(rendered / "frames", d / "frames")
+    (d / "keypoints.csv").write_text("\n".join(rows) + "\n")
+    st = _statuses(run_pipeline(d, tmp_path / "run", resolve_config(None, []), only="prepare"))
+    assert st["prepare"] == "ran"
+    got = json.loads((tmp_path / "run" / "keypoints2d.json").read_text())
+    assert got["detector"] == {"backend": "csv", "imported_from": "keypoints.csv"}
+    assert len(got["frames"]) == len(doc["frames"])
+    (d / "keypoints.csv").write_text("frame,joint,x,y,score\n0,pelvis,abc,1,1\n")
+    assert main(["run", str(d), "--out", str(tmp_path / "run2"), "--only", "prepare"]) == 2
+    err = capsys.readouterr().err
+    assert "artraj keypoints: error:" in err and "line 2: x 'abc', expected a number" in err
+    assert "stage prepare failed" in err
+
+
 def test_input_without_keypoints_goes_to_the_detector(tmp_path, capsys):
     """No keypoint file: the detect stage runs on the frames; an unreadable frame is its clear error, exit 2."""
     d = tmp_path / "in"
