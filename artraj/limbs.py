@@ -24,7 +24,7 @@ from .priors import (
 )
 from .segments import TAU_FRACTION, decisive_segments, solve_segments
 from .refine import LimbTerm, project_points, refine_level
-from .skeleton import LIMB_JOINTS, PARENTS, TORSO, Skeleton
+from .skeleton import DEFAULT_HEIGHT_M, LIMB_JOINTS, PARENTS, TORSO, Skeleton
 from .spherical import fit_angles, fit_spherical, from_angles, pole_rotation, to_angles
 from .tracks import Keypoints2D, Motion, json_number
 
@@ -448,7 +448,7 @@ def reconstruct_limbs(
     skeleton: Skeleton,
     options: LimbOptions = LimbOptions(),
     *,
-    height_m: float = 1.70,
+    height_m: float = DEFAULT_HEIGHT_M,
 ) -> tuple[Motion, list[LimbResult]]:
     """All artraj15 joints over the sequence, from the root part.
 

@@ -36,7 +36,7 @@ from scipy.spatial.transform import Rotation
 
 from .basis import dct_basis, outside_projector
 from .camera import CameraTrack
-from .skeleton import JOINTS, LENGTH_FRACTION_OF_HEIGHT, TORSO, Skeleton, anthropometric_lengths
+from .skeleton import DEFAULT_HEIGHT_M, JOINTS, LENGTH_FRACTION_OF_HEIGHT, TORSO, Skeleton, anthropometric_lengths
 from .tracks import Keypoints2D, Motion, json_number
 
 log = logging.getLogger(__name__)
@@ -137,7 +137,7 @@ class RootOptions:
             capture's joint centres, a few centimetres for a detector's.
     """
 
-    height_m: float = 1.70
+    height_m: float = DEFAULT_HEIGHT_M
     huber_px: float = 3.0
     shape_sigma_m: float = 0.03
     min_points: int = 4
@@ -194,7 +194,7 @@ COCO = KeypointDefinition("coco", MEDIAPIPE.hip_half, MEDIAPIPE.shoulder_half, M
 DEFINITIONS = {d.name: d for d in (JOINT_CENTRES, MEDIAPIPE, COCO)}
 
 
-def torso_template(skeleton: Skeleton | None, height_m: float = 1.70,
+def torso_template(skeleton: Skeleton | None, height_m: float = DEFAULT_HEIGHT_M,
                    definition: KeypointDefinition = JOINT_CENTRES) -> np.ndarray:
     """(6, 3) torso points in the body frame: x to the subject's left, y up, z forward.
 

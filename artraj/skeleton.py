@@ -45,6 +45,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 SKELETON_NAME = "artraj15"
+#: the subject's height when it is not given, metres: an adult's (every stage's --height-m default)
+DEFAULT_HEIGHT_M = 1.70
 
 JOINTS: tuple[str, ...] = (
     "pelvis",
@@ -169,14 +171,14 @@ class Skeleton:
     def with_lengths(self, lengths_m: np.ndarray) -> "Skeleton":
         return Skeleton(self.joints, self.parents, np.asarray(lengths_m, dtype=float))
 
-    def filled(self, height_m: float = 1.70) -> "Skeleton":
+    def filled(self, height_m: float = DEFAULT_HEIGHT_M) -> "Skeleton":
         """Copy with unknown lengths taken from the anthropometric table."""
         return self.with_lengths(
             np.where(np.isfinite(self.lengths_m), self.lengths_m, anthropometric_lengths(height_m, self.joints))
         )
 
 
-def anthropometric_lengths(height_m: float = 1.70, joints: tuple[str, ...] = JOINTS) -> np.ndarray:
+def anthropometric_lengths(height_m: float = DEFAULT_HEIGHT_M, joints: tuple[str, ...] = JOINTS) -> np.ndarray:
     """(J,) bone lengths in metres for a subject of the given height; NaN for the root."""
     if not np.isfinite(height_m) or height_m <= 0:
         raise ValueError(f"{height_m=} but expected a positive height in metres")

@@ -14,6 +14,8 @@ from __future__ import annotations
 from . import _json as J
 from .errors import InputError
 
+from artraj.skeleton import DEFAULT_HEIGHT_M  # noqa: F401  (re-exported for the stages)
+
 #: image width and height, pixels
 IMAGE_SIDE_PX = (16, 65536)
 #: frames per second

@@ -86,10 +86,11 @@ def test_root_lacking_a_parent_joint(run_dir, capsys):
 
 
 def test_every_subcommand_has_help(capsys):
-    from pipeline.cli import available_commands
+    from pipeline.cli import available_commands, build_parser
 
     import importlib
 
+    build_parser()  # a command whose module does not import fails here, naming it (BrokenCommand)
     names = available_commands()
     assert {"limbs", "synth", "demo", "root"} <= set(names) and "bench" not in names
     for name, (module, _) in names.items():

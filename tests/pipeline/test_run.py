@@ -11,7 +11,7 @@ import pytest
 
 from pipeline.cli import main
 from pipeline.errors import InputError
-from pipeline.runner import resolve_config, run_pipeline
+from pipeline.runner import resolve_config, run_pipeline, stage_options
 
 CLIP = Path(__file__).resolve().parents[2] / "data_samples" / "mocap" / "cmu131_01_walk_bvh11.bvh"
 
@@ -46,6 +46,10 @@ def test_run_then_nothing_changed_skips_everything(rendered, tmp_path):
     rows = run_pipeline(rendered, out, cfg)
     assert time.perf_counter() - t0 < 5.0
     assert all(s in ("up to date",) or s.startswith("left out") for s in _statuses(rows).values())
+    # the stages record their options as resolved (the tables of config.toml)
+    diag = json.loads((out / "motion.json").read_text())["diagnostics"]
+    assert diag["config"] == stage_options(cfg, "limbs") and diag["smoothing"]["config"] == stage_options(cfg, "smooth")
+    assert json.loads((out / "root.json").read_text())["diagnostics"]["config"] == stage_options(cfg, "root")
     # a changed option re-runs that stage and the ones after it, not the ones before
     rows = run_pipeline(rendered, out, resolve_config(None, ["limbs.prior=none"]))
     st = _statuses(rows)
@@ -66,16 +70,16 @@ def test_killed_run_resumes_at_the_stage_it_was_in(rendered, tmp_path, monkeypat
 
     out = tmp_path / "run"
     cfg = resolve_config(None, [])
-    real = pipeline.limbs.run
+    real = pipeline.limbs.run_stage
 
-    def killed(args):
+    def killed(config, run_dir):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(pipeline.limbs, "run", killed)
+    monkeypatch.setattr(pipeline.limbs, "run_stage", killed)
     with pytest.raises(Exception):
         run_pipeline(rendered, out, cfg)
     assert (out / "root.json").exists() and not (out / "motion.json").exists()
-    monkeypatch.setattr(pipeline.limbs, "run", real)
+    monkeypatch.setattr(pipeline.limbs, "run_stage", real)
     st = _statuses(run_pipeline(rendered, out, cfg))
     assert st["prepare"] == "up to date" and st["root"] == "up to date" and st["limbs"] == "ran"
 
@@ -88,10 +92,10 @@ def test_failing_stage_names_itself_and_keeps_earlier_outputs(rendered, tmp_path
     root_before = (out / "root.json").read_bytes()
     motion_before = (out / "motion.json").read_bytes()
 
-    def fails(args):
+    def fails(config, run_dir):
         raise InputError("something is wrong with the limbs")
 
-    monkeypatch.setattr(pipeline.limbs, "run", fails)
+    monkeypatch.setattr(pipeline.limbs, "run_stage", fails)
     capsys.readouterr()
     assert main(["run", str(rendered), "--out", str(out), "--from", "limbs"]) == 2  # a stage's input error is the run's (exit 2)
     err = capsys.readouterr().err
@@ -104,8 +108,8 @@ def test_config_file_and_overrides(tmp_path, capsys):
     cfg_file = tmp_path / "artraj.toml"
     cfg_file.write_text('[limbs]\nprior = "none"\n[root]\nheight_m = 1.8\n')
     cfg = resolve_config(cfg_file, ["root.height-m=1.6"])
-    assert cfg["limbs"]["prior"] == "none"
-    assert cfg["root"]["height-m"] == 1.6
+    assert cfg["limbs"].prior == "none"
+    assert cfg["root"].height_m == 1.6
     assert main(["config", "--print", "--config", str(cfg_file)]) == 0
     printed = capsys.readouterr().out
     assert 'prior = "none"' in printed and "height-m = 1.8" in printed
@@ -115,6 +119,30 @@ def test_config_file_and_overrides(tmp_path, capsys):
     assert "limbs.priors: unknown option" in capsys.readouterr().err
     with pytest.raises(InputError, match="unknown stage"):
         resolve_config(None, ["nosuch.x=1"])
+
+
+def test_keypoints_of_another_format_are_converted_in_prepare(rendered, tmp_path, capsys):
+    """INPUT's keypoints as CSV: prepare imports them (pipeline.keypoints.import_into) as keypoints2d.json."""
+    doc = json.loads((rendered / "keypoints2d.json").read_text())
+    rows = ["frame,joint,x,y,score"] + [f"{f['index']},{j},{p[0]},{p[1]},1" for f in doc["frames"]
+                                        for j, p in zip(doc["joints"], f["points"]) if p is not None]
+    d = tmp_path / "in"
+    d.mkdir()
+    for name in ("video.mp4", "intrinsics.json", "cameras.json"):
+        if (rendered / name).exists():
+            shutil.copyfile(rendered / name, d / name)
+    shutil.copytree(rendered / "frames", d / "frames")
+    (d / "keypoints.csv").write_text("\n".join(rows) + "\n")
+    st = _statuses(run_pipeline(d, tmp_path / "run", resolve_config(None, []), only="prepare"))
+    assert st["prepare"] == "ran"
+    got = json.loads((tmp_path / "run" / "keypoints2d.json").read_text())
+    assert got["detector"] == {"backend": "csv", "imported_from": "keypoints.csv"}
+    assert len(got["frames"]) == len(doc["frames"])
+    (d / "keypoints.csv").write_text("frame,joint,x,y,score\n0,pelvis,abc,1,1\n")
+    assert main(["run", str(d), "--out", str(tmp_path / "run2"), "--only", "prepare"]) == 2
+    err = capsys.readouterr().err
+    assert "artraj keypoints: error:" in err and "line 2: x 'abc', expected a number" in err
+    assert "stage prepare failed" in err
 
 
 def test_input_without_keypoints_goes_to_the_detector(tmp_path, capsys):
