@@ -3,7 +3,7 @@
 On the limb benchmark's scenes (:mod:`benchmarks.limbs`, built by :mod:`benchmarks.scenes`): the
 paper's method (``prior none``), the default, the smoothed default, a linear trajectory-basis
 reconstruction of each joint with no articulation (Park et al., ECCV 2010), the candidate nearest
-the previous frame's, and the per-frame oracle (:mod:`artraj.baselines`).
+the previous frame's, and the per-frame oracle (:mod:`artraj.core.baselines`).
 """
 
 from __future__ import annotations
@@ -16,16 +16,16 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from artraj.baselines import (  # noqa: E402
+from artraj.core.baselines import (  # noqa: E402
     nearest_previous_motion,
     oracle_motion,
     trajectory_basis_motion,
 )
-from artraj.limbs import LimbOptions, reconstruct_limbs  # noqa: E402
-from artraj.metrics import LIMB_IDX  # noqa: E402
-from artraj.priors import PriorKind  # noqa: E402
-from artraj.skeleton import Skeleton  # noqa: E402
-from artraj.synthetic import CameraKind, Scene  # noqa: E402
+from artraj.core.limbs import LimbOptions, reconstruct_limbs  # noqa: E402
+from artraj.core.metrics import LIMB_IDX  # noqa: E402
+from artraj.core.priors import PriorKind  # noqa: E402
+from artraj.core.skeleton import Skeleton  # noqa: E402
+from artraj.core.synthetic import CameraKind, Scene  # noqa: E402
 
 from .limbs import oracle  # noqa: E402
 from .output import Output  # noqa: E402
@@ -57,7 +57,7 @@ METHODS = (
 
 def baseline_scene(scene: Scene) -> dict[str, dict[str, float]]:
     """Every method's metrics on one scene, plus seconds."""
-    from artraj.smoothing import SmoothingOptions, smooth_motion
+    from artraj.core.smoothing import SmoothingOptions, smooth_motion
 
     T = scene.motion.positions_world
     L = true_lengths(scene)
@@ -127,7 +127,7 @@ def render(data: dict, command: str, out: Output) -> str:
         + f"; cameras {', '.join(k.value for k in kinds(quick))}; {frames} frames at 30 fps; 2 px noise, 5% "
         f"missing; scene seed `default_rng({seed})`), true cameras, true torso and true bone lengths for every "
         "method. Limb stage with its defaults (refinement on) except the prior; smoothing: "
-        "`artraj.smoothing.smooth_motion` defaults (without marginals, which do not change the estimate). "
+        "`artraj.core.smoothing.smooth_motion` defaults (without marginals, which do not change the estimate). "
         "Linear trajectory basis: each limb joint alone, `X_t = Theta_t a` fitted to its rays by linear least "
         "squares, K from 2 to F/4 by 5-fold cross-validation of held-out ray angles. Nearest previous: in "
         "recursion order, around its own parent estimate, greedy from both first choices, gaps interpolated. "

@@ -30,10 +30,10 @@ SAMPLES = Path(__file__).resolve().parent.parent / "data_samples"
 
 
 def _cli(*argv: str) -> tuple[int, float, float, str]:
-    """(exit code, wall s, CPU s of the process and what it waited for, stdout) of ``python -m pipeline.cli``."""
+    """(exit code, wall s, CPU s of the process and what it waited for, stdout) of ``python -m artraj``."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "pipeline.cli", *argv], capture_output=True, text=True)
+    proc = subprocess.run([sys.executable, "-m", "artraj", *argv], capture_output=True, text=True)
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)

@@ -13,9 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from artraj.basis import dct_basis
-from artraj.branch import ENVELOPE_MIN_NODES, energy, solve_branches
-from artraj.candidates import Candidates, ray_sphere_candidates
+from artraj.core.basis import dct_basis
+from artraj.core.branch import ENVELOPE_MIN_NODES, energy, solve_branches
+from artraj.core.candidates import Candidates, ray_sphere_candidates
 
 from .output import Output
 from .pool import pool_map
@@ -72,7 +72,7 @@ def _k_for(n_frames: int) -> int:
 
 
 def _record_vs_scip(task: tuple[Candidates, np.ndarray, bool]) -> dict:
-    from artraj.branch_scip import solve_branches_scip
+    from artraj.core.branch_scip import solve_branches_scip
 
     cand, _, moving = task
     n_frames = cand.n_frames
@@ -202,7 +202,7 @@ def render(data: dict, command: str, out: Output) -> str:
         f"### Envelope bound (F <= {ENVELOPE_MAX_F})",
         "",
         "The same instances with `solve_branches(..., bound=\"envelope\")`: the free frames' along-ray terms "
-        f"enter the bound as their convex envelope (`artraj/branch.py`), on levels with at least {ENVELOPE_MIN_NODES} "
+        f"enter the bound as their convex envelope (`artraj/core/branch.py`), on levels with at least {ENVELOPE_MIN_NODES} "
         "live nodes.",
         "",
         "| F | K | camera | s | gap | nodes | certified | agree | E(truth)/E* | node cap |",

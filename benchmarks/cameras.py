@@ -6,7 +6,7 @@ place) and jumping jacks (14_06, arms and legs thrown wide, fast), each
 seen by every camera kind: 150 frames at 960x540, hand-held jitter,
 intrinsics.json given. The stage runs as a child process, as a user would
 run it, and is compared with ``truth/cameras.json`` after the similarity
-alignment of :mod:`sfm.evaluate`: median rotation error (degrees), median
+alignment of :mod:`artraj.sfm.evaluate`: median rotation error (degrees), median
 camera-centre error (percent of the true path length), frames registered,
 whether a stationary camera was reported as such.
 
@@ -64,9 +64,9 @@ class Timed:
 
 
 def _child(argv: list[str]) -> Timed:
-    """Run ``python -m pipeline.cli ARGV`` and measure it (os.wait4: the child's own CPU time and peak RSS)."""
+    """Run ``python -m artraj ARGV`` and measure it (os.wait4: the child's own CPU time and peak RSS)."""
     t0 = time.perf_counter()
-    p = subprocess.Popen([sys.executable, "-m", "pipeline.cli", *argv], cwd=ROOT, stdout=subprocess.DEVNULL,
+    p = subprocess.Popen([sys.executable, "-m", "artraj", *argv], cwd=ROOT, stdout=subprocess.DEVNULL,
                          stderr=subprocess.PIPE, text=True)
     err = p.stderr.read()
     _, status, usage = os.wait4(p.pid, 0)
@@ -97,8 +97,8 @@ def bench_one(run: Path, extra: tuple[str, ...] = ()) -> dict:
     """Run the camera stage on a rendered run folder (a child process) and compare with its truth."""
     import numpy as np
 
-    from pipeline.formats import read_cameras
-    from sfm.evaluate import pose_errors
+    from artraj.pipeline.formats import read_cameras
+    from artraj.sfm.evaluate import pose_errors
 
     (run / "cameras.json").unlink(missing_ok=True)
     t = _child(["cameras", str(run), *extra])

@@ -31,7 +31,7 @@ _CHILD = """
 import json, resource, sys, time, logging
 from pathlib import Path
 logging.disable(logging.WARNING)
-from pipeline.detect import detect
+from artraj.pipeline.detect import detect
 t = time.perf_counter()
 kp, record = detect(Path(sys.argv[1]), person=sys.argv[2])
 record["wall_s"] = time.perf_counter() - t

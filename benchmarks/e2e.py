@@ -5,10 +5,10 @@ textured room, detector-like keypoints: 2 px noise, 3% missing, occluded
 joints mostly dropped) seen by a camera kind, then run end to end by ``artraj
 run INPUT --out RUN --height-m H`` (H, the subject's standing height, from the
 true bone lengths: ankle-knee-hip-neck-head over its fraction in
-``artraj.skeleton``'s table), in a child process. Per case:
+``artraj.core.skeleton``'s table), in a child process. Per case:
 
 - cameras: rotation error (median, degrees) and centre error (median, % of
-  the path) after a similarity alignment (``sfm.evaluate``), frames placed;
+  the path) after a similarity alignment (``artraj.sfm.evaluate``), frames placed;
 - torso depth: the pelvis's distance from the camera, estimated (the run's
   metric cameras and root.json) against the truth, median |error| in % of the
   distance;
@@ -20,7 +20,7 @@ true bone lengths: ankle-knee-hip-neck-head over its fraction in
 - scale: the camera path's similarity scale to the truth (1 = metric right;
   NaN for a still camera);
 - the final motion: W-MPJPE (one similarity for the sequence) and PA-MPJPE
-  (one per frame), mm (``pipeline.demo.compare_with_truth``).
+  (one per frame), mm (``artraj.pipeline.demo.compare_with_truth``).
 
 Clips: with the CMU corpus (``ARTRAJ_CORPUS``, see docs/prior.md), five clips
 of subjects outside the prior's development split (none of 05, 07, 13, 55,
@@ -70,8 +70,8 @@ def cases(quick: bool) -> list[tuple[Path, int, str]]:
 
 
 def standing_height(skeleton_json: Path) -> float:
-    from artraj.skeleton import JOINTS, LENGTH_FRACTION_OF_HEIGHT
-    from pipeline.formats import read_skeleton
+    from artraj.core.skeleton import JOINTS, LENGTH_FRACTION_OF_HEIGHT
+    from artraj.pipeline.formats import read_skeleton
 
     L = read_skeleton(skeleton_json).lengths_m
     chain = ("l_knee", "l_ankle", "neck", "head")
@@ -80,10 +80,10 @@ def standing_height(skeleton_json: Path) -> float:
 
 def stage_errors(run: Path, truth: Path) -> dict:
     """The per-stage figures of one finished run against its truth folder."""
-    from artraj.skeleton import TORSO
-    from pipeline.demo import compare_with_truth
-    from pipeline.formats import RunFolder, read_cameras, read_motion
-    from sfm.evaluate import pose_errors
+    from artraj.core.skeleton import TORSO
+    from artraj.pipeline.demo import compare_with_truth
+    from artraj.pipeline.formats import RunFolder, read_cameras, read_motion
+    from artraj.sfm.evaluate import pose_errors
 
     from .real import torso_axes
 
@@ -115,7 +115,7 @@ def stage_errors(run: Path, truth: Path) -> dict:
 
 
 def run_case(clip: Path, start: int, kind: str, work: Path, seed: int = 0, max_frames: int = FRAMES) -> dict:
-    from pipeline.mocap import load_mocap
+    from artraj.pipeline.mocap import load_mocap
 
     name = f"{clip.stem}_{kind}"
     inp, out = work / f"in_{name}", work / f"run_{name}"
@@ -124,7 +124,7 @@ def run_case(clip: Path, start: int, kind: str, work: Path, seed: int = 0, max_f
     log_path = work / f"{name}.log"
     t0 = time.perf_counter()
     with open(log_path, "w") as log:
-        code = subprocess.run([sys.executable, "-m", "pipeline.cli", "render", str(clip), "--out", str(inp),
+        code = subprocess.run([sys.executable, "-m", "artraj", "render", str(clip), "--out", str(inp),
                                "--camera", kind, "--frames", str(frames), "--start", str(start),
                                "--seed", str(seed)], cwd=ROOT, stdout=log, stderr=subprocess.STDOUT).returncode
         r = {"clip": clip.name, "kind": kind, "frames": frames, "render_code": code}
@@ -133,7 +133,7 @@ def run_case(clip: Path, start: int, kind: str, work: Path, seed: int = 0, max_f
             return r
         height = standing_height(inp / "truth" / "skeleton.json")
         t1 = time.perf_counter()
-        code = subprocess.run([sys.executable, "-m", "pipeline.cli", "run", str(inp), "--out", str(out), "--force",
+        code = subprocess.run([sys.executable, "-m", "artraj", "run", str(inp), "--out", str(out), "--force",
                                "--height-m", f"{height:.3f}"], cwd=ROOT, stdout=log,
                               stderr=subprocess.STDOUT).returncode
     r.update({"code": code, "height_m": height, "render_s": t1 - t0, "run_s": time.perf_counter() - t1})

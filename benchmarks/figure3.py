@@ -1,6 +1,6 @@
 """The paper's Figure 3 (a)-(d), on synthetic scenes from the shipped CMU clips.
 
-Figure 3 of Park & Sheikh (ICCV 2011), reproduced with :mod:`artraj.synthetic`
+Figure 3 of Park & Sheikh (ICCV 2011), reproduced with :mod:`artraj.core.synthetic`
 scenes (true cameras, true torso, 2 px noise, 5% missing unless swept):
 
 (a) the relative error ``||X - X_hat|| / ||X||`` of each limb's parent-relative
@@ -25,12 +25,12 @@ from dataclasses import dataclass  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from artraj.basis import dct_basis  # noqa: E402
-from artraj.limbs import LimbOptions, reconstruct_limbs, reconstructibility  # noqa: E402
-from artraj.metrics import LIMB_IDX, PARENT_IDX, limb_relative_errors, mpjpe  # noqa: E402
-from artraj.priors import PriorKind  # noqa: E402
-from artraj.skeleton import LENGTH_FRACTION_OF_HEIGHT, LIMB_JOINTS, Skeleton  # noqa: E402
-from artraj.synthetic import CameraKind  # noqa: E402
+from artraj.core.basis import dct_basis  # noqa: E402
+from artraj.core.limbs import LimbOptions, reconstruct_limbs, reconstructibility  # noqa: E402
+from artraj.core.metrics import LIMB_IDX, PARENT_IDX, limb_relative_errors, mpjpe  # noqa: E402
+from artraj.core.priors import PriorKind  # noqa: E402
+from artraj.core.skeleton import LENGTH_FRACTION_OF_HEIGHT, LIMB_JOINTS, Skeleton  # noqa: E402
+from artraj.core.synthetic import CameraKind  # noqa: E402
 
 from .limbs import DEFAULT_CLIPS  # noqa: E402
 from .output import Output  # noqa: E402
@@ -243,7 +243,7 @@ def render(data: dict, command: str, out: Output) -> str:
     lines = [
         "## 1. The paper's Figure 3",
         "",
-        f"Command: `{command}`. Scenes: `artraj.synthetic.make_scene` on {clip_list} ({frames} frames at 30 fps), "
+        f"Command: `{command}`. Scenes: `artraj.core.synthetic.make_scene` on {clip_list} ({frames} frames at 30 fps), "
         f"cameras {kind_list} (stationary = stationary_*, moving = orbit90/walkby), true cameras and true torso, "
         "2 px Gaussian noise, 5% of the keypoints missing (half in bursts) unless swept; scene seed "
         f"`numpy.random.default_rng({seed})` (panel (a) also {seed + 1}, {seed + 2}; panel (d) also {seed + 1}"

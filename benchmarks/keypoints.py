@@ -28,9 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
-from artraj.skeleton import JOINTS
-from pipeline.keypoints.convert import import_keypoints
-from pipeline.keypoints.layouts import BODY_25
+from artraj.core.skeleton import JOINTS
+from artraj.pipeline.keypoints.convert import import_keypoints
+from artraj.pipeline.keypoints.layouts import BODY_25
 
 from .output import Output
 from .registry import Settings

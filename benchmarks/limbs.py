@@ -17,11 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
-from artraj.candidates import ray_sphere_candidates
-from artraj.limbs import default_options, reconstruct_limbs
-from artraj.metrics import mpjpe, relative_error
-from artraj.priors import PriorKind
-from artraj.skeleton import (
+from artraj.core.candidates import ray_sphere_candidates
+from artraj.core.limbs import default_options, reconstruct_limbs
+from artraj.core.metrics import mpjpe, relative_error
+from artraj.core.priors import PriorKind
+from artraj.core.skeleton import (
     JOINTS,
     LIMB_JOINTS,
     PARENTS,
@@ -29,8 +29,8 @@ from artraj.skeleton import (
     Skeleton,
     bone_lengths_from_positions,
 )
-from artraj.synthetic import CameraKind, SceneOptions, make_scene
-from pipeline.mocap import load_mocap
+from artraj.core.synthetic import CameraKind, SceneOptions, make_scene
+from artraj.pipeline.mocap import load_mocap
 
 from .output import Output
 from .registry import Settings
@@ -51,7 +51,7 @@ def stage_cpu_seconds(repeats: int = 3, seed: int = 0, prior: PriorKind = PriorK
     root = scene.motion.subset(TORSO)
     extra = {}
     if prior is PriorKind.LEARNED:  # the stage's default, with the shipped prior
-        from pipeline.prior import load_prior
+        from artraj.pipeline.prior import load_prior
 
         extra["pose_prior"] = load_prior()
     best = float("inf")
@@ -85,7 +85,7 @@ HELDOUT_CLIPS = tuple(("cmu01_01_playground_jumps_mb.bvh", start) for start in (
 def measure(quick: bool = False, seed: int = 0, *, clips: tuple[tuple[str, int], ...] = DEFAULT_CLIPS,
             speed: bool = True) -> dict:
     """One record per clip and camera kind: each prior's mean limb error (mm), relative error
-    (:func:`artraj.metrics.relative_error`) and seconds, the oracle's error, branches certified;
+    (:func:`artraj.core.metrics.relative_error`) and seconds, the oracle's error, branches certified;
     and, when ``speed`` and not ``quick``, the stage's CPU seconds on 300 frames."""
     clips = clips[:1] if quick else clips
     kinds = [CameraKind.STATIONARY_FAR, CameraKind.ORBIT90] if quick else list(CameraKind)

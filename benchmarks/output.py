@@ -18,7 +18,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from pipeline.atomic import write_bytes_atomic, write_text_atomic
+from artraj.pipeline.atomic import write_bytes_atomic, write_text_atomic
 
 REPO = Path(__file__).resolve().parent.parent
 

@@ -1,6 +1,6 @@
 """``python -m benchmarks prior``: the limb stage's branch choice tested on subjects it never saw.
 
-Issue 19, items 3 and 5. The corpus (:mod:`pipeline.corpus`; ``--corpus DIR``, default
+Issue 19, items 3 and 5. The corpus (:mod:`artraj.pipeline.corpus`; ``--corpus DIR``, default
 ``$ARTRAJ_CORPUS``, else the shipped ``data_samples/mocap``, a smoke set only) is split by
 subject:
 
@@ -16,7 +16,7 @@ subject:
   subject not in it, the development subjects included.
 
 Test scenes are built exactly as ``python -m benchmarks limbs`` builds them (``make_scene`` with
-:class:`artraj.synthetic.SceneOptions`): :data:`WINDOW_FRAMES` frames at 30 fps, every camera
+:class:`artraj.core.synthetic.SceneOptions`): :data:`WINDOW_FRAMES` frames at 30 fps, every camera
 kind, 2 px noise, 5% missing, true torso, cameras and bone lengths. Each test clip gives one
 window (centred), or two (at a third and two thirds) when it holds 450 frames or more; at
 most ``windows_per_family`` windows per family and fold are kept, taken round robin over
@@ -24,7 +24,7 @@ the fold's subjects and spread over each subject's clips. Clips shorter than a w
 train.
 
 Methods: ``none`` (the paper's method, ``--prior none``), ``anatomical`` (the current
-default rules), ``learned`` (:class:`artraj.pose_prior.PosePrior` fitted on the fold's
+default rules), ``learned`` (:class:`artraj.core.pose_prior.PosePrior` fitted on the fold's
 training clips as `artraj prior build` fits them, ``default_options(PriorKind.LEARNED, pose_prior=...)``;
 fitted once per training set in a worker, pickled to a temporary file that the scene workers
 load once each; left out with a note when that module is not there) and the per-frame ``oracle`` (the candidate nearest the truth,
@@ -59,21 +59,21 @@ from pathlib import Path
 
 import numpy as np
 
-from artraj.limbs import default_options, reconstruct_limbs
-from artraj.metrics import mpjpe
-from artraj.priors import PriorKind
-from artraj.skeleton import (
+from artraj.core.limbs import default_options, reconstruct_limbs
+from artraj.core.metrics import mpjpe
+from artraj.core.priors import PriorKind
+from artraj.core.skeleton import (
     JOINTS,
     LIMB_JOINTS,
     TORSO,
     Skeleton,
     bone_lengths_from_positions,
 )
-from artraj.synthetic import CameraKind, SceneOptions, make_scene
-from artraj.tracks import Motion
-from pipeline.corpus import FAMILIES, Clip, Corpus, load_corpus, subject_key
-from pipeline.errors import InputError
-from pipeline.mocap import load_mocap
+from artraj.core.synthetic import CameraKind, SceneOptions, make_scene
+from artraj.core.tracks import Motion
+from artraj.pipeline.corpus import FAMILIES, Clip, Corpus, load_corpus, subject_key
+from artraj.pipeline.errors import InputError
+from artraj.pipeline.mocap import load_mocap
 
 from .limbs import CLIPS as SHIPPED_CLIPS
 from .limbs import DEFAULT_CLIPS, oracle
@@ -302,21 +302,21 @@ def _seed(seed: int, clip: str, start: int, kind: CameraKind) -> tuple[int, ...]
 
 def learned_status() -> str | None:
     """None when the learned prior can be used, else why not."""
-    if importlib.util.find_spec("artraj.pose_prior") is None:
-        return "artraj.pose_prior is not there yet"
+    if importlib.util.find_spec("artraj.core.pose_prior") is None:
+        return "artraj.core.pose_prior is not there yet"
     if "learned" not in {k.value for k in PriorKind}:
         return "PriorKind has no LEARNED yet"
-    module = importlib.import_module("artraj.pose_prior")
+    module = importlib.import_module("artraj.core.pose_prior")
     if not hasattr(module, "PosePrior") or not hasattr(module.PosePrior, "fit"):
-        return "artraj.pose_prior has no PosePrior.fit yet"
+        return "artraj.core.pose_prior has no PosePrior.fit yet"
     return None
 
 
 def fit_prior(clips: Sequence[Clip]):
     """A PosePrior fitted on ``clips``' positions as ``artraj prior build`` fits it (one frame in
-    :data:`pipeline.prior.DEFAULT_STEP`)."""
-    from artraj.pose_prior import PosePrior
-    from pipeline.prior import DEFAULT_STEP
+    :data:`artraj.pipeline.prior.DEFAULT_STEP`)."""
+    from artraj.core.pose_prior import PosePrior
+    from artraj.pipeline.prior import DEFAULT_STEP
 
     return PosePrior.fit([c.positions_world[::DEFAULT_STEP] for c in clips])
 

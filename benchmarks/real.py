@@ -6,7 +6,7 @@ its README). The person of interest is the man on the treadmill (turquoise
 cap); a woman stands close to him and a third person is in cam01's
 background.
 
-1. **Detection** in every view. With the detect stage (``pipeline.detect``):
+1. **Detection** in every view. With the detect stage (``artraj.pipeline.detect``):
    ``artraj detect DIR --person X,Y`` with X,Y a pixel on the man in the
    first frame (:data:`PERSON_PX`). Without it (or ``--detector mediapipe``):
    MediaPipe's legacy Pose (``model_complexity=1``, tracking mode) on a fixed
@@ -15,7 +15,7 @@ background.
    then follows him; keypoints are translated back to the full frame. Both
    give artraj15 keypoints with the detector's scores.
 2. **Reference**: the man's artraj15 joints triangulated from the four views
-   (``pipeline.pose2sim``): views whose whole body is mirrored in a frame are
+   (``artraj.pipeline.pose2sim``): views whose whole body is mirrored in a frame are
    flipped back (MediaPipe mirrors cam02 for about 20 frames), then every
    joint is triangulated by weighted DLT from the largest subset of views that
    reproject within 15 px, keypoints scoring below 0.3 left out, at least two
@@ -28,7 +28,7 @@ background.
    configuration; the subject's height is not given).
 4. **Scores** against the reference, all 15 joints, in mm: PA-MPJPE (one
    similarity per frame) and WA-MPJPE (one similarity for the whole
-   sequence), both by :func:`artraj.metrics.umeyama` (:func:`artraj.metrics.pa_mpjpe`, :func:`~artraj.metrics.w_mpjpe`); side by side with the
+   sequence), both by :func:`artraj.core.metrics.umeyama` (:func:`artraj.core.metrics.pa_mpjpe`, :func:`~artraj.core.metrics.w_mpjpe`); side by side with the
    trivial answer, the reference's own mean pose (pelvis-centred, each frame
    rotated onto it, averaged: a generalised Procrustes mean) held constant over
    the sequence and scored the same way, on the same frames and joints.
@@ -54,9 +54,9 @@ from pathlib import Path
 
 import numpy as np
 
-from artraj.metrics import pa_mpjpe, w_mpjpe
-from artraj.skeleton import JOINTS, PARENTS
-from artraj.tracks import Keypoints2D
+from artraj.core.metrics import pa_mpjpe, w_mpjpe
+from artraj.core.skeleton import JOINTS, PARENTS
+from artraj.core.tracks import Keypoints2D
 
 from .output import Output
 from .registry import Settings
@@ -90,7 +90,7 @@ def skip_reason() -> str | None:
     if not (DATA / "Calib.qca.txt").is_file() or not all((DATA / "videos" / f"{v}.mp4").is_file() for v in VIEWS):
         return f"the data is absent ({DATA.relative_to(ROOT.parent) if DATA.is_relative_to(ROOT.parent) else DATA} " \
                "with Calib.qca.txt and videos/cam01.mp4 ... cam04.mp4)"
-    if importlib.util.find_spec("mediapipe") is None and importlib.util.find_spec("pipeline.detect") is None:
+    if importlib.util.find_spec("mediapipe") is None and importlib.util.find_spec("artraj.pipeline.detect") is None:
         return "no detector: neither MediaPipe nor the detect stage is installed"
     return None
 
@@ -131,7 +131,7 @@ def detect_mediapipe(video: Path, crop: tuple[int, int, int, int], first_box: tu
                 out.append(np.full((33, 3), np.nan))
                 continue
             # MediaPipe's x, y are fractions of the crop from its edge; artraj's pixel 0 is the first
-            # pixel's centre (pipeline/keypoints/mediapipe.py)
+            # pixel's centre (artraj/pipeline/keypoints/mediapipe.py)
             out.append(np.array([[lm.x * w - 0.5 + x0, lm.y * h - 0.5 + y0, lm.visibility]
                                  for lm in res.pose_landmarks.landmark]))
     cap.release()
@@ -139,8 +139,8 @@ def detect_mediapipe(video: Path, crop: tuple[int, int, int, int], first_box: tu
 
 
 def keypoints_from_mediapipe(raw: np.ndarray, image_size: tuple[int, int], fps: float) -> Keypoints2D:
-    from pipeline.keypoints.layouts import MEDIAPIPE_33
-    from pipeline.keypoints.mapping import to_artraj15
+    from artraj.pipeline.keypoints.layouts import MEDIAPIPE_33
+    from artraj.pipeline.keypoints.mapping import to_artraj15
 
     k = to_artraj15(MEDIAPIPE_33, raw, threshold=SCORE_THRESHOLD)
     return Keypoints2D(k[..., :2], k[..., 2], image_size, fps)
@@ -148,11 +148,11 @@ def keypoints_from_mediapipe(raw: np.ndarray, image_size: tuple[int, int], fps: 
 
 def detect_with_stage(video: Path, person_px: tuple[int, int], work: Path) -> Keypoints2D:
     """``artraj detect DIR --person X,Y`` on a folder holding the video; its keypoints2d.json."""
-    from pipeline.formats import read_keypoints2d
+    from artraj.pipeline.formats import read_keypoints2d
 
     work.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(video, work / f"video{video.suffix}")
-    cmd = [sys.executable, "-m", "pipeline.cli", "detect", str(work), "--person", f"{person_px[0]},{person_px[1]}"]
+    cmd = [sys.executable, "-m", "artraj", "detect", str(work), "--person", f"{person_px[0]},{person_px[1]}"]
     with open(work.parent / f"{work.name}.log", "w") as log:
         code = subprocess.run(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT).returncode
     if code != 0:
@@ -178,7 +178,7 @@ def detect_view(view: str, detector: str, work: Path, fps: float = 60.0) -> View
     MediaPipe here), artraj or mediapipe."""
     video = DATA / "videos" / f"{view}.mp4"
     t0 = time.perf_counter()
-    if detector in ("auto", "artraj") and importlib.util.find_spec("pipeline.detect") is not None:
+    if detector in ("auto", "artraj") and importlib.util.find_spec("artraj.pipeline.detect") is not None:
         try:
             kp = detect_with_stage(video, PERSON_PX[view], work / f"detect_{view}")
             return ViewDetections(view, kp, "artraj detect", time.perf_counter() - t0)
@@ -187,7 +187,7 @@ def detect_view(view: str, detector: str, work: Path, fps: float = 60.0) -> View
                 raise
             print(f"bench_real: {view}: {e}; using MediaPipe here instead", file=sys.stderr)
     elif detector == "artraj":
-        raise RuntimeError("--detector artraj: the detect stage (pipeline/detect.py) is not installed")
+        raise RuntimeError("--detector artraj: the detect stage (artraj/pipeline/detect.py) is not installed")
     raw, _ = detect_mediapipe(video, CROP_BOX[view], FIRST_FRAME_BOX[view])
     kp = keypoints_from_mediapipe(raw, (1088, 1920), fps)
     return ViewDetections(view, kp, "MediaPipe (crop)", time.perf_counter() - t0)
@@ -209,7 +209,7 @@ class Reference:
 
 
 def build_reference(cameras, detections: list[Keypoints2D]) -> Reference:
-    from pipeline import pose2sim
+    from artraj.pipeline import pose2sim
 
     P = np.stack([k.points_px for k in detections])
     W = np.stack([np.where(k.scores >= SCORE_THRESHOLD, k.scores, 0.0) for k in detections])
@@ -266,7 +266,7 @@ def mpjpe_mm(est: np.ndarray, ref: np.ndarray, mask: np.ndarray | None = None) -
 
 def mean_pose(X: np.ndarray, iterations: int = 5) -> np.ndarray:
     """(J, 3): the generalised Procrustes mean of the pelvis-centred poses (rotations only, no scale)."""
-    from artraj.metrics import umeyama
+    from artraj.core.metrics import umeyama
 
     ok = np.isfinite(X).all(-1).all(-1)
     Y = X[ok] - X[ok, :1]  # the pelvis is joint 0
@@ -288,12 +288,12 @@ def limbs_on_reference(camera, keypoints: Keypoints2D, ref: Reference, fps: floa
     """The limb stage alone on one view's detections, with the reference's torso and bone lengths and
     the calibrated camera (world up known): PA-/WA-MPJPE per prior. It tells the limb stage's branch
     choice (issue 19) apart from the root stage's torso (issue 20), which the full runs compound."""
-    from artraj.camera import CameraTrack, Intrinsics
-    from artraj.limbs import default_options, reconstruct_limbs
-    from artraj.priors import PriorKind
-    from artraj.skeleton import TORSO, Skeleton
-    from artraj.tracks import Motion
-    from pipeline.prior import load_prior
+    from artraj.core.camera import CameraTrack, Intrinsics
+    from artraj.core.limbs import default_options, reconstruct_limbs
+    from artraj.core.priors import PriorKind
+    from artraj.core.skeleton import TORSO, Skeleton
+    from artraj.core.tracks import Motion
+    from artraj.pipeline.prior import load_prior
 
     X = ref.points_world
     F = X.shape[0]
@@ -343,8 +343,8 @@ def root_figures(run_dir: Path, camera, ref: Reference) -> dict | None:
     """The root stage's torso against the reference (issue 20): depth error (% of the distance), its
     frame-to-frame jitter (mm), orientation error (degrees; a planar flip is an error over 45), the up
     direction's error (degrees) and where up came from; None when the run has no root.json."""
-    from artraj.skeleton import TORSO
-    from pipeline.formats import RunFolder, read_cameras, read_root
+    from artraj.core.skeleton import TORSO
+    from artraj.pipeline.formats import RunFolder, read_cameras, read_root
 
     run = Path(run_dir)
     cams_path = RunFolder(run).latest_cameras()  # metric: the root stage's
@@ -379,9 +379,9 @@ def root_figures(run_dir: Path, camera, ref: Reference) -> dict | None:
 
 def run_view(view: str, camera, detections: ViewDetections, ref: Reference, work: Path) -> dict:
     """``artraj run`` on the view alone, scored against the reference and beside the constant pose."""
-    from pipeline.formats import read_motion, write_keypoints2d
-    from pipeline.pose2sim import write_intrinsics_json
-    from pipeline.timings import read_timings
+    from artraj.pipeline.formats import read_motion, write_keypoints2d
+    from artraj.pipeline.pose2sim import write_intrinsics_json
+    from artraj.pipeline.timings import read_timings
 
     inp, out = work / f"input_{view}", work / f"run_{view}"
     inp.mkdir(parents=True, exist_ok=True)
@@ -389,7 +389,7 @@ def run_view(view: str, camera, detections: ViewDetections, ref: Reference, work
     write_intrinsics_json(inp / "intrinsics.json", camera)
     # both detectors here are MediaPipe's: recorded, so the root stage uses its keypoint definitions
     write_keypoints2d(inp / "keypoints2d.json", detections.keypoints, detector={"backend": "mediapipe"})
-    cmd = [sys.executable, "-m", "pipeline.cli", "run", str(inp), "--out", str(out)]
+    cmd = [sys.executable, "-m", "artraj", "run", str(inp), "--out", str(out)]
     t0 = time.perf_counter()
     log_path = work / f"run_{view}.log"
     with open(log_path, "w") as log:
@@ -422,7 +422,7 @@ def run_view(view: str, camera, detections: ViewDetections, ref: Reference, work
 def measure(quick: bool = False, views: tuple[str, ...] | None = None, detector: str = "auto",
             keep: Path | None = None) -> dict:
     """Detect, triangulate, reconstruct and score; returns the records behind the table."""
-    from pipeline import pose2sim
+    from artraj.pipeline import pose2sim
 
     reason = skip_reason()
     if reason:
@@ -513,7 +513,7 @@ def render(data: dict, command: str, out: Output | None = None) -> str:
         + ", ".join(sorted({p['detector'] for p in ref['per_view'].values()}))
         + f". Reference: weighted DLT from the largest subset of views reprojecting within {MAX_ERROR_PX:.0f} px, "
         f"scores >= {SCORE_THRESHOLD}, at least 2 views, whole-body left/right mirrors of a view undone first "
-        "(`pipeline/pose2sim.py`, `benchmarks/real.py`).",
+        "(`artraj/pipeline/pose2sim.py`, `benchmarks/real.py`).",
         "",
         "| view | frames with the man | mirrored frames undone | detections used "
         "| reprojection px (used: mean / median) | all detections: median px |",

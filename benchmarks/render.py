@@ -40,9 +40,9 @@ def compute(settings: Settings, out: Output) -> dict:
     """One record per camera kind: room build, drawing and drawing + encoding times, SIFT, occlusion."""
     import numpy as np
 
-    from artraj.synthetic import CameraKind, SceneOptions
-    from pipeline.mocap import load_mocap
-    from pipeline.rendering.renderer import make_rendered_scene, room_for, write_frames
+    from artraj.core.synthetic import CameraKind, SceneOptions
+    from artraj.pipeline.mocap import load_mocap
+    from artraj.pipeline.rendering.renderer import make_rendered_scene, room_for, write_frames
 
     quick, seed = settings.quick, settings.seed
     n_frames = 30 if quick else 150

@@ -4,7 +4,7 @@ Every camera kind, 150 frames at 30 fps, 2 px noise, 5% missing. Prints per
 scene the median torso-joint error as a fraction of the camera distance with
 the true cameras in metres, (a) with the true bone lengths and (b) from the
 subject's height alone (the standing chain ankle-knee-hip-neck-head over its
-fraction of the height in ``artraj.skeleton``'s table; the head's height in the
+fraction of the height in ``artraj.core.skeleton``'s table; the head's height in the
 clip misleads on jumps); the
 torso's orientation error and its planar flips (frames over 45 degrees off);
 and, with the cameras put in unknown units (1 unit = 0.37 m), the error of the recovered scale by
@@ -20,17 +20,17 @@ from pathlib import Path
 
 import numpy as np
 
-from artraj.camera import CameraTrack
-from artraj.root import RootOptions, reconstruct_root
-from artraj.skeleton import (
+from artraj.core.camera import CameraTrack
+from artraj.core.root import RootOptions, reconstruct_root
+from artraj.core.skeleton import (
     JOINTS,
     LENGTH_FRACTION_OF_HEIGHT,
     TORSO,
     Skeleton,
     bone_lengths_from_positions,
 )
-from artraj.synthetic import UP_WORLD, CameraKind, SceneOptions, make_scene
-from pipeline.mocap import load_mocap
+from artraj.core.synthetic import UP_WORLD, CameraKind, SceneOptions, make_scene
+from artraj.pipeline.mocap import load_mocap
 
 from .output import Output
 from .registry import Settings

@@ -24,7 +24,7 @@ from datetime import datetime, timezone  # noqa: E402
 from pathlib import Path  # noqa: E402
 from types import ModuleType  # noqa: E402
 
-from pipeline.atomic import write_text_atomic  # noqa: E402
+from artraj.pipeline.atomic import write_text_atomic  # noqa: E402
 
 from .output import REPO, Output  # noqa: E402
 from .pool import default_jobs  # noqa: E402
@@ -56,7 +56,7 @@ def _commit() -> str:
     try:
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True,
                                 text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--", "artraj", "pipeline", "sfm", "benchmarks"],
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "artraj", "benchmarks"],
                                cwd=REPO, capture_output=True, text=True, check=True).stdout.split("\n")
         dirty = [ln[3:] for ln in dirty if ln.strip() and not ln[3:].startswith("benchmarks/records/")]
         if dirty:

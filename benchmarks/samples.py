@@ -1,9 +1,9 @@
 """``artraj run`` on the embedded samples: per-stage time, CPU, peak memory, W-/PA-MPJPE.
 
-For each sample under ``data_samples/``, ``python -m pipeline.cli run SAMPLE --out TMP --force
+For each sample under ``data_samples/``, ``python -m artraj run SAMPLE --out TMP --force
 --height-m 1.53`` as a child process (the default configuration and the subject's height, as
 in ``make demo``), then the run's errors against the rendered truth
-(:func:`pipeline.demo.compare_with_truth`). ``--samples NAME`` re-runs some samples and keeps the
+(:func:`artraj.pipeline.demo.compare_with_truth`). ``--samples NAME`` re-runs some samples and keeps the
 others' last records.
 """
 
@@ -50,10 +50,10 @@ def command_options(settings: Settings) -> list[str]:
 
 def run_sample(sample: Path, out: Path) -> dict:
     """``artraj run SAMPLE --out OUT`` as a child process: wall time, peak RSS, exit code, log tail."""
-    from pipeline.demo import SAMPLE_HEIGHT_M
+    from artraj.pipeline.demo import SAMPLE_HEIGHT_M
 
-    # both samples show CMU subject 131, whose height a user would give (see pipeline/demo.py)
-    cmd = [sys.executable, "-m", "pipeline.cli", "run", str(sample), "--out", str(out), "--force",
+    # both samples show CMU subject 131, whose height a user would give (see artraj/pipeline/demo.py)
+    cmd = [sys.executable, "-m", "artraj", "run", str(sample), "--out", str(out), "--force",
            "--height-m", str(SAMPLE_HEIGHT_M)]
     t0 = time.perf_counter()
     with open(out.parent / f"{out.name}.log", "w") as log:
@@ -69,8 +69,8 @@ def run_sample(sample: Path, out: Path) -> dict:
 
 def compute(settings: Settings, out: Output) -> dict:
     """Each sample one after the other (each run's stage times and memory are its own)."""
-    from pipeline.demo import compare_with_truth
-    from pipeline.timings import read_timings
+    from artraj.pipeline.demo import compare_with_truth
+    from artraj.pipeline.timings import read_timings
 
     samples = _samples(settings)
     missing = [s for s in samples if not (REPO / "data_samples" / s).is_dir()]
@@ -119,13 +119,13 @@ def render(data: dict, command: str, out: Output) -> str:
     lines += [
         f"Command: `{command}` (or `--samples NAME` to re-run one sample and keep "
         f"the others' last results; the sample column gives when each finished).{quick_note} For each sample, "
-        "`python -m pipeline.cli run data_samples/SAMPLE --out TMP --force --height-m 1.53` as a child process "
+        "`python -m artraj run data_samples/SAMPLE --out TMP --force --height-m 1.53` as a child process "
         "(default configuration and the subject's height, as in `make demo`; the samples' keypoints and intrinsics, the stages' own seeds). "
         "Stage times from `TMP/timings.json` (wall clock); CPU s (user + system) and peak RSS (the "
         "largest resident set) are those of the run and of the stage processes it waited for (`os.wait4` "
         "rusage; a browser that a stage leaves to its own process group may not be counted). W-MPJPE: one similarity "
         "(Umeyama) aligns the whole sequence to the truth; PA-MPJPE: one similarity per frame; all 15 "
-        "joints, mm (`pipeline.demo.compare_with_truth`, `artraj.metrics`). Camera scale: the similarity scale from the "
+        "joints, mm (`artraj.pipeline.demo.compare_with_truth`, `artraj.core.metrics`). Camera scale: the similarity scale from the "
         "recovered to the true camera path (1 = metric right; NaN for a still camera).",
         "",
         *rows,

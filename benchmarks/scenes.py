@@ -1,9 +1,9 @@
 """The synthetic scenes of the paper benchmarks (figure3, baselines) and what they score.
 
-A scene is :func:`artraj.synthetic.make_scene` on a shipped CMU clip (:data:`benchmarks.limbs.CLIPS`)
+A scene is :func:`artraj.core.synthetic.make_scene` on a shipped CMU clip (:data:`benchmarks.limbs.CLIPS`)
 described by a :class:`SceneSpec` that carries its own seed, so a scene does not depend on which
 worker process builds it. :func:`metrics` scores a reconstruction of it: the limb joints' error,
-the paper's relative error (:func:`artraj.metrics.limb_relative_errors`), the share of decisive
+the paper's relative error (:func:`artraj.core.metrics.limb_relative_errors`), the share of decisive
 frames on the right branch, the bone length error and the jitter.
 """
 
@@ -13,13 +13,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from artraj.candidates import ray_sphere_candidates
-from artraj.metrics import LIMB_IDX, PARENT_IDX, limb_relative_errors, mpjpe
-from artraj.skeleton import JOINTS, TORSO, bone_lengths_from_positions
-from artraj.smoothing import jitter
-from artraj.synthetic import CameraKind, Scene, SceneOptions, make_scene
-from artraj.tracks import Motion
-from pipeline.mocap import load_mocap
+from artraj.core.candidates import ray_sphere_candidates
+from artraj.core.metrics import LIMB_IDX, PARENT_IDX, limb_relative_errors, mpjpe
+from artraj.core.skeleton import JOINTS, TORSO, bone_lengths_from_positions
+from artraj.core.smoothing import jitter
+from artraj.core.synthetic import CameraKind, Scene, SceneOptions, make_scene
+from artraj.core.tracks import Motion
+from artraj.pipeline.mocap import load_mocap
 
 from .limbs import CLIPS, DEFAULT_CLIPS
 

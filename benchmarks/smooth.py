@@ -24,19 +24,19 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from artraj.limbs import LimbOptions, reconstruct_limbs  # noqa: E402
-from artraj.metrics import mpjpe  # noqa: E402
-from artraj.skeleton import (  # noqa: E402
+from artraj.core.limbs import LimbOptions, reconstruct_limbs  # noqa: E402
+from artraj.core.metrics import mpjpe  # noqa: E402
+from artraj.core.skeleton import (  # noqa: E402
     JOINTS,
     LIMB_JOINTS,
     TORSO,
     Skeleton,
     bone_lengths_from_positions,
 )
-from artraj.smoothing import SmoothingOptions, jitter, smooth_motion  # noqa: E402
-from artraj.synthetic import CameraKind, SceneOptions, make_scene  # noqa: E402
-from artraj.tracks import Motion  # noqa: E402
-from pipeline.mocap import load_mocap  # noqa: E402
+from artraj.core.smoothing import SmoothingOptions, jitter, smooth_motion  # noqa: E402
+from artraj.core.synthetic import CameraKind, SceneOptions, make_scene  # noqa: E402
+from artraj.core.tracks import Motion  # noqa: E402
+from artraj.pipeline.mocap import load_mocap  # noqa: E402
 
 from .limbs import CLIPS, DEFAULT_CLIPS  # noqa: E402
 from .output import Output  # noqa: E402

@@ -1,5 +1,7 @@
 #!/usr/bin/env python3
 """The whole pipeline, as `artraj run`: python scripts/run_all.py INPUT --out RUN"""
-from _stage import run_stage
+import sys
 
-run_stage("run")
+from artraj.pipeline.cli import main
+
+sys.exit(main(["run", *sys.argv[1:]]))

@@ -1,5 +1,7 @@
 #!/usr/bin/env python3
 """The cameras stage alone, as `artraj cameras`: python scripts/run_cameras.py --help"""
-from _stage import run_stage
+import sys
 
-run_stage("cameras")
+from artraj.pipeline.cli import main
+
+sys.exit(main(["cameras", *sys.argv[1:]]))

@@ -1,5 +1,7 @@
 #!/usr/bin/env python3
 """The export stage alone, as `artraj export`: python scripts/run_export.py --help"""
-from _stage import run_stage
+import sys
 
-run_stage("export")
+from artraj.pipeline.cli import main
+
+sys.exit(main(["export", *sys.argv[1:]]))

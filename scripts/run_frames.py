@@ -1,5 +1,7 @@
 #!/usr/bin/env python3
 """The frames stage alone, as `artraj frames`: python scripts/run_frames.py --help"""
-from _stage import run_stage
+import sys
 
-run_stage("frames")
+from artraj.pipeline.cli import main
+
+sys.exit(main(["frames", *sys.argv[1:]]))

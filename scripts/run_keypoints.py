@@ -1,5 +1,7 @@
 #!/usr/bin/env python3
 """The keypoints stage alone, as `artraj keypoints`: python scripts/run_keypoints.py --help"""
-from _stage import run_stage
+import sys
 
-run_stage("keypoints")
+from artraj.pipeline.cli import main
+
+sys.exit(main(["keypoints", *sys.argv[1:]]))

@@ -1,5 +1,7 @@
 #!/usr/bin/env python3
 """The limbs stage alone, as `artraj limbs`: python scripts/run_limbs.py --help"""
-from _stage import run_stage
+import sys
 
-run_stage("limbs")
+from artraj.pipeline.cli import main
+
+sys.exit(main(["limbs", *sys.argv[1:]]))

@@ -1,5 +1,7 @@
 #!/usr/bin/env python3
 """The report stage alone, as `artraj report`: python scripts/run_report.py --help"""
-from _stage import run_stage
+import sys
 
-run_stage("report")
+from artraj.pipeline.cli import main
+
+sys.exit(main(["report", *sys.argv[1:]]))

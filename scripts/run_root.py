@@ -1,5 +1,7 @@
 #!/usr/bin/env python3
 """The root stage alone, as `artraj root`: python scripts/run_root.py --help"""
-from _stage import run_stage
+import sys
 
-run_stage("root")
+from artraj.pipeline.cli import main
+
+sys.exit(main(["root", *sys.argv[1:]]))

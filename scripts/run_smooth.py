@@ -1,5 +1,7 @@
 #!/usr/bin/env python3
 """The smooth stage alone, as `artraj smooth`: python scripts/run_smooth.py --help"""
-from _stage import run_stage
+import sys
 
-run_stage("smooth")
+from artraj.pipeline.cli import main
+
+sys.exit(main(["smooth", *sys.argv[1:]]))

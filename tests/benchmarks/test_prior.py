@@ -84,10 +84,10 @@ def test_quick_run_prints_every_method_with_finite_numbers(tmp_path, monkeypatch
 
 
 def test_learned_column_left_out_with_a_note_when_the_prior_is_missing(tmp_path, monkeypatch) -> None:
-    monkeypatch.setattr(bench_prior, "learned_status", lambda: "artraj.pose_prior is not there yet")
+    monkeypatch.setattr(bench_prior, "learned_status", lambda: "artraj.core.pose_prior is not there yet")
     data = bench_prior.measure(quick=True, jobs=1, cache_dir=tmp_path, methods=("anatomical", "learned", "oracle"))
     text = bench_prior.render(data, "python -m benchmarks prior --quick")
-    assert "Note: learned prior left out: artraj.pose_prior is not there yet." in text
+    assert "Note: learned prior left out: artraj.core.pose_prior is not there yet." in text
     header = next(line for line in text.splitlines() if line.startswith("| family |"))
     assert "learned" not in header and "anatomical mm" in header
 

@@ -23,7 +23,7 @@ from benchmarks import baselines, figure3
 from benchmarks.pool import default_jobs
 from benchmarks.registry import DEFAULT
 from benchmarks.runner import SERIAL
-from pipeline.report import THREE_DIR
+from artraj.pipeline.report import THREE_DIR
 
 ROOT = Path(__file__).resolve().parents[2]
 SECTION_TITLES = {

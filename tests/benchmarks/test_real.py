@@ -9,12 +9,12 @@ import warnings
 import numpy as np
 import pytest
 
-from artraj.camera import Intrinsics, look_at
-from artraj.skeleton import JOINTS
+from artraj.core.camera import Intrinsics, look_at
+from artraj.core.skeleton import JOINTS
 from benchmarks import real as bench_real
-from pipeline import pose2sim
-from pipeline.errors import InputError
-from pipeline.formats import read_intrinsics
+from artraj.pipeline import pose2sim
+from artraj.pipeline.errors import InputError
+from artraj.pipeline.formats import read_intrinsics
 
 #: cam A: 640 x 480 in a 700 x 500 sensor window starting at (10, 20); fx 800, fy 810, centre
 #: (330, 260) on the sensor, all times 64; turned 90 degrees about the world z axis, at (1, 2, 3) m
@@ -56,7 +56,7 @@ def test_qca_reader_scales_intrinsics_and_turns_the_axes(tmp_path):
     # world x is camera -y (image up), world y camera -x (image left): 0.1 m at 2 m is 40 px / 40.5 px,
     # distorted (r^2 = 0.0025 there)
     xn = np.array([0.0, -0.05])
-    from artraj.camera import distort
+    from artraj.core.camera import distort
 
     expect = distort(xn, cam.intrinsics.dist) * [800, 810] + [320, 240]
     np.testing.assert_allclose(cam.project(np.array([1.1, 2.0, 1.0])), expect, atol=1e-9)

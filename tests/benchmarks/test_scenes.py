@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from artraj.baselines import oracle_motion
-from artraj.candidates import ray_sphere_candidates
-from artraj.metrics import LIMB_IDX, PARENT_IDX
-from artraj.skeleton import JOINTS
-from artraj.synthetic import CameraKind
+from artraj.core.baselines import oracle_motion
+from artraj.core.candidates import ray_sphere_candidates
+from artraj.core.metrics import LIMB_IDX, PARENT_IDX
+from artraj.core.skeleton import JOINTS
+from artraj.core.synthetic import CameraKind
 from benchmarks import branch, figure3
 from benchmarks.limbs import oracle
 from benchmarks.output import Output

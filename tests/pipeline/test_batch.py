@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.cli import main
+from artraj.pipeline.cli import main
 
 SAMPLES = Path(__file__).resolve().parents[2] / "data_samples"
 FRAMES = 40
@@ -115,7 +115,7 @@ def test_runs_skips_and_reports_each_input(ray_session, short_clip, tmp_path, ca
     # everything up to date: exit 0; another option makes the runs stale again (stamps, not file ages)
     shutil.rmtree(inputs / "nothing")
     assert main(["batch", str(inputs), "--out", str(runs)]) == 0
-    from pipeline.runner import pending_stages, resolve_config
+    from artraj.pipeline.runner import pending_stages, resolve_config
 
     assert pending_stages(inputs / "a", runs / "a", resolve_config(None, ["cameras.threads=1"])) == []
     assert pending_stages(inputs / "a", runs / "a", resolve_config(None, ["cameras.threads=2"])) == [
@@ -123,7 +123,7 @@ def test_runs_skips_and_reports_each_input(ray_session, short_clip, tmp_path, ca
 
 
 def test_error_line_names_the_failing_stage_and_its_message():
-    from pipeline.batch import error_line
+    from artraj.pipeline.batch import error_line
 
     log = """artraj run: stage frames
 frames: wrote 150 of 150 frames (stride 1) to runs/clip3/frames

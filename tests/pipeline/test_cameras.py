@@ -6,11 +6,11 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline.cli import main
-from pipeline.formats import read_cameras, read_keypoints2d
-from pipeline.frames import list_frames
-from sfm.evaluate import pose_errors
-from sfm.mask import person_masks
+from artraj.pipeline.cli import main
+from artraj.pipeline.formats import read_cameras, read_keypoints2d
+from artraj.pipeline.frames import list_frames
+from artraj.sfm.evaluate import pose_errors
+from artraj.sfm.mask import person_masks
 
 WALK = Path(__file__).resolve().parents[2] / "data_samples" / "mocap" / "cmu131_01_walk_bvh11.bvh"
 

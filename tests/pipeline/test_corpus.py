@@ -1,4 +1,4 @@
-"""pipeline.corpus on the shipped clips of data_samples/mocap: scanned, indexed, cached, failing."""
+"""artraj.pipeline.corpus on the shipped clips of data_samples/mocap: scanned, indexed, cached, failing."""
 
 from __future__ import annotations
 
@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from artraj.synthetic import resample
-from pipeline.corpus import REPO, clip_specs, default_cache_dir, family_of, load_corpus
-from pipeline.errors import InputError
-from pipeline.mocap import load_mocap
+from artraj.core.synthetic import resample
+from artraj.pipeline.corpus import REPO, clip_specs, default_cache_dir, family_of, load_corpus
+from artraj.pipeline.errors import InputError
+from artraj.pipeline.mocap import load_mocap
 
 DATA = Path(__file__).resolve().parents[2] / "data_samples" / "mocap"
 
@@ -67,7 +67,7 @@ def _indexed_corpus(tmp_path: Path) -> Path:
 
 def test_index_rate_override_and_a_failing_file(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     root = _indexed_corpus(tmp_path)
-    with caplog.at_level(logging.WARNING, logger="pipeline.corpus"):
+    with caplog.at_level(logging.WARNING, logger="artraj.pipeline.corpus"):
         c = load_corpus(root, cache_dir=tmp_path / "cache")
     assert c.indexed and c.names() == ["131_03", "02_01"]
     assert [f for f, _ in c.failures] == ["02/02_02.bvh"] and "file ended inside HIERARCHY" in c.failures[0][1]

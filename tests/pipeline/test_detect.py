@@ -14,13 +14,13 @@ import cv2
 import numpy as np
 import pytest
 
-from artraj.skeleton import JOINTS
-from artraj.tracks import Keypoints2D
-from pipeline.cli import main
-from pipeline.detect import detect
-from pipeline.formats import read_keypoints2d
-from pipeline.keypoints import import_keypoints
-from pipeline.keypoints.swaps import BODY_PAIRS, LEG_PAIRS, repair_swaps
+from artraj.core.skeleton import JOINTS
+from artraj.core.tracks import Keypoints2D
+from artraj.pipeline.cli import main
+from artraj.pipeline.detect import detect
+from artraj.pipeline.formats import read_keypoints2d
+from artraj.pipeline.keypoints import import_keypoints
+from artraj.pipeline.keypoints.swaps import BODY_PAIRS, LEG_PAIRS, repair_swaps
 
 REAL = Path(__file__).resolve().parents[1] / "data" / "real" / "pose2sim_cam02.mp4"
 SAMPLE = Path(__file__).resolve().parents[2] / "data_samples" / "walk_orbit90" / "keypoints2d.json"

@@ -16,15 +16,15 @@ import pygltflib
 import pytest
 from scipy.spatial.transform import Rotation
 
-from artraj.kinematics import forward_kinematics
-from artraj.retarget import LIMBS, exact_mask, rest_pose, solve_animation
-from artraj.skeleton import JOINTS
-from artraj.tracks import Motion
-from pipeline.cli import main
-from pipeline.export.bvh import continuous_euler_deg
-from pipeline.export.gltf import body_mesh, root_rest_position
-from pipeline.formats import read_motion, read_skeleton, write_motion
-from pipeline.mocap.bvh import read_bvh
+from artraj.core.kinematics import forward_kinematics
+from artraj.core.retarget import LIMBS, exact_mask, rest_pose, solve_animation
+from artraj.core.skeleton import JOINTS
+from artraj.core.tracks import Motion
+from artraj.pipeline.cli import main
+from artraj.pipeline.export.bvh import continuous_euler_deg
+from artraj.pipeline.export.gltf import body_mesh, root_rest_position
+from artraj.pipeline.formats import read_motion, read_skeleton, write_motion
+from artraj.pipeline.mocap.bvh import read_bvh
 
 ROOT = Path(__file__).resolve().parents[2]
 SAMPLE = ROOT / "data_samples" / "walk_orbit90_synth"
@@ -344,8 +344,8 @@ def test_glb_holds_skeleton_skin_mesh_and_animation(tmp_path):
 @pytest.mark.parametrize("up", ["-0.3,0.2,0.93", "0,-1,0", "1,0,0"])
 def test_report_viewer_turns_the_world_as_the_glb(up, tmp_path):
     """The report's 3D view and motion.glb turn a world's up onto +Y the same way (upside down too)."""
-    from artraj.kinematics import rotation_onto
-    from pipeline.report import viewer_positions
+    from artraj.core.kinematics import rotation_onto
+    from artraj.pipeline.report import viewer_positions
 
     truth = _truth(20)
     up_world = np.array([float(v) for v in up.split(",")])

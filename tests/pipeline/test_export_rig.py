@@ -1,6 +1,6 @@
 """Export of the smoothing stage's rigid skeleton (motion.json with ``skeleton`` and ``rotations_world``).
 
-The rig is fitted to the synthetic sample's truth (:mod:`artraj.rig`), and its
+The rig is fitted to the synthetic sample's truth (:mod:`artraj.core.rig`), and its
 forward kinematics is the motion: the files must reproduce it with fixed
 offsets and rotation channels only below the root, in our reader, Blender and
 the Khronos validator; ``--stretch`` goes back to solving from positions.
@@ -12,11 +12,11 @@ import subprocess
 import numpy as np
 import pytest
 
-from artraj.rig import Rig, fit_rotations, parent_indices, rest_offsets, rig_positions
-from artraj.skeleton import JOINTS, PARENTS, bone_lengths_from_positions
-from artraj.tracks import Motion
-from pipeline.cli import main
-from pipeline.formats import read_motion, read_motion_rig, write_motion
+from artraj.core.rig import Rig, fit_rotations, parent_indices, rest_offsets, rig_positions
+from artraj.core.skeleton import JOINTS, PARENTS, bone_lengths_from_positions
+from artraj.core.tracks import Motion
+from artraj.pipeline.cli import main
+from artraj.pipeline.formats import read_motion, read_motion_rig, write_motion
 from tests.pipeline.test_export import (BLENDER, NODE, ROOT, TOL_M, VALIDATOR, _blender_heads, _bvh_positions, _err,
                                         _in_blender_axes, _run, _truth)
 

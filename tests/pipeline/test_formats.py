@@ -13,12 +13,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from artraj.camera import CameraTrack, Intrinsics, look_at
-from artraj.skeleton import JOINTS, PARENTS, TORSO, Skeleton, anthropometric_lengths
-from artraj.tracks import Keypoints2D, Motion
-from pipeline import formats as fm
-from pipeline.atomic import atomic_path, write_bytes_atomic, write_text_atomic
-from pipeline.errors import InputError
+from artraj.core.camera import CameraTrack, Intrinsics, look_at
+from artraj.core.skeleton import JOINTS, PARENTS, TORSO, Skeleton, anthropometric_lengths
+from artraj.core.tracks import Keypoints2D, Motion
+from artraj.pipeline import formats as fm
+from artraj.pipeline.atomic import atomic_path, write_bytes_atomic, write_text_atomic
+from artraj.pipeline.errors import InputError
 
 # Round-trip tolerances: half the written rounding step, plus float slack.
 TOL_PX = 0.5e-3 + 1e-9
@@ -297,7 +297,7 @@ CASES: list[tuple[str, str, Mutate, tuple[str, ...]]] = [
     ("cycle", "skeleton", set_in(("joints", 1, "parent"), "l_knee"), ("joints", "cycle", "l_hip")),
     ("root length", "skeleton", set_in(("joints", 0, "length_m"), 0.3), ("joints[0].length_m (pelvis)", "null")),
     ("bone length", "skeleton", set_in(("joints", 7, "length_m"), -0.3), ("joints[7].length_m (l_elbow)", "positive")),
-    # plausible ranges (pipeline/ranges.py): values that parse but no camera or person produces
+    # plausible ranges (artraj/pipeline/ranges.py): values that parse but no camera or person produces
     ("keypoint far outside", "keypoints2d", lambda d: d["frames"][2]["points"][first_seen(d, 2)].__setitem__(0, -5000.0),
      ("frames[2].points[", "][0] (", "x = -5000 px", "-640 to 1280 px")),
     ("keypoint at 1e300", "keypoints2d", lambda d: d["frames"][1]["points"][first_seen(d, 1)].__setitem__(1, 1e300),

@@ -5,7 +5,7 @@ export stages with the limb and smoothing stages' own outputs) get one
 perturbation that makes them invalid by construction:
 
 - an extreme finite number (|x| from 1e7 to 1e300) in place of any number:
-  beyond every plausible range of :mod:`pipeline.ranges`, or breaking a
+  beyond every plausible range of :mod:`artraj.pipeline.ranges`, or breaking a
   rotation, a score, a frame index;
 - null in place of a number that is part of a vector or a header field
   (nulls that mean "missing", whole keypoints, poses and lengths, are valid);
@@ -32,7 +32,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from pipeline.cli import main
+from artraj.pipeline.cli import main
 
 from .synth_sample import copy_sample
 

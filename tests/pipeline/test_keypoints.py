@@ -1,7 +1,7 @@
 """Keypoint importers: each format's published layout round-trips to artraj15, one person is followed.
 
 The writers here follow each format's own documentation and keep their own
-keypoint tables (not ``pipeline.keypoints.layouts``), so a wrong index in the
+keypoint tables (not ``artraj.pipeline.keypoints.layouts``), so a wrong index in the
 importer's tables shows up as a wrong joint. The fixtures in
 ``tests/data/keypoints/`` were written by these writers from :func:`known`
 (``python -m tests.pipeline.test_keypoints`` rewrites them).
@@ -17,12 +17,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from artraj.skeleton import JOINTS
-from artraj.tracks import Keypoints2D
-from pipeline.cli import main
-from pipeline.errors import InputError
-from pipeline.formats import read_keypoints2d, write_keypoints2d
-from pipeline.keypoints import detect_format, import_keypoints
+from artraj.core.skeleton import JOINTS
+from artraj.core.tracks import Keypoints2D
+from artraj.pipeline.cli import main
+from artraj.pipeline.errors import InputError
+from artraj.pipeline.formats import read_keypoints2d, write_keypoints2d
+from artraj.pipeline.keypoints import detect_format, import_keypoints
 
 FIXTURES = Path(__file__).resolve().parents[1] / "data" / "keypoints"
 SAMPLE = Path(__file__).resolve().parents[2] / "data_samples" / "walk_orbit90_synth" / "keypoints2d.json"
@@ -401,8 +401,8 @@ def test_coco_frames_from_first_id_and_image_list(tmp_path):
 def test_size_fps_and_frame_count_from_the_run_folder(tmp_path, caplog):
     import cv2
 
-    from artraj.camera import Intrinsics
-    from pipeline.formats import write_intrinsics
+    from artraj.core.camera import Intrinsics
+    from artraj.pipeline.formats import write_intrinsics
 
     run = tmp_path / "run"
     write_intrinsics(run / "intrinsics.json", Intrinsics(800, 600, np.array([[700, 0, 400], [0, 700, 300], [0, 0, 1.0]]),
@@ -488,9 +488,9 @@ def test_artraj_keypoints2d_passes_through(tmp_path):
 def test_find_keypoints_in_an_input_folder(tmp_path):
     import shutil
 
-    from artraj.camera import Intrinsics
-    from pipeline.formats import write_intrinsics
-    from pipeline.keypoints import find_keypoints
+    from artraj.core.camera import Intrinsics
+    from artraj.pipeline.formats import write_intrinsics
+    from artraj.pipeline.keypoints import find_keypoints
 
     folder = tmp_path / "input"
     folder.mkdir()

@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from pipeline.cli import main
-from pipeline.formats import RunFolder, read_motion
+from artraj.pipeline.cli import main
+from artraj.pipeline.formats import RunFolder, read_motion
 from tests.pipeline.synth_sample import copy_sample, shorten
 
 
@@ -86,7 +86,7 @@ def test_root_lacking_a_parent_joint(run_dir, capsys):
 
 
 def test_every_subcommand_has_help(capsys):
-    from pipeline.cli import available_commands, build_parser
+    from artraj.pipeline.cli import available_commands, build_parser
 
     import importlib
 

@@ -14,10 +14,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from artraj.skeleton import JOINTS, PARENTS
-from artraj.tracks import Motion
-from pipeline.errors import InputError
-from pipeline.mocap import (
+from artraj.core.skeleton import JOINTS, PARENTS
+from artraj.core.tracks import Motion
+from artraj.pipeline.errors import InputError
+from artraj.pipeline.mocap import (
     UNIT_SCALES_M,
     find_asf,
     load_mocap,

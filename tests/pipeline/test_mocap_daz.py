@@ -1,7 +1,7 @@
 """The Daz-friendly BVH (scheme ``daz``) on a small hand-written Daz hierarchy.
 
 The hierarchy has the joints of the cgspeed Daz figure (no fingers), with the figure's own
-offsets (pipeline.mocap.daz.CGSPEED_FIGURE_CM), a rest frame 0 as the cgspeed files have, and
+offsets (artraj.pipeline.mocap.daz.CGSPEED_FIGURE_CM), a rest frame 0 as the cgspeed files have, and
 a frame with known rotations. Nothing here needs the corpus.
 """
 
@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.errors import InputError
-from pipeline.mocap import SCHEMES, detect_scheme, load_mocap, looks_like_added_tpose, read_bvh
-from pipeline.mocap.daz import (
+from artraj.pipeline.errors import InputError
+from artraj.pipeline.mocap import SCHEMES, detect_scheme, load_mocap, looks_like_added_tpose, read_bvh
+from artraj.pipeline.mocap.daz import (
     ARM_DIRECTION_L, CGSPEED_FIGURE_CM, HEAD_END_ABOVE_HEAD_CM, HEAD_END_EYE_HEIGHTS, LEG_DIRECTION_L,
 )
 

@@ -1,4 +1,4 @@
-"""Rigs read by their joint names, joint maps, units and bad rigs (pipeline.mocap.rigs, .checks).
+"""Rigs read by their joint names, joint maps, units and bad rigs (artraj.pipeline.mocap.rigs, .checks).
 
 Real files: two Bandai Namco BVHs (tests/data/mocap, CC BY-NC 4.0). The other families are
 written here as hierarchies with each family's joint names and conventions (namespaces,
@@ -16,10 +16,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from artraj.skeleton import JOINTS
-from pipeline.cli import main
-from pipeline.errors import InputError
-from pipeline.mocap import load_mocap, parse_bvh, read_bvh, read_name
+from artraj.core.skeleton import JOINTS
+from artraj.pipeline.cli import main
+from artraj.pipeline.errors import InputError
+from artraj.pipeline.mocap import load_mocap, parse_bvh, read_bvh, read_name
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "mocap"
 BANDAI_WALK = DATA / "bandai_dataset-1_walk_normal_002.bvh"
@@ -526,7 +526,7 @@ def mirrored_rig(tmp_path: Path, family: str = "mixamo") -> Path:
 
 
 def test_mirrored_rig_is_swapped_with_a_warning(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
-    with caplog.at_level(logging.WARNING, logger="pipeline.mocap"):
+    with caplog.at_level(logging.WARNING, logger="artraj.pipeline.mocap"):
         m = load_mocap(mirrored_rig(tmp_path))
     assert "the left joints lie on the subject's right in 100% of 3 frames (judged by the toes)" in caplog.text
     assert m.diagnostics["sides"]["swapped"] and m.diagnostics["sides"]["mirrored_fraction"] == 1.0
@@ -589,7 +589,7 @@ def test_named_schemes_still_first(tmp_path: Path) -> None:
 
 def test_corpus_and_prior_build_with_a_joint_map(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """A corpus of an unknown rig: skipped without the map, read with it (and cached apart)."""
-    from pipeline.corpus import load_corpus
+    from artraj.pipeline.corpus import load_corpus
 
     root = tmp_path / "corpus"
     root.mkdir()
@@ -642,12 +642,12 @@ def test_implausible_height_is_warned(tmp_path: Path, caplog: pytest.LogCaptureF
     """A rig twice human size (a Mixamo character seen at 3.8 m in cm) is read, with a warning."""
     path = tmp_path / "giant.bvh"
     path.write_text(rig_bvh(FAMILIES["mixamo"][0], scale=2.2))
-    with caplog.at_level(logging.WARNING, logger="pipeline.mocap"):
+    with caplog.at_level(logging.WARNING, logger="artraj.pipeline.mocap"):
         m = load_mocap(path)
     assert m.diagnostics["unit"] == "cm" and 3.7 < m.diagnostics["height_m"] < 4.4
     assert "giant.bvh: the skeleton is" in caplog.text and "give --units" in caplog.text
     caplog.clear()
-    with caplog.at_level(logging.WARNING, logger="pipeline.mocap"):
+    with caplog.at_level(logging.WARNING, logger="artraj.pipeline.mocap"):
         load_mocap(write_rig(tmp_path, "mixamo"))
     assert "give --units" not in caplog.text
 

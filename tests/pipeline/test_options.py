@@ -1,4 +1,4 @@
-"""Stage options defined once: flags and TOML keys are made from each stage's ``Config`` (:mod:`pipeline.options`)."""
+"""Stage options defined once: flags and TOML keys are made from each stage's ``Config`` (:mod:`artraj.pipeline.options`)."""
 
 from __future__ import annotations
 
@@ -10,10 +10,10 @@ from pathlib import Path
 
 import pytest
 
-from pipeline import options as O
-from pipeline.cli import build_parser, main
-from pipeline.errors import InputError
-from pipeline.runner import STAGE_NAMES, resolve_config, stage_defaults, stage_modules
+from artraj.pipeline import options as O
+from artraj.pipeline.cli import build_parser, main
+from artraj.pipeline.errors import InputError
+from artraj.pipeline.runner import STAGE_NAMES, resolve_config, stage_defaults, stage_modules
 
 #: flags a stage has besides its Config's (not options of a run: where to read and write)
 NOT_OPTIONS = {"export": {"--out"}}
@@ -126,7 +126,7 @@ def test_a_bad_value_in_the_configuration_is_exit_2_naming_the_option(tmp_path, 
 
 
 def test_run_height_reaches_root_limbs_and_export(monkeypatch, tmp_path):
-    import pipeline.runner
+    import artraj.pipeline.runner
 
     seen = {}
 
@@ -134,18 +134,18 @@ def test_run_height_reaches_root_limbs_and_export(monkeypatch, tmp_path):
         seen.update(cfg)
         return []
 
-    monkeypatch.setattr(pipeline.runner, "run_pipeline", run_pipeline)
+    monkeypatch.setattr(artraj.pipeline.runner, "run_pipeline", run_pipeline)
     assert main(["run", str(tmp_path), "--out", str(tmp_path / "run"), "--height-m", "1.62"]) == 0
     assert seen["root"].height_m == seen["limbs"].height_m == seen["export"].height_m == 1.62
 
 
 def test_a_command_that_does_not_import_is_an_error(monkeypatch, tmp_path, capsys):
-    import pipeline.cli
+    import artraj.pipeline.cli
 
     (tmp_path / "broken_stage_xyz.py").write_text("import no_such_module_xyz\n")
     monkeypatch.syspath_prepend(str(tmp_path))
-    monkeypatch.setitem(pipeline.cli.COMMANDS, "broken", ("broken_stage_xyz", "a command being written"))
-    with pytest.raises(pipeline.cli.BrokenCommand, match="artraj broken: module broken_stage_xyz does not import"):
+    monkeypatch.setitem(artraj.pipeline.cli.COMMANDS, "broken", ("broken_stage_xyz", "a command being written"))
+    with pytest.raises(artraj.pipeline.cli.BrokenCommand, match="artraj broken: module broken_stage_xyz does not import"):
         build_parser()
     assert main(["--help"]) == 1
     assert "no_such_module_xyz" in capsys.readouterr().err

@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.cli import main
-from pipeline.errors import InputError
-from pipeline.prior import DEFAULT_PRIOR, load_prior, save_prior
+from artraj.pipeline.cli import main
+from artraj.pipeline.errors import InputError
+from artraj.pipeline.prior import DEFAULT_PRIOR, load_prior, save_prior
 
 CLIPS = Path(__file__).resolve().parents[2] / "data_samples" / "mocap"
 

@@ -23,8 +23,8 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline.atomic import LEFTOVER
-from pipeline.cli import main
+from artraj.pipeline.atomic import LEFTOVER
+from artraj.pipeline.cli import main
 
 from .synth_sample import copy_sample
 
@@ -273,7 +273,7 @@ CLIP = Path(__file__).resolve().parents[2] / "data_samples" / "mocap" / "cmu131_
 
 def artraj(*argv: str, **kw) -> subprocess.Popen:
     """``artraj ARGV`` as its own process (stderr piped, line by line)."""
-    return subprocess.Popen([sys.executable, "-m", "pipeline.cli", *argv], stderr=subprocess.PIPE, text=True,
+    return subprocess.Popen([sys.executable, "-m", "artraj", *argv], stderr=subprocess.PIPE, text=True,
                             bufsize=1, **kw)
 
 
@@ -320,7 +320,7 @@ def test_a_stale_lock_of_a_dead_process_is_taken_over(rendered, tmp_path, caplog
     out = tmp_path / "run"
     (out / ".artraj").mkdir(parents=True)
     (out / ".artraj" / "lock").write_text(f"{dead.pid}\nartraj run in --out run\n")
-    with caplog.at_level("INFO", logger="pipeline.lock"):
+    with caplog.at_level("INFO", logger="artraj.pipeline.lock"):
         assert main(["run", str(rendered), "--out", str(out), "--only", "prepare"]) == 0
     assert f"taking over the lock of pid {dead.pid}, which is no longer running" in caplog.text
     assert (out / "keypoints2d.json").exists() and (out / ".artraj" / "lock").read_text() == ""
@@ -373,7 +373,7 @@ def test_leftovers_of_a_sigkill_in_the_camera_stage_are_cleaned_at_the_next_run(
     proc.kill()
     proc.wait()
     assert [p.name.split(".")[1] for p in hidden_leftovers(out)] == ["sfm"]
-    with caplog.at_level("INFO", logger="pipeline.runner"):
+    with caplog.at_level("INFO", logger="artraj.pipeline.runner"):
         assert main(["run", str(rendered), "--out", str(out)]) == 0
     assert not hidden_leftovers(out)
     assert "cleaned up 1 leftovers of a run killed" in caplog.text
@@ -382,7 +382,7 @@ def test_leftovers_of_a_sigkill_in_the_camera_stage_are_cleaned_at_the_next_run(
 KILLED_IN_A_UNIT = """
 import os, signal, sys
 from pathlib import Path
-from pipeline.atomic import one_unit, write_text_atomic
+from artraj.pipeline.atomic import one_unit, write_text_atomic
 folder = Path(sys.argv[1])
 with one_unit(folder):
     write_text_atomic(folder / "a.json", "new a")
@@ -395,7 +395,7 @@ with one_unit(folder):
 
 def test_a_unit_killed_half_way_is_rolled_back_by_the_next_run(tmp_path):
     """SIGKILL after two of a unit's three writes: recover() puts back the old a.json and removes the new b.json."""
-    from pipeline.atomic import recover
+    from artraj.pipeline.atomic import recover
 
     (tmp_path / "a.json").write_text("old a")
     (tmp_path / "c.json").write_text("old c")
@@ -435,7 +435,7 @@ def test_coco_file_with_no_person_names_the_file(tmp_path, capsys, doc):
 
 def final_outputs(run: Path) -> dict[str, Any]:
     """What a run folder's result is, for comparing two runs (timings and the report's figures left out)."""
-    from pipeline.formats import read_cameras, read_motion, read_skeleton
+    from artraj.pipeline.formats import read_cameras, read_motion, read_skeleton
 
     def plain(a):  # NaN (unknown) as None, so that equal arrays compare equal
         return [None if np.isnan(x) else float(x) for x in np.ravel(a)]

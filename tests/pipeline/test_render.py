@@ -9,14 +9,14 @@ import cv2
 import numpy as np
 import pytest
 
-from artraj.camera import Intrinsics, look_at
-from artraj.skeleton import JOINTS, bone_lengths_from_positions
-from pipeline import render
-from pipeline.errors import InputError
-from pipeline.formats import read_cameras, read_intrinsics, read_keypoints2d, read_motion, read_skeleton
-from pipeline.rendering.body import HIDDEN_BY_BODY, HIDDEN_BY_SCENE, SEEN, draw_body, hidden_joints
-from pipeline.rendering.scene import Box, Scene, box_faces, draw_scene
-from pipeline.rendering.renderer import upright
+from artraj.core.camera import Intrinsics, look_at
+from artraj.core.skeleton import JOINTS, bone_lengths_from_positions
+from artraj.pipeline import render
+from artraj.pipeline.errors import InputError
+from artraj.pipeline.formats import read_cameras, read_intrinsics, read_keypoints2d, read_motion, read_skeleton
+from artraj.pipeline.rendering.body import HIDDEN_BY_BODY, HIDDEN_BY_SCENE, SEEN, draw_body, hidden_joints
+from artraj.pipeline.rendering.scene import Box, Scene, box_faces, draw_scene
+from artraj.pipeline.rendering.renderer import upright
 
 WALK = Path(__file__).resolve().parents[2] / "data_samples" / "mocap" / "cmu131_01_walk_bvh11.bvh"
 N = 8
@@ -146,9 +146,9 @@ def test_hidden_joints_are_behind_the_body_or_the_scene(run):
 
 def test_occlusion_is_tested_at_the_frames_own_projection():
     """render_frame projects the joints with the frame's camera (not the first frame's)."""
-    from artraj.synthetic import CameraKind, SceneOptions
-    from pipeline.mocap import load_mocap
-    from pipeline.rendering.renderer import make_rendered_scene, render_frame
+    from artraj.core.synthetic import CameraKind, SceneOptions
+    from artraj.pipeline.mocap import load_mocap
+    from artraj.pipeline.rendering.renderer import make_rendered_scene, render_frame
 
     opts = SceneOptions(camera=CameraKind.ORBIT90, n_frames=10, start_frame=60, width=320, height=180)
     scene = make_rendered_scene(load_mocap(WALK), np.random.default_rng(0), opts)
@@ -202,7 +202,7 @@ def test_rendering_is_deterministic(run, tmp_path):
 
 def _camera(c, target):
     intr = Intrinsics.from_fov(640, 480, 60.0)
-    from artraj.camera import CameraTrack
+    from artraj.core.camera import CameraTrack
 
     cams = upright(CameraTrack(intr, look_at(np.asarray(c, float), np.asarray(target, float), np.array([0, 1.0, 0]))[None]))
     return cams.T_cam_world[0], intr

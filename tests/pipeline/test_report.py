@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.cli import main
-from pipeline.formats import RunFolder
-from pipeline.report import THREE_DIR, THREE_FILES
+from artraj.pipeline.cli import main
+from artraj.pipeline.formats import RunFolder
+from artraj.pipeline.report import THREE_DIR, THREE_FILES
 from tests.pipeline.synth_sample import copy_sample
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"

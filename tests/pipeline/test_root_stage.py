@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.cli import main
-from pipeline.formats import read_cameras, read_motion, read_skeleton
+from artraj.pipeline.cli import main
+from artraj.pipeline.formats import read_cameras, read_motion, read_skeleton
 
 SAMPLE = Path(__file__).resolve().parents[2] / "data_samples" / "walk_orbit90_synth"
 
@@ -86,7 +86,7 @@ def _old_layout(run_dir: Path) -> None:
     """Turn the root stage's output into the layout the root stage wrote before issue 23: cameras.json
     rewritten in metres (without diagnostics), the camera stage's file kept as cameras_sfm.json,
     skeleton.json rewritten with the fitted lengths, and the hashes of both in root.json."""
-    from pipeline.formats import sha256_of
+    from artraj.pipeline.formats import sha256_of
 
     (run_dir / "cameras.json").replace(run_dir / "cameras_sfm.json")
     doc = json.loads((run_dir / "cameras_metric.json").read_text())
@@ -104,7 +104,7 @@ def _old_layout(run_dir: Path) -> None:
 def test_an_old_layout_run_folder_is_read_as_it_was_meant(run_dir):
     """A folder the old root stage wrote: readers take its metric cameras.json and filled skeleton.json, and
     the root stage starts again from cameras_sfm.json and the lengths that were given, as it did."""
-    from pipeline.formats import RunFolder
+    from artraj.pipeline.formats import RunFolder
 
     _to_unknown_units(run_dir / "cameras.json", 0.5)
     skel = json.loads((run_dir / "skeleton.json").read_text())
@@ -174,11 +174,11 @@ def test_stationary_up_from_the_frames_vertical_lines(tmp_path):
     """The root stage's up for a still camera: from RUN/frames's vertical lines (Pose2Sim's cam02 and its
     calibration), recorded as such, instead of the leaning mean spine."""
     import cv2
-    from artraj.camera import CameraTrack
-    from artraj.skeleton import JOINTS
-    from artraj.tracks import Keypoints2D
-    from pipeline.pose2sim import read_qca
-    from pipeline.root import up_from_lines
+    from artraj.core.camera import CameraTrack
+    from artraj.core.skeleton import JOINTS
+    from artraj.core.tracks import Keypoints2D
+    from artraj.pipeline.pose2sim import read_qca
+    from artraj.pipeline.root import up_from_lines
 
     data = Path(__file__).resolve().parents[1] / "data" / "real"
     cam = {c.name: c for c in read_qca(data / "pose2sim_Calib.qca.txt")}["cam02"]

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.cli import main
-from pipeline.errors import InputError
-from pipeline.runner import resolve_config, run_pipeline, stage_options
+from artraj.pipeline.cli import main
+from artraj.pipeline.errors import InputError
+from artraj.pipeline.runner import resolve_config, run_pipeline, stage_options
 
 CLIP = Path(__file__).resolve().parents[2] / "data_samples" / "mocap" / "cmu131_01_walk_bvh11.bvh"
 
@@ -66,26 +66,26 @@ def test_run_then_nothing_changed_skips_everything(rendered, tmp_path):
 
 
 def test_killed_run_resumes_at_the_stage_it_was_in(rendered, tmp_path, monkeypatch):
-    import pipeline.limbs
+    import artraj.pipeline.limbs
 
     out = tmp_path / "run"
     cfg = resolve_config(None, [])
-    real = pipeline.limbs.run_stage
+    real = artraj.pipeline.limbs.run_stage
 
     def killed(config, run_dir):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(pipeline.limbs, "run_stage", killed)
+    monkeypatch.setattr(artraj.pipeline.limbs, "run_stage", killed)
     with pytest.raises(Exception):
         run_pipeline(rendered, out, cfg)
     assert (out / "root.json").exists() and not (out / "motion.json").exists()
-    monkeypatch.setattr(pipeline.limbs, "run_stage", real)
+    monkeypatch.setattr(artraj.pipeline.limbs, "run_stage", real)
     st = _statuses(run_pipeline(rendered, out, cfg))
     assert st["prepare"] == "up to date" and st["root"] == "up to date" and st["limbs"] == "ran"
 
 
 def test_failing_stage_names_itself_and_keeps_earlier_outputs(rendered, tmp_path, monkeypatch, capsys):
-    import pipeline.limbs
+    import artraj.pipeline.limbs
 
     out = tmp_path / "run"
     assert main(["run", str(rendered), "--out", str(out)]) == 0
@@ -95,7 +95,7 @@ def test_failing_stage_names_itself_and_keeps_earlier_outputs(rendered, tmp_path
     def fails(config, run_dir):
         raise InputError("something is wrong with the limbs")
 
-    monkeypatch.setattr(pipeline.limbs, "run_stage", fails)
+    monkeypatch.setattr(artraj.pipeline.limbs, "run_stage", fails)
     capsys.readouterr()
     assert main(["run", str(rendered), "--out", str(out), "--from", "limbs"]) == 2  # a stage's input error is the run's (exit 2)
     err = capsys.readouterr().err
@@ -122,7 +122,7 @@ def test_config_file_and_overrides(tmp_path, capsys):
 
 
 def test_keypoints_of_another_format_are_converted_in_prepare(rendered, tmp_path, capsys):
-    """INPUT's keypoints as CSV: prepare imports them (pipeline.keypoints.import_into) as keypoints2d.json."""
+    """INPUT's keypoints as CSV: prepare imports them (artraj.pipeline.keypoints.import_into) as keypoints2d.json."""
     doc = json.loads((rendered / "keypoints2d.json").read_text())
     rows = ["frame,joint,x,y,score"] + [f"{f['index']},{j},{p[0]},{p[1]},1" for f in doc["frames"]
                                         for j, p in zip(doc["joints"], f["points"]) if p is not None]

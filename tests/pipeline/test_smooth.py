@@ -1,4 +1,4 @@
-"""The smoothing factor graph (artraj.smoothing) and its stage (artraj smooth)."""
+"""The smoothing factor graph (artraj.core.smoothing) and its stage (artraj smooth)."""
 
 import json
 from pathlib import Path
@@ -6,15 +6,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from artraj.camera import CameraTrack
-from artraj.skeleton import JOINTS, LIMB_JOINTS, bone_lengths_from_positions
-from artraj.smoothing import (SmoothingOptions, frame_noise_m, huber_weights, jitter, marginal_sigma_m, smooth_motion,
+from artraj.core.camera import CameraTrack
+from artraj.core.skeleton import JOINTS, LIMB_JOINTS, bone_lengths_from_positions
+from artraj.core.smoothing import (SmoothingOptions, frame_noise_m, huber_weights, jitter, marginal_sigma_m, smooth_motion,
                               variable_key)
-from artraj.synthetic import CameraKind, SceneOptions, make_scene
-from artraj.tracks import Keypoints2D, Motion
-from pipeline.cli import main
-from pipeline.formats import RunFolder, read_motion, write_motion
-from pipeline.mocap import load_mocap
+from artraj.core.synthetic import CameraKind, SceneOptions, make_scene
+from artraj.core.tracks import Keypoints2D, Motion
+from artraj.pipeline.cli import main
+from artraj.pipeline.formats import RunFolder, read_motion, write_motion
+from artraj.pipeline.mocap import load_mocap
 from tests.pipeline.synth_sample import copy_sample
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -294,7 +294,7 @@ def test_an_old_layout_limb_result_in_motion_json_moves_to_motion_limbs_json(run
 
 
 def test_keypoints_where_the_camera_is_null_are_refused(run_dir, capsys):
-    """The one rule of every stage (pipeline.checks.posed_where_seen): no keypoints in an unposed frame."""
+    """The one rule of every stage (artraj.pipeline.checks.posed_where_seen): no keypoints in an unposed frame."""
     run = RunFolder(run_dir)
     doc = json.loads(run.cameras.read_text())
     doc["frames"][9]["T_cam_world"] = None
@@ -306,8 +306,8 @@ def test_keypoints_where_the_camera_is_null_are_refused(run_dir, capsys):
 
 
 def test_rigid_graph_keeps_one_length_per_bone_and_its_rotations_give_the_positions(scene):
-    """The default graph: root pose, joint rotations and one length per bone (artraj.rig)."""
-    from artraj.skeleton import PARENTS
+    """The default graph: root pose, joint rotations and one length per bone (artraj.core.rig)."""
+    from artraj.core.skeleton import PARENTS
 
     truth = scene.motion.positions_world
     noisy = _noisy(scene, sigma_m=0.01)
@@ -324,14 +324,14 @@ def test_rigid_graph_keeps_one_length_per_bone_and_its_rotations_give_the_positi
     # No rigid artraj15 skeleton fits this motion capture exactly (its spine bends by 4 cm): the rig
     # fitted to the truth itself is 13.7 mm off. The graph ends near that floor from 1 cm of noise per
     # coordinate (measured 19.0 mm; the free graph 15.4), with the jitter removed
-    from artraj.rig import fit_rotations, parent_indices, rest_offsets, rig_positions
+    from artraj.core.rig import fit_rotations, parent_indices, rest_offsets, rig_positions
     off = rest_offsets(truth, lengths)
     floor = _err_mm(rig_positions(truth[:, 0], fit_rotations(truth, off), off, parent_indices()), truth)
     assert 12 < floor < 15
     assert _err_mm(X, truth) < floor + 6
     assert jitter(X, 30) < 0.1 * jitter(noisy.positions_world, 30)
     # knees and elbows turn about their hinge (soft, 0.05 rad)
-    from artraj.rig import HINGES
+    from artraj.core.rig import HINGES
     R = res.rig.rotations_world
     for upper, lower, h in HINGES:
         off = np.linalg.norm(R[:, JOINTS.index(lower)] @ h - R[:, JOINTS.index(upper)] @ h, axis=-1)

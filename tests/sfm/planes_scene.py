@@ -15,7 +15,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from artraj.camera import CameraTrack, Intrinsics, look_at
+from artraj.core.camera import CameraTrack, Intrinsics, look_at
 
 UP = np.array([0.0, 1.0, 0.0])
 

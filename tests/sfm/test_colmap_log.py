@@ -1,8 +1,8 @@
-"""Global bundle adjustment time from COLMAP's log lines (sfm.colmap_log), both mappers."""
+"""Global bundle adjustment time from COLMAP's log lines (artraj.sfm.colmap_log), both mappers."""
 
 import pytest
 
-from sfm.colmap_log import global_ba_seconds
+from artraj.sfm.colmap_log import global_ba_seconds
 
 INCREMENTAL = """\
 I20261216 22:58:47.415315 139943135153024 incremental_pipeline.cc:465] Finding good initial image pair

@@ -5,8 +5,8 @@ import pycolmap
 import pytest
 from scipy.spatial.transform import Rotation
 
-from artraj.camera import CameraTrack, Intrinsics
-from sfm.conventions import MODELS, artraj_to_colmap, colmap_to_artraj
+from artraj.core.camera import CameraTrack, Intrinsics
+from artraj.sfm.conventions import MODELS, artraj_to_colmap, colmap_to_artraj
 
 PARAMS = {
     "SIMPLE_PINHOLE": [800.0, 322.0, 241.0],

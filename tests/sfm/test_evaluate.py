@@ -3,8 +3,8 @@
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from artraj.camera import CameraTrack, invert_rigid
-from sfm.evaluate import pose_errors
+from artraj.core.camera import CameraTrack, invert_rigid
+from artraj.sfm.evaluate import pose_errors
 from tests.sfm.planes_scene import camera_path
 
 

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from artraj.camera import CameraTrack, Intrinsics
-from sfm.interpolate import fill_poses
+from artraj.core.camera import CameraTrack, Intrinsics
+from artraj.sfm.interpolate import fill_poses
 
 
 def _pose(rotvec, center):

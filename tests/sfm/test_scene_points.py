@@ -1,13 +1,13 @@
-"""``sfm.colmap.scene_points``: the SfM points the root stage looks for a floor among."""
+"""``artraj.sfm.colmap.scene_points``: the SfM points the root stage looks for a floor among."""
 
 import numpy as np
 import pycolmap
 
-from sfm.colmap import scene_points
+from artraj.sfm.colmap import scene_points
 
 
 def test_the_floor_points_come_through_sfm(tmp_path):
-    """The root stage's SfM points are read by sfm.colmap (pycolmap's one user): a model's points, the largest
+    """The root stage's SfM points are read by artraj.sfm.colmap (pycolmap's one user): a model's points, the largest
     model's when there are several, None without a model."""
     assert scene_points(tmp_path / "nothing") is None
     for name, n in (("0", 3), ("1", 5)):

@@ -4,8 +4,8 @@ import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from artraj.camera import CameraTrack
-from sfm.stationary import StationaryOptions, check_stationary
+from artraj.core.camera import CameraTrack
+from artraj.sfm.stationary import StationaryOptions, check_stationary
 from tests.sfm.planes_scene import camera_path, planes, render
 
 W, H = 480, 270

@@ -1,10 +1,10 @@
-"""Corner tracks (sfm.tracks) on rendered planes with a known camera path, and keyframe selection (sfm.keyframes)."""
+"""Corner tracks (artraj.sfm.tracks) on rendered planes with a known camera path, and keyframe selection (artraj.sfm.keyframes)."""
 
 import numpy as np
 import pytest
 
-from sfm.keyframes import KeyframeOptions, select_keyframes
-from sfm.tracks import TrackOptions, Tracks, track_video
+from artraj.sfm.keyframes import KeyframeOptions, select_keyframes
+from artraj.sfm.tracks import TrackOptions, Tracks, track_video
 from tests.sfm.planes_scene import camera_path, planes, render
 
 

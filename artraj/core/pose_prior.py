@@ -1,0 +1,311 @@
+"""A pose-conditioned prior on bone directions, learned from motion capture.
+
+Joint-angle limits written by hand say little about which of two mirror
+candidates a person is more likely in; a density over the directions real
+people's bones take does. Following the idea of pose-conditioned joint-angle
+limits (Akhter & Black, CVPR 2015), the direction of a limb's lower bone is
+modelled *given* the direction of its upper bone:
+
+- upper bones (upper arm, thigh, and the head point from the neck): the
+  density ``p(u)`` of the bone's unit direction ``u`` in the torso's frame
+  (:func:`artraj.core.priors.body_frames`: x to the subject's left, y up the
+  spine, z forward);
+- lower bones (forearm, shank): ``p(v | u)``, the density of the lower bone's
+  direction ``v`` in the same frame given the upper bone's ``u``, times
+  ``p(v | up) / p(v)`` where the up is known (gravity again, combined as if
+  independent of the upper bone given ``v``).
+
+Both are tables over directions: kernel density estimates with a von
+Mises-Fisher kernel, evaluated on a Fibonacci lattice of the sphere (for
+``v``) and of the parent's sphere (for ``u``), looked up at the nearest
+lattice point. Right limbs are left limbs mirrored (x -> -x), so both sides
+share one table and twice the data. A floor (a share of the uniform density)
+keeps every direction possible.
+
+Evaluated per candidate, ``-log p`` is a cost per frame and candidate, so it
+stays linear in the binary variables of the branch program, which remains
+exact. :mod:`artraj.core.priors` turns it into the program's cost.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+FORMAT = "artraj.pose_prior/1"
+
+#: the bones of the prior: child joint -> (table name, parent joint of the bone, is the bone's child
+#: on the right side, the upper bone's child joint for a lower bone)
+BONES: dict[str, tuple[str, str, bool, str | None]] = {
+    "head": ("head", "neck", False, None),
+    "l_elbow": ("upper_arm", "l_shoulder", False, None),
+    "r_elbow": ("upper_arm", "r_shoulder", True, None),
+    "l_knee": ("thigh", "l_hip", False, None),
+    "r_knee": ("thigh", "r_hip", True, None),
+    "l_wrist": ("forearm", "l_elbow", False, "l_elbow"),
+    "r_wrist": ("forearm", "r_elbow", True, "r_elbow"),
+    "l_ankle": ("shank", "l_knee", False, "l_knee"),
+    "r_ankle": ("shank", "r_knee", True, "r_knee"),
+}
+UPPER = ("head", "upper_arm", "thigh")
+LOWER = {"forearm": "upper_arm", "shank": "thigh"}
+
+
+def fibonacci_sphere(n: int) -> np.ndarray:
+    """(n, 3) nearly uniform unit vectors (the Fibonacci lattice)."""
+    i = np.arange(n) + 0.5
+    z = 1.0 - 2.0 * i / n
+    r = np.sqrt(1.0 - z * z)
+    phi = np.pi * (3.0 - np.sqrt(5.0)) * i
+    return np.stack([r * np.cos(phi), z, r * np.sin(phi)], axis=1)
+
+
+def _vmf(grid: np.ndarray, x: np.ndarray, kappa: float) -> np.ndarray:
+    """(G, S) von Mises-Fisher kernel values exp(kappa (g . x - 1)), peak 1."""
+    return np.exp(kappa * (grid @ x.T - 1.0))
+
+
+def nearest(grid: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """(N,) index of the lattice point nearest each unit vector of ``x`` (N, 3); -1 where x is not finite."""
+    ok = np.isfinite(x).all(axis=1)
+    out = np.full(len(x), -1)
+    if ok.any():
+        out[ok] = np.argmax(x[ok] @ grid.T, axis=1)
+    return out
+
+
+def bone_directions(positions: np.ndarray, joints: tuple[str, ...],
+                    up_world: np.ndarray = np.array([0.0, 1.0, 0.0])) -> dict[str, np.ndarray]:
+    """Unit bone directions in the torso frame, right limbs mirrored to the left.
+
+    Args:
+        positions: (F, J, 3) joint positions (any units), world axes with ``up_world`` up.
+        joints: the J joint names.
+    Returns:
+        child joint of each bone in :data:`BONES` -> (F, 3) unit vectors (NaN where unseen),
+        and ``"up"`` -> (F, 3) the world's up in the torso frame.
+    """
+    from .priors import body_frames
+
+    idx = {j: i for i, j in enumerate(joints)}
+    pos = {j: positions[:, idx[j]] for j in idx}
+    body = body_frames(pos)
+    out = {}
+    for child, (_, parent, right, _) in BONES.items():
+        d = np.einsum("fij,fj->fi", body, pos[child] - pos[parent])
+        d = d / np.linalg.norm(d, axis=1, keepdims=True)
+        if right:
+            d = d * np.array([-1.0, 1.0, 1.0])
+        out[child] = d
+    out["up"] = body @ np.asarray(up_world, dtype=float)
+    return out
+
+
+@dataclass(frozen=True)
+class PosePrior:
+    """Learned bone-direction densities; see the module docstring.
+
+    Attributes:
+        grid: (N, 3) lattice of the bone directions.
+        parent_grid: (M, 3) lattice of the upper bone's direction for the lower bones' tables.
+        up_grid: (G, 3) lattice of the world's up in the torso frame, for the upper bones' tables.
+        log_upper: table name -> (G, N) log density (per steradian) of an upper bone's direction
+            given the up direction's lattice point (gravity: a hanging arm hangs down the world,
+            not down the spine, when the torso bends), and at row G its density whatever the up.
+        log_lower: table name -> (M, N) log density of a lower bone's direction given the upper
+            bone's lattice point.
+        settings: the kernel widths, the floor and the lattice sizes it was built with.
+        source: what it was trained on (clip names, counts), recorded for the user.
+    """
+
+    grid: np.ndarray
+    parent_grid: np.ndarray
+    up_grid: np.ndarray
+    log_upper: dict[str, np.ndarray]
+    log_lower: dict[str, np.ndarray]
+    settings: dict = field(default_factory=dict)
+    source: dict = field(default_factory=dict)
+
+    # --- fitting -----------------------------------------------------------
+
+    @classmethod
+    def fit(cls, motions: list[np.ndarray], joints: tuple[str, ...] | None = None, *, n_grid: int = 1000,
+            n_parent: int = 300, n_up: int = 200, kappa: float = 40.0, kappa_parent: float = 25.0,
+            kappa_up: float = 25.0, floor: float = 0.01, prior_samples: float = 5.0,
+            lower_up: bool = True, source: dict | None = None) -> "PosePrior":
+        """Fit the tables to motion capture.
+
+        Args:
+            motions: (F, J, 3) joint positions per clip, Y up (frames at any rate;
+                near-duplicate frames only weigh more).
+            joints: the J names (default artraj15's order).
+            n_grid, n_parent, n_up: lattice sizes (bone directions; the lower bones'
+                conditioning; the upper bones' conditioning on the up direction).
+            kappa, kappa_parent, kappa_up: von Mises-Fisher concentrations of the kernels
+                (1/kappa is about the kernel's variance in rad^2).
+            floor: share of the uniform density mixed in, so no direction is impossible.
+            prior_samples: kernel mass of the lower bone's marginal added to each conditional, so
+                that an upper-bone direction seen rarely does not decide alone.
+            lower_up: also tabulate the lower bones given the up (``log_upper["forearm_given_up"]``,
+                ``["shank_given_up"]``), combined with the table given the upper bone as if the two
+                were independent given the lower bone: ``p(v|u) p(v|up) / p(v)``.
+        """
+        from .skeleton import JOINTS
+
+        joints = tuple(joints or JOINTS)
+        dirs: dict[str, list[np.ndarray]] = {}
+        for X in motions:
+            for child, d in bone_directions(np.asarray(X, dtype=float), joints).items():
+                dirs.setdefault(child, []).append(d)
+        stacked = {c: np.concatenate(v) for c, v in dirs.items()}
+        grid, pgrid, ugrid = fibonacci_sphere(n_grid), fibonacci_sphere(n_parent), fibonacci_sphere(n_up)
+        uniform = 1.0 / (4 * np.pi)
+        cell = 4 * np.pi / n_grid
+
+        def density(counts: np.ndarray) -> np.ndarray:  # (..., N) kernel sums -> log density per sr
+            total = counts.sum(axis=-1, keepdims=True)
+            p = np.where(total > 0, counts / np.maximum(total, 1e-300) / cell, uniform)
+            return np.log((1 - floor) * p + floor * uniform)
+
+        log_upper, log_lower = {}, {}
+        for name in UPPER:
+            x = np.concatenate([stacked[c] for c, b in BONES.items() if b[0] == name])
+            up = np.concatenate([stacked["up"] * (np.array([-1.0, 1.0, 1.0]) if b[2] else 1.0)
+                                 for c, b in BONES.items() if b[0] == name])
+            ok = np.isfinite(x).all(axis=1) & np.isfinite(up).all(axis=1)
+            joint_counts = _chunked_joint_sum(ugrid, up[ok], kappa_up, grid, x[ok], kappa)
+            marginal = _chunked_kernel_sum(grid, x[ok], kappa)
+            conditional = joint_counts + prior_samples * (marginal / marginal.sum())[None, :]
+            log_upper[name] = density(np.vstack([conditional, marginal[None, :]]))
+        for name, upper in LOWER.items():
+            u, v = [], []
+            for c, b in BONES.items():
+                if b[0] == name:
+                    u.append(stacked[b[3]])
+                    v.append(stacked[c])
+            u, v = np.concatenate(u), np.concatenate(v)
+            ok = np.isfinite(u).all(axis=1) & np.isfinite(v).all(axis=1)
+            joint_counts = _chunked_joint_sum(pgrid, u[ok], kappa_parent, grid, v[ok], kappa)
+            # where the upper bone was rarely seen, the conditional falls back on the lower bone's marginal
+            marginal = joint_counts.sum(axis=0)
+            marginal = marginal / marginal.sum()
+            log_lower[name] = density(joint_counts + prior_samples * marginal[None, :])
+            if lower_up:  # the lower bone given the up as well, combined as if independent given the bone
+                up = np.concatenate([stacked["up"] * (np.array([-1.0, 1.0, 1.0]) if b[2] else 1.0)
+                                     for c, b in BONES.items() if b[0] == name])
+                okk = ok & np.isfinite(up).all(axis=1)
+                cu = _chunked_joint_sum(ugrid, up[okk], kappa_up, grid, v[okk], kappa)
+                m2 = cu.sum(axis=0)
+                log_upper[name + "_given_up"] = density(np.vstack([cu + prior_samples * (m2 / m2.sum())[None, :],
+                                                                   m2[None, :]]))
+        settings = dict(n_grid=n_grid, n_parent=n_parent, n_up=n_up, kappa=kappa, kappa_parent=kappa_parent,
+                        kappa_up=kappa_up, floor=floor, prior_samples=prior_samples, lower_up=lower_up, samples=int(sum(len(X) for X in motions)))
+        return cls(grid, pgrid, ugrid, log_upper, log_lower, settings, dict(source or {}))
+
+    # --- evaluation --------------------------------------------------------
+
+    def nll(self, joint: str, bone_body: np.ndarray, parent_bone_body: np.ndarray | None = None,
+            up_body: np.ndarray | None = None) -> np.ndarray:
+        """(F,) -log density of the bone ending at ``joint``, directions in the torso frame.
+
+        Args:
+            joint: the bone's child joint (a key of :data:`BONES`).
+            bone_body: (F, 3) the bone's direction (any length) in the torso frame, unmirrored.
+            parent_bone_body: (F, 3) the upper bone's direction, for a forearm or shank.
+            up_body: (F, 3) the world's up in the torso frame, for an upper bone; None (or NaN
+                in a frame) when unknown: the density whatever the up.
+        Returns:
+            NaN where a direction is not finite.
+        """
+        name, _, right, upper = BONES[joint]
+        flip = np.array([-1.0, 1.0, 1.0]) if right else np.ones(3)
+        v = _unit(bone_body) * flip
+        i = nearest(self.grid, v)
+        if upper is None:
+            g = np.full(len(v), len(self.up_grid))  # the last row: whatever the up
+            if up_body is not None:
+                gi = nearest(self.up_grid, _unit(np.broadcast_to(up_body, v.shape)) * flip)
+                g = np.where(gi < 0, g, gi)
+            out = -self.log_upper[name][g, np.maximum(i, 0)]
+        else:
+            if parent_bone_body is None:
+                raise ValueError(f"{joint}: the prior of a lower bone needs the upper bone's direction")
+            m = nearest(self.parent_grid, _unit(parent_bone_body) * flip)
+            out = -self.log_lower[name][np.maximum(m, 0), np.maximum(i, 0)]
+            extra = self.log_upper.get(name + "_given_up")
+            if extra is not None and up_body is not None:
+                gi = nearest(self.up_grid, _unit(np.broadcast_to(up_body, v.shape)) * flip)
+                ok = gi >= 0
+                out = out - np.where(ok, extra[np.maximum(gi, 0), np.maximum(i, 0)] - extra[-1, np.maximum(i, 0)], 0.0)
+            i = np.where(m < 0, -1, i)
+        return np.where(i < 0, np.nan, out)
+
+    def nll_floor(self, joint: str) -> float:
+        """The smallest -log density the bone's table holds (its most likely direction)."""
+        name, _, _, upper = BONES[joint]
+        table = self.log_upper[name] if upper is None else self.log_lower[name]
+        return float(-table.max())
+
+    # --- as arrays (the file format lives in artraj.pipeline.prior) ---------------
+
+    def to_arrays(self) -> tuple[dict, dict[str, np.ndarray]]:
+        """(header, arrays) that :meth:`from_arrays` turns back into this prior."""
+        header = {"format": FORMAT, "settings": self.settings, "source": self.source,
+                  "upper": list(self.log_upper), "lower": list(self.log_lower)}
+        arrays = {"grid": self.grid, "parent_grid": self.parent_grid, "up_grid": self.up_grid,
+                  **{f"upper_{k}": v.astype(np.float16) for k, v in self.log_upper.items()},
+                  **{f"lower_{k}": v.astype(np.float16) for k, v in self.log_lower.items()}}
+        return header, arrays
+
+    @classmethod
+    def from_arrays(cls, header: dict, arrays) -> "PosePrior":
+        """The prior of :meth:`to_arrays`' output; ValueError saying what is wrong otherwise."""
+        if header.get("format") != FORMAT:
+            raise ValueError(f"format {header.get('format')!r}, expected {FORMAT!r}")
+        try:
+            grid, pgrid, ugrid = (np.asarray(arrays[k], dtype=float) for k in ("grid", "parent_grid", "up_grid"))
+            upper = {k: np.asarray(arrays[f"upper_{k}"], dtype=float) for k in header["upper"]}
+            lower = {k: np.asarray(arrays[f"lower_{k}"], dtype=float) for k in header["lower"]}
+        except KeyError as e:
+            raise ValueError(f"array {e} missing") from None
+        missing = [k for k in UPPER if k not in upper] + [k for k in LOWER if k not in lower]
+        if missing:
+            raise ValueError(f"tables {missing} missing")
+        for g in (grid, pgrid, ugrid):
+            if g.ndim != 2 or g.shape[1] != 3 or not np.isfinite(g).all():
+                raise ValueError(f"a lattice of shape {g.shape}, expected (n, 3) finite")
+        if any(t.shape != (len(ugrid) + 1, len(grid)) for t in upper.values()) or \
+                any(t.shape != (len(pgrid), len(grid)) for t in lower.values()):
+            raise ValueError("table shapes do not match the lattices")
+        if not all(np.isfinite(t).all() for t in [*upper.values(), *lower.values()]):
+            raise ValueError("a table holds non-finite values")
+        return cls(grid, pgrid, ugrid, upper, lower, dict(header.get("settings", {})),
+                   dict(header.get("source", {})))
+
+
+def _unit(x: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(x, axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return x / n
+
+
+#: samples per chunk of the kernel sums: bounds the (grid x chunk) kernel matrices to about 100 MB
+_CHUNK = 10_000
+
+
+def _chunked_kernel_sum(grid: np.ndarray, x: np.ndarray, kappa: float) -> np.ndarray:
+    """(G,) sum over samples of the kernel at each lattice point."""
+    out = np.zeros(len(grid))
+    for a in range(0, len(x), _CHUNK):
+        out += _vmf(grid, x[a:a + _CHUNK], kappa).sum(axis=1)
+    return out
+
+
+def _chunked_joint_sum(pgrid: np.ndarray, u: np.ndarray, kappa_u: float, grid: np.ndarray, v: np.ndarray,
+                       kappa_v: float) -> np.ndarray:
+    """(M, N) sum over samples of K(parent point, u) K(point, v)."""
+    out = np.zeros((len(pgrid), len(grid)))
+    for a in range(0, len(u), _CHUNK):
+        out += _vmf(pgrid, u[a:a + _CHUNK], kappa_u) @ _vmf(grid, v[a:a + _CHUNK], kappa_v).T
+    return out

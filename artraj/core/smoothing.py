@@ -1,0 +1,744 @@
+"""Smoothing factor graph over the 3D joints of every frame (GTSAM).
+
+By default (``SmoothingOptions.rigid``) the graph is over a rigid skeleton
+(:mod:`artraj.core.rig`): the root's pose, a ``Rot3`` per joint with children and
+one length per bone (a shared vector, ``L(0)``), with the joint points
+below kept as auxiliary variables tied to the forward kinematics
+(:class:`_Kinematics`), solved by Gauss-Newton steps each followed by a
+retraction onto the skeleton (:func:`_solve_on_skeleton`); see
+``docs/smoothing.md``. With ``rigid=False``, the free-point graph described here:
+
+One ``Point3`` variable per joint and frame, ``X(f J + j)`` in metres, world
+frame. The factors, with the sigmas of :class:`SmoothingOptions`:
+
+======================  ==========================================  =====================
+factor                  residual                                    sigma (units)
+======================  ==========================================  =====================
+reprojection            pi(K, T_cam_world_f, X_fj) - u_fj           ``sigma_px`` (px), Huber
+bone length             ||X_fj - X_fp|| - L_j                       ``sigma_bone_m`` (m)
+smoothness              X_{f+2,j} - 3 X_{f+1,j} + 3 X_fj - X_{f-1,j}  ``sigma_jerk_mps3`` dt^3 / s (m), Huber
+prior to limb result    X_fj - X^limbs_fj                           ``sigma_prior_m`` (m)
+======================  ==========================================  =====================
+
+The smoothness factor is the constant-acceleration model: the third
+difference is the jerk times dt^3, zero-mean with ``sigma_jerk_mps3``
+divided by the user's smoothing factor ``s`` (``s = 0``: no smoothness
+factors). It penalises exactly what the jitter figure measures and, unlike a
+constant-velocity model, does not pull real accelerations (foot strikes)
+toward zero. It is robust: Huber's loss on the norm of each third difference
+(threshold ``jerk_huber_k`` sigmas), by iteratively reweighted least squares
+(an unweighted solve, then ``jerk_reweights`` re-solves with the weights from
+the previous solution). Human jerk is concentrated in a few frames (foot
+strikes, hand reversals); a quadratic penalty strong enough to smooth the rest
+rounds those off, the robust one lets them through. The prior is 5 mm by
+default, not weak: see ``docs/smoothing.md`` for the benchmark that chose
+these settings.
+
+Frames with no keypoint keep their bone-length, smoothness and prior
+factors, so they are bridged; frames with no limb result either start from linear
+interpolation and have no prior. The graph is solved by Levenberg-Marquardt,
+and the marginal covariance of every variable gives ``sigma_m``: the standard
+deviation in metres along the variable's least certain direction (the square
+root of the largest eigenvalue of its 3x3 marginal covariance).
+
+Keypoints are undistorted to ideal pinhole pixels first, so the reprojection
+factor is GTSAM's ``TriangulationFactorCal3_S2`` (a known camera, one
+``Point3``), implemented in C++ rather than a Python callback.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from .camera import CameraTrack
+from .rig import HINGES, ROTATED, Rig, fit_rotations, parent_indices, rest_offsets, rig_positions
+from .skeleton import JOINTS, PARENTS
+from .tracks import Keypoints2D, Motion, json_number
+
+
+@dataclass(frozen=True, kw_only=True)
+class SmoothingOptions:
+    """Every noise sigma of the graph, with its unit, and the solver settings."""
+
+    sigma_px: float = 2.0  # reprojection noise, pixels
+    # Huber threshold on the norm of the 2-D pixel residual, in multiples of sigma_px: a Gaussian residual's
+    # norm exceeds 4 sigma with probability exp(-8) = 0.03%, so only outliers (wrong detections) lose weight;
+    # 1.345 (the 1-D textbook value) down-weights a third of good 2-D residuals and cost accuracy here.
+    huber_k: float = 4.0
+    sigma_bone_m: float = 0.005  # bone-length constancy, metres
+    sigma_jerk_mps3: float = 12.5  # joint jerk (third derivative) at smoothing 1, m/s^3
+    smoothing: float = 1.0  # user factor: divides sigma_jerk_mps3; 0 = no smoothness factors
+    # Robust jerk: Huber on the norm of each third difference, threshold in multiples of the jerk sigma
+    # (0 = plain least squares), solved by reweighting (``jerk_reweights`` re-solves after the first).
+    jerk_huber_k: float = 1.0
+    jerk_reweights: int = 3
+    # Prior to the limb result, metres (used where it has no sigma_m). Not weak: the limb errors are mirror
+    # flips that smoothing cannot undo, and with a loose prior the jerk term bends correct stretches
+    # (docs/smoothing.md, docs/tuning-log.md).
+    sigma_prior_m: float = 0.005
+    # ... or this multiple of the input's own frame-to-frame noise (frame_noise_m) where that is larger: the
+    # root stage's torso on real video jitters by centimetres in depth, and a 5 mm prior would keep it.
+    prior_noise_factor: float = 2.0
+    min_score: float = 0.05  # keypoints with a lower score are ignored
+    max_iterations: int = 100
+    # stop when the graph error falls by less than this fraction (a looser one stopped rounds early on a
+    # bad limb input: docs/tuning-log.md)
+    relative_error_tol: float = 1e-4
+    marginals: bool = True
+    # Rigid skeleton (the default): the graph is over the root's pose and the joint rotations with one
+    # length per bone (see the module docstring); False: free 3-D points with soft bone lengths.
+    rigid: bool = True
+    sigma_link_m: float = 5e-5  # tie of the auxiliary joint points to the forward kinematics, metres
+    sigma_hinge_rad: float = 0.05  # knee and elbow: off-hinge part of their rotation, radians
+    sigma_length_m: float = 0.01  # prior of each bone length to its estimate from the input, metres
+    sigma_rotation_rad: float = 1.0  # weak prior of each rotation to its start (fixes a straight limb's twist)
+    # rigid: Gauss-Newton steps after each reweighting of the jerk, at most (one gives the same result as
+    # converging each re-solve, in fewer steps)
+    reweight_steps: int = 1
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.prior_noise_factor) and self.prior_noise_factor >= 0):
+            raise ValueError(f"prior_noise_factor={self.prior_noise_factor} but expected a number >= 0 (0 = off)")
+        for name in ("sigma_px", "huber_k", "sigma_bone_m", "sigma_jerk_mps3", "sigma_prior_m", "sigma_link_m",
+                     "sigma_hinge_rad", "sigma_length_m", "sigma_rotation_rad"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{name}={value} but expected a positive number")
+        if not (np.isfinite(self.jerk_huber_k) and self.jerk_huber_k >= 0):
+            raise ValueError(f"jerk_huber_k={self.jerk_huber_k} but expected a number >= 0 (0 = least squares)")
+        if not (isinstance(self.jerk_reweights, int) and self.jerk_reweights >= 0):
+            raise ValueError(f"jerk_reweights={self.jerk_reweights} but expected an integer >= 0")
+        if not (np.isfinite(self.smoothing) and self.smoothing >= 0):
+            raise ValueError(f"smoothing={self.smoothing} but expected a number >= 0 (0 = no smoothing)")
+
+
+@dataclass(frozen=True)
+class SmoothingResult:
+    """Smoothed motion (with ``sigma_m`` when marginals were computed), its rig (rigid mode) and what the
+    solver did."""
+
+    motion: Motion
+    diagnostics: dict
+    rig: Rig | None = None
+
+
+def variable_key(f: int, j: int, n_joints: int) -> int:
+    """GTSAM key of joint ``j`` in frame ``f``: ``X(f * n_joints + j)``."""
+    import gtsam
+
+    return gtsam.symbol("x", f * n_joints + j)
+
+
+def jitter(positions: np.ndarray, fps: float) -> float:
+    """Mean norm of the third difference of (F, J, 3) positions times fps^3 (m/s^3), NaN-aware."""
+    d3 = np.diff(np.asarray(positions, dtype=float), n=3, axis=0)
+    return float(np.nanmean(np.linalg.norm(d3, axis=-1)) * fps**3)
+
+
+#: Median norm of a 3-D standard normal vector (chi with 3 degrees of freedom).
+_CHI3_MEDIAN = 1.5382
+
+
+def frame_noise_m(positions: np.ndarray) -> float:
+    """Robust estimate (metres, per coordinate) of the frame-to-frame white noise in (F, J, 3) positions.
+
+    The third difference of white noise of standard deviation s per coordinate
+    has s sqrt(20) per coordinate, so its 3-D norm has median 1.538 sqrt(20) s;
+    a smooth motion contributes little at video rates (a walk's median jerk is
+    about 50 m/s^3: 0.3 mm at 30 fps). The median over all joints and frames,
+    so a few sharp moves do not count. NaN with fewer than 4 frames.
+    """
+    d3 = np.diff(np.asarray(positions, dtype=float), n=3, axis=0)
+    n = np.linalg.norm(d3, axis=-1)
+    n = n[np.isfinite(n)]
+    return float(np.median(n) / (_CHI3_MEDIAN * np.sqrt(20.0))) if len(n) else float("nan")
+
+
+def interpolate_gaps(positions: np.ndarray) -> np.ndarray:
+    """(F, J, 3) with each joint's NaN frames filled by linear interpolation (held at the ends).
+
+    Raises ValueError naming the joint index if a joint is never known.
+    """
+    X = np.array(positions, dtype=float)
+    t = np.arange(X.shape[0])
+    for j in range(X.shape[1]):
+        known = np.all(np.isfinite(X[:, j]), axis=1)
+        if not known.any():
+            raise ValueError(f"joint {j} has no position in any frame")
+        for c in range(3):
+            X[:, j, c] = np.interp(t, t[known], X[known, j, c])
+    return X
+
+
+#: The third difference's coefficients and the 3x3 blocks of its unit-weight Hessian, v v^T (x) I3.
+_D3 = np.array([-1.0, 3.0, -3.0, 1.0])
+_D3_BLOCKS = [[_D3[a] * _D3[b] * np.eye(3) for b in range(4)] for a in range(4)]
+
+
+def _third_difference_factor(keys: list[int], information: float, zero):
+    """GTSAM factor 0.5 * information * ||X3 - 3 X2 + 3 X1 - X0||^2 on four Point3 keys.
+
+    ``information`` is 1 / sigma^2 (sigma in metres) times any robust weight.
+    The Python wrapper builds Jacobian and Hessian factors of at most three
+    keys, so the 4-key quadratic is assembled from three (indefinite) Hessian
+    pieces that together hold every block of its Hessian, summed into one
+    HessianFactor by GTSAM, and wrapped as a nonlinear factor around a zero
+    linearisation point (exact, since the residual is linear).
+    """
+    import gtsam
+
+    M, s = _D3_BLOCKS, information
+    Z3, z = np.zeros((3, 3)), np.zeros(3)
+    k0, k1, k2, k3 = keys
+    pieces = gtsam.GaussianFactorGraph()
+    pieces.add(gtsam.HessianFactor(k0, k1, k2, M[0][0] * s, M[0][1] * s, M[0][2] * s, z, M[1][1] * s, M[1][2] * s, z,
+                                   M[2][2] * s, z, 0.0))
+    pieces.add(gtsam.HessianFactor(k1, k2, k3, Z3, Z3, M[1][3] * s, z, Z3, M[2][3] * s, z, M[3][3] * s, z, 0.0))
+    pieces.add(gtsam.HessianFactor(k0, k3, Z3, M[0][3] * s, z, Z3, z, 0.0))
+    return gtsam.LinearContainerFactor(gtsam.HessianFactor(pieces), zero)
+
+
+def huber_weights(d3: np.ndarray, sigma_m: float, k: float) -> np.ndarray:
+    """IRLS weights of Huber's loss on the norm of each (..., 3) residual: min(1, k sigma / |r|).
+
+    Reweighting is done here rather than with ``gtsam.noiseModel.Robust``
+    because the jerk factor is a linear container (no noise model to wrap),
+    and a ``CustomFactor`` would call back into Python for each of the F x J
+    factors at every linearisation (measured slower).
+    """
+    n = np.linalg.norm(d3, axis=-1)
+    return np.minimum(1.0, k * sigma_m / np.maximum(n, 1e-300))
+
+
+#: Frames per block of the marginal recursion: the widest factor (the third
+#: difference) spans 4 frames, so blocks of 3 frames only touch their neighbours.
+_FRAMES_PER_BLOCK = 3
+
+
+def marginal_sigma_m(graph, values, n_frames: int, n_joints: int, slots: dict | None = None,
+                     slots_per_frame: int | None = None, other_dims: dict | None = None) -> np.ndarray:
+    """(F, J) marginal standard deviation in metres of every ``X(f J + j)``.
+
+    The square root of the largest eigenvalue of each 3x3 marginal
+    covariance, from the graph linearised at ``values`` (robust weights
+    included), the same quantity as ``gtsam.Marginals(graph,
+    values).marginalCovariance(key)``. Hand-written because that call costs
+    milliseconds per key (tens of seconds for 300 x 15 joints, measured):
+    the information matrix ordered by frame is block tridiagonal in blocks of
+    ``_FRAMES_PER_BLOCK`` frames, so a forward Schur pass and a backward
+    (Rauch-Tung-Striebel) pass give every diagonal block of its inverse in
+    O(F) dense steps.
+
+    ``slots`` (rigid graph): key -> (frame, slot) for every 3-dof per-frame
+    variable, the joint points first (slot j for ``X(f J + j)``), then the
+    rotations, ``slots_per_frame`` of them; a key not in it (the bone
+    lengths, of dimension ``other_dims[key]``) is held fixed, so the figure
+    is conditional on it. None: the free-point graph, ``X(f J + j)`` only.
+    """
+    import gtsam
+
+    lin = graph.linearize(values)
+    F, J = n_frames, n_joints
+    S = J if slots_per_frame is None else slots_per_frame
+    if slots is None:
+        base = gtsam.symbol("x", 0)
+        slots = {base + f * J + j: (f, j) for f in range(F) for j in range(J)}
+    other_dims = other_dims or {}
+    n = _FRAMES_PER_BLOCK * S * 3
+    nb = -(-F // _FRAMES_PER_BLOCK)
+    B = np.zeros((max(nb - 1, 0), n, n))  # B[s] = H[block s, block s + 1]
+    # Every factor's information entries, placed by (block, offset) and summed with one bincount each
+    # for the diagonal and the super-diagonal blocks.
+    d_idx, d_val, b_idx, b_val = [], [], [], []
+    for i in range(lin.size()):
+        factor = lin.at(i)
+        cols, glob = [], []
+        col = 0
+        for k in factor.keys():
+            if k in slots:
+                f, slot = slots[k]
+                cols.append(np.arange(col, col + 3))
+                glob.append(3 * (f * S + slot) + np.arange(3))
+                col += 3
+            else:
+                col += other_dims[k]
+        if not cols:
+            continue
+        cols, glob = np.concatenate(cols), np.concatenate(glob)
+        info = factor.information()[np.ix_(cols, cols)]
+        blk, off = np.divmod(glob, n)
+        same = blk[:, None] == blk[None, :]
+        nxt = blk[None, :] == blk[:, None] + 1
+        flat = (blk[:, None] * n + off[:, None]) * n + off[None, :]
+        d_idx.append(flat[same])
+        d_val.append(info[same])
+        b_idx.append(flat[nxt])
+        b_val.append(info[nxt])
+    D = np.bincount(np.concatenate(d_idx), np.concatenate(d_val), minlength=nb * n * n).reshape(nb, n, n)
+    if nb > 1:
+        B = np.bincount(np.concatenate(b_idx), np.concatenate(b_val), minlength=(nb - 1) * n * n)
+        B = B[:(nb - 1) * n * n].reshape(nb - 1, n, n)
+    pad = nb * n - 3 * F * S  # variables past the last frame: independent, unit information
+    if pad:
+        D[-1, n - pad:, n - pad:] += np.eye(pad)
+    if S > J:
+        # The rotations only meet their own frame's points: Schur them out of each diagonal block (the
+        # points' marginal information), so the recursion runs on blocks of points alone.
+        slot = (np.arange(n) // 3) % S
+        xs, rs = np.flatnonzero(slot < J), np.flatnonzero(slot >= J)
+        Dxr = D[:, xs][:, :, rs]
+        D = D[:, xs][:, :, xs] - Dxr @ np.linalg.solve(D[:, rs][:, :, rs], np.swapaxes(Dxr, 1, 2))
+        B = B[:, xs][:, :, xs]
+        n, S = len(xs), J
+    G = np.zeros_like(D)  # G[s] = inverse of the Schur complement of block s given blocks < s
+    G[0] = np.linalg.inv(D[0])
+    for s in range(1, nb):
+        G[s] = np.linalg.inv(D[s] - B[s - 1].T @ G[s - 1] @ B[s - 1])
+    cov = G[-1]
+    blocks = [cov]
+    for s in range(nb - 2, -1, -1):
+        GB = G[s] @ B[s]
+        cov = G[s] + GB @ cov @ GB.T
+        blocks.append(cov)
+    blocks.reverse()
+    diag = np.stack([[c[3 * v:3 * v + 3, 3 * v:3 * v + 3] for v in range(n // 3)] for c in blocks])
+    diag = diag.reshape(nb * _FRAMES_PER_BLOCK, S, 3, 3)[:F, :J]
+    return np.sqrt(np.maximum(np.linalg.eigvalsh(diag)[..., -1], 0.0))
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) cross-product matrices [v]x of (..., 3) vectors."""
+    K = np.zeros(v.shape[:-1] + (3, 3))
+    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
+    return K - np.swapaxes(K, -1, -2)
+
+
+class _Kinematics:
+    """The per-frame kinematic factor of the rigid graph (a GTSAM ``CustomFactor``).
+
+    Keys: the frame's 15 joint points ``X``, the rotations ``R_world_j`` of
+    the joints in :data:`artraj.core.rig.ROTATED` (GTSAM ``Rot3``, retracted as
+    ``R Exp(w)``), and the one bone-length vector ``L`` (14, metres) shared by
+    all frames. Residual, whitened by ``sigma_link_m`` and ``sigma_hinge_rad``:
+
+    - per bone j with parent p: ``X_j - X_p - R_p (L_j u_j)``, u_j the unit
+      rest direction (3 rows each): the points are the forward kinematics;
+    - per knee and elbow with rest hinge axis h: ``R_lower h - R_upper h``
+      (3 rows): zero when the lower joint turns about the hinge only.
+
+    One factor per frame (not per bone) so that GTSAM calls back into
+    Python F times per linearisation, not 18 F.
+    """
+
+    def __init__(self, offsets_m: np.ndarray) -> None:
+        par = parent_indices()
+        self.bones = np.arange(1, len(JOINTS))
+        self.parent = par[1:]
+        self.slot = np.array([ROTATED.index(JOINTS[p]) for p in self.parent])  # rotation of each bone's parent
+        self.dirs = offsets_m[1:] / np.linalg.norm(offsets_m[1:], axis=1, keepdims=True)
+        self.hinge_up = np.array([ROTATED.index(u) for u, _, _ in HINGES])
+        self.hinge_lo = np.array([ROTATED.index(lo) for _, lo, _ in HINGES])
+        self.hinge_axis = np.array([h for _, _, h in HINGES], dtype=float)
+        nb, nh = len(self.bones), len(HINGES)
+        self.n_rows = 3 * nb + 3 * nh
+        self.HX = []  # constant Jacobians of the residual in each joint point
+        for j in range(len(JOINTS)):
+            H = np.zeros((self.n_rows, 3))
+            for b, (c, p) in enumerate(zip(self.bones, self.parent)):
+                if c == j:
+                    H[3 * b:3 * b + 3] += np.eye(3)
+                if p == j:
+                    H[3 * b:3 * b + 3] -= np.eye(3)
+            self.HX.append(H)
+
+    def noise(self, sigma_link_m: float, sigma_hinge_rad: float):
+        import gtsam
+
+        sig = np.r_[np.full(3 * len(self.bones), sigma_link_m), np.full(3 * len(HINGES), sigma_hinge_rad)]
+        return gtsam.noiseModel.Diagonal.Sigmas(sig)
+
+    def residual(self, X: np.ndarray, R: np.ndarray, L: np.ndarray, want_jacobians: bool):
+        """Residual (n_rows,) and, if asked, Jacobians in X (list), R (list) and L, from (15, 3), (10, 3, 3), (14,)."""
+        nb = len(self.bones)
+        o = L[:, None] * self.dirs  # (14, 3) offsets in the parent's frame
+        Rp = R[self.slot]  # (14, 3, 3)
+        Ro = np.einsum("bij,bj->bi", Rp, o)
+        Rl, Ru = R[self.hinge_lo], R[self.hinge_up]
+        e = np.concatenate([(X[self.bones] - X[self.parent] - Ro).ravel(),
+                            (np.einsum("hij,hj->hi", Rl, self.hinge_axis)
+                             - np.einsum("hij,hj->hi", Ru, self.hinge_axis)).ravel()])
+        if not want_jacobians:
+            return e, None
+        HR = np.zeros((len(ROTATED), self.n_rows, 3))
+        # d(R Exp(w) o)/dw = -R [o]x, and the residual has -R o
+        blocks = Rp @ _skew(o)
+        for b in range(nb):
+            HR[self.slot[b], 3 * b:3 * b + 3] += blocks[b]
+        hx = _skew(self.hinge_axis)
+        for i in range(len(HINGES)):
+            rows = slice(3 * nb + 3 * i, 3 * nb + 3 * i + 3)
+            HR[self.hinge_lo[i], rows] -= Rl[i] @ hx[i]
+            HR[self.hinge_up[i], rows] += Ru[i] @ hx[i]
+        HL = np.zeros((self.n_rows, nb))
+        d = -np.einsum("bij,bj->bi", Rp, self.dirs)
+        for b in range(nb):
+            HL[3 * b:3 * b + 3, b] = d[b]
+        return e, (self.HX, list(HR), HL)
+
+    def factor(self, keys_x: list[int], keys_r: list[int], key_l: int, noise):
+        import gtsam
+
+        kx, kr = list(keys_x), list(keys_r)
+
+        def error(this, values, H):
+            X = np.array([values.atPoint3(k) for k in kx])
+            R = np.array([values.atRot3(k).matrix() for k in kr])
+            L = values.atVector(key_l)
+            e, jac = self.residual(X, R, L, H is not None)
+            if H is not None:
+                HX, HR, HL = jac
+                for i, h in enumerate(HX + HR + [HL]):
+                    H[i] = h
+            return e
+
+        return gtsam.CustomFactor(noise, kx + kr + [key_l], error)
+
+
+def _pinhole_keypoints(cameras: CameraTrack, kp: Keypoints2D) -> np.ndarray:
+    """(F, J, 2) keypoints with lens distortion removed, in pixels of the same K."""
+    if not np.any(cameras.intrinsics.dist):
+        return kp.points_px
+    K = np.asarray(cameras.K())
+    xn = cameras.normalized(kp.points_px)
+    return np.einsum("fij,fnj->fni", K[:, :2, :2], xn) + K[:, None, :2, 2]
+
+
+def _reprojection_rms_px(cameras: CameraTrack, kp: Keypoints2D, X: np.ndarray, use: np.ndarray) -> float:
+    uv = cameras.project(X)
+    err = np.linalg.norm(uv - kp.points_px, axis=-1)[use]
+    err = err[np.isfinite(err)]
+    return float(np.sqrt(np.mean(err**2))) if len(err) else float("nan")
+
+
+def smooth_motion(
+    limbs: Motion,
+    cameras: CameraTrack,
+    keypoints: Keypoints2D,
+    lengths_m: np.ndarray,
+    options: SmoothingOptions = SmoothingOptions(),
+) -> SmoothingResult:
+    """Smooth the limb stage's motion with the factor graph of this module.
+
+    Args:
+        limbs: (F, J, 3) limb-stage motion in metres (NaN where unknown; its
+            ``sigma_m``, when given, sets the prior's sigma per joint and frame).
+        cameras: F camera poses (NaN frames have no reprojection factor).
+        keypoints: (F, J, 2) pixels with the same joints in the same order as ``limbs``.
+        lengths_m: (J,) bone length of each joint to its artraj15 parent; NaN
+            (and the root) get no bone-length factor.
+        options: sigmas and solver settings.
+
+    Returns:
+        The smoothed motion (``sigma_m`` (F, J) in metres when
+        ``options.marginals``) and diagnostics (errors before and after,
+        iterations, seconds, the options).
+    """
+    import gtsam
+
+    t0 = time.perf_counter()
+    if keypoints.joints != limbs.joints:
+        raise ValueError(f"keypoint joints {keypoints.joints} differ from motion joints {limbs.joints}")
+    F, J = limbs.n_frames, len(limbs.joints)
+    if keypoints.n_frames != F or cameras.n_frames != F:
+        raise ValueError(f"{F} motion frames, {keypoints.n_frames} keypoint frames, {cameras.n_frames} camera frames")
+    lengths_m = np.asarray(lengths_m, dtype=float)
+    if lengths_m.shape != (J,):
+        raise ValueError(f"{lengths_m.shape=} but expected ({J},)")
+    X0 = interpolate_gaps(limbs.positions_world)
+    has_limb = np.all(np.isfinite(limbs.positions_world), axis=-1)
+    key = lambda f, j: variable_key(f, j, J)  # noqa: E731
+
+    graph = gtsam.NonlinearFactorGraph()
+    values = gtsam.Values()
+    if options.rigid:
+        if limbs.joints != JOINTS:
+            raise ValueError(f"the rigid graph needs the artraj15 joints {JOINTS} in that order, got {limbs.joints} "
+                             "(rigid=False smooths any joint set)")
+        kin, offsets, R0 = _rigid_start(limbs.positions_world, X0, lengths_m)
+        X0 = rig_positions(X0[:, 0], R0, offsets, parent_indices())
+        _add_rigid(graph, values, kin, offsets, R0, F, options)
+    for f in range(F):
+        for j in range(J):
+            values.insert(key(f, j), gtsam.Point3(*X0[f, j]))
+
+    # Reprojection: known camera per frame, robust (Huber) pixel noise.
+    uv = _pinhole_keypoints(cameras, keypoints)
+    with np.errstate(invalid="ignore"):
+        use = keypoints.seen & (np.nan_to_num(keypoints.scores, nan=1.0) >= options.min_score)
+    use &= cameras.valid[:, None]
+    pixel_noise = gtsam.noiseModel.Robust.Create(
+        gtsam.noiseModel.mEstimator.Huber.Create(options.huber_k),
+        gtsam.noiseModel.Isotropic.Sigma(2, options.sigma_px),
+    )
+    K = np.asarray(cameras.K())
+    T_world_cam = np.linalg.inv(np.where(cameras.valid[:, None, None], cameras.T_cam_world, np.eye(4)))
+    for f in np.flatnonzero(use.any(axis=1)):
+        cal = gtsam.Cal3_S2(K[f, 0, 0], K[f, 1, 1], K[f, 0, 1], K[f, 0, 2], K[f, 1, 2])
+        camera = gtsam.PinholeCameraCal3_S2(gtsam.Pose3(T_world_cam[f]), cal)
+        for j in np.flatnonzero(use[f]):
+            graph.add(gtsam.TriangulationFactorCal3_S2(camera, uv[f, j], pixel_noise, key(f, j)))
+
+    # Bone-length constancy between each joint and its parent.
+    bone_noise = gtsam.noiseModel.Isotropic.Sigma(1, options.sigma_bone_m)
+    bones = [] if options.rigid else [(j, limbs.joints.index(PARENTS[name])) for j, name in enumerate(limbs.joints)
+                                      if PARENTS[name] in limbs.joints and np.isfinite(lengths_m[j])]
+    for f in range(F):
+        for j, p in bones:
+            graph.add(gtsam.RangeFactor3(key(f, j), key(f, p), float(lengths_m[j]), bone_noise))
+
+    # Prior to the limb result: its sigma_m where given, else sigma_prior_m or, when the
+    # input is noisier than that, a multiple of its measured frame-to-frame noise.
+    noise_m = frame_noise_m(limbs.positions_world)
+    prior_m = max(options.sigma_prior_m, options.prior_noise_factor * noise_m) if np.isfinite(noise_m) \
+        else options.sigma_prior_m
+    sig = limbs.sigma_m if limbs.sigma_m is not None else np.full((F, J), np.nan)
+    sig = np.where(np.isfinite(sig) & (sig > 0), sig, prior_m)
+    for f, j in zip(*np.nonzero(has_limb)):
+        noise = gtsam.noiseModel.Isotropic.Sigma(3, float(sig[f, j]))
+        graph.add(gtsam.PriorFactorPoint3(key(f, j), gtsam.Point3(*limbs.positions_world[f, j]), noise))
+
+    # Constant acceleration: the third difference, linear in the variables, is an
+    # exact quadratic factor (see _third_difference_factor), made robust (Huber on
+    # its norm) by iteratively reweighted least squares: solved unweighted first,
+    # then reweighted from the solution and re-solved ``jerk_reweights`` times.
+    smooth = options.smoothing > 0 and F >= 4
+    jerk_sigma = options.sigma_jerk_mps3 / limbs.fps**3 / options.smoothing if smooth else np.inf
+    robust = smooth and options.jerk_huber_k > 0
+    base = graph
+    zero = gtsam.Values()
+    if smooth:
+        for f in range(F):
+            for j in range(J):
+                zero.insert(key(f, j), gtsam.Point3(0, 0, 0))
+
+    def with_jerk(X: np.ndarray | None):
+        """The base graph plus the jerk factors, Huber-weighted at the positions X (None: unweighted)."""
+        g = gtsam.NonlinearFactorGraph(base)
+        if not smooth:
+            return g
+        w = np.ones((F - 3, J)) if X is None else \
+            huber_weights(np.diff(X, n=3, axis=0), jerk_sigma, options.jerk_huber_k)
+        for j in range(J):
+            for f in range(F - 3):
+                info = w[f, j] / jerk_sigma**2
+                g.add(_third_difference_factor([key(f + i, j) for i in range(4)], info, zero))
+        return g
+
+    def positions(vals) -> np.ndarray:
+        """(F, J, 3) from the values (keys x(f J + j) in order, so frame-major)."""
+        if options.rigid:  # extractPoint3 would take the length vector's first three numbers too
+            return np.array([vals.atPoint3(key(f, j)) for f in range(F) for j in range(J)]).reshape(F, J, 3)
+        return gtsam.utilities.extractPoint3(vals).reshape(F, J, 3)
+
+    graph = with_jerk(None)
+    n_smooth = J * (F - 3) if smooth else 0
+    t_build = time.perf_counter() - t0
+
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(options.max_iterations)
+    params.setRelativeErrorTol(options.relative_error_tol)
+    if options.rigid:
+        # COLAMD's ordering, computed once for all the Gauss-Newton steps (it is 2x faster to eliminate
+        # than frame by frame with the lengths last, measured)
+        ordering = gtsam.Ordering.ColamdNonlinearFactorGraph(graph)
+    initial_error = graph.error(values)
+    result, iterations = values, 0
+    for r in range(1 + (options.jerk_reweights if robust else 0)):
+        if r:
+            graph = with_jerk(positions(result))
+        if options.rigid:
+            result, n = _solve_on_skeleton(graph, result, ordering, offsets, F, options,
+                                           options.max_iterations if r == 0 else options.reweight_steps)
+            iterations += n
+        else:
+            optimizer = gtsam.LevenbergMarquardtOptimizer(graph, result, params)
+            result = optimizer.optimize()
+            iterations += int(optimizer.iterations())
+    t_solve = time.perf_counter() - t0 - t_build
+
+    X = positions(result)
+    sigma, rig, rigid_diag = None, None, {}
+    if options.rigid:
+        rig, X, rigid_diag = _rigid_result(graph, result, X, offsets, F, options.marginals)
+    if options.marginals:
+        if options.rigid:
+            slots = {key(f, j): (f, j) for f in range(F) for j in range(J)}
+            slots.update({_rotation_key(f, k): (f, J + k) for f in range(F) for k in range(len(ROTATED))})
+            sigma = marginal_sigma_m(graph, result, F, J, slots, J + len(ROTATED), {_LENGTH_KEY(): J - 1})
+        else:
+            sigma = marginal_sigma_m(graph, result, F, J)
+    seconds = time.perf_counter() - t0
+    diagnostics = {
+        "factors": {"reprojection": int(use.sum()), "bone_length": len(bones) * F, "smoothness": n_smooth,
+                    "prior": int(has_limb.sum()), "kinematic": F if options.rigid else 0},
+        **rigid_diag,
+        "graph_error_initial": float(initial_error),
+        "graph_error_final": float(graph.error(result)),
+        "iterations": iterations,
+        "reprojection_rms_px_before": json_number(_reprojection_rms_px(cameras, keypoints, limbs.positions_world, use)),
+        "reprojection_rms_px_after": json_number(_reprojection_rms_px(cameras, keypoints, X, use)),
+        "jitter_mps3_before": json_number(jitter(limbs.positions_world, limbs.fps)),
+        "jitter_mps3_after": json_number(jitter(X, limbs.fps)),
+        "bridged_frames": int((~use.any(axis=1)).sum()),
+        "input_noise_m": json_number(noise_m),
+        "prior_sigma_m": float(prior_m),
+        "seconds": {"build": round(t_build, 3), "solve": round(t_solve, 3),
+                    "marginals": round(seconds - t_build - t_solve, 3), "total": round(seconds, 3)},
+        "options": asdict(options),
+    }
+    diag = dict(limbs.diagnostics)
+    diag["smoothing"] = diagnostics
+    motion = Motion(X, limbs.fps, limbs.joints, limbs.units, diag, sigma)
+    return SmoothingResult(motion, diagnostics, rig)
+
+
+def _rotation_key(f: int, k: int) -> int:
+    """GTSAM key of the world rotation of joint ``ROTATED[k]`` in frame f: ``R(f * 10 + k)``."""
+    import gtsam
+
+    return gtsam.symbol("r", f * len(ROTATED) + k)
+
+
+def _LENGTH_KEY() -> int:  # noqa: N802
+    """GTSAM key of the bone-length vector (14, metres): ``L(0)``."""
+    import gtsam
+
+    return gtsam.symbol("l", 0)
+
+
+def _rigid_start(positions: np.ndarray, filled: np.ndarray, lengths_m: np.ndarray):
+    """The kinematic factor maker, the (15, 3) rest offsets and (F, 15, 3, 3) start rotations.
+
+    Offsets from ``lengths_m`` where given, else the input's median bone
+    lengths (:func:`artraj.core.rig.rest_offsets`); rotations fitted to the input
+    positions (gaps slerped) with the root where ``filled`` puts it.
+    """
+    offsets = rest_offsets(positions, lengths_m)
+    known = np.where(np.all(np.isfinite(positions), axis=-1, keepdims=True), positions, np.nan)
+    known[:, 0] = filled[:, 0]
+    R0 = fit_rotations(known, offsets)
+    return _Kinematics(offsets), offsets, R0
+
+
+def _add_rigid(graph, values, kin: _Kinematics, offsets: np.ndarray, R0: np.ndarray, F: int,
+               options: SmoothingOptions) -> None:
+    """Rotation and length variables, the per-frame kinematic factors and their weak priors."""
+    import gtsam
+
+    J = len(JOINTS)
+    L0 = np.linalg.norm(offsets[1:], axis=1)
+    values.insert(_LENGTH_KEY(), L0)
+    graph.add(gtsam.PriorFactorVector(_LENGTH_KEY(), L0, gtsam.noiseModel.Isotropic.Sigma(J - 1,
+                                                                                          options.sigma_length_m)))
+    rot_noise = gtsam.noiseModel.Isotropic.Sigma(3, options.sigma_rotation_rad)
+    kin_noise = kin.noise(options.sigma_link_m, options.sigma_hinge_rad)
+    cols = [JOINTS.index(n) for n in ROTATED]
+    for f in range(F):
+        keys_r = [_rotation_key(f, k) for k in range(len(ROTATED))]
+        for k, c in zip(keys_r, cols):
+            R = gtsam.Rot3(R0[f, c])
+            values.insert(k, R)
+            graph.add(gtsam.PriorFactorRot3(k, R, rot_noise))
+        graph.add(kin.factor([variable_key(f, j, J) for j in range(J)], keys_r, _LENGTH_KEY(), kin_noise))
+
+
+def _project_onto_skeleton(values, offsets: np.ndarray, F: int):
+    """Values with every joint point reset to the forward kinematics of the root, rotations and lengths."""
+    import gtsam
+
+    J = len(JOINTS)
+    dirs = offsets[1:] / np.linalg.norm(offsets[1:], axis=1, keepdims=True)
+    off = np.zeros_like(offsets)
+    off[1:] = values.atVector(_LENGTH_KEY())[:, None] * dirs
+    par = parent_indices()
+    cols = [JOINTS.index(n) for n in ROTATED]
+    R = np.zeros((F, J, 3, 3))
+    R[:, cols] = [[values.atRot3(_rotation_key(f, k)).matrix() for k in range(len(ROTATED))] for f in range(F)]
+    root = np.array([values.atPoint3(variable_key(f, 0, J)) for f in range(F)])
+    X = rig_positions(root, R, off, par)
+    out = gtsam.Values(values)
+    for f in range(F):
+        for j in range(1, J):
+            out.update(variable_key(f, j, J), X[f, j])
+    return out
+
+
+#: a rigid Gauss-Newton step that raises the error is halved at most this many times, then the solve stops
+_STEP_HALVINGS = 6
+
+
+def _solve_on_skeleton(graph, values, ordering, offsets: np.ndarray, F: int, options: SmoothingOptions,
+                       max_steps: int):
+    """Gauss-Newton on the rigid graph, each step followed by a retraction onto the skeleton.
+
+    The joint points are tied to the forward kinematics by a stiff factor
+    (``sigma_link_m``); GTSAM's Levenberg-Marquardt cannot move along it (a
+    rotation step that the linearisation keeps on the skeleton leaves it at
+    second order, which the stiff tie punishes, so every step was refused,
+    measured). So each Gauss-Newton step (GTSAM linearises and solves) is
+    followed by resetting the points to the forward kinematics of the new
+    rotations, lengths and root: the iterate is always a rigid skeleton and
+    the step is the Gauss-Newton step over the rotations, root and lengths.
+    A step that raises the error is halved (up to ``_STEP_HALVINGS`` times). Stops when the
+    error falls by less than ``relative_error_tol`` or after
+    ``max_iterations``. Returns the values and the number of steps taken.
+    """
+    error = graph.error(values)
+    n = 0
+    for n in range(1, max_steps + 1):
+        delta = graph.linearize(values).optimize(ordering)
+        for _ in range(_STEP_HALVINGS + 1):
+            trial = _project_onto_skeleton(values.retract(delta), offsets, F)
+            new_error = graph.error(trial)
+            if new_error <= error:
+                break
+            delta = delta.scale(0.5)
+        else:
+            return values, n
+        values, old = trial, error
+        error = new_error
+        if old - error <= options.relative_error_tol * old:
+            break
+    return values, n
+
+
+def _rigid_result(graph, result, X_points: np.ndarray, offsets: np.ndarray, F: int, marginals: bool):
+    """The solved rig, its forward-kinematics positions (F, 15, 3) and the rigid diagnostics."""
+    import gtsam
+
+    dirs = offsets[1:] / np.linalg.norm(offsets[1:], axis=1, keepdims=True)
+    L = result.atVector(_LENGTH_KEY())
+    off = np.zeros_like(offsets)
+    off[1:] = L[:, None] * dirs
+    par = parent_indices()
+    R = np.empty((F, len(JOINTS), 3, 3))
+    for j, name in enumerate(JOINTS):  # parents first: a leaf takes its parent's frame
+        if name in ROTATED:
+            k = ROTATED.index(name)
+            R[:, j] = [result.atRot3(_rotation_key(f, k)).matrix() for f in range(F)]
+        else:
+            R[:, j] = R[:, par[j]]
+    X = rig_positions(X_points[:, 0], R, off, par)
+    sigma_L = np.full(len(JOINTS), np.nan)
+    if marginals:
+        cov = gtsam.Marginals(graph, result).marginalCovariance(_LENGTH_KEY())
+        sigma_L[1:] = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    rig = Rig(off, sigma_L, R)
+    gap = np.linalg.norm(X - X_points, axis=-1)
+    diag = {"bone_lengths_m": {n: round(float(v), 6) for n, v in zip(JOINTS[1:], L)},
+            "bone_length_sigma_m": {n: json_number(v) for n, v in zip(JOINTS[1:], sigma_L[1:])},
+            "kinematic_gap_m": float(gap.max())}
+    return rig, X, diag

@@ -1,0 +1,117 @@
+"""The learned bone-direction prior: lattice, densities, conditioning, mirroring, and the limb stage with it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from artraj.core.limbs import default_options, reconstruct_limbs
+from artraj.core.pose_prior import PosePrior, bone_directions, fibonacci_sphere, nearest
+from artraj.core.priors import PriorKind
+from artraj.core.skeleton import JOINTS, LIMB_JOINTS, TORSO, Skeleton, bone_lengths_from_positions
+from artraj.core.synthetic import CameraKind, SceneOptions, make_scene
+from artraj.pipeline.mocap import load_mocap
+
+CLIPS = Path(__file__).resolve().parents[2] / "data_samples" / "mocap"
+J = {j: i for i, j in enumerate(JOINTS)}
+
+
+def test_fibonacci_lattice_is_unit_and_even():
+    g = fibonacci_sphere(500)
+    np.testing.assert_allclose(np.linalg.norm(g, axis=1), 1.0, atol=1e-12)
+    cos = g @ g.T
+    np.fill_diagonal(cos, -1)
+    spacing = np.degrees(np.arccos(cos.max(axis=1)))  # each point's nearest neighbour
+    # 500 cells of 4 pi / 500 sr: about 9 degrees apart, none crowded, none isolated
+    assert 6.0 < spacing.min() and spacing.max() < 11.0
+    x = np.array([[0.0, 1.0, 0.0], [np.nan, 0, 0]])
+    i = nearest(g, x)
+    assert i[1] == -1 and g[i[0]] @ x[0] > np.cos(np.radians(7))
+
+
+def _standing(n: int, rng) -> np.ndarray:
+    """(n, 15, 3) a Y-up body facing +Z, legs straight down; each arm either hangs straight down
+    or has its upper arm down-forward and its forearm bent forward (horizontal), at random."""
+    X = np.zeros((n, len(JOINTS), 3))
+    X[:, J["pelvis"]] = [0, 1.0, 0]
+    X[:, J["l_hip"]], X[:, J["r_hip"]] = [0.1, 1.0, 0], [-0.1, 1.0, 0]
+    X[:, J["neck"]] = [0, 1.5, 0]
+    X[:, J["l_shoulder"]], X[:, J["r_shoulder"]] = [0.2, 1.5, 0], [-0.2, 1.5, 0]
+    X[:, J["head"]] = [0, 1.75, 0.05]
+    for side in ("l", "r"):
+        bent = rng.random(n)[:, None] < 0.5
+        upper = np.where(bent, [0.0, -0.7071, 0.7071], [0.0, -1.0, 0.0])
+        lower = np.where(bent, [0.0, 0.0, 1.0], upper)
+        X[:, J[f"{side}_elbow"]] = X[:, J[f"{side}_shoulder"]] + 0.3 * upper
+        X[:, J[f"{side}_wrist"]] = X[:, J[f"{side}_elbow"]] + 0.25 * lower
+        X[:, J[f"{side}_knee"]] = X[:, J[f"{side}_hip"]] + [0, -0.45, 0]
+        X[:, J[f"{side}_ankle"]] = X[:, J[f"{side}_knee"]] + [0, -0.45, 0]
+    return X
+
+
+def test_densities_peak_where_the_data_is_and_condition_on_the_parent():
+    X = _standing(400, np.random.default_rng(0))
+    prior = PosePrior.fit([X], n_grid=600, n_parent=200, n_up=50)
+    down, forward, back = np.array([[0, -1.0, 0]]), np.array([[0, 0, 1.0]]), np.array([[0, 0, -1.0]])
+    # upper arm: down and down-forward are seen, straight back never
+    assert prior.nll("l_elbow", down)[0] < prior.nll("l_elbow", back)[0] - 3
+    # the same table serves the right arm, mirrored
+    np.testing.assert_allclose(prior.nll("r_elbow", down), prior.nll("l_elbow", down))
+    # forearm given the upper arm: forward after a down-forward upper arm, down after a hanging one
+    up_fwd = np.array([[0, -0.7071, 0.7071]])
+    assert prior.nll("l_wrist", forward, up_fwd)[0] < prior.nll("l_wrist", down, up_fwd)[0] - 3
+    assert prior.nll("l_wrist", down, down)[0] < prior.nll("l_wrist", forward, down)[0] - 3
+    # the floor keeps every direction possible, and nothing is cheaper than the bone's best
+    assert np.isfinite(prior.nll("l_wrist", back, down)).all()
+    assert prior.nll("l_elbow", down)[0] >= prior.nll_floor("l_elbow") - 1e-9
+    with pytest.raises(ValueError, match="needs the upper bone"):
+        prior.nll("l_wrist", down)
+
+
+def test_bone_directions_mirror_the_right_side():
+    X = _standing(10, np.random.default_rng(1))
+    d = bone_directions(X, JOINTS)
+    np.testing.assert_allclose(d["l_knee"], d["r_knee"], atol=1e-12)
+    np.testing.assert_allclose(d["up"], np.tile([0, 1.0, 0], (10, 1)), atol=1e-12)
+
+
+def test_arrays_round_trip_and_are_checked():
+    prior = PosePrior.fit([_standing(100, np.random.default_rng(2))], n_grid=200, n_parent=50, n_up=20)
+    header, arrays = prior.to_arrays()
+    again = PosePrior.from_arrays(header, arrays)
+    v = fibonacci_sphere(50)
+    np.testing.assert_allclose(again.nll("l_wrist", v, v[::-1]), prior.nll("l_wrist", v, v[::-1]), atol=0.01)
+    with pytest.raises(ValueError, match="format"):
+        PosePrior.from_arrays({**header, "format": "artraj.pose_prior/0"}, arrays)
+    with pytest.raises(ValueError, match="shapes"):
+        PosePrior.from_arrays(header, {**arrays, "lower_forearm": arrays["lower_forearm"][:-1]})
+
+
+def test_learned_prior_beats_the_hand_set_rules_on_another_subject():
+    """Trained on the shipped walk and hop clips of subjects 131 and 02, tested on subject 01's
+    playground jumps (another activity): the learned prior chooses the mirror side better."""
+    train = [load_mocap(CLIPS / c) for c in ("cmu131_01_walk_bvh11.bvh", "cmu131_03_hop_bvh11.bvh",
+                                              "cmu02_01_walk_ccrig60.bvh")]
+    prior = PosePrior.fit([m.positions_world[::4] for m in train])
+    test = load_mocap(CLIPS / "cmu01_01_playground_jumps_mb.bvh")
+    li = [J[j] for j in LIMB_JOINTS]
+    errors = {"anatomical": [], "learned": []}
+    for start in (10, 350):
+        scene = make_scene(test, np.random.default_rng(0),
+                           SceneOptions(camera=CameraKind.STATIONARY_NEAR, n_frames=150, start_frame=start))
+        truth = scene.motion.positions_world
+        skel = Skeleton(lengths_m=bone_lengths_from_positions(truth))
+        for name, opts in (("anatomical", default_options(PriorKind.ANATOMICAL)),
+                           ("learned", default_options(PriorKind.LEARNED, pose_prior=prior))):
+            est, _ = reconstruct_limbs(scene.cameras, scene.keypoints, scene.motion.subset(TORSO), skel, opts)
+            errors[name].append(np.mean(np.linalg.norm(est.positions_world[:, li] - truth[:, li], axis=-1)))
+    # measured: 45.2 and 27.8 mm (anatomical 42.8, 47.5; learned 26.3, 29.3)
+    assert np.mean(errors["learned"]) < np.mean(errors["anatomical"]) - 0.010
+    assert np.mean(errors["learned"]) < 0.035
+
+
+def test_learned_needs_a_prior():
+    with pytest.raises(ValueError, match="needs a pose_prior"):
+        default_options(PriorKind.LEARNED)

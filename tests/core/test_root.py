@@ -1,0 +1,166 @@
+"""The root part: rigid torso fit, scale from the trajectory basis, the static case, the floor, gaps."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from artraj.core.basis import dct_basis
+from artraj.core.camera import CameraTrack, Intrinsics, look_at
+from artraj.core.root import RootOptions, find_floor, reconstruct_root, torso_template
+from artraj.core.skeleton import JOINTS, TORSO, Skeleton, bone_lengths_from_positions
+from artraj.core.synthetic import CameraKind, SceneOptions, make_scene
+from artraj.core.tracks import Keypoints2D
+
+CLIPS = Path(__file__).resolve().parents[2] / "data_samples" / "mocap"
+UP = np.array([0.0, 1.0, 0.0])
+
+
+def rigid_scene(F=90, *, static=False, seed=0, noise_px=0.0):
+    """A rigid torso (the template itself) moving smoothly, seen by a jittering orbiting camera.
+
+    Returns cameras in metres, keypoints (all 15 joints, only the torso seen),
+    the true torso world positions (F, 6, 3) and the template.
+    """
+    rng = np.random.default_rng(seed)
+    S = torso_template(None, 1.70) + np.array([0.0, 0.0, 0.0])
+    S[3:, 2] -= 0.03  # shoulders a little behind the hips: not exactly planar
+    B = dct_basis(F, 3)
+    if static:
+        pos = np.repeat(np.array([[0.2, 0.95, 0.1]]), F, 0)
+        yaw = np.full(F, 0.3)
+    else:
+        pos = np.array([0.0, 0.95, 0.0]) + B @ rng.normal(scale=[2.0, 0.05, 2.0], size=(3, 3))
+        yaw = 0.3 + B @ rng.normal(scale=0.5, size=3)
+    Rw = Rotation.from_euler("y", yaw[:, None]).as_matrix()
+    X = np.einsum("fij,nj->fni", Rw, S) + pos[:, None]
+    ang = np.linspace(-0.8, 0.8, F)
+    centres = pos.mean(0) + 4.0 * np.stack([np.sin(ang), np.zeros(F), np.cos(ang)], 1)
+    centres[:, 1] = 1.5
+    centres += rng.normal(scale=0.05, size=(F, 3))  # hand-held: outside any smooth basis
+    T = np.stack([look_at(c, pos.mean(0), UP) for c in centres])
+    intr = Intrinsics(960, 540, np.array([[900.0, 0, 479.5], [0, 900.0, 269.5], [0, 0, 1]]))
+    cams = CameraTrack(intr, T, "m")
+    uv = np.full((F, len(JOINTS), 2), np.nan)
+    idx = [JOINTS.index(j) for j in TORSO]
+    uv[:, idx] = cams.project(X) + rng.normal(scale=noise_px, size=(F, 6, 2)) * (noise_px > 0)
+    scores = np.where(np.isfinite(uv[..., 0]), 0.9, np.nan)
+    kp = Keypoints2D(uv, scores, (960, 540), 30.0)
+    return cams, kp, X, S
+
+
+def in_units(cams: CameraTrack, metres_per_unit: float) -> CameraTrack:
+    T = cams.T_cam_world.copy()
+    T[:, :3, 3] /= metres_per_unit
+    return CameraTrack(cams.intrinsics, T, "unknown")
+
+
+def template_skeleton(S):
+    lengths = np.full(len(JOINTS), np.nan)
+    lengths[JOINTS.index("l_hip")] = lengths[JOINTS.index("r_hip")] = np.linalg.norm(S[1] - S[0])
+    lengths[JOINTS.index("neck")] = np.linalg.norm(S[3] - S[0])
+    lengths[JOINTS.index("l_shoulder")] = lengths[JOINTS.index("r_shoulder")] = np.linalg.norm(S[4] - S[3])
+    return Skeleton(lengths_m=lengths)
+
+
+def test_static_torso_is_the_papers_similarity_exactly():
+    cams, kp, X, S = rigid_scene(static=True)
+    res = reconstruct_root(in_units(cams, 0.37), kp, template_skeleton(S), RootOptions(shape_sigma_m=1e-4))
+    assert res.scale.method == "static-torso"
+    assert res.scale.scale == pytest.approx(0.37, rel=1e-3)
+    err = np.linalg.norm(res.motion.positions_world - X, axis=-1)
+    assert err.max() < 2e-3
+    assert res.cameras.units == "m"
+    np.testing.assert_allclose(res.cameras.centers_world(), cams.centers_world(), atol=2e-3)
+
+
+def test_scale_search_on_a_moving_torso():
+    cams, kp, X, S = rigid_scene(static=False)
+    res = reconstruct_root(in_units(cams, 2.5), kp, template_skeleton(S), RootOptions(shape_sigma_m=1e-4))
+    assert res.scale.method == "trajectory-basis"
+    assert res.scale.scale == pytest.approx(2.5, rel=0.01)
+    assert np.median(np.linalg.norm(res.motion.positions_world - X, axis=-1)) < 0.01
+
+
+def test_wrong_scale_is_not_explained_by_the_basis():
+    """The search is a real minimum: the estimate moves with the true scale."""
+    cams, kp, X, S = rigid_scene(static=False, seed=3)
+    a = reconstruct_root(in_units(cams, 0.5), kp, template_skeleton(S)).scale.scale
+    b = reconstruct_root(in_units(cams, 5.0), kp, template_skeleton(S)).scale.scale
+    assert a == pytest.approx(0.5, rel=0.02) and b == pytest.approx(5.0, rel=0.02)
+
+
+def test_missing_torso_points_and_unseen_frames_are_filled_and_flagged():
+    cams, kp, X, S = rigid_scene(static=False, noise_px=1.0)
+    uv = kp.points_px.copy()
+    idx = [JOINTS.index(j) for j in TORSO]
+    uv[40:44, idx] = np.nan  # the torso unseen for 4 frames
+    uv[10:30, idx[1]] = np.nan  # one hip missing for 20 frames
+    uv[50:52, idx[:4]] = np.nan  # only the shoulders seen: too few for a pose
+    kp2 = Keypoints2D(uv, np.where(np.isfinite(uv[..., 0]), 0.9, np.nan), kp.image_size, kp.fps)
+    res = reconstruct_root(cams, kp2, template_skeleton(S))
+    assert res.diagnostics["filled_frames"] == [40, 41, 42, 43, 50, 51]
+    assert np.isfinite(res.motion.positions_world).all()
+    err = np.linalg.norm(res.motion.positions_world - X, axis=-1)
+    assert np.median(err[10:30]) < 0.05
+    assert err[40:44].max() < 0.15  # bridged by the basis over 4 frames of smooth motion
+
+
+def test_too_few_torso_points_is_a_clear_error():
+    cams, kp, X, S = rigid_scene(F=20)
+    uv = kp.points_px.copy()
+    uv[:, [JOINTS.index(j) for j in TORSO[:3]]] = np.nan
+    kp2 = Keypoints2D(uv, np.where(np.isfinite(uv[..., 0]), 0.9, np.nan), kp.image_size, kp.fps)
+    with pytest.raises(ValueError, match="posed in 0 of 20 frames"):
+        reconstruct_root(cams, kp2)
+
+
+def test_floor_plane_found_and_gives_the_scale():
+    cams, kp, X, S = rigid_scene(static=False, seed=1)
+    rng = np.random.default_rng(5)
+    floor = np.c_[rng.uniform(-6, 6, 800), rng.normal(scale=0.005, size=800), rng.uniform(-6, 6, 800)]
+    wall = np.c_[rng.uniform(-6, 6, 400), rng.uniform(0, 3, 400), np.full(400, -7.0)]
+    pts = np.vstack([floor, wall])
+    plane = find_floor(pts, UP, cams.centers_world())
+    assert plane is not None
+    np.testing.assert_allclose(plane[0], UP, atol=0.01)
+    assert abs(plane[1]) < 0.01
+    # the template's pelvis stands 0.95 m above the floor, about 0.95 of its leg length
+    units = 0.37
+    skel = template_skeleton(S)
+    lengths = skel.lengths_m.copy()
+    lengths[JOINTS.index("l_knee")] = 0.46
+    lengths[JOINTS.index("l_ankle")] = 0.47
+    res = reconstruct_root(in_units(cams, units), kp, Skeleton(lengths_m=lengths), scene_points=pts / units)
+    assert res.diagnostics["floor_scale"] is not None
+    assert res.scale.method == "floor"
+    assert res.scale.scale == pytest.approx(units, rel=0.05)
+
+
+def test_synthetic_mocap_scene_torso_within_3_percent_of_camera_distance():
+    from artraj.pipeline.mocap import load_mocap
+
+    motion = load_mocap(CLIPS / "cmu131_03_hop_bvh11.bvh")
+    scene = make_scene(motion, np.random.default_rng(0),
+                       SceneOptions(camera=CameraKind.ORBIT90, n_frames=60, start_frame=90))
+    X = scene.motion.positions_world
+    res = reconstruct_root(scene.cameras, scene.keypoints, Skeleton(lengths_m=bone_lengths_from_positions(X)))
+    assert res.scale.method == "given"
+    truth = scene.motion.subset(TORSO).positions_world
+    dist = np.median(np.linalg.norm(truth[:, 0] - scene.cameras.centers_world(), axis=1))
+    rel = np.linalg.norm(res.motion.positions_world - truth, axis=-1) / dist
+    assert np.median(rel) < 0.03
+
+
+def test_look_at_gives_an_upright_image():
+    T = look_at(np.array([0.0, 1.5, 4.0]), np.array([0.0, 1.0, 0.0]), UP)
+    cams = CameraTrack(Intrinsics(640, 480, np.array([[500.0, 0, 319.5], [0, 500.0, 239.5], [0, 0, 1]])), T[None])
+    head, feet, left = cams.project(np.array([[[0.0, 1.8, 0.0], [0.0, 0.0, 0.0], [-1.0, 1.0, 0.0]]]))[0]
+    assert head[1] < feet[1]  # up is up in the image
+    assert left[0] < 320  # the camera looks along -z, so world -x is on the image's left
+    R = T[:3, :3]
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(R) == pytest.approx(1.0)

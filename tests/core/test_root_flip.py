@@ -1,0 +1,108 @@
+"""The root stage on a detector's keypoints: the planar flip, the detector's torso, depth in time."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from artraj.core.camera import CameraTrack, Intrinsics
+from artraj.core.root import MEDIAPIPE, RootOptions, head_point, reconstruct_root, torso_template
+from artraj.core.skeleton import JOINTS, TORSO
+from artraj.core.tracks import Keypoints2D
+
+HEIGHT = 1.70
+
+
+def axes(X):
+    """(F, 3, 3) torso frames from (F, 6, 3) torso points (TORSO order)."""
+    x = X[:, 1] - X[:, 2] + X[:, 4] - X[:, 5]
+    x /= np.linalg.norm(x, axis=-1, keepdims=True)
+    y = X[:, 3] - X[:, 0]
+    y -= np.sum(y * x, -1, keepdims=True) * x
+    y /= np.linalg.norm(y, axis=-1, keepdims=True)
+    return np.stack([x, y, np.cross(x, y)], -1)
+
+
+def facing_scene(yaw_deg=35.0, F=120, noise_px=3.0, rigid_m=0.005, seed=0, distance=4.0):
+    """A MediaPipe-like torso and nose (the detector's definitions) ``distance`` m before a still camera,
+    turned ``yaw_deg`` from it and swaying; keypoint noise plus millimetres of non-rigidity.
+    Returns the camera (world = camera frame, x right, y down), keypoints and the true torso points."""
+    rng = np.random.default_rng(seed)
+    S = torso_template(None, HEIGHT, MEDIAPIPE)
+    head = head_point(S, MEDIAPIPE, HEIGHT)
+    t = np.arange(F) / 30.0
+    yaw = np.radians(yaw_deg) + 0.15 * np.sin(2 * np.pi * 0.3 * t)
+    # body frame (x left, y up, z forward) to the camera's (x right, y down, z away) when facing the
+    # camera: the subject's left is the image's right; then the turn, and the camera looking 15 degrees down
+    base = np.diag([1.0, -1.0, -1.0])
+    R = (Rotation.from_euler("x", -15, degrees=True).as_matrix()[None]
+         @ np.einsum("ij,fjk->fik", base, Rotation.from_euler("y", yaw[:, None]).as_matrix()))
+    pos = np.stack([0.2 * np.sin(t), 0.1 + 0.02 * np.sin(3 * t), distance + 0.3 * np.sin(0.5 * t)], -1)
+    pts = np.concatenate([S, head[None]])
+    Xb = pts[None] + rng.normal(scale=rigid_m, size=(F, 7, 3))
+    X = np.einsum("fij,fnj->fni", R, Xb) + pos[:, None]
+    K = np.array([[1500.0, 0, 540], [0, 1500.0, 960], [0, 0, 1]])
+    cams = CameraTrack(Intrinsics(1080, 1920, K), np.broadcast_to(np.eye(4), (F, 4, 4)).copy(), "unknown")
+    uv = X[..., :2] / X[..., 2:] * 1500.0 + np.array([540, 960]) + rng.normal(scale=noise_px, size=(F, 7, 2))
+    px = np.full((F, len(JOINTS), 2), np.nan)
+    px[:, [JOINTS.index(j) for j in TORSO]] = uv[:, :6]
+    px[:, JOINTS.index("head")] = uv[:, 6]
+    scores = np.where(np.isfinite(px[..., 0]), 0.9, np.nan)
+    return cams, Keypoints2D(px, scores, (1080, 1920), 30.0), np.einsum("fij,nj->fni", R, S) + pos[:, None]
+
+
+def orientation_errors(res, X):
+    A, B = axes(res.motion.positions_world), axes(X)
+    cos = (np.trace(np.einsum("fji,fjk->fik", A, B), axis1=1, axis2=2) - 1) / 2
+    return np.degrees(np.arccos(np.clip(cos, -1, 1)))
+
+
+@pytest.mark.parametrize("yaw", [35.0, -35.0, 145.0])
+def test_no_planar_flip_facing_towards_or_away(yaw):
+    # the planar twin of a torso turned 35 degrees is 70 degrees off; none may be chosen, from the front
+    # (the nose then in front of the torso's plane) or from behind
+    cams, kp, X = facing_scene(yaw)
+    # rigid_sigma_m 0: the scene's torso is rigid to 5 mm (the default's few centimetres for a real
+    # detector down-weight the points, and near a frontal view the torso's tilt is then biased)
+    opts = RootOptions(definition="mediapipe", rigid_sigma_m=0.0)
+    err = orientation_errors(reconstruct_root(cams, kp, None, opts), X)
+    assert np.mean(err > 45) == 0.0, f"{np.mean(err > 45):.0%} of frames flipped"
+    assert np.median(err) < 8.0
+
+
+def test_head_keypoint_is_used_for_the_turn():
+    # the head's sideways offset in the image carries the torso's turn: a head keypoint shifted as if the
+    # subject were turned further must turn the fitted torso with it
+    cams, kp, X = facing_scene(20.0)
+    opts = RootOptions(definition="mediapipe", rigid_sigma_m=0.0, head_sigma_m=0.02)
+    base = reconstruct_root(cams, kp, None, opts)
+    moved = kp.points_px.copy()
+    moved[:, JOINTS.index("head"), 0] += 25.0
+    shifted = reconstruct_root(cams, Keypoints2D(moved, kp.scores, kp.image_size, kp.fps), None, opts)
+    dz = axes(shifted.motion.positions_world)[:, :, 2] - axes(base.motion.positions_world)[:, :, 2]
+    assert np.median(dz[:, 0]) > 0.02  # the forward axis swings towards the image's +x, where the nose went
+
+
+def test_detector_template_gives_the_depth_and_smooths_it():
+    cams, kp, X = facing_scene(20.0)
+    z_true = np.linalg.norm(X[:, 0], axis=-1)
+    res = reconstruct_root(cams, kp, None, RootOptions(definition="mediapipe", rigid_sigma_m=0.0))
+    z = np.linalg.norm(res.motion.positions_world[:, 0], axis=-1)
+    assert abs(np.median(z / z_true - 1)) < 0.03  # the height is right, so the depth is
+    # still camera: the depth is smoothed in time, not following each frame's foreshortening
+    jitter = np.median(np.abs(np.diff(z, 2)))
+    assert jitter < 0.005, jitter
+    unsmoothed = reconstruct_root(cams, kp, None, RootOptions(definition="mediapipe", stationary_accel_sigma_m=np.inf))
+    z_raw = np.linalg.norm(unsmoothed.motion.positions_world[:, 0], axis=-1)
+    assert np.median(np.abs(np.diff(z_raw, 2))) > 2 * jitter
+    # the joint-centre template is 19% shorter in the spine than the detector's: the depth comes out short
+    res_jc = reconstruct_root(cams, kp, None, RootOptions(definition="joint-centres"))
+    z_jc = np.linalg.norm(res_jc.motion.positions_world[:, 0], axis=-1)
+    assert np.median(z_jc / z_true - 1) < -0.08
+
+
+def test_unknown_definition_is_a_clear_error():
+    cams, kp, _ = facing_scene(F=10)
+    with pytest.raises(ValueError, match="definition 'openpose'"):
+        reconstruct_root(cams, kp, None, RootOptions(definition="openpose"))
