@@ -33,6 +33,7 @@ demo: $(VENV)/.installed tools/js/node_modules/.package-lock.json
 
 test: $(VENV)/.installed-test
 	bash scripts/install_system_tools.sh
+	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
 
 bench: $(VENV)/.installed-test tools/js/node_modules/.package-lock.json

@@ -41,7 +41,7 @@ def _cli(*argv: str) -> tuple[int, float, float, str]:
 
 
 def _load() -> str:
-    return "load %.1f" % os.getloadavg()[0]
+    return f"load {os.getloadavg()[0]:.1f}"
 
 
 _SPIN = "import time; t = time.process_time()\nwhile time.process_time() - t < 1.0: pass"

@@ -20,7 +20,7 @@ import platform  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
-from datetime import datetime, timezone  # noqa: E402
+from datetime import UTC, datetime  # noqa: E402
 from pathlib import Path  # noqa: E402
 from types import ModuleType  # noqa: E402
 
@@ -77,7 +77,7 @@ def run_one(bench: Benchmark, settings: Settings, out: Output) -> dict:
         "seed": settings.seed,
         "jobs": 1 if bench.name in SERIAL else settings.jobs,
         "seconds": round(time.perf_counter() - t0, 1),
-        "finished_utc": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+        "finished_utc": datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),
         "commit": _commit(),
         "records": records,
     }

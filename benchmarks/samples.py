@@ -14,7 +14,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 from .output import REPO, Output
@@ -85,7 +85,7 @@ def compute(settings: Settings, out: Output) -> dict:
             r["timings"] = read_timings(run_dir) if run_dir.exists() else {}
             if r["code"] == 0 and (sample / "truth" / "motion.json").exists():
                 r.update({k: float(v) for k, v in compare_with_truth(run_dir, sample / "truth").items()})
-            r["finished_utc"] = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+            r["finished_utc"] = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
             results[name] = r
     # samples not run this time keep their last results, in the default order (a quick run stands alone)
     stored = out.read_records("pipeline")

@@ -80,8 +80,9 @@ def time_300(options: SmoothingOptions, repeats: int = 3, seed: int = 0) -> tupl
     return best_wall, best_cpu
 
 
-def measure(quick: bool = False, seed: int = 0, options: SmoothingOptions = SmoothingOptions()) -> dict:
+def measure(quick: bool = False, seed: int = 0, options: SmoothingOptions | None = None) -> dict:
     """One record per scene (limb stage, then smoothing with ``options``) and the 300-frame timing."""
+    options = options or SmoothingOptions()
     ti = [JOINTS.index(j) for j in TORSO]
     rows = []
     for clip, kind, scene in scenes(quick, seed):

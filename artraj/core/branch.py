@@ -447,8 +447,8 @@ def _branch_and_bound(
             worst = np.maximum((Z_c * root_inv).max(axis=1), 0.0)  # the largest slack^2 / a^T N^-1 a
             lb = np.maximum(lb, lb_ls + worst * worst)
 
-        def child_R(ix: np.ndarray) -> np.ndarray:
-            """R of the children ix (sorted, so the + children come first)."""
+        def child_R(ix: np.ndarray, R_all=R_all, R=R, par=par, sg=sg, w_t=w_t) -> np.ndarray:
+            """R of the children ix (sorted, so the + children come first); this level's arrays bound."""
             if R_all is not None:
                 return R_all[ix]
             out = R[par[ix]]

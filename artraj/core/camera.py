@@ -1,6 +1,6 @@
 """Pinhole cameras: intrinsics, per-frame poses, projection and rays.
 
-Conventions (FORMATS.md): OpenCV axes (x right, y down, z forward), the centre
+Conventions (docs/formats.md): OpenCV axes (x right, y down, z forward), the centre
 of the top-left pixel at (0, 0), ``X_cam = R X_world + t`` with
 ``T_cam_world = [[R, t], [0, 1]]``.
 """
@@ -65,7 +65,7 @@ class Intrinsics:
         object.__setattr__(self, "dist", dist)
 
     @staticmethod
-    def from_fov(width: int, height: int, hfov_deg: float = 60.0) -> "Intrinsics":
+    def from_fov(width: int, height: int, hfov_deg: float = 60.0) -> Intrinsics:
         f = 0.5 * width / np.tan(np.radians(hfov_deg) / 2)
         K = np.array([[f, 0, (width - 1) / 2], [0, f, (height - 1) / 2], [0, 0, 1.0]])
         return Intrinsics(width, height, K)

@@ -20,10 +20,16 @@ from .branch import BranchSolution, build_quadratic, flip_descent, solve_branche
 from .camera import CameraTrack
 from .candidates import Candidates, MissPolicy, ray_sphere_candidates
 from .priors import (
-    PriorKind, PriorTuning, body_frames, candidate_costs, child_hinge_costs, child_segment_choice, torso_costs,
+    PriorKind,
+    PriorTuning,
+    body_frames,
+    candidate_costs,
+    child_hinge_costs,
+    child_segment_choice,
+    torso_costs,
 )
-from .segments import TAU_FRACTION, decisive_segments, solve_segments
 from .refine import LimbTerm, project_points, refine_level
+from .segments import TAU_FRACTION, decisive_segments, solve_segments
 from .skeleton import DEFAULT_HEIGHT_M, LIMB_JOINTS, PARENTS, TORSO, Skeleton
 from .spherical import fit_angles, fit_spherical, from_angles, pole_rotation, to_angles
 from .tracks import Keypoints2D, Motion, json_number
@@ -36,12 +42,12 @@ class Program(StrEnum):
     FRAMES = "frames"  # one sign per frame, eq. 10-12 with the global basis (the paper's)
 
 
-def default_program(prior: PriorKind) -> "Program":
+def default_program(prior: PriorKind) -> Program:
     """The branch program used when none is asked for: the paper's with ``--prior none``."""
     return Program.FRAMES if prior is PriorKind.NONE else Program.SEGMENTS
 
 
-def default_options(prior: PriorKind = PriorKind.ANATOMICAL, **overrides) -> "LimbOptions":
+def default_options(prior: PriorKind = PriorKind.ANATOMICAL, **overrides) -> LimbOptions:
     """Options of ``artraj limbs`` for a prior (see :class:`LimbOptions` for what follows from it)."""
     return LimbOptions(prior=prior, **overrides)
 

@@ -52,6 +52,10 @@ UPPER = ("head", "upper_arm", "thigh")
 LOWER = {"forearm": "upper_arm", "shank": "thigh"}
 
 
+#: the world's up when none is given: +Y
+Y_UP = np.array([0.0, 1.0, 0.0])
+
+
 def fibonacci_sphere(n: int) -> np.ndarray:
     """(n, 3) nearly uniform unit vectors (the Fibonacci lattice)."""
     i = np.arange(n) + 0.5
@@ -76,7 +80,7 @@ def nearest(grid: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 
 def bone_directions(positions: np.ndarray, joints: tuple[str, ...],
-                    up_world: np.ndarray = np.array([0.0, 1.0, 0.0])) -> dict[str, np.ndarray]:
+                    up_world: np.ndarray = Y_UP) -> dict[str, np.ndarray]:
     """Unit bone directions in the torso frame, right limbs mirrored to the left.
 
     Args:
@@ -133,7 +137,7 @@ class PosePrior:
     def fit(cls, motions: list[np.ndarray], joints: tuple[str, ...] | None = None, *, n_grid: int = 1000,
             n_parent: int = 300, n_up: int = 200, kappa: float = 40.0, kappa_parent: float = 25.0,
             kappa_up: float = 25.0, floor: float = 0.01, prior_samples: float = 5.0,
-            lower_up: bool = True, source: dict | None = None) -> "PosePrior":
+            lower_up: bool = True, source: dict | None = None) -> PosePrior:
         """Fit the tables to motion capture.
 
         Args:
@@ -178,7 +182,7 @@ class PosePrior:
             marginal = _chunked_kernel_sum(grid, x[ok], kappa)
             conditional = joint_counts + prior_samples * (marginal / marginal.sum())[None, :]
             log_upper[name] = density(np.vstack([conditional, marginal[None, :]]))
-        for name, upper in LOWER.items():
+        for name in LOWER:
             u, v = [], []
             for c, b in BONES.items():
                 if b[0] == name:
@@ -259,7 +263,7 @@ class PosePrior:
         return header, arrays
 
     @classmethod
-    def from_arrays(cls, header: dict, arrays) -> "PosePrior":
+    def from_arrays(cls, header: dict, arrays) -> PosePrior:
         """The prior of :meth:`to_arrays`' output; ValueError saying what is wrong otherwise."""
         if header.get("format") != FORMAT:
             raise ValueError(f"format {header.get('format')!r}, expected {FORMAT!r}")

@@ -19,8 +19,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import StrEnum
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from .candidates import Candidates
 
 
 class PriorKind(StrEnum):
@@ -261,7 +265,7 @@ def child_hinge_costs(
     body_world: np.ndarray,
     weight: float = 1.0,
     **model,
-) -> list[tuple[np.ndarray, "Candidates"]]:
+) -> list[tuple[np.ndarray, Candidates]]:
     """For each candidate of a knee (elbow): the hinge costs of its child's two candidates.
 
     A knee (or elbow) candidate is only as good as the hinge it leaves below it: the child's ray

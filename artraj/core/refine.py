@@ -184,7 +184,7 @@ def refine_level(
     trajs = [_unpack(t, x[offs[i] : offs[i + 1]]) for i, t in enumerate(terms)]
     res = residuals(x)
     rms = []
-    for i, term in enumerate(terms):
+    for i in range(len(terms)):
         r = res[roffs[i] : roffs[i] + 2 * int(seen_masks[i].sum())].reshape(-1, 2)
         rms.append(float(np.sqrt(np.mean(np.sum(r * r, axis=1)))) if len(r) else float("nan"))
     return trajs, rms

@@ -199,7 +199,7 @@ def torso_template(skeleton: Skeleton | None, height_m: float = DEFAULT_HEIGHT_M
     """(6, 3) torso points in the body frame: x to the subject's left, y up, z forward.
 
     The pelvis is the midpoint of the hips and the neck the midpoint of the
-    shoulders (FORMATS.md), so with the spine at right angles to the hip and
+    shoulders (docs/formats.md), so with the spine at right angles to the hip and
     shoulder axes the lengths fix the template completely; it is planar. The
     bundle adjustment then moves the points out of the plane where the images
     say so. Lengths not in ``skeleton`` come from ``definition`` times the height.

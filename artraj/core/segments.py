@@ -45,7 +45,6 @@ from .basis import dct_basis, residual_outside_basis
 from .branch import BranchSolution
 from .candidates import Candidates
 
-
 #: a frame is decisive when its half chord is at least this fraction of the bone length
 TAU_FRACTION = 0.2
 #: two runs of decisive frames are one segment across a gap of at most this many frames, all seen

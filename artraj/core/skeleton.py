@@ -1,6 +1,6 @@
 """The artraj15 skeleton, defined once as data, and anthropometric bone lengths.
 
-Joint names, parents and the rigid root part follow ``FORMATS.md``. Bone
+Joint names, parents and the rigid root part follow ``docs/formats.md``. Bone
 lengths default to fractions of body height from the segment-length table in
 D. A. Winter, *Biomechanics and Motor Control of Human Movement*, 4th ed.
 (Wiley, 2009), figure 4.1 (after Drillis and Contini, 1966):
@@ -168,10 +168,10 @@ class Skeleton:
     def length(self, joint: str) -> float:
         return float(self.lengths_m[self.joints.index(joint)])
 
-    def with_lengths(self, lengths_m: np.ndarray) -> "Skeleton":
+    def with_lengths(self, lengths_m: np.ndarray) -> Skeleton:
         return Skeleton(self.joints, self.parents, np.asarray(lengths_m, dtype=float))
 
-    def filled(self, height_m: float = DEFAULT_HEIGHT_M) -> "Skeleton":
+    def filled(self, height_m: float = DEFAULT_HEIGHT_M) -> Skeleton:
         """Copy with unknown lengths taken from the anthropometric table."""
         return self.with_lengths(
             np.where(np.isfinite(self.lengths_m), self.lengths_m, anthropometric_lengths(height_m, self.joints))

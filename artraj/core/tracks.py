@@ -110,7 +110,7 @@ class Motion:
         """(F, 3) positions of one joint."""
         return self.positions_world[:, self.joints.index(name)]
 
-    def subset(self, joints: tuple[str, ...]) -> "Motion":
+    def subset(self, joints: tuple[str, ...]) -> Motion:
         idx = [self.joints.index(j) for j in joints]
         sigma = None if self.sigma_m is None else self.sigma_m[:, idx]
         return Motion(self.positions_world[:, idx], self.fps, tuple(joints), self.units, dict(self.diagnostics), sigma)

@@ -113,9 +113,11 @@ def main(run_dir: Path, *, mode: str, stride: int, max_size: int | None, sfm_opt
     these come from, is recorded in the diagnostics.
     """
     import numpy as np
+
     from artraj.core.camera import CameraTrack
     from artraj.sfm.colmap import SfmOptions
     from artraj.sfm.stationary import StationaryOptions
+
     from . import checks
     from .atomic import temp_path_for
     from .errors import InputError
@@ -207,8 +209,10 @@ def _structure_from_motion(run, tmp: Path, frames, n_frames: int, mask_dir, intr
                            verbose: bool, progress):
     """SfM on the frames, then every frame's pose: (intrinsics, T_cam_world (N, 4, 4), diagnostics, summary)."""
     import numpy as np
+
     from artraj.sfm.colmap import SfmFailure, reconstruct
     from artraj.sfm.interpolate import fill_poses
+
     from .errors import InputError
 
     features, track_options, track_sfm_options = front
@@ -262,6 +266,7 @@ def _from_tracks(frames, tmp: Path, mask_dir, intr, out_size, options, track_opt
     """Corners tracked through the frames, then :func:`artraj.sfm.track_sfm.reconstruct_tracks`."""
     import cv2
     from tqdm import tqdm
+
     from artraj.sfm.track_sfm import TrackSfmOptions, reconstruct_tracks
     from artraj.sfm.tracks import TrackOptions, track_video
 
@@ -332,6 +337,7 @@ def _frames(run, stride: int, max_size: int | None) -> list:
 def _check_sizes(frames) -> tuple[int, int]:
     """The frames' common (width, height); InputError for an unreadable frame or mixed sizes."""
     import cv2
+
     from .errors import InputError
 
     size = None
@@ -358,8 +364,10 @@ def _check_aspect(frame_size, out_size, run) -> None:
 def _intrinsics_at(intr, size, run):
     """``intr`` rescaled to ``size`` (the keypoints' resolution) when it was given for another."""
     import numpy as np
+
     from artraj.core.camera import Intrinsics
     from artraj.sfm.conventions import artraj_to_colmap, colmap_to_artraj
+
     from .errors import InputError
 
     if (intr.width, intr.height) == tuple(size):
@@ -375,6 +383,7 @@ def _intrinsics_at(intr, size, run):
 def _prior_intrinsics(size, factor: float):
     """COLMAP's prior without metadata: f = factor * max(width, height), centred principal point."""
     import numpy as np
+
     from artraj.core.camera import Intrinsics
 
     W, H = size
@@ -385,6 +394,7 @@ def _prior_intrinsics(size, factor: float):
 def _write_masks(folder: Path, frames, kp, frame_size) -> Path:
     """COLMAP masks ``<image name>.png`` (0 on the person) for every frame used."""
     import cv2
+
     from artraj.sfm.mask import person_masks
 
     folder.mkdir(parents=True)
@@ -397,6 +407,7 @@ def _write_masks(folder: Path, frames, kp, frame_size) -> Path:
 
 def _motion_check(frames, mask_dir, options) -> dict:
     import cv2
+
     from artraj.sfm.stationary import check_stationary
 
     def load(k: int):
@@ -414,7 +425,6 @@ def run_stage(config: Config, run_dir: Path, *, verbose: bool = False) -> Path:
     """The camera stage with the core's options made from ``config``; returns the cameras.json written."""
     from artraj.sfm.colmap import SfmOptions
     from artraj.sfm.stationary import StationaryOptions
-
     from artraj.sfm.track_sfm import TrackSfmOptions
     from artraj.sfm.tracks import TrackOptions
 

@@ -1,4 +1,4 @@
-"""Readers and writers for the files of a run folder (``FORMATS.md``, ``docs/formats.md``).
+"""Readers and writers for the files of a run folder (``docs/formats.md``).
 
 Each ``read_*`` returns one of the project's types and each ``write_*`` takes
 one; both check the whole document the same way and raise

@@ -86,6 +86,7 @@ def iter_video(video: Path, *, desc: str = "frames", progress: bool | None = Non
     """
     import cv2
     from tqdm import tqdm
+
     from .errors import InputError
 
     if not Path(video).is_file():
@@ -128,6 +129,7 @@ def extract_frames(video: Path, frames_dir: Path, *, stride: int = 1, max_size: 
     InputError for an unreadable or damaged video, no frames, or bad arguments.
     """
     import cv2
+
     from .atomic import temp_path_for
     from .errors import InputError
 

@@ -65,11 +65,21 @@ def run_stage(config: Config, run_dir: Path) -> Path:
     prior, basis_size, height_m, program = config.prior, config.basis_size, config.height_m, config.program
     length_percentile = config.length_percentile
     import numpy as np
+
     from artraj.core.limbs import default_options, reconstruct_limbs
     from artraj.core.skeleton import JOINTS, TORSO
+
     from . import checks
     from .errors import InputError
-    from .formats import RunFolder, check_same_frames, read_cameras, read_keypoints2d, read_root, read_skeleton, write_motion
+    from .formats import (
+        RunFolder,
+        check_same_frames,
+        read_cameras,
+        read_keypoints2d,
+        read_root,
+        read_skeleton,
+        write_motion,
+    )
     from .ranges import check_height_m
 
     run = RunFolder(run_dir)
@@ -133,7 +143,6 @@ def run_stage(config: Config, run_dir: Path) -> Path:
 
 
 def _reorder(kp):
-    import numpy as np
     from artraj.core.skeleton import JOINTS
     from artraj.core.tracks import Keypoints2D
 

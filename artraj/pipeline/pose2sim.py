@@ -50,6 +50,7 @@ from pathlib import Path
 import numpy as np
 
 from artraj.core.camera import Intrinsics, distort, undistort
+
 from .errors import InputError
 
 #: Qualisys stores focal length and principal point in 1/64 pixel.

@@ -11,10 +11,10 @@ merely unusual input.
 
 from __future__ import annotations
 
+from artraj.core.skeleton import DEFAULT_HEIGHT_M  # noqa: F401  (re-exported for the stages)
+
 from . import _json as J
 from .errors import InputError
-
-from artraj.core.skeleton import DEFAULT_HEIGHT_M  # noqa: F401  (re-exported for the stages)
 
 #: image width and height, pixels
 IMAGE_SIDE_PX = (16, 65536)

@@ -38,6 +38,7 @@ OUTPUTS = ("frames", "video.mp4", "keypoints2d.json", "intrinsics.json", "truth"
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     from artraj.core.synthetic import CameraKind
+
     from .mocap import add_mocap_arguments
 
     p.add_argument("mocap", type=Path, help="motion-capture file (.bvh, or .amc with its .asf)")
@@ -117,9 +118,11 @@ def _move_into_place(tmp: Path, out: Path) -> None:
 
 def run(args: argparse.Namespace) -> int:
     import numpy as np
+
     from artraj.core.skeleton import Skeleton, bone_lengths_from_positions
     from artraj.core.synthetic import CameraKind, SceneOptions
     from artraj.core.synthetic import Scene as SyntheticScene
+
     from .atomic import write_text_atomic
     from .errors import InputError
     from .formats import write_skeleton

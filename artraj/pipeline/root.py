@@ -124,7 +124,9 @@ def up_from_lines(run_dir: Path, cams, kp, rough_up_world, n_images: int = 6):
     agree (``artraj.core.vanishing``)."""
     import cv2
     import numpy as np
+
     from artraj.core.vanishing import vertical_from_images
+
     from .frames import list_frames
 
     frames_dir = Path(run_dir) / "frames"
@@ -163,6 +165,7 @@ def _height_record(given, height_m: float, height_given: bool, skeleton_path: Pa
     """Where the subject's size comes from, with its uncertainty; warns when the height and the given leg
     lengths disagree by more than 10% (the scale is then given twice)."""
     import numpy as np
+
     from artraj.core.skeleton import JOINTS, LENGTH_FRACTION_OF_HEIGHT
 
     torso = ("l_hip", "r_hip", "neck", "l_shoulder", "r_shoulder")
@@ -198,13 +201,24 @@ def run_stage(config: Config, run_dir: Path) -> Path:
 
     root_stage(run_dir, height_m)  # ranges and files that disagree (artraj/pipeline/checks.py), before anything is read
     import numpy as np
+
     from artraj.core.camera import CameraTrack
     from artraj.core.root import RootOptions, reconstruct_root
     from artraj.core.skeleton import JOINTS, Skeleton
+
     from .checks import posed_where_seen
     from .errors import InputError
-    from .formats import (RunFolder, check_same_frames, read_cameras, read_keypoints2d, read_skeleton, sha256_of,
-                          write_cameras, write_root, write_skeleton)
+    from .formats import (
+        RunFolder,
+        check_same_frames,
+        read_cameras,
+        read_keypoints2d,
+        read_skeleton,
+        sha256_of,
+        write_cameras,
+        write_root,
+        write_skeleton,
+    )
 
     run = RunFolder(run_dir)
     cams_path = run.given_cameras()  # cameras.json (cameras_sfm.json in an old-layout folder)

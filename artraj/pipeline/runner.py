@@ -32,8 +32,8 @@ import functools
 import hashlib
 import importlib
 import json
-import math
 import logging
+import math
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -452,6 +452,7 @@ def _run_stages(found: InputFiles, run_dir: Path, cfg: Configuration, from_stage
 def key_numbers(run_dir: Path) -> list[str]:
     """Summary lines: registered frames, reprojection errors, reconstructibility range."""
     import numpy as np
+
     from .formats import RunFolder
 
     out = []

@@ -88,14 +88,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run_stage(config: Config, run_dir: Path) -> Path:
     """Smooth a run folder's limb result; returns the motion.json written."""
     import numpy as np
+
     from artraj.core.skeleton import bone_lengths_from_positions
     from artraj.core.smoothing import smooth_motion
     from artraj.core.tracks import Keypoints2D
+
     from .atomic import write_bytes_atomic
-    from .errors import InputError
-    from .formats import RunFolder, check_same_frames, read_cameras, read_keypoints2d, read_motion, read_skeleton
-    from .formats import read_motion_rig, write_motion
     from .checks import smooth_inputs
+    from .errors import InputError
+    from .formats import (
+        RunFolder,
+        check_same_frames,
+        read_cameras,
+        read_keypoints2d,
+        read_motion,
+        read_motion_rig,
+        read_skeleton,
+        write_motion,
+    )
     from .timings import record_stage
 
     t0 = time.perf_counter()

@@ -18,6 +18,7 @@ log = logging.getLogger(__name__)
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     from artraj.core.synthetic import CameraKind
+
     from .mocap import add_mocap_arguments
 
     p.add_argument("mocap", type=Path, help="motion-capture file (.bvh, or .amc with its .asf)")
@@ -50,6 +51,7 @@ def write_scene(out: Path, scene) -> None:
     """Write a :class:`artraj.core.synthetic.Scene` as a run folder."""
     from artraj.core.skeleton import Skeleton, bone_lengths_from_positions
     from artraj.core.synthetic import root_motion
+
     from .formats import RunFolder, write_cameras, write_root, write_skeleton
 
     run = RunFolder(out)
@@ -81,7 +83,9 @@ def write_truth(out: Path, scene) -> None:
 
 def run(args: argparse.Namespace) -> int:
     import numpy as np
+
     from artraj.core.synthetic import CameraKind, SceneOptions, make_scene
+
     from .errors import InputError
     from .mocap import load_mocap_from_args
 

@@ -19,13 +19,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from artraj.pipeline.report import THREE_DIR
 from benchmarks import baselines, figure3
 from benchmarks.pool import default_jobs
 from benchmarks.registry import DEFAULT
 from benchmarks.runner import SERIAL
-from artraj.pipeline.report import THREE_DIR
+from tests.paths import REPO
 
-ROOT = Path(__file__).resolve().parents[2]
+pytestmark = pytest.mark.slow  # the whole quick benchmark set, every stage run
+
+ROOT = REPO
 SECTION_TITLES = {
     "figure3": "## 1. The paper's Figure 3",
     "baselines": "## 2. Baselines",
@@ -122,7 +125,7 @@ def test_figure3_records_and_tables(quick_run):
     md = (out / "BENCHMARKS.md").read_text()
     rows = _table(md, "| root error / limb length |")
     assert len(rows) == len(tasks["b"])  # one scene per camera group and ratio in --quick
-    for x, group, n, med, mean, mm in rows:
+    for _x, group, n, med, mean, mm in rows:
         assert group in ("stationary", "moving") and int(n) == 1
         assert float(med) == pytest.approx(float(mean)) and 0 < float(med) < 2 and 10 < float(mm) < 1000
     # quoting this run's baselines (figure3 is redrawn once they exist)
@@ -181,7 +184,7 @@ def test_branch_ours_equals_scip_and_certified_optima_beat_the_truth(quick_run):
         assert float(r[9]) > float(r[8]) > 0  # ours is faster on every instance
     ours = _table(md, "| F | K | camera | s | gap |")
     assert 300 in {int(r[0]) for r in ours}
-    for F, K, cam, s, gap, nodes, certified, agree, e_ratio, cap in ours:
+    for _F, _K, _cam, s, gap, nodes, certified, agree, e_ratio, cap in ours:
         assert float(s) > 0 and int(nodes) > 0 and 0 <= float(agree) <= 1 and int(cap) == 4096
         assert (certified == "True") == (float(gap) < 1e-6)
         if certified == "True":

@@ -11,10 +11,10 @@ import pytest
 
 from artraj.core.camera import Intrinsics, look_at
 from artraj.core.skeleton import JOINTS
-from benchmarks import real as bench_real
 from artraj.pipeline import pose2sim
 from artraj.pipeline.errors import InputError
 from artraj.pipeline.formats import read_intrinsics
+from benchmarks import real as bench_real
 
 #: cam A: 640 x 480 in a 700 x 500 sensor window starting at (10, 20); fx 800, fy 810, centre
 #: (330, 260) on the sensor, all times 64; turned 90 degrees about the world z axis, at (1, 2, 3) m
@@ -197,6 +197,7 @@ def test_the_check_is_skipped_without_the_data(tmp_path, monkeypatch):
 
 @pytest.mark.skipif(bench_real.skip_reason() is not None or importlib.util.find_spec("mediapipe") is None,
                     reason="Pose2Sim's demo (../shared/data/real/pose2sim_demo_multiperson) or MediaPipe is absent")
+@pytest.mark.slow
 def test_the_real_reference_reprojects_within_a_few_pixels(tmp_path):
     """The calibration's conventions are right if the four views' detections of the man meet in 3D."""
     cams = pose2sim.read_qca(bench_real.DATA / "Calib.qca.txt")

@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import importlib
 import shutil
-from pathlib import Path
 
 import pytest
 
 from benchmarks.registry import BENCHMARKS, DEFAULT
 from benchmarks.runner import main
+from tests.paths import REPO
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = REPO
 
 
 def test_every_entry_names_a_module_that_computes_and_renders():

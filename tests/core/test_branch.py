@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from artraj.core.basis import dct_basis
 from artraj.core import branch
+from artraj.core.basis import dct_basis
 from artraj.core.branch import energy, solve_branches, solve_brute_force
 from artraj.core.candidates import Candidates, ray_sphere_candidates
 
@@ -75,7 +75,7 @@ def test_f300_certified_with_either_bound() -> None:
     # the branch benchmark's F = 300, K = 5 stationary-camera instance: the solver of 2026-12-13
     # (a fixed branching order, one pass) hit the node cap there with a gap of 5%; the level-wise
     # strong branching certifies it with the least-squares bound, and the envelope bound agrees
-    from benchmarks.branch import ours_sizes, scip_sizes, limb_scene
+    from benchmarks.branch import limb_scene, ours_sizes, scip_sizes
 
     rng = np.random.default_rng(2011)
     for n in scip_sizes(False):  # draw the instances in the benchmark's order

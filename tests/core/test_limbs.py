@@ -178,8 +178,8 @@ def test_a_gap_is_bridged_without_swinging():
 def _benchmark_scene(clip: str, camera: str, seed: int, n_frames: int, start_frame: int):
     """A scene as the limb benchmark draws it (a shipped CMU clip, 2 px noise, 5% missing)."""
     from artraj.core.synthetic import CameraKind, SceneOptions, make_scene
-    from benchmarks.limbs import CLIPS
     from artraj.pipeline.mocap import load_mocap
+    from benchmarks.limbs import CLIPS
 
     return make_scene(load_mocap(CLIPS / clip), np.random.default_rng(seed),
                       SceneOptions(camera=CameraKind(camera), n_frames=n_frames, start_frame=start_frame))
@@ -343,9 +343,9 @@ def test_knee_hinge_picks_the_ankle_branch_on_mocap(walk_scene):
     # true intersection (measured 1.00 on this scene; the smoothness alone is near chance)
     from artraj.core.candidates import ray_sphere_candidates
     from artraj.core.limbs import _priors
+    from artraj.core.priors import body_frames
     from artraj.core.segments import solve_segments
     from artraj.core.skeleton import bone_lengths_from_positions
-    from artraj.core.priors import body_frames
 
     X = walk_scene.motion.positions_world
     L = bone_lengths_from_positions(X)

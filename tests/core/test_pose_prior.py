@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -13,8 +11,9 @@ from artraj.core.priors import PriorKind
 from artraj.core.skeleton import JOINTS, LIMB_JOINTS, TORSO, Skeleton, bone_lengths_from_positions
 from artraj.core.synthetic import CameraKind, SceneOptions, make_scene
 from artraj.pipeline.mocap import load_mocap
+from tests.paths import MOCAP_CLIPS
 
-CLIPS = Path(__file__).resolve().parents[2] / "data_samples" / "mocap"
+CLIPS = MOCAP_CLIPS
 J = {j: i for i, j in enumerate(JOINTS)}
 
 

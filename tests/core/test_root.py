@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -14,8 +12,9 @@ from artraj.core.root import RootOptions, find_floor, reconstruct_root, torso_te
 from artraj.core.skeleton import JOINTS, TORSO, Skeleton, bone_lengths_from_positions
 from artraj.core.synthetic import CameraKind, SceneOptions, make_scene
 from artraj.core.tracks import Keypoints2D
+from tests.paths import MOCAP_CLIPS
 
-CLIPS = Path(__file__).resolve().parents[2] / "data_samples" / "mocap"
+CLIPS = MOCAP_CLIPS
 UP = np.array([0.0, 1.0, 0.0])
 
 

@@ -1,14 +1,14 @@
 """Synthetic scenes: camera paths, projection, noise and gaps."""
 
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from artraj.core.synthetic import CameraKind, DISTANCE_M, SceneOptions, make_scene
+from artraj.core.synthetic import DISTANCE_M, CameraKind, SceneOptions, make_scene
 from artraj.pipeline.mocap import load_mocap
+from tests.paths import WALK_CLIP
 
-CLIP = Path(__file__).resolve().parents[2] / "data_samples" / "mocap" / "cmu131_01_walk_bvh11.bvh"
+CLIP = WALK_CLIP
 
 
 @pytest.fixture(scope="module")

@@ -2,17 +2,15 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import cv2
 import numpy as np
-import pytest
 from scipy.spatial.transform import Rotation
 
 from artraj.core.camera import Intrinsics
 from artraj.core.vanishing import vertical_from_images, vertical_from_segments
+from tests.paths import TEST_DATA
 
-DATA = Path(__file__).resolve().parents[1] / "data" / "real"
+DATA = TEST_DATA / "real"
 
 
 def room_image(R, K, size=(960, 540), seed=0):

@@ -6,7 +6,9 @@ import json
 import shutil
 from pathlib import Path
 
-SAMPLE = Path(__file__).resolve().parents[2] / "data_samples" / "walk_orbit90_synth"
+from tests.paths import SAMPLES
+
+SAMPLE = SAMPLES / "walk_orbit90_synth"
 #: the sample's files that hold one entry per frame
 FRAME_FILES = ("keypoints2d.json", "cameras.json", "root.json", "truth/motion.json", "truth/cameras.json")
 

@@ -15,8 +15,11 @@ from pathlib import Path
 import pytest
 
 from artraj.pipeline.cli import main
+from tests.paths import SAMPLES
 
-SAMPLES = Path(__file__).resolve().parents[2] / "data_samples"
+pytestmark = pytest.mark.slow  # whole pipeline runs on local Ray
+
+SAMPLES = SAMPLES
 FRAMES = 40
 
 

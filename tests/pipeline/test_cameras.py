@@ -1,5 +1,6 @@
 """``artraj frames`` and ``artraj cameras``: extraction, SfM on rendered frames against the truth, bad input."""
 
+
 from pathlib import Path
 
 import cv2
@@ -11,8 +12,11 @@ from artraj.pipeline.formats import read_cameras, read_keypoints2d
 from artraj.pipeline.frames import list_frames
 from artraj.sfm.evaluate import pose_errors
 from artraj.sfm.mask import person_masks
+from tests.paths import WALK_CLIP
 
-WALK = Path(__file__).resolve().parents[2] / "data_samples" / "mocap" / "cmu131_01_walk_bvh11.bvh"
+pytestmark = pytest.mark.slow  # pycolmap on rendered videos
+
+WALK = WALK_CLIP
 
 
 def _render(out: Path, camera: str, frames: int, size: str = "480x270") -> Path:

@@ -14,8 +14,9 @@ from artraj.core.synthetic import resample
 from artraj.pipeline.corpus import REPO, clip_specs, default_cache_dir, family_of, load_corpus
 from artraj.pipeline.errors import InputError
 from artraj.pipeline.mocap import load_mocap
+from tests.paths import MOCAP_CLIPS
 
-DATA = Path(__file__).resolve().parents[2] / "data_samples" / "mocap"
+DATA = MOCAP_CLIPS
 
 INDEX_HEAD = "subject\ttrial\tfile\tformat\tfps\tdescription\tfamily\tprimary\n"
 

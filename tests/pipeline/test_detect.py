@@ -21,9 +21,10 @@ from artraj.pipeline.detect import detect
 from artraj.pipeline.formats import read_keypoints2d
 from artraj.pipeline.keypoints import import_keypoints
 from artraj.pipeline.keypoints.swaps import BODY_PAIRS, LEG_PAIRS, repair_swaps
+from tests.paths import SAMPLES, TEST_DATA
 
-REAL = Path(__file__).resolve().parents[1] / "data" / "real" / "pose2sim_cam02.mp4"
-SAMPLE = Path(__file__).resolve().parents[2] / "data_samples" / "walk_orbit90" / "keypoints2d.json"
+REAL = TEST_DATA / "real" / "pose2sim_cam02.mp4"
+SAMPLE = SAMPLES / "walk_orbit90" / "keypoints2d.json"
 MAN = "572,660"  # a pixel on the man on the treadmill in frame 0 (tests/data/real/README.md)
 J = {name: i for i, name in enumerate(JOINTS)}
 

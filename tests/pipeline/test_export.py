@@ -25,8 +25,9 @@ from artraj.pipeline.export.bvh import continuous_euler_deg
 from artraj.pipeline.export.gltf import body_mesh, root_rest_position
 from artraj.pipeline.formats import read_motion, read_skeleton, write_motion
 from artraj.pipeline.mocap.bvh import read_bvh
+from tests.paths import REPO
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = REPO
 SAMPLE = ROOT / "data_samples" / "walk_orbit90_synth"
 BLENDER = shutil.which("blender")
 NODE = shutil.which("node")
@@ -202,7 +203,7 @@ def test_twist_of_a_limb_through_straight_has_no_flip():
     anim = solve_animation(X, rest)
     assert _err(anim.positions(), X).max() < 1e-9
     Rw = anim.local_rotations[:, sh]  # the shoulder's parent (neck) is still, so local == world up to a constant
-    step = Rotation.from_matrix((np.swapaxes(Rw[:-1], -1, -2) @ Rw[1:])).magnitude()
+    step = Rotation.from_matrix(np.swapaxes(Rw[:-1], -1, -2) @ Rw[1:]).magnitude()
     assert np.rad2deg(step).max() < 1e-6  # the upper arm does not move, so it must not twist either
     elbow = Rotation.from_matrix(anim.local_rotations[:, el]).as_rotvec()
     assert np.allclose(elbow[:, [0, 2]], 0, atol=1e-9)  # one hinge axis (-Y for the left arm) throughout

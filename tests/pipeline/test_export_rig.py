@@ -17,8 +17,19 @@ from artraj.core.skeleton import JOINTS, PARENTS, bone_lengths_from_positions
 from artraj.core.tracks import Motion
 from artraj.pipeline.cli import main
 from artraj.pipeline.formats import read_motion, read_motion_rig, write_motion
-from tests.pipeline.test_export import (BLENDER, NODE, ROOT, TOL_M, VALIDATOR, _blender_heads, _bvh_positions, _err,
-                                        _in_blender_axes, _run, _truth)
+from tests.pipeline.test_export import (
+    BLENDER,
+    NODE,
+    ROOT,
+    TOL_M,
+    VALIDATOR,
+    _blender_heads,
+    _bvh_positions,
+    _err,
+    _in_blender_axes,
+    _run,
+    _truth,
+)
 
 
 def _rigid(n: int = 40) -> tuple[Motion, Rig]:

@@ -36,6 +36,8 @@ from artraj.pipeline.cli import main
 
 from .synth_sample import copy_sample
 
+pytestmark = pytest.mark.slow  # every stage on many perturbed inputs
+
 N_FRAMES = 8
 
 #: stage -> the files of its run folder that it reads (and the options it is run with)

@@ -23,9 +23,10 @@ from artraj.pipeline.cli import main
 from artraj.pipeline.errors import InputError
 from artraj.pipeline.formats import read_keypoints2d, write_keypoints2d
 from artraj.pipeline.keypoints import detect_format, import_keypoints
+from tests.paths import SAMPLES, TEST_DATA
 
-FIXTURES = Path(__file__).resolve().parents[1] / "data" / "keypoints"
-SAMPLE = Path(__file__).resolve().parents[2] / "data_samples" / "walk_orbit90_synth" / "keypoints2d.json"
+FIXTURES = TEST_DATA / "keypoints"
+SAMPLE = SAMPLES / "walk_orbit90_synth" / "keypoints2d.json"
 SIZE = (640, 480)
 THRESHOLD = 0.3
 J = {name: i for i, name in enumerate(JOINTS)}

@@ -7,12 +7,12 @@ import pytest
 
 from artraj.pipeline.cli import main
 from artraj.pipeline.formats import RunFolder, read_motion
-from tests.pipeline.synth_sample import copy_sample, shorten
+from tests.pipeline.synth_sample import shorten
 
 
 @pytest.fixture()
-def run_dir(tmp_path):
-    return copy_sample(tmp_path / "run")
+def run_dir(synth_run):
+    return synth_run()
 
 
 def test_stage_writes_all_joints_with_diagnostics(run_dir):
@@ -86,9 +86,9 @@ def test_root_lacking_a_parent_joint(run_dir, capsys):
 
 
 def test_every_subcommand_has_help(capsys):
-    from artraj.pipeline.cli import available_commands, build_parser
-
     import importlib
+
+    from artraj.pipeline.cli import available_commands, build_parser
 
     build_parser()  # a command whose module does not import fails here, naming it (BrokenCommand)
     names = available_commands()

@@ -27,9 +27,10 @@ from artraj.pipeline.mocap import (
     read_asf,
     read_bvh,
 )
+from tests.paths import MOCAP_CLIPS, SHARED
 
-DATA = Path(__file__).resolve().parents[2] / "data_samples" / "mocap"
-SHARED = Path(__file__).resolve().parents[3] / "shared" / "data" / "mocap"
+DATA = MOCAP_CLIPS
+SHARED = SHARED / "data" / "mocap"
 CMU_M = 0.0254 / 0.45
 
 #: file -> (frames in the file, fps, skeleton scheme), as in data_samples/mocap/README.md.

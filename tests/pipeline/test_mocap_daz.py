@@ -15,7 +15,11 @@ import pytest
 from artraj.pipeline.errors import InputError
 from artraj.pipeline.mocap import SCHEMES, detect_scheme, load_mocap, looks_like_added_tpose, read_bvh
 from artraj.pipeline.mocap.daz import (
-    ARM_DIRECTION_L, CGSPEED_FIGURE_CM, HEAD_END_ABOVE_HEAD_CM, HEAD_END_EYE_HEIGHTS, LEG_DIRECTION_L,
+    ARM_DIRECTION_L,
+    CGSPEED_FIGURE_CM,
+    HEAD_END_ABOVE_HEAD_CM,
+    HEAD_END_EYE_HEIGHTS,
+    LEG_DIRECTION_L,
 )
 
 #: (joint, parent, has an End Site); offsets from the figure (the right side mirrors x)

@@ -20,8 +20,9 @@ from artraj.core.skeleton import JOINTS
 from artraj.pipeline.cli import main
 from artraj.pipeline.errors import InputError
 from artraj.pipeline.mocap import load_mocap, parse_bvh, read_bvh, read_name
+from tests.paths import TEST_DATA
 
-DATA = Path(__file__).resolve().parents[1] / "data" / "mocap"
+DATA = TEST_DATA / "mocap"
 BANDAI_WALK = DATA / "bandai_dataset-1_walk_normal_002.bvh"
 BANDAI_BACK = DATA / "bandai_dataset-1_walk-back_normal_001.bvh"
 

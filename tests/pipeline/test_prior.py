@@ -5,7 +5,6 @@ from __future__ import annotations
 import io
 import json
 import shutil
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,8 +12,9 @@ import pytest
 from artraj.pipeline.cli import main
 from artraj.pipeline.errors import InputError
 from artraj.pipeline.prior import DEFAULT_PRIOR, load_prior, save_prior
+from tests.paths import MOCAP_CLIPS
 
-CLIPS = Path(__file__).resolve().parents[2] / "data_samples" / "mocap"
+CLIPS = MOCAP_CLIPS
 
 
 @pytest.fixture(scope="module")

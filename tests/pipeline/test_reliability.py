@@ -16,8 +16,9 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import cv2
 import numpy as np
@@ -25,8 +26,7 @@ import pytest
 
 from artraj.pipeline.atomic import LEFTOVER
 from artraj.pipeline.cli import main
-
-from .synth_sample import copy_sample
+from tests.paths import REPO
 
 N_FRAMES = 20
 
@@ -59,9 +59,9 @@ def refused(capsys, run: Path, argv: list[str], *parts: str) -> str:
 
 
 @pytest.fixture
-def run(tmp_path) -> Path:
+def run(synth_run) -> Path:
     """The synthetic sample's run folder (keypoints, cameras in metres, root, skeleton), 20 frames."""
-    return copy_sample(tmp_path / "run", N_FRAMES)
+    return synth_run(N_FRAMES)
 
 
 def first_seen(doc: dict, frame: int, joint: str) -> int:
@@ -259,16 +259,13 @@ def test_full_disk_during_the_root_stage_writes_none_of_its_outputs(run, tmpfs, 
 
 
 @pytest.fixture(scope="module")
-def rendered(tmp_path_factory) -> Path:
-    """A rendered INPUT folder (video, keypoints, intrinsics) of 24 frames, 320x180: a real run, SfM included."""
-    d = tmp_path_factory.mktemp("render") / "input"
-    assert main(["render", str(CLIP), "--camera", "orbit90", "--frames", "24", "--start", "60",
-                 "--size", "320x180", "--out", str(d)]) == 0
+def rendered(rendered_walk, tmp_path_factory) -> Path:
+    """The session's rendered walk (tests/conftest.py) as this module's INPUT folder."""
+    d = Path(shutil.copytree(rendered_walk, tmp_path_factory.mktemp("render") / "input"))
     shutil.rmtree(d / "truth")
     return d
 
 
-CLIP = Path(__file__).resolve().parents[2] / "data_samples" / "mocap" / "cmu131_01_walk_bvh11.bvh"
 
 
 def artraj(*argv: str, **kw) -> subprocess.Popen:
@@ -293,6 +290,7 @@ def hidden_leftovers(run: Path) -> list[Path]:
     return [p for p in run.rglob(".*") if LEFTOVER.match(p.name)]
 
 
+@pytest.mark.slow
 def test_second_run_on_one_folder_refuses_at_once_naming_the_first(rendered, tmp_path, capsys):
     out = tmp_path / "run"
     first = artraj("run", str(rendered), "--out", str(out))
@@ -361,6 +359,7 @@ def test_ctrl_c_during_a_stage_exits_130_and_the_rerun_resumes(rendered, tmp_pat
     assert not (out / "cameras.json").exists() and not hidden_leftovers(out)
 
 
+@pytest.mark.slow
 def test_leftovers_of_a_sigkill_in_the_camera_stage_are_cleaned_at_the_next_run(rendered, tmp_path, caplog):
     out = tmp_path / "run"
     proc = artraj("run", str(rendered), "--out", str(out))
@@ -400,7 +399,7 @@ def test_a_unit_killed_half_way_is_rolled_back_by_the_next_run(tmp_path):
     (tmp_path / "a.json").write_text("old a")
     (tmp_path / "c.json").write_text("old c")
     proc = subprocess.run([sys.executable, "-c", KILLED_IN_A_UNIT, str(tmp_path), "before-the-end"],
-                          cwd=Path(__file__).resolve().parents[2])
+                          cwd=REPO)
     assert proc.returncode == -signal.SIGKILL
     assert (tmp_path / "a.json").read_text() == "new a" and (tmp_path / "sub" / "b.json").exists()
     assert sorted(p.name.split(".")[-2] for p in recover(tmp_path)) == ["bak", "new"]  # a's backup, b's marker
@@ -409,7 +408,7 @@ def test_a_unit_killed_half_way_is_rolled_back_by_the_next_run(tmp_path):
     assert not hidden_leftovers(tmp_path)
     # a unit that ends keeps all three and leaves nothing behind
     subprocess.run([sys.executable, "-c", KILLED_IN_A_UNIT, str(tmp_path), "to-the-end"], check=True,
-                   cwd=Path(__file__).resolve().parents[2])
+                   cwd=REPO)
     assert [(tmp_path / n).read_text() for n in ("a.json", "sub/b.json", "c.json")] == ["new a", "new b", "new c"]
     assert not hidden_leftovers(tmp_path) and recover(tmp_path) == []
 

@@ -15,10 +15,11 @@ from artraj.pipeline import render
 from artraj.pipeline.errors import InputError
 from artraj.pipeline.formats import read_cameras, read_intrinsics, read_keypoints2d, read_motion, read_skeleton
 from artraj.pipeline.rendering.body import HIDDEN_BY_BODY, HIDDEN_BY_SCENE, SEEN, draw_body, hidden_joints
-from artraj.pipeline.rendering.scene import Box, Scene, box_faces, draw_scene
 from artraj.pipeline.rendering.renderer import upright
+from artraj.pipeline.rendering.scene import Box, Scene, box_faces, draw_scene
+from tests.paths import WALK_CLIP
 
-WALK = Path(__file__).resolve().parents[2] / "data_samples" / "mocap" / "cmu131_01_walk_bvh11.bvh"
+WALK = WALK_CLIP
 N = 8
 ARGS = [str(WALK), "--camera", "orbit90", "--frames", str(N), "--start", "60", "--size", "960x540",
         "--noise-px", "2", "--missing", "0", "--hidden-drop", "1", "--seed", "3"]

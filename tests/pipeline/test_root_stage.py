@@ -11,8 +11,9 @@ import pytest
 
 from artraj.pipeline.cli import main
 from artraj.pipeline.formats import read_cameras, read_motion, read_skeleton
+from tests.paths import SAMPLES, TEST_DATA
 
-SAMPLE = Path(__file__).resolve().parents[2] / "data_samples" / "walk_orbit90_synth"
+SAMPLE = SAMPLES / "walk_orbit90_synth"
 
 
 @pytest.fixture
@@ -174,13 +175,14 @@ def test_stationary_up_from_the_frames_vertical_lines(tmp_path):
     """The root stage's up for a still camera: from RUN/frames's vertical lines (Pose2Sim's cam02 and its
     calibration), recorded as such, instead of the leaning mean spine."""
     import cv2
+
     from artraj.core.camera import CameraTrack
     from artraj.core.skeleton import JOINTS
     from artraj.core.tracks import Keypoints2D
     from artraj.pipeline.pose2sim import read_qca
     from artraj.pipeline.root import up_from_lines
 
-    data = Path(__file__).resolve().parents[1] / "data" / "real"
+    data = TEST_DATA / "real"
     cam = {c.name: c for c in read_qca(data / "pose2sim_Calib.qca.txt")}["cam02"]
     frames = tmp_path / "frames"
     frames.mkdir()

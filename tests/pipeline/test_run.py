@@ -11,17 +11,17 @@ import pytest
 
 from artraj.pipeline.cli import main
 from artraj.pipeline.errors import InputError
-from artraj.pipeline.runner import resolve_config, run_pipeline, stage_options
+from artraj.pipeline.runner import StageFailed, resolve_config, run_pipeline, stage_options
+from tests.paths import REPO
 
-CLIP = Path(__file__).resolve().parents[2] / "data_samples" / "mocap" / "cmu131_01_walk_bvh11.bvh"
+pytestmark = pytest.mark.slow  # whole pipeline runs
+
 
 
 @pytest.fixture(scope="module")
-def rendered(tmp_path_factory):
-    """A small rendered input folder with the true cameras given (so no SfM in these tests)."""
-    d = tmp_path_factory.mktemp("render") / "input"
-    assert main(["render", str(CLIP), "--camera", "orbit90", "--frames", "24", "--start", "60",
-                 "--size", "320x180", "--out", str(d)]) == 0
+def rendered(rendered_walk, tmp_path_factory) -> Path:
+    """The session's rendered walk (tests/conftest.py) as this module's INPUT folder."""
+    d = Path(shutil.copytree(rendered_walk, tmp_path_factory.mktemp("render") / "input"))
     shutil.copyfile(d / "truth" / "cameras.json", d / "cameras.json")
     return d
 
@@ -76,7 +76,7 @@ def test_killed_run_resumes_at_the_stage_it_was_in(rendered, tmp_path, monkeypat
         raise KeyboardInterrupt
 
     monkeypatch.setattr(artraj.pipeline.limbs, "run_stage", killed)
-    with pytest.raises(Exception):
+    with pytest.raises(StageFailed):
         run_pipeline(rendered, out, cfg)
     assert (out / "root.json").exists() and not (out / "motion.json").exists()
     monkeypatch.setattr(artraj.pipeline.limbs, "run_stage", real)
@@ -160,7 +160,7 @@ def test_stage_scripts_are_the_commands():
     import subprocess
     import sys
 
-    scripts = Path(__file__).resolve().parents[2] / "scripts"
+    scripts = REPO / "scripts"
     names = {"run_all": "run", **{p.stem: p.stem[4:] for p in scripts.glob("run_*.py") if p.stem != "run_all"}}
     assert {"run_cameras", "run_root", "run_limbs", "run_all"} <= set(names)
     for stem in ("run_root", "run_all"):

@@ -1,23 +1,30 @@
 """The smoothing factor graph (artraj.core.smoothing) and its stage (artraj smooth)."""
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from artraj.core.camera import CameraTrack
 from artraj.core.skeleton import JOINTS, LIMB_JOINTS, bone_lengths_from_positions
-from artraj.core.smoothing import (SmoothingOptions, frame_noise_m, huber_weights, jitter, marginal_sigma_m, smooth_motion,
-                              variable_key)
+from artraj.core.smoothing import (
+    SmoothingOptions,
+    frame_noise_m,
+    huber_weights,
+    jitter,
+    marginal_sigma_m,
+    smooth_motion,
+    variable_key,
+)
 from artraj.core.synthetic import CameraKind, SceneOptions, make_scene
 from artraj.core.tracks import Keypoints2D, Motion
 from artraj.pipeline.cli import main
 from artraj.pipeline.formats import RunFolder, read_motion, write_motion
 from artraj.pipeline.mocap import load_mocap
+from tests.paths import REPO
 from tests.pipeline.synth_sample import copy_sample
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = REPO
 WALK = ROOT / "data_samples" / "mocap" / "cmu131_01_walk_bvh11.bvh"
 LIMBS = [JOINTS.index(j) for j in LIMB_JOINTS]
 #: These tests start from the truth plus noise rather than a limb result: a weak prior, and a jerk sigma
@@ -192,9 +199,9 @@ def test_options_are_checked():
 
 
 @pytest.fixture()
-def run_dir(tmp_path):
+def run_dir(synth_run):
     """The sample run folder, 60 frames, with the truth plus 3 cm noise as the limb result."""
-    out = copy_sample(tmp_path / "run", 60)
+    out = synth_run(60)
     truth = read_motion(RunFolder(out).truth_motion)
     rng = np.random.default_rng(0)
     noisy = Motion(truth.positions_world + rng.normal(0, 0.03, truth.positions_world.shape), truth.fps,

@@ -68,6 +68,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def _world_up(text: str, cameras_path: Path):
     import numpy as np
+
     from ..errors import InputError
     from ..formats import read_cameras
 
@@ -92,6 +93,7 @@ def _world_up(text: str, cameras_path: Path):
 def _skeleton_lengths(skel, motion, height_m: float):
     """(15,) bone lengths in metres: skeleton.json's, else the motion's median, else anthropometric."""
     import numpy as np
+
     from artraj.core.skeleton import JOINTS, anthropometric_lengths, bone_lengths_from_positions
 
     X = np.full((motion.n_frames, len(JOINTS), 3), np.nan)
@@ -112,9 +114,11 @@ def run_stage(config: Config, run_dir: Path, *, out_dir: Path | None = None) -> 
         config.world_up
     rigid, stretch, stretch_tol_mm, height_m = config.rigid, config.stretch, config.stretch_tol_mm, config.height_m
     import numpy as np
+
     from artraj.core.kinematics import rotation_onto
     from artraj.core.retarget import exact_mask, rest_pose, solve_animation
     from artraj.core.skeleton import JOINTS, PARENTS
+
     from ..errors import InputError
     from ..formats import RunFolder, read_motion, read_motion_rig, read_skeleton
     from ..ranges import check_height_m
@@ -143,7 +147,7 @@ def run_stage(config: Config, run_dir: Path, *, out_dir: Path | None = None) -> 
     skel = read_skeleton(skeleton_path)
     if skel.joints != JOINTS or any(PARENTS[j] != p for j, p in zip(skel.joints, skel.parents)):
         raise InputError(f"{skeleton_path}: joints {list(skel.joints)} with parents {list(skel.parents)}: "
-                         "expected the artraj15 tree (FORMATS.md)")
+                         "expected the artraj15 tree (docs/formats.md)")
     if motion.n_frames == 0:
         raise InputError(f"{motion_path}: frames: empty, expected at least one frame")
     if motion.units != "m":
@@ -215,6 +219,7 @@ def rig_animation(rig, root_world, R_file_world, up: str, scale: float):
     import dataclasses
 
     import numpy as np
+
     from artraj.core.retarget import Animation, rest_pose
     from artraj.core.skeleton import JOINTS, PARENTS
 

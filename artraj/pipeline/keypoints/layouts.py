@@ -14,7 +14,7 @@ gives them (index i of a person's keypoint array is ``names[i]``):
 alternative is a tuple of source keypoints, whose mean is the joint (one name:
 copied; two names: their midpoint). The first alternative whose source
 keypoints are all seen is used. Pelvis and neck are the midpoints of the hips
-and shoulders, as ``FORMATS.md`` defines them, even where a format has its
+and shoulders, as ``docs/formats.md`` defines them, even where a format has its
 own point (OpenPose's ``Neck`` and ``MidHip``, which approximate those
 midpoints anyway): computing them keeps the torso one rigid
 body of the hips and shoulders. The format's own point is the fallback when

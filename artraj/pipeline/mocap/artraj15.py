@@ -1,8 +1,8 @@
-"""Mapping of motion-capture skeletons to the artraj15 joints (FORMATS.md).
+"""Mapping of motion-capture skeletons to the artraj15 joints (docs/formats.md).
 
 Each scheme names, per artraj15 joint, the source joint(s) whose mean is that
 joint; ``pelvis`` is always the midpoint of the hips and ``neck`` the midpoint
-of the shoulders, as FORMATS.md defines them. ``l_`` is the subject's own
+of the shoulders, as docs/formats.md defines them. ``l_`` is the subject's own
 left: in all these skeletons the "Left"/``l``/``L_`` chain is the subject's
 left (checked on the walking clips by the tests).
 

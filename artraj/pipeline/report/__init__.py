@@ -118,6 +118,7 @@ def _render(run, files: Path, n_overlays: int) -> str:
     from string import Template
 
     import numpy as np
+
     from artraj.core.skeleton import PARENTS
     from artraj.core.tracks import json_number
 

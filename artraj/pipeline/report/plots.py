@@ -138,7 +138,7 @@ def overlay(frame: int, image: np.ndarray | None, keypoints: Keypoints2D, motion
             if p in motion.joints:
                 k = motion.joints.index(p)
                 ax.plot(uv[[i, k], 0], uv[[i, k], 1], "-", color="yellow" if j.startswith("l_") else "cyan", lw=2)
-    for i, j in enumerate(keypoints.joints):
+    for i in range(len(keypoints.joints)):
         x, y = keypoints.points_px[frame, i]
         if np.isfinite(x):
             ax.plot(x, y, "o", ms=5, mfc="red", mec="white", mew=0.8)
