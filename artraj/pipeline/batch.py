@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import InputError
+from .options import add_configuration_arguments
 
 HELP = "run the whole pipeline on every input of a folder, as Ray tasks (local, or a cluster by --address)"
 log = logging.getLogger(__name__)
@@ -52,9 +53,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("inputs", type=Path, metavar="INPUTS",
                    help="a folder whose every subfolder or video file is one `artraj run` INPUT (never modified)")
     p.add_argument("--out", type=Path, required=True, metavar="RUNS", help="folder of run folders, RUNS/<name>/")
-    p.add_argument("--config", type=Path, help="TOML file for every run (as `artraj run --config`)")
-    p.add_argument("--set", action="append", default=[], metavar="STAGE.OPTION=VALUE",
-                   help="override one option of every run, e.g. --set limbs.prior=none (repeatable)")
+    add_configuration_arguments(p, " of every run")
     p.add_argument("--address", metavar="ray://HOST:PORT|auto",
                    help="the Ray cluster to run on (default: start Ray on this machine, on all its cores)")
     p.add_argument("--cpus-per-task", type=int, default=1, metavar="N",

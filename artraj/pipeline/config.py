@@ -3,15 +3,15 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
+
+from .options import add_configuration_arguments
 
 HELP = "show the resolved configuration"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--print", dest="print_", action="store_true", help="print the configuration (the default)")
-    p.add_argument("--config", type=Path, help="TOML file to apply over the defaults")
-    p.add_argument("--set", action="append", default=[], metavar="STAGE.OPTION=VALUE", help="override one option")
+    add_configuration_arguments(p)
 
 
 def run(args: argparse.Namespace) -> int:

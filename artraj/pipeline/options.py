@@ -107,6 +107,16 @@ def add_dataclass_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
         parser.add_argument("--" + key(f.name), **kw)
 
 
+def add_configuration_arguments(parser: argparse.ArgumentParser, whose: str = "") -> None:
+    """``--config FILE`` and ``--set STAGE.OPTION=VALUE``: the configuration of ``artraj run``, ``batch``, ``config``.
+
+    ``whose`` says whose options they set in the help, e.g. " of every run".
+    """
+    parser.add_argument("--config", type=Path, help=f"TOML file{whose}: a table per stage, long option names as keys")
+    parser.add_argument("--set", action="append", default=[], metavar="STAGE.OPTION=VALUE",
+                        help=f"override one option{whose}, e.g. --set limbs.prior=none (repeatable)")
+
+
 def config_from_args(cls: type, args: argparse.Namespace) -> Any:
     """``cls`` from the parsed flags of :func:`add_dataclass_arguments`."""
     return cls(**{f.name: _coerce(f, getattr(args, f.name), "--" + key(f.name)) for f in _fields(cls)})

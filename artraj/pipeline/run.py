@@ -10,6 +10,8 @@ import logging
 import sys
 from pathlib import Path
 
+from .options import add_configuration_arguments
+
 HELP = "the whole pipeline: from a video folder to exported motion"
 log = logging.getLogger(__name__)
 
@@ -20,9 +22,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("input", type=Path, metavar="INPUT",
                    help="a video file, or a folder with a video or frames/ and 2D keypoints (never modified)")
     p.add_argument("--out", type=Path, required=True, metavar="RUN", help="run folder to write")
-    p.add_argument("--config", type=Path, help="TOML file: a table per stage, long option names as keys")
-    p.add_argument("--set", action="append", default=[], metavar="STAGE.OPTION=VALUE",
-                   help="override one option, e.g. --set limbs.prior=none (repeatable)")
+    add_configuration_arguments(p)
     p.add_argument("--height-m", type=float, help="subject height in metres (root, limbs and export)")
     p.add_argument("--from", dest="from_stage", choices=STAGE_NAMES, help="run again from this stage on")
     p.add_argument("--only", choices=STAGE_NAMES, help="run just this stage")
