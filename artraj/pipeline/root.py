@@ -213,8 +213,6 @@ def run_stage(config: Config, run_dir: Path) -> Path:
         check_same_frames,
         read_cameras,
         read_keypoints2d,
-        read_skeleton,
-        sha256_of,
         write_cameras,
         write_root,
         write_skeleton,
@@ -236,23 +234,7 @@ def run_stage(config: Config, run_dir: Path) -> Path:
     check_same_frames(str(run.keypoints2d), kp.n_frames, str(cams_path), cams.n_frames)
     posed_where_seen(cams_path, cams, run.keypoints2d, kp)
 
-    # An old-layout folder's skeleton.json may be the old root stage's rewrite: its given lengths are in
-    # root.json then. Those records are carried on, so the files stay recognised on the next run.
-    old = run.old_root_record()
-    legacy: dict[str, str] = {}
-    if cams_path == run.cameras_sfm:
-        legacy["cameras_written_sha256"] = old["cameras_written_sha256"]
-    given = None
-    if run.skeleton.exists():
-        if old.get("skeleton_written_sha256") == sha256_of(run.skeleton):
-            legacy["skeleton_written_sha256"] = old["skeleton_written_sha256"]
-            g = old.get("skeleton_given_m")
-            given = None if g is None else np.array([np.nan if v is None else v for v in g], dtype=float)
-        else:
-            skel_in = read_skeleton(run.skeleton)
-            if skel_in.joints != JOINTS:
-                raise InputError(f"{run.skeleton}: joints {list(skel_in.joints)}, expected the artraj15 tree")
-            given = skel_in.lengths_m
+    given, legacy = _given_lengths(run, cams_path)
     skeleton = Skeleton(lengths_m=given) if given is not None else None
     height_info = _height_record(given, height_m, height_given, run.skeleton)
 
@@ -274,24 +256,8 @@ def run_stage(config: Config, run_dir: Path) -> Path:
                     "towards or away from the camera is uncertain, and may be mirrored")
     diag["up_source"] = ("given" if cams.up_world is not None else
                          "floor" if diag.get("floor_world") is not None else "spine")
-    stationary = result.scale.method == "stationary"
-    if cams.up_world is None and stationary and up in ("auto", "lines"):
-        up_lines, est = up_from_lines(run.root, cams, kp, result.cameras.up_world)
-        if up_lines is not None:
-            lean = float(np.degrees(np.arccos(np.clip(up_lines @ result.cameras.up_world, -1, 1))))
-            result = replace(result, cameras=replace(result.cameras, up_world=up_lines))
-            diag["up_world"] = [round(float(v), 6) for v in up_lines]
-            diag["up_source"] = "vanishing-point"
-            diag["up_lines"] = {"segments": est.segments, "candidates": est.candidates,
-                                "spread_deg": round(est.spread_deg, 3), "spine_lean_deg": round(lean, 2)}
-            log.info("root: up from %d vertical scene lines (spread %.2f deg; the mean spine leans %.1f deg "
-                     "from it)", est.segments, est.spread_deg, lean)
-        elif up == "lines":
-            raise InputError(f"{run.root / 'frames'}: --up lines: no consistent vertical lines found in the frames"
-                             + ("" if est is None else f" ({est.segments} of {est.candidates} segments agree)"))
-        else:
-            log.warning("root: no vertical lines found in the frames; up is the mean spine direction, which "
-                        "leans with the subject's posture")
+    if cams.up_world is None and result.scale.method == "stationary" and up in ("auto", "lines"):
+        result = _up_from_scene_lines(run, cams, kp, result, up)
     seconds = time.perf_counter() - t0
 
     diag["cameras_source"] = cams_path.name
@@ -329,6 +295,64 @@ def run_stage(config: Config, run_dir: Path) -> Path:
                     "give cameras in metres or a skeleton.json with lengths if you can")
     log.info("wrote %s in %.1f s", out, seconds)
     return out
+
+
+def _given_lengths(run, cams_path: Path):
+    """(skeleton.json's lengths or None, the old layout's records to carry on) for the root stage.
+
+    An old-layout folder's skeleton.json may be the old root stage's rewrite: its given lengths are in
+    root.json then. Those records are carried on, so the files stay recognised on the next run.
+    """
+    import numpy as np
+
+    from artraj.core.skeleton import JOINTS
+
+    from .errors import InputError
+    from .formats import read_skeleton, sha256_of
+
+    old = run.old_root_record()
+    legacy: dict[str, str] = {}
+    if cams_path == run.cameras_sfm:
+        legacy["cameras_written_sha256"] = old["cameras_written_sha256"]
+    given = None
+    if run.skeleton.exists():
+        if old.get("skeleton_written_sha256") == sha256_of(run.skeleton):
+            legacy["skeleton_written_sha256"] = old["skeleton_written_sha256"]
+            g = old.get("skeleton_given_m")
+            given = None if g is None else np.array([np.nan if v is None else v for v in g], dtype=float)
+        else:
+            skel_in = read_skeleton(run.skeleton)
+            if skel_in.joints != JOINTS:
+                raise InputError(f"{run.skeleton}: joints {list(skel_in.joints)}, expected the artraj15 tree")
+            given = skel_in.lengths_m
+    return given, legacy
+
+
+def _up_from_scene_lines(run, cams, kp, result, up: str):
+    """The result with up from the scene's vertical lines in RUN/frames (still camera, up not given);
+    unchanged, with a warning, when none agree (an InputError with ``--up lines``)."""
+    import numpy as np
+
+    from .errors import InputError
+
+    diag = result.diagnostics
+    up_lines, est = up_from_lines(run.root, cams, kp, result.cameras.up_world)
+    if up_lines is None:
+        if up == "lines":
+            raise InputError(f"{run.root / 'frames'}: --up lines: no consistent vertical lines found in the frames"
+                             + ("" if est is None else f" ({est.segments} of {est.candidates} segments agree)"))
+        log.warning("root: no vertical lines found in the frames; up is the mean spine direction, which "
+                    "leans with the subject's posture")
+        return result
+    lean = float(np.degrees(np.arccos(np.clip(up_lines @ result.cameras.up_world, -1, 1))))
+    result = replace(result, cameras=replace(result.cameras, up_world=up_lines))
+    diag["up_world"] = [round(float(v), 6) for v in up_lines]
+    diag["up_source"] = "vanishing-point"
+    diag["up_lines"] = {"segments": est.segments, "candidates": est.candidates,
+                        "spread_deg": round(est.spread_deg, 3), "spine_lean_deg": round(lean, 2)}
+    log.info("root: up from %d vertical scene lines (spread %.2f deg; the mean spine leans %.1f deg "
+             "from it)", est.segments, est.spread_deg, lean)
+    return result
 
 
 def run(args: argparse.Namespace) -> int:
