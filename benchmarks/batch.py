@@ -3,8 +3,10 @@
 1. N copies of a shipped sample run one after the other with ``artraj run``
    and the options a batch task gets (``--set cameras.threads=1``, the one
    CPU a task declares): the single-run times, and each stage's cost per frame;
+   1b. the same runs, ``cores`` at a time, as plain child processes (no Ray): the floor this
+   machine sets to any parallel run of them;
 2. the same N inputs with ``artraj batch`` on local Ray, into fresh RUNS:
-   its wall time against (sum of single-run times / cores), goal <= 1.15;
+   its wall time against (sum of single-run times / cores), goal <= 1.15, and against 1b;
 3. ``artraj batch`` again with everything up to date, goal <= 15 s;
 4. N inputs of which one fails in its camera stage (intrinsics of another
    aspect ratio), into fresh RUNS: the others done, exit 1, the failure named.
@@ -125,6 +127,14 @@ def _bench(sample: Path, work: Path, n: int, cores: int, wait_free: float) -> in
     share = sum(singles) / min(cores, n)
     _stage_costs(work / "single", n)
 
+    # 1b. the machine's own floor, without Ray: the same runs, `cores` at a time, as plain processes. Two
+    # processes on two cores of a shared virtual machine do not each run as fast as one alone; no
+    # scheduler can beat this, so the batch's own overhead is its time against this one
+    _wait_free(cores, wait_free)
+    floor = _plain_parallel(inputs, work / "plain", n, cores)
+    print(f"the same {n} runs, {min(cores, n)} at a time as plain processes (no Ray): {floor:.1f} s wall, "
+          f"ratio {floor / share:.3f} to sum of singles / {min(cores, n)} ({_load()})", flush=True)
+
     # 2. the batch on local Ray, fresh RUNS
     _wait_free(cores, wait_free)
     code, wall, _, out = _cli("batch", str(inputs), "--out", str(work / "runs"))
@@ -135,6 +145,8 @@ def _bench(sample: Path, work: Path, n: int, cores: int, wait_free: float) -> in
           f"{min(cores, n)} = {sum(singles):.1f} / {min(cores, n)} = {share:.1f} s: ratio {ratio:.3f} "
           f"(goal <= 1.15) ({_load()})", flush=True)
     cpu = sum(r["cpu_s"] or 0 for r in meta["runs"])
+    print(f"  against the plain processes' {floor:.1f} s: {wall / floor:.3f}; the batch's fixed cost (its own "
+          f"start, Ray start and stop) {wall - floor:.1f} s", flush=True)
     print(f"  the batch's runs: {cpu:.1f} s CPU (the single runs: {sum(singles_cpu):.1f} s), on average "
           f"{cpu / wall:.2f} cores busy over the batch's wall time", flush=True)
     ok &= code == 0 and ratio <= 1.15
@@ -157,6 +169,20 @@ def _bench(sample: Path, work: Path, n: int, cores: int, wait_free: float) -> in
     ok &= code == 1 and done == n - 1 and [r["name"] for r in bad] == [f"clip{n - 1}"]
     print("bench_batch: " + ("all goals met" if ok else "a goal was MISSED"), flush=True)
     return 0 if ok else 1
+
+
+def _plain_parallel(inputs: Path, out: Path, n: int, cores: int) -> float:
+    """Wall seconds to run the n inputs ``cores`` at a time as child processes (a queue, no Ray)."""
+    argv = [[sys.executable, "-m", "artraj", "run", str(inputs / f"clip{i}"), "--out", str(out / f"clip{i}"),
+             "--set", "cameras.threads=1"] for i in range(n)]
+    t0 = time.perf_counter()
+    running: list[subprocess.Popen] = []
+    while argv or running:
+        while argv and len(running) < cores:
+            running.append(subprocess.Popen(argv.pop(0), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        time.sleep(0.05)
+        running = [p for p in running if p.poll() is None]
+    return time.perf_counter() - t0
 
 
 def _stage_costs(single_dir: Path, n: int) -> None:
