@@ -49,6 +49,7 @@ factor is GTSAM's ``TriangulationFactorCal3_S2`` (a known camera, one
 from __future__ import annotations
 
 import time
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -330,10 +331,14 @@ class _Kinematics:
       (3 rows): zero when the lower joint turns about the hinge only.
 
     One factor per frame (not per bone) so that GTSAM calls back into
-    Python F times per linearisation, not 18 F.
+    Python F times per linearisation, not 18 F. The residuals and Jacobians
+    are computed for all frames at once (:meth:`residuals`): the solver
+    evaluates the kinematic error from them without GTSAM
+    (:meth:`error`), and linearises inside :meth:`linearizing_at`, where each
+    frame's callback only hands over its precomputed rows.
     """
 
-    def __init__(self, offsets_m: np.ndarray) -> None:
+    def __init__(self, offsets_m: np.ndarray, sigma_link_m: float, sigma_hinge_rad: float) -> None:
         par = parent_indices()
         self.bones = np.arange(1, len(JOINTS))
         self.parent = par[1:]
@@ -344,6 +349,7 @@ class _Kinematics:
         self.hinge_axis = np.array([h for _, _, h in HINGES], dtype=float)
         nb, nh = len(self.bones), len(HINGES)
         self.n_rows = 3 * nb + 3 * nh
+        self.sigmas = np.r_[np.full(3 * nb, sigma_link_m), np.full(3 * nh, sigma_hinge_rad)]
         self.HX = []  # constant Jacobians of the residual in each joint point
         for j in range(len(JOINTS)):
             H = np.zeros((self.n_rows, 3))
@@ -353,54 +359,73 @@ class _Kinematics:
                 if p == j:
                     H[3 * b:3 * b + 3] -= np.eye(3)
             self.HX.append(H)
+        self._at = None  # (residuals, HR, HL) of every frame while linearizing_at is active
 
-    def noise(self, sigma_link_m: float, sigma_hinge_rad: float):
+    def noise(self):
         import gtsam
 
-        sig = np.r_[np.full(3 * len(self.bones), sigma_link_m), np.full(3 * len(HINGES), sigma_hinge_rad)]
-        return gtsam.noiseModel.Diagonal.Sigmas(sig)
+        return gtsam.noiseModel.Diagonal.Sigmas(self.sigmas)
 
-    def residual(self, X: np.ndarray, R: np.ndarray, L: np.ndarray, want_jacobians: bool):
-        """Residual (n_rows,) and, if asked, Jacobians in X (list), R (list) and L, from (15, 3), (10, 3, 3), (14,)."""
-        nb = len(self.bones)
+    def residuals(self, X: np.ndarray, R: np.ndarray, L: np.ndarray, want_jacobians: bool):
+        """Residuals (F, n_rows) and, if asked, the Jacobians in R (F, 10, n_rows, 3) and L (F, n_rows, 14),
+        from the points (F, 15, 3), the rotations (F, 10, 3, 3) and the lengths (14,); the Jacobians in the
+        points are the constant ``HX``."""
+        F, nb = len(X), len(self.bones)
         o = L[:, None] * self.dirs  # (14, 3) offsets in the parent's frame
-        Rp = R[self.slot]  # (14, 3, 3)
-        Ro = np.einsum("bij,bj->bi", Rp, o)
-        Rl, Ru = R[self.hinge_lo], R[self.hinge_up]
-        e = np.concatenate([(X[self.bones] - X[self.parent] - Ro).ravel(),
-                            (np.einsum("hij,hj->hi", Rl, self.hinge_axis)
-                             - np.einsum("hij,hj->hi", Ru, self.hinge_axis)).ravel()])
+        Rp = R[:, self.slot]  # (F, 14, 3, 3)
+        Ro = np.einsum("fbij,bj->fbi", Rp, o)
+        Rl, Ru = R[:, self.hinge_lo], R[:, self.hinge_up]
+        e = np.concatenate([(X[:, self.bones] - X[:, self.parent] - Ro).reshape(F, -1),
+                            (np.einsum("fhij,hj->fhi", Rl, self.hinge_axis)
+                             - np.einsum("fhij,hj->fhi", Ru, self.hinge_axis)).reshape(F, -1)], axis=1)
         if not want_jacobians:
-            return e, None
-        HR = np.zeros((len(ROTATED), self.n_rows, 3))
+            return e, None, None
+        HR = np.zeros((F, len(ROTATED), self.n_rows, 3))
         # d(R Exp(w) o)/dw = -R [o]x, and the residual has -R o
         blocks = Rp @ _skew(o)
         for b in range(nb):
-            HR[self.slot[b], 3 * b:3 * b + 3] += blocks[b]
+            HR[:, self.slot[b], 3 * b:3 * b + 3] += blocks[:, b]
         hx = _skew(self.hinge_axis)
         for i in range(len(HINGES)):
             rows = slice(3 * nb + 3 * i, 3 * nb + 3 * i + 3)
-            HR[self.hinge_lo[i], rows] -= Rl[i] @ hx[i]
-            HR[self.hinge_up[i], rows] += Ru[i] @ hx[i]
-        HL = np.zeros((self.n_rows, nb))
-        d = -np.einsum("bij,bj->bi", Rp, self.dirs)
+            HR[:, self.hinge_lo[i], rows] -= Rl[:, i] @ hx[i]
+            HR[:, self.hinge_up[i], rows] += Ru[:, i] @ hx[i]
+        HL = np.zeros((F, self.n_rows, nb))
+        d = -np.einsum("fbij,bj->fbi", Rp, self.dirs)
         for b in range(nb):
-            HL[3 * b:3 * b + 3, b] = d[b]
-        return e, (self.HX, list(HR), HL)
+            HL[:, 3 * b:3 * b + 3, b] = d[:, b]
+        return e, HR, HL
 
-    def factor(self, keys_x: list[int], keys_r: list[int], key_l: int, noise):
+    def error(self, X: np.ndarray, R: np.ndarray, L: np.ndarray) -> float:
+        """The kinematic factors' total error (what GTSAM's graph error adds for them) at these arrays."""
+        e, _, _ = self.residuals(X, R, L, False)
+        return 0.5 * float(np.sum((e / self.sigmas) ** 2))
+
+    @contextmanager
+    def linearizing_at(self, X: np.ndarray, R: np.ndarray, L: np.ndarray):
+        """Within it, the factors hand GTSAM the rows computed here at once for all frames: linearise only
+        at the Values these arrays were read from."""
+        self._at = self.residuals(X, R, L, True)
+        try:
+            yield
+        finally:
+            self._at = None
+
+    def factor(self, f: int, keys_x: list[int], keys_r: list[int], key_l: int, noise):
         import gtsam
 
         kx, kr = list(keys_x), list(keys_r)
 
         def error(this, values, H):
-            X = np.array([values.atPoint3(k) for k in kx])
-            R = np.array([values.atRot3(k).matrix() for k in kr])
-            L = values.atVector(key_l)
-            e, jac = self.residual(X, R, L, H is not None)
+            if self._at is not None:
+                e, HR, HL = (a[f] for a in self._at)
+            else:
+                X = np.array([values.atPoint3(k) for k in kx])
+                R = np.array([values.atRot3(k).matrix() for k in kr])
+                e, HR, HL = (None if a is None else a[0]
+                             for a in self.residuals(X[None], R[None], values.atVector(key_l), H is not None))
             if H is not None:
-                HX, HR, HL = jac
-                for i, h in enumerate(HX + HR + [HL]):
+                for i, h in enumerate(self.HX + list(HR) + [HL]):
                     H[i] = h
             return e
 
@@ -462,14 +487,16 @@ def smooth_motion(
     key = lambda f, j: variable_key(f, j, J)  # noqa: E731
 
     graph = gtsam.NonlinearFactorGraph()
+    kin_graph = gtsam.NonlinearFactorGraph()  # rigid: the kinematic factors, kept apart for the solver
     values = gtsam.Values()
     if options.rigid:
         if limbs.joints != JOINTS:
             raise ValueError(f"the rigid graph needs the artraj15 joints {JOINTS} in that order, got {limbs.joints} "
                              "(rigid=False smooths any joint set)")
-        kin, offsets, R0 = _rigid_start(limbs.positions_world, X0, lengths_m)
+        offsets, R0 = _rigid_start(limbs.positions_world, X0, lengths_m)
+        kin = _Kinematics(offsets, options.sigma_link_m, options.sigma_hinge_rad)
         X0 = rig_positions(X0[:, 0], R0, offsets, parent_indices())
-        _add_rigid(graph, values, kin, offsets, R0, F, options)
+        _add_rigid(graph, kin_graph, values, kin, offsets, R0, F, options)
     for f in range(F):
         for j in range(J):
             values.insert(key(f, j), gtsam.Point3(*X0[f, j]))
@@ -543,6 +570,12 @@ def smooth_motion(
             return np.array([vals.atPoint3(key(f, j)) for f in range(F) for j in range(J)]).reshape(F, J, 3)
         return gtsam.utilities.extractPoint3(vals).reshape(F, J, 3)
 
+    def whole(g):
+        """The graph g with the kinematic factors (rigid), for everything but the solver's steps."""
+        out = gtsam.NonlinearFactorGraph(g)
+        out.push_back(kin_graph)
+        return out
+
     graph = with_jerk(None)
     n_smooth = J * (F - 3) if smooth else 0
     t_build = time.perf_counter() - t0
@@ -553,14 +586,14 @@ def smooth_motion(
     if options.rigid:
         # COLAMD's ordering, computed once for all the Gauss-Newton steps (it is 2x faster to eliminate
         # than frame by frame with the lengths last, measured)
-        ordering = gtsam.Ordering.ColamdNonlinearFactorGraph(graph)
-    initial_error = graph.error(values)
+        ordering = gtsam.Ordering.ColamdNonlinearFactorGraph(whole(graph))
+    initial_error = whole(graph).error(values)
     result, iterations = values, 0
     for r in range(1 + (options.jerk_reweights if robust else 0)):
         if r:
             graph = with_jerk(positions(result))
         if options.rigid:
-            result, n = _solve_on_skeleton(graph, result, ordering, offsets, F, options,
+            result, n = _solve_on_skeleton(graph, kin_graph, kin, result, ordering, offsets, F, options,
                                            options.max_iterations if r == 0 else options.reweight_steps)
             iterations += n
         else:
@@ -569,6 +602,7 @@ def smooth_motion(
             iterations += int(optimizer.iterations())
     t_solve = time.perf_counter() - t0 - t_build
 
+    graph = whole(graph)
     X = positions(result)
     sigma, rig, rigid_diag = None, None, {}
     if options.rigid:
@@ -620,7 +654,7 @@ def _LENGTH_KEY() -> int:  # noqa: N802
 
 
 def _rigid_start(positions: np.ndarray, filled: np.ndarray, lengths_m: np.ndarray):
-    """The kinematic factor maker, the (15, 3) rest offsets and (F, 15, 3, 3) start rotations.
+    """The (15, 3) rest offsets and (F, 15, 3, 3) start rotations.
 
     Offsets from ``lengths_m`` where given, else the input's median bone
     lengths (:func:`artraj.core.rig.rest_offsets`); rotations fitted to the input
@@ -630,12 +664,13 @@ def _rigid_start(positions: np.ndarray, filled: np.ndarray, lengths_m: np.ndarra
     known = np.where(np.all(np.isfinite(positions), axis=-1, keepdims=True), positions, np.nan)
     known[:, 0] = filled[:, 0]
     R0 = fit_rotations(known, offsets)
-    return _Kinematics(offsets), offsets, R0
+    return offsets, R0
 
 
-def _add_rigid(graph, values, kin: _Kinematics, offsets: np.ndarray, R0: np.ndarray, F: int,
+def _add_rigid(graph, kin_graph, values, kin: _Kinematics, offsets: np.ndarray, R0: np.ndarray, F: int,
                options: SmoothingOptions) -> None:
-    """Rotation and length variables, the per-frame kinematic factors and their weak priors."""
+    """Rotation and length variables with their weak priors (to graph), the per-frame kinematic factors (to
+    kin_graph)."""
     import gtsam
 
     J = len(JOINTS)
@@ -644,7 +679,7 @@ def _add_rigid(graph, values, kin: _Kinematics, offsets: np.ndarray, R0: np.ndar
     graph.add(gtsam.PriorFactorVector(_LENGTH_KEY(), L0, gtsam.noiseModel.Isotropic.Sigma(J - 1,
                                                                                           options.sigma_length_m)))
     rot_noise = gtsam.noiseModel.Isotropic.Sigma(3, options.sigma_rotation_rad)
-    kin_noise = kin.noise(options.sigma_link_m, options.sigma_hinge_rad)
+    kin_noise = kin.noise()
     cols = [JOINTS.index(n) for n in ROTATED]
     for f in range(F):
         keys_r = [_rotation_key(f, k) for k in range(len(ROTATED))]
@@ -652,17 +687,27 @@ def _add_rigid(graph, values, kin: _Kinematics, offsets: np.ndarray, R0: np.ndar
             R = gtsam.Rot3(R0[f, c])
             values.insert(k, R)
             graph.add(gtsam.PriorFactorRot3(k, R, rot_noise))
-        graph.add(kin.factor([variable_key(f, j, J) for j in range(J)], keys_r, _LENGTH_KEY(), kin_noise))
+        kin_graph.add(kin.factor(f, [variable_key(f, j, J) for j in range(J)], keys_r, _LENGTH_KEY(), kin_noise))
+
+
+def _rig_arrays(values, F: int):
+    """The points (F, 15, 3), the rotations of ROTATED (F, 10, 3, 3) and the lengths (14,) in the values."""
+    J = len(JOINTS)
+    X = np.array([[values.atPoint3(variable_key(f, j, J)) for j in range(J)] for f in range(F)])
+    R = np.array([[values.atRot3(_rotation_key(f, k)).matrix() for k in range(len(ROTATED))] for f in range(F)])
+    return X, R, values.atVector(_LENGTH_KEY())
 
 
 def _project_onto_skeleton(values, offsets: np.ndarray, F: int):
-    """Values with every joint point reset to the forward kinematics of the root, rotations and lengths."""
+    """Values with every joint point reset to the forward kinematics of the root, rotations and lengths,
+    and their arrays (as :func:`_rig_arrays`)."""
     import gtsam
 
     J = len(JOINTS)
     dirs = offsets[1:] / np.linalg.norm(offsets[1:], axis=1, keepdims=True)
+    L = values.atVector(_LENGTH_KEY())
     off = np.zeros_like(offsets)
-    off[1:] = values.atVector(_LENGTH_KEY())[:, None] * dirs
+    off[1:] = L[:, None] * dirs
     par = parent_indices()
     cols = [JOINTS.index(n) for n in ROTATED]
     R = np.zeros((F, J, 3, 3))
@@ -673,16 +718,17 @@ def _project_onto_skeleton(values, offsets: np.ndarray, F: int):
     for f in range(F):
         for j in range(1, J):
             out.update(variable_key(f, j, J), X[f, j])
-    return out
+    return out, (X, R[:, cols], L)
 
 
 #: a rigid Gauss-Newton step that raises the error is halved at most this many times, then the solve stops
 _STEP_HALVINGS = 6
 
 
-def _solve_on_skeleton(graph, values, ordering, offsets: np.ndarray, F: int, options: SmoothingOptions,
-                       max_steps: int):
-    """Gauss-Newton on the rigid graph, each step followed by a retraction onto the skeleton.
+def _solve_on_skeleton(graph, kin_graph, kin: _Kinematics, values, ordering, offsets: np.ndarray, F: int,
+                       options: SmoothingOptions, max_steps: int):
+    """Gauss-Newton on the rigid graph (graph and the kinematic kin_graph), each step followed by a
+    retraction onto the skeleton.
 
     The joint points are tied to the forward kinematics by a stiff factor
     (``sigma_link_m``); GTSAM's Levenberg-Marquardt cannot move along it (a
@@ -695,20 +741,28 @@ def _solve_on_skeleton(graph, values, ordering, offsets: np.ndarray, F: int, opt
     A step that raises the error is halved (up to ``_STEP_HALVINGS`` times). Stops when the
     error falls by less than ``relative_error_tol`` or after
     ``max_iterations``. Returns the values and the number of steps taken.
+
+    The kinematic factors' error and linearisation are computed from the
+    iterate's arrays for all frames at once (:class:`_Kinematics`) rather
+    than by a Python callback per frame; GTSAM does the rest.
     """
-    error = graph.error(values)
+    arrays = _rig_arrays(values, F)
+    error = graph.error(values) + kin.error(*arrays)
     n = 0
     for n in range(1, max_steps + 1):
-        delta = graph.linearize(values).optimize(ordering)
+        lin = graph.linearize(values)
+        with kin.linearizing_at(*arrays):
+            lin.push_back(kin_graph.linearize(values))
+        delta = lin.optimize(ordering)
         for _ in range(_STEP_HALVINGS + 1):
-            trial = _project_onto_skeleton(values.retract(delta), offsets, F)
-            new_error = graph.error(trial)
+            trial, trial_arrays = _project_onto_skeleton(values.retract(delta), offsets, F)
+            new_error = graph.error(trial) + kin.error(*trial_arrays)
             if new_error <= error:
                 break
             delta = delta.scale(0.5)
         else:
             return values, n
-        values, old = trial, error
+        values, arrays, old = trial, trial_arrays, error
         error = new_error
         if old - error <= options.relative_error_tol * old:
             break
