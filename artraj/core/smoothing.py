@@ -179,27 +179,43 @@ _D3 = np.array([-1.0, 3.0, -3.0, 1.0])
 _D3_BLOCKS = [[_D3[a] * _D3[b] * np.eye(3) for b in range(4)] for a in range(4)]
 
 
-def _third_difference_factor(keys: list[int], information: float, zero):
-    """GTSAM factor 0.5 * information * ||X3 - 3 X2 + 3 X1 - X0||^2 on four Point3 keys.
+def _third_difference_unit(keys: list[int]):
+    """Unit-weight GTSAM ``JacobianFactor`` with residual X3 - 3 X2 + 3 X1 - X0 on four Point3 keys.
 
-    ``information`` is 1 / sigma^2 (sigma in metres) times any robust weight.
     The Python wrapper builds Jacobian and Hessian factors of at most three
     keys, so the 4-key quadratic is assembled from three (indefinite) Hessian
     pieces that together hold every block of its Hessian, summed into one
-    HessianFactor by GTSAM, and wrapped as a nonlinear factor around a zero
-    linearisation point (exact, since the residual is linear).
+    HessianFactor by GTSAM and converted to a Jacobian (exactly: the rank-3
+    Cholesky factor of that Hessian is the third difference's own matrix).
+    Built once per window and joint; :func:`_third_difference_factor` weights
+    it, which is ten times cheaper than assembling the pieces again.
     """
     import gtsam
 
-    M, s = _D3_BLOCKS, information
+    M = _D3_BLOCKS
     Z3, z = np.zeros((3, 3)), np.zeros(3)
     k0, k1, k2, k3 = keys
     pieces = gtsam.GaussianFactorGraph()
-    pieces.add(gtsam.HessianFactor(k0, k1, k2, M[0][0] * s, M[0][1] * s, M[0][2] * s, z, M[1][1] * s, M[1][2] * s, z,
-                                   M[2][2] * s, z, 0.0))
-    pieces.add(gtsam.HessianFactor(k1, k2, k3, Z3, Z3, M[1][3] * s, z, Z3, M[2][3] * s, z, M[3][3] * s, z, 0.0))
-    pieces.add(gtsam.HessianFactor(k0, k3, Z3, M[0][3] * s, z, Z3, z, 0.0))
-    return gtsam.LinearContainerFactor(gtsam.HessianFactor(pieces), zero)
+    pieces.add(gtsam.HessianFactor(k0, k1, k2, M[0][0], M[0][1], M[0][2], z, M[1][1], M[1][2], z, M[2][2], z, 0.0))
+    pieces.add(gtsam.HessianFactor(k1, k2, k3, Z3, Z3, M[1][3], z, Z3, M[2][3], z, M[3][3], z, 0.0))
+    pieces.add(gtsam.HessianFactor(k0, k3, Z3, M[0][3], z, Z3, z, 0.0))
+    return gtsam.JacobianFactor(gtsam.HessianFactor(pieces))
+
+
+def _third_difference_factor(unit, information: float, zero):
+    """GTSAM factor 0.5 * information * ||X3 - 3 X2 + 3 X1 - X0||^2 from its unit-weight Jacobian.
+
+    ``information`` is 1 / sigma^2 (sigma in metres) times any robust weight,
+    given as the noise model of a copy of ``unit``. The factor is a
+    HessianFactor (eliminated by Cholesky with the others) wrapped as a
+    nonlinear factor around a zero linearisation point (exact, since the
+    residual is linear).
+    """
+    import gtsam
+
+    weighted = gtsam.JacobianFactor(unit)
+    weighted.setModel(False, np.full(3, 1.0 / np.sqrt(information)))
+    return gtsam.LinearContainerFactor(gtsam.HessianFactor(weighted), zero)
 
 
 def huber_weights(d3: np.ndarray, sigma_m: float, k: float) -> np.ndarray:
@@ -252,28 +268,40 @@ def marginal_sigma_m(graph, values, n_frames: int, n_joints: int, slots: dict | 
     nb = -(-F // _FRAMES_PER_BLOCK)
     B = np.zeros((max(nb - 1, 0), n, n))  # B[s] = H[block s, block s + 1]
     # Every factor's information entries, placed by (block, offset) and summed with one bincount each
-    # for the diagonal and the super-diagonal blocks.
-    d_idx, d_val, b_idx, b_val = [], [], [], []
+    # for the diagonal and the super-diagonal blocks. The factors are grouped by their number of entries
+    # so that the placing is done once per group, not per factor (most are on a single point).
+    start = {k: 3 * (f * S + slot) for k, (f, slot) in slots.items()}
+    groups: dict[int, tuple[list, list]] = {}
     for i in range(lin.size()):
         factor = lin.at(i)
-        cols, glob = [], []
-        col = 0
-        for k in factor.keys():
-            if k in slots:
-                f, slot = slots[k]
-                cols.append(np.arange(col, col + 3))
-                glob.append(3 * (f * S + slot) + np.arange(3))
-                col += 3
-            else:
-                col += other_dims[k]
-        if not cols:
-            continue
-        cols, glob = np.concatenate(cols), np.concatenate(glob)
-        info = factor.information()[np.ix_(cols, cols)]
+        keys = factor.keys()
+        if all(k in start for k in keys):
+            info = factor.information()
+            glob = np.concatenate([start[k] + np.arange(3) for k in keys])
+        else:  # a factor on the lengths too: keep its points' and rotations' entries
+            cols, glob = [], []
+            col = 0
+            for k in keys:
+                if k in start:
+                    cols.append(np.arange(col, col + 3))
+                    glob.append(start[k] + np.arange(3))
+                    col += 3
+                else:
+                    col += other_dims[k]
+            if not cols:
+                continue
+            cols, glob = np.concatenate(cols), np.concatenate(glob)
+            info = factor.information()[np.ix_(cols, cols)]
+        group = groups.setdefault(len(glob), ([], []))
+        group[0].append(glob)
+        group[1].append(info)
+    d_idx, d_val, b_idx, b_val = [], [], [], []
+    for globs, infos in groups.values():
+        glob, info = np.array(globs), np.array(infos)  # (N, m), (N, m, m)
         blk, off = np.divmod(glob, n)
-        same = blk[:, None] == blk[None, :]
-        nxt = blk[None, :] == blk[:, None] + 1
-        flat = (blk[:, None] * n + off[:, None]) * n + off[None, :]
+        same = blk[:, :, None] == blk[:, None, :]
+        nxt = blk[:, None, :] == blk[:, :, None] + 1
+        flat = (blk[:, :, None] * n + off[:, :, None]) * n + off[:, None, :]
         d_idx.append(flat[same])
         d_val.append(info[same])
         b_idx.append(flat[nxt])
@@ -550,6 +578,8 @@ def smooth_motion(
         for f in range(F):
             for j in range(J):
                 zero.insert(key(f, j), gtsam.Point3(0, 0, 0))
+        units = [[_third_difference_unit([key(f + i, j) for i in range(4)]) for f in range(F - 3)]
+                 for j in range(J)]
 
     def with_jerk(X: np.ndarray | None):
         """The base graph plus the jerk factors, Huber-weighted at the positions X (None: unweighted)."""
@@ -561,7 +591,7 @@ def smooth_motion(
         for j in range(J):
             for f in range(F - 3):
                 info = w[f, j] / jerk_sigma**2
-                g.add(_third_difference_factor([key(f + i, j) for i in range(4)], info, zero))
+                g.add(_third_difference_factor(units[j][f], info, zero))
         return g
 
     def positions(vals) -> np.ndarray:
