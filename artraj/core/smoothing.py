@@ -49,7 +49,7 @@ factor is GTSAM's ``TriangulationFactorCal3_S2`` (a known camera, one
 from __future__ import annotations
 
 import time
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -600,6 +600,10 @@ def smooth_motion(
             return np.array([vals.atPoint3(key(f, j)) for f in range(F) for j in range(J)]).reshape(F, J, 3)
         return gtsam.utilities.extractPoint3(vals).reshape(F, J, 3)
 
+    def _at(vals):
+        """Rigid: the kinematic factors evaluated at vals for all frames at once (see _Kinematics)."""
+        return kin.linearizing_at(*_rig_arrays(vals, F)) if options.rigid else nullcontext()
+
     def whole(g):
         """The graph g with the kinematic factors (rigid), for everything but the solver's steps."""
         out = gtsam.NonlinearFactorGraph(g)
@@ -617,7 +621,8 @@ def smooth_motion(
         # COLAMD's ordering, computed once for all the Gauss-Newton steps (it is 2x faster to eliminate
         # than frame by frame with the lengths last, measured)
         ordering = gtsam.Ordering.ColamdNonlinearFactorGraph(whole(graph))
-    initial_error = whole(graph).error(values)
+    with _at(values):
+        initial_error = whole(graph).error(values)
     result, iterations = values, 0
     for r in range(1 + (options.jerk_reweights if robust else 0)):
         if r:
@@ -632,25 +637,27 @@ def smooth_motion(
             iterations += int(optimizer.iterations())
     t_solve = time.perf_counter() - t0 - t_build
 
-    graph = whole(graph)
-    X = positions(result)
-    sigma, rig, rigid_diag = None, None, {}
-    if options.rigid:
-        rig, X, rigid_diag = _rigid_result(graph, result, X, offsets, F, options.marginals)
-    if options.marginals:
+    with _at(result):  # every use of the kinematic factors from here on is at the result
+        graph = whole(graph)
+        X = positions(result)
+        sigma, rig, rigid_diag = None, None, {}
         if options.rigid:
-            slots = {key(f, j): (f, j) for f in range(F) for j in range(J)}
-            slots.update({_rotation_key(f, k): (f, J + k) for f in range(F) for k in range(len(ROTATED))})
-            sigma = marginal_sigma_m(graph, result, F, J, slots, J + len(ROTATED), {_LENGTH_KEY(): J - 1})
-        else:
-            sigma = marginal_sigma_m(graph, result, F, J)
+            rig, X, rigid_diag = _rigid_result(graph, result, X, offsets, F, options.marginals)
+        if options.marginals:
+            if options.rigid:
+                slots = {key(f, j): (f, j) for f in range(F) for j in range(J)}
+                slots.update({_rotation_key(f, k): (f, J + k) for f in range(F) for k in range(len(ROTATED))})
+                sigma = marginal_sigma_m(graph, result, F, J, slots, J + len(ROTATED), {_LENGTH_KEY(): J - 1})
+            else:
+                sigma = marginal_sigma_m(graph, result, F, J)
+        error_final = graph.error(result)
     seconds = time.perf_counter() - t0
     diagnostics = {
         "factors": {"reprojection": int(use.sum()), "bone_length": len(bones) * F, "smoothness": n_smooth,
                     "prior": int(has_limb.sum()), "kinematic": F if options.rigid else 0},
         **rigid_diag,
         "graph_error_initial": float(initial_error),
-        "graph_error_final": float(graph.error(result)),
+        "graph_error_final": float(error_final),
         "iterations": iterations,
         "reprojection_rms_px_before": json_number(_reprojection_rms_px(cameras, keypoints, limbs.positions_world, use)),
         "reprojection_rms_px_after": json_number(_reprojection_rms_px(cameras, keypoints, X, use)),
