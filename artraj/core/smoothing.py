@@ -270,21 +270,23 @@ def marginal_sigma_m(graph, values, n_frames: int, n_joints: int, slots: dict | 
     # Every factor's information entries, placed by (block, offset) and summed with one bincount each
     # for the diagonal and the super-diagonal blocks. The factors are grouped by their number of entries
     # so that the placing is done once per group, not per factor (most are on a single point).
-    start = {k: 3 * (f * S + slot) for k, (f, slot) in slots.items()}
+    start = {k: 3 * (f * S + slot) + np.arange(3) for k, (f, slot) in slots.items()}
     groups: dict[int, tuple[list, list]] = {}
     for i in range(lin.size()):
         factor = lin.at(i)
         keys = factor.keys()
-        if all(k in start for k in keys):
+        if len(keys) == 1 and keys[0] in start:
+            info, glob = factor.information(), start[keys[0]]
+        elif all(k in start for k in keys):
             info = factor.information()
-            glob = np.concatenate([start[k] + np.arange(3) for k in keys])
+            glob = np.concatenate([start[k] for k in keys])
         else:  # a factor on the lengths too: keep its points' and rotations' entries
             cols, glob = [], []
             col = 0
             for k in keys:
                 if k in start:
                     cols.append(np.arange(col, col + 3))
-                    glob.append(start[k] + np.arange(3))
+                    glob.append(start[k])
                     col += 3
                 else:
                     col += other_dims[k]
@@ -597,7 +599,7 @@ def smooth_motion(
     def positions(vals) -> np.ndarray:
         """(F, J, 3) from the values (keys x(f J + j) in order, so frame-major)."""
         if options.rigid:  # extractPoint3 would take the length vector's first three numbers too
-            return np.array([vals.atPoint3(key(f, j)) for f in range(F) for j in range(J)]).reshape(F, J, 3)
+            return np.array([vals.atPoint3(k) for ks in _rig_keys(F)[0] for k in ks]).reshape(F, J, 3)
         return gtsam.utilities.extractPoint3(vals).reshape(F, J, 3)
 
     def _at(vals):
@@ -683,6 +685,16 @@ def _rotation_key(f: int, k: int) -> int:
     return gtsam.symbol("r", f * len(ROTATED) + k)
 
 
+def _rig_keys(F: int) -> tuple[list, list]:
+    """The keys of the joint points (F lists of 15) and of the rotations (F lists of 10), frame by frame."""
+    import gtsam
+
+    J, K = len(JOINTS), len(ROTATED)
+    x, r = gtsam.symbol("x", 0), gtsam.symbol("r", 0)
+    return ([[x + f * J + j for j in range(J)] for f in range(F)],
+            [[r + f * K + k for k in range(K)] for f in range(F)])
+
+
 def _LENGTH_KEY() -> int:  # noqa: N802
     """GTSAM key of the bone-length vector (14, metres): ``L(0)``."""
     import gtsam
@@ -729,9 +741,9 @@ def _add_rigid(graph, kin_graph, values, kin: _Kinematics, offsets: np.ndarray, 
 
 def _rig_arrays(values, F: int):
     """The points (F, 15, 3), the rotations of ROTATED (F, 10, 3, 3) and the lengths (14,) in the values."""
-    J = len(JOINTS)
-    X = np.array([[values.atPoint3(variable_key(f, j, J)) for j in range(J)] for f in range(F)])
-    R = np.array([[values.atRot3(_rotation_key(f, k)).matrix() for k in range(len(ROTATED))] for f in range(F)])
+    keys_x, keys_r = _rig_keys(F)
+    X = np.array([[values.atPoint3(k) for k in ks] for ks in keys_x])
+    R = np.array([[values.atRot3(k).matrix() for k in ks] for ks in keys_r])
     return X, R, values.atVector(_LENGTH_KEY())
 
 
@@ -748,13 +760,14 @@ def _project_onto_skeleton(values, offsets: np.ndarray, F: int):
     par = parent_indices()
     cols = [JOINTS.index(n) for n in ROTATED]
     R = np.zeros((F, J, 3, 3))
-    R[:, cols] = [[values.atRot3(_rotation_key(f, k)).matrix() for k in range(len(ROTATED))] for f in range(F)]
-    root = np.array([values.atPoint3(variable_key(f, 0, J)) for f in range(F)])
+    keys_x, keys_r = _rig_keys(F)
+    R[:, cols] = [[values.atRot3(k).matrix() for k in ks] for ks in keys_r]
+    root = np.array([values.atPoint3(ks[0]) for ks in keys_x])
     X = rig_positions(root, R, off, par)
     out = gtsam.Values(values)
-    for f in range(F):
+    for f, ks in enumerate(keys_x):
         for j in range(1, J):
-            out.update(variable_key(f, j, J), X[f, j])
+            out.update(ks[j], X[f, j])
     return out, (X, R[:, cols], L)
 
 
