@@ -267,50 +267,32 @@ def marginal_sigma_m(graph, values, n_frames: int, n_joints: int, slots: dict | 
     n = _FRAMES_PER_BLOCK * S * 3
     nb = -(-F // _FRAMES_PER_BLOCK)
     B = np.zeros((max(nb - 1, 0), n, n))  # B[s] = H[block s, block s + 1]
-    # Every factor's information entries, placed by (block, offset) and summed with one bincount each
-    # for the diagonal and the super-diagonal blocks. The factors are grouped by their number of entries
-    # so that the placing is done once per group, not per factor (most are on a single point).
-    start = {k: 3 * (f * S + slot) + np.arange(3) for k, (f, slot) in slots.items()}
-    groups: dict[int, tuple[list, list]] = {}
-    for i in range(lin.size()):
-        factor = lin.at(i)
-        keys = factor.keys()
-        if len(keys) == 1 and keys[0] in start:
-            info, glob = factor.information(), start[keys[0]]
-        elif all(k in start for k in keys):
-            info = factor.information()
-            glob = np.concatenate([start[k] for k in keys])
-        else:  # a factor on the lengths too: keep its points' and rotations' entries
-            cols, glob = [], []
-            col = 0
-            for k in keys:
-                if k in start:
-                    cols.append(np.arange(col, col + 3))
-                    glob.append(start[k])
-                    col += 3
-                else:
-                    col += other_dims[k]
-            if not cols:
-                continue
-            cols, glob = np.concatenate(cols), np.concatenate(glob)
-            info = factor.information()[np.ix_(cols, cols)]
-        group = groups.setdefault(len(glob), ([], []))
-        group[0].append(glob)
-        group[1].append(info)
-    d_idx, d_val, b_idx, b_val = [], [], [], []
-    for globs, infos in groups.values():
-        glob, info = np.array(globs), np.array(infos)  # (N, m), (N, m, m)
-        blk, off = np.divmod(glob, n)
-        same = blk[:, :, None] == blk[:, None, :]
-        nxt = blk[:, None, :] == blk[:, :, None] + 1
-        flat = (blk[:, :, None] * n + off[:, :, None]) * n + off[:, None, :]
-        d_idx.append(flat[same])
-        d_val.append(info[same])
-        b_idx.append(flat[nxt])
-        b_val.append(info[nxt])
-    D = np.bincount(np.concatenate(d_idx), np.concatenate(d_val), minlength=nb * n * n).reshape(nb, n, n)
+    # The information matrix A^T A from GTSAM's whitened sparse Jacobian A (its columns in key order; the
+    # lengths' columns dropped, so they are held fixed), each entry placed by (block, offset) and summed
+    # with one bincount each for the diagonal and the super-diagonal blocks.
+    import scipy.sparse
+
+    rows, cols, vals = lin.sparseJacobian_()  # 1-based (i, j, value) triplets; the last column is b
+    keys = sorted(lin.keys())
+    dims = np.array([3 if k in slots else other_dims[k] for k in keys])
+    n_cols = int(dims.sum())
+    glob = np.full(n_cols, -1)  # column -> index in the frame-major order of the slots, -1: held fixed
+    for k, c in zip(keys, np.cumsum(dims) - dims):
+        if k in slots:
+            f, slot = slots[k]
+            glob[c:c + 3] = 3 * (f * S + slot) + np.arange(3)
+    keep = cols <= n_cols
+    A = scipy.sparse.csc_matrix((vals[keep], (rows[keep].astype(int) - 1, cols[keep].astype(int) - 1)),
+                                shape=(int(rows.max()), n_cols))
+    kept = np.flatnonzero(glob >= 0)
+    H = (A[:, kept].T @ A[:, kept]).tocoo()
+    gi, gj = glob[kept][H.row], glob[kept][H.col]
+    bi, bj = gi // n, gj // n
+    flat = (bi * n + gi % n) * n + gj % n
+    same, nxt = bi == bj, bj == bi + 1
+    D = np.bincount(flat[same], H.data[same], minlength=nb * n * n).reshape(nb, n, n)
     if nb > 1:
-        B = np.bincount(np.concatenate(b_idx), np.concatenate(b_val), minlength=(nb - 1) * n * n)
+        B = np.bincount(flat[nxt], H.data[nxt], minlength=(nb - 1) * n * n)
         B = B[:(nb - 1) * n * n].reshape(nb - 1, n, n)
     pad = nb * n - 3 * F * S  # variables past the last frame: independent, unit information
     if pad:
