@@ -255,6 +255,14 @@ def marginal_sigma_m(graph, values, n_frames: int, n_joints: int, slots: dict | 
     lengths, of dimension ``other_dims[key]``) is held fixed, so the figure
     is conditional on it. None: the free-point graph, ``X(f J + j)`` only.
     """
+    return _marginals(graph, values, n_frames, n_joints, slots, slots_per_frame, other_dims)[0]
+
+
+def _marginals(graph, values, n_frames: int, n_joints: int, slots: dict | None = None,
+               slots_per_frame: int | None = None, other_dims: dict | None = None):
+    """:func:`marginal_sigma_m` and the joint marginal covariance of the keys not in ``slots`` (in key
+    order; None if there are none): with those keys eliminated last, the same forward pass gives their
+    Schur complement, whose inverse is their marginal covariance (what ``gtsam.Marginals`` gives)."""
     import gtsam
 
     lin = graph.linearize(values)
@@ -276,7 +284,7 @@ def marginal_sigma_m(graph, values, n_frames: int, n_joints: int, slots: dict | 
     keys = sorted(lin.keys())
     dims = np.array([3 if k in slots else other_dims[k] for k in keys])
     n_cols = int(dims.sum())
-    glob = np.full(n_cols, -1)  # column -> index in the frame-major order of the slots, -1: held fixed
+    glob = np.full(n_cols, -1)  # column -> index in the frame-major order of the slots, -1: another key
     for k, c in zip(keys, np.cumsum(dims) - dims):
         if k in slots:
             f, slot = slots[k]
@@ -284,7 +292,13 @@ def marginal_sigma_m(graph, values, n_frames: int, n_joints: int, slots: dict | 
     keep = cols <= n_cols
     A = scipy.sparse.csc_matrix((vals[keep], (rows[keep].astype(int) - 1, cols[keep].astype(int) - 1)),
                                 shape=(int(rows.max()), n_cols))
-    kept = np.flatnonzero(glob >= 0)
+    kept, others = np.flatnonzero(glob >= 0), np.flatnonzero(glob < 0)
+    m = len(others)
+    # the other keys' information (M) and their coupling to each block (C[s], n x m)
+    M = (A[:, others].T @ A[:, others]).toarray()
+    Hxo = (A[:, kept].T @ A[:, others]).tocoo()
+    go = glob[kept][Hxo.row]
+    C = np.bincount((go // n * n + go % n) * m + Hxo.col, Hxo.data, minlength=nb * n * m).reshape(nb, n, m)
     H = (A[:, kept].T @ A[:, kept]).tocoo()
     gi, gj = glob[kept][H.row], glob[kept][H.col]
     bi, bj = gi // n, gj // n
@@ -302,14 +316,21 @@ def marginal_sigma_m(graph, values, n_frames: int, n_joints: int, slots: dict | 
         # points' marginal information), so the recursion runs on blocks of points alone.
         slot = (np.arange(n) // 3) % S
         xs, rs = np.flatnonzero(slot < J), np.flatnonzero(slot >= J)
-        Dxr = D[:, xs][:, :, rs]
-        D = D[:, xs][:, :, xs] - Dxr @ np.linalg.solve(D[:, rs][:, :, rs], np.swapaxes(Dxr, 1, 2))
+        Dxr, Cr = D[:, xs][:, :, rs], C[:, rs]
+        W = np.linalg.solve(D[:, rs][:, :, rs], np.concatenate([np.swapaxes(Dxr, 1, 2), Cr], axis=2))
+        D = D[:, xs][:, :, xs] - Dxr @ W[:, :, :len(xs)]
+        M = M - np.einsum("sia,sib->ab", Cr, W[:, :, len(xs):])
+        C = C[:, xs] - Dxr @ W[:, :, len(xs):]
         B = B[:, xs][:, :, xs]
         n, S = len(xs), J
     G = np.zeros_like(D)  # G[s] = inverse of the Schur complement of block s given blocks < s
     G[0] = np.linalg.inv(D[0])
+    T = C[0]  # coupling of block s to the other keys, given blocks < s
     for s in range(1, nb):
+        M = M - T.T @ G[s - 1] @ T
+        T = C[s] - B[s - 1].T @ G[s - 1] @ T
         G[s] = np.linalg.inv(D[s] - B[s - 1].T @ G[s - 1] @ B[s - 1])
+    M = M - T.T @ G[-1] @ T
     cov = G[-1]
     blocks = [cov]
     for s in range(nb - 2, -1, -1):
@@ -319,7 +340,7 @@ def marginal_sigma_m(graph, values, n_frames: int, n_joints: int, slots: dict | 
     blocks.reverse()
     diag = np.stack([[c[3 * v:3 * v + 3, 3 * v:3 * v + 3] for v in range(n // 3)] for c in blocks])
     diag = diag.reshape(nb * _FRAMES_PER_BLOCK, S, 3, 3)[:F, :J]
-    return np.sqrt(np.maximum(np.linalg.eigvalsh(diag)[..., -1], 0.0))
+    return np.sqrt(np.maximum(np.linalg.eigvalsh(diag)[..., -1], 0.0)), (np.linalg.inv(M) if m else None)
 
 
 def _skew(v: np.ndarray) -> np.ndarray:
@@ -624,16 +645,16 @@ def smooth_motion(
     with _at(result):  # every use of the kinematic factors from here on is at the result
         graph = whole(graph)
         X = positions(result)
-        sigma, rig, rigid_diag = None, None, {}
-        if options.rigid:
-            rig, X, rigid_diag = _rigid_result(graph, result, X, offsets, F, options.marginals)
+        sigma, cov_L, rig, rigid_diag = None, None, None, {}
         if options.marginals:
             if options.rigid:
                 slots = {key(f, j): (f, j) for f in range(F) for j in range(J)}
                 slots.update({_rotation_key(f, k): (f, J + k) for f in range(F) for k in range(len(ROTATED))})
-                sigma = marginal_sigma_m(graph, result, F, J, slots, J + len(ROTATED), {_LENGTH_KEY(): J - 1})
+                sigma, cov_L = _marginals(graph, result, F, J, slots, J + len(ROTATED), {_LENGTH_KEY(): J - 1})
             else:
                 sigma = marginal_sigma_m(graph, result, F, J)
+        if options.rigid:
+            rig, X, rigid_diag = _rigid_result(result, X, offsets, F, cov_L)
         error_final = graph.error(result)
     seconds = time.perf_counter() - t0
     diagnostics = {
@@ -801,10 +822,9 @@ def _solve_on_skeleton(graph, kin_graph, kin: _Kinematics, values, ordering, off
     return values, n
 
 
-def _rigid_result(graph, result, X_points: np.ndarray, offsets: np.ndarray, F: int, marginals: bool):
-    """The solved rig, its forward-kinematics positions (F, 15, 3) and the rigid diagnostics."""
-    import gtsam
-
+def _rigid_result(result, X_points: np.ndarray, offsets: np.ndarray, F: int, cov_L: np.ndarray | None):
+    """The solved rig, its forward-kinematics positions (F, 15, 3) and the rigid diagnostics; ``cov_L``: the
+    lengths' marginal covariance (None: no length sigmas)."""
     dirs = offsets[1:] / np.linalg.norm(offsets[1:], axis=1, keepdims=True)
     L = result.atVector(_LENGTH_KEY())
     off = np.zeros_like(offsets)
@@ -819,9 +839,8 @@ def _rigid_result(graph, result, X_points: np.ndarray, offsets: np.ndarray, F: i
             R[:, j] = R[:, par[j]]
     X = rig_positions(X_points[:, 0], R, off, par)
     sigma_L = np.full(len(JOINTS), np.nan)
-    if marginals:
-        cov = gtsam.Marginals(graph, result).marginalCovariance(_LENGTH_KEY())
-        sigma_L[1:] = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    if cov_L is not None:
+        sigma_L[1:] = np.sqrt(np.maximum(np.diag(cov_L), 0.0))
     rig = Rig(off, sigma_L, R)
     gap = np.linalg.norm(X - X_points, axis=-1)
     diag = {"bone_lengths_m": {n: round(float(v), 6) for n, v in zip(JOINTS[1:], L)},
