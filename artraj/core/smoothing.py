@@ -392,7 +392,8 @@ class _Kinematics:
                 if p == j:
                     H[3 * b:3 * b + 3] -= np.eye(3)
             self.HX.append(H)
-        self._at = None  # (residuals, HR, HL) of every frame while linearizing_at is active
+        self._HX = None  # HX as a GTSAM vector, made on first use
+        self._at = None  # (residuals, Jacobians) of every frame while linearizing_at is active
 
     def noise(self):
         import gtsam
@@ -437,8 +438,19 @@ class _Kinematics:
     @contextmanager
     def linearizing_at(self, X: np.ndarray, R: np.ndarray, L: np.ndarray):
         """Within it, the factors hand GTSAM the rows computed here at once for all frames: linearise only
-        at the Values these arrays were read from."""
-        self._at = self.residuals(X, R, L, True)
+        at the Values these arrays were read from. Each frame's Jacobians are handed over as one GTSAM
+        vector (a slice assignment in the callback, 20 times cheaper than converting 26 arrays there)."""
+        import gtsam
+
+        e, HR, HL = self.residuals(X, R, L, True)
+        if self._HX is None:
+            self._HX = gtsam.JacobianVector(self.HX)
+        jacobians = []
+        for f in range(len(X)):
+            H = gtsam.JacobianVector(self._HX)
+            H.extend(list(HR[f]) + [HL[f]])
+            jacobians.append(H)
+        self._at = e, jacobians
         try:
             yield
         finally:
@@ -451,12 +463,13 @@ class _Kinematics:
 
         def error(this, values, H):
             if self._at is not None:
-                e, HR, HL = (a[f] for a in self._at)
-            else:
-                X = np.array([values.atPoint3(k) for k in kx])
-                R = np.array([values.atRot3(k).matrix() for k in kr])
-                e, HR, HL = (None if a is None else a[0]
-                             for a in self.residuals(X[None], R[None], values.atVector(key_l), H is not None))
+                if H is not None:
+                    H[:] = self._at[1][f]
+                return self._at[0][f]
+            X = np.array([values.atPoint3(k) for k in kx])
+            R = np.array([values.atRot3(k).matrix() for k in kr])
+            e, HR, HL = (None if a is None else a[0]
+                         for a in self.residuals(X[None], R[None], values.atVector(key_l), H is not None))
             if H is not None:
                 for i, h in enumerate(self.HX + list(HR) + [HL]):
                     H[i] = h
