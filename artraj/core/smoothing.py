@@ -618,9 +618,9 @@ def smooth_motion(
             return np.array([vals.atPoint3(k) for ks in _rig_keys(F)[0] for k in ks]).reshape(F, J, 3)
         return gtsam.utilities.extractPoint3(vals).reshape(F, J, 3)
 
-    def _at(vals):
-        """Rigid: the kinematic factors evaluated at vals for all frames at once (see _Kinematics)."""
-        return kin.linearizing_at(*_rig_arrays(vals, F)) if options.rigid else nullcontext()
+    def _at(arrays):
+        """Rigid: the kinematic factors evaluated for all frames at once at these arrays (see _Kinematics)."""
+        return kin.linearizing_at(*arrays) if options.rigid else nullcontext()
 
     def whole(g):
         """The graph g with the kinematic factors (rigid), for everything but the solver's steps."""
@@ -639,15 +639,17 @@ def smooth_motion(
         # COLAMD's ordering, computed once for all the Gauss-Newton steps (it is 2x faster to eliminate
         # than frame by frame with the lengths last, measured)
         ordering = gtsam.Ordering.ColamdNonlinearFactorGraph(whole(graph))
-    with _at(values):
+    arrays = _rig_arrays(values, F) if options.rigid else None  # the iterate's (X, R, L)
+    with _at(arrays):
         initial_error = whole(graph).error(values)
     result, iterations = values, 0
     for r in range(1 + (options.jerk_reweights if robust else 0)):
         if r:
             graph = with_jerk(positions(result))
         if options.rigid:
-            result, n = _solve_on_skeleton(graph, kin_graph, kin, result, ordering, offsets, F, options,
-                                           options.max_iterations if r == 0 else options.reweight_steps)
+            steps = options.max_iterations if r == 0 else options.reweight_steps
+            result, n, arrays = _solve_on_skeleton(graph, kin_graph, kin, result, arrays, ordering, offsets, F,
+                                                   options, steps)
             iterations += n
         else:
             optimizer = gtsam.LevenbergMarquardtOptimizer(graph, result, params)
@@ -655,7 +657,7 @@ def smooth_motion(
             iterations += int(optimizer.iterations())
     t_solve = time.perf_counter() - t0 - t_build
 
-    with _at(result):  # every use of the kinematic factors from here on is at the result
+    with _at(arrays):  # every use of the kinematic factors from here on is at the result
         graph = whole(graph)
         X = positions(result)
         sigma, cov_L, rig, rigid_diag = None, None, None, {}
@@ -791,7 +793,7 @@ def _project_onto_skeleton(values, offsets: np.ndarray, F: int):
 _STEP_HALVINGS = 6
 
 
-def _solve_on_skeleton(graph, kin_graph, kin: _Kinematics, values, ordering, offsets: np.ndarray, F: int,
+def _solve_on_skeleton(graph, kin_graph, kin: _Kinematics, values, arrays, ordering, offsets: np.ndarray, F: int,
                        options: SmoothingOptions, max_steps: int):
     """Gauss-Newton on the rigid graph (graph and the kinematic kin_graph), each step followed by a
     retraction onto the skeleton.
@@ -806,13 +808,13 @@ def _solve_on_skeleton(graph, kin_graph, kin: _Kinematics, values, ordering, off
     the step is the Gauss-Newton step over the rotations, root and lengths.
     A step that raises the error is halved (up to ``_STEP_HALVINGS`` times). Stops when the
     error falls by less than ``relative_error_tol`` or after
-    ``max_iterations``. Returns the values and the number of steps taken.
+    ``max_iterations``. Returns the values, the number of steps taken and the values' arrays (``arrays``:
+    those of the start, as :func:`_rig_arrays`).
 
     The kinematic factors' error and linearisation are computed from the
     iterate's arrays for all frames at once (:class:`_Kinematics`) rather
     than by a Python callback per frame; GTSAM does the rest.
     """
-    arrays = _rig_arrays(values, F)
     error = graph.error(values) + kin.error(*arrays)
     n = 0
     for n in range(1, max_steps + 1):
@@ -827,12 +829,12 @@ def _solve_on_skeleton(graph, kin_graph, kin: _Kinematics, values, ordering, off
                 break
             delta = delta.scale(0.5)
         else:
-            return values, n
+            return values, n, arrays
         values, arrays, old = trial, trial_arrays, error
         error = new_error
         if old - error <= options.relative_error_tol * old:
             break
-    return values, n
+    return values, n, arrays
 
 
 def _rigid_result(result, X_points: np.ndarray, offsets: np.ndarray, F: int, cov_L: np.ndarray | None):
