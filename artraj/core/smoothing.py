@@ -765,24 +765,38 @@ def _rig_arrays(values, F: int):
     return X, R, values.atVector(_LENGTH_KEY())
 
 
-def _project_onto_skeleton(values, offsets: np.ndarray, F: int):
-    """Values with every joint point reset to the forward kinematics of the root, rotations and lengths,
-    and their arrays (as :func:`_rig_arrays`)."""
-    import gtsam
+def _exp_so3(w: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) rotation matrices Exp(w) of (..., 3) rotation vectors (Rodrigues, as GTSAM's Expmap)."""
+    theta = np.linalg.norm(w, axis=-1)[..., None, None]
+    K = _skew(w)
+    small = theta < 1e-5  # Taylor series there: sin(t)/t and (1 - cos(t))/t^2 lose digits
+    t = np.where(small, 1.0, theta)
+    a = np.where(small, 1.0 - theta**2 / 6.0, np.sin(t) / t)
+    b = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(t)) / t**2)
+    return np.eye(3) + a * K + b * K @ K
 
-    J = len(JOINTS)
+
+def _retract_onto_skeleton(values, arrays, delta, offsets: np.ndarray, F: int):
+    """``values.retract(delta)`` with every joint point then reset to the forward kinematics of the new
+    root, rotations and lengths, and its arrays (as :func:`_rig_arrays`, from the values' ``arrays``).
+
+    The rotations' matrices are retracted here as GTSAM does (R Exp(w), to rounding) rather than read
+    back from the values, which costs more than the rest.
+    """
+    J, K = len(JOINTS), len(ROTATED)
+    out = values.retract(delta)
+    d = delta.vector()  # in key order: the lengths l0 (J - 1), the rotations r (frame-major), the points x
+    w = d[J - 1:J - 1 + 3 * F * K].reshape(F, K, 3)
+    R = np.zeros((F, J, 3, 3))
+    cols = [JOINTS.index(n) for n in ROTATED]
+    R[:, cols] = arrays[1] @ _exp_so3(w)
     dirs = offsets[1:] / np.linalg.norm(offsets[1:], axis=1, keepdims=True)
-    L = values.atVector(_LENGTH_KEY())
+    L = out.atVector(_LENGTH_KEY())
     off = np.zeros_like(offsets)
     off[1:] = L[:, None] * dirs
-    par = parent_indices()
-    cols = [JOINTS.index(n) for n in ROTATED]
-    R = np.zeros((F, J, 3, 3))
-    keys_x, keys_r = _rig_keys(F)
-    R[:, cols] = [[values.atRot3(k).matrix() for k in ks] for ks in keys_r]
-    root = np.array([values.atPoint3(ks[0]) for ks in keys_x])
-    X = rig_positions(root, R, off, par)
-    out = gtsam.Values(values)
+    keys_x, _ = _rig_keys(F)
+    root = np.array([out.atPoint3(ks[0]) for ks in keys_x])
+    X = rig_positions(root, R, off, parent_indices())
     for f, ks in enumerate(keys_x):
         for j in range(1, J):
             out.update(ks[j], X[f, j])
@@ -823,7 +837,7 @@ def _solve_on_skeleton(graph, kin_graph, kin: _Kinematics, values, arrays, order
             lin.push_back(kin_graph.linearize(values))
         delta = lin.optimize(ordering)
         for _ in range(_STEP_HALVINGS + 1):
-            trial, trial_arrays = _project_onto_skeleton(values.retract(delta), offsets, F)
+            trial, trial_arrays = _retract_onto_skeleton(values, arrays, delta, offsets, F)
             new_error = graph.error(trial) + kin.error(*trial_arrays)
             if new_error <= error:
                 break
