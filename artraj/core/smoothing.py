@@ -327,9 +327,10 @@ def _marginals(graph, values, n_frames: int, n_joints: int, slots: dict | None =
     G[0] = np.linalg.inv(D[0])
     T = C[0]  # coupling of block s to the other keys, given blocks < s
     for s in range(1, nb):
-        M = M - T.T @ G[s - 1] @ T
-        T = C[s] - B[s - 1].T @ G[s - 1] @ T
-        G[s] = np.linalg.inv(D[s] - B[s - 1].T @ G[s - 1] @ B[s - 1])
+        GT, BG = G[s - 1] @ T, B[s - 1].T @ G[s - 1]
+        M = M - T.T @ GT
+        T = C[s] - BG @ T
+        G[s] = np.linalg.inv(D[s] - BG @ B[s - 1])
     M = M - T.T @ G[-1] @ T
     cov = G[-1]
     blocks = [cov]
