@@ -601,17 +601,18 @@ def smooth_motion(
                  for j in range(J)]
 
     def with_jerk(X: np.ndarray | None):
-        """The base graph plus the jerk factors, Huber-weighted at the positions X (None: unweighted)."""
+        """The base graph plus the jerk factors, Huber-weighted at the positions X (None: unweighted), and
+        their information (F - 3, J) (None without smoothing)."""
         g = gtsam.NonlinearFactorGraph(base)
         if not smooth:
-            return g
+            return g, None
         w = np.ones((F - 3, J)) if X is None else \
             huber_weights(np.diff(X, n=3, axis=0), jerk_sigma, options.jerk_huber_k)
         for j in range(J):
             for f in range(F - 3):
                 info = w[f, j] / jerk_sigma**2
                 g.add(_third_difference_factor(units[j][f], info, zero))
-        return g
+        return g, w / jerk_sigma**2
 
     def positions(vals) -> np.ndarray:
         """(F, J, 3) from the values (keys x(f J + j) in order, so frame-major)."""
@@ -629,7 +630,7 @@ def smooth_motion(
         out.push_back(kin_graph)
         return out
 
-    graph = with_jerk(None)
+    graph, jerk_info = with_jerk(None)
     n_smooth = J * (F - 3) if smooth else 0
     t_build = time.perf_counter() - t0
 
@@ -646,11 +647,11 @@ def smooth_motion(
     result, iterations = values, 0
     for r in range(1 + (options.jerk_reweights if robust else 0)):
         if r:
-            graph = with_jerk(positions(result))
+            graph, jerk_info = with_jerk(positions(result))
         if options.rigid:
             steps = options.max_iterations if r == 0 else options.reweight_steps
             result, n, arrays = _solve_on_skeleton(graph, kin_graph, kin, result, arrays, ordering, offsets, F,
-                                                   options, steps)
+                                                   options, steps, base, jerk_info)
             iterations += n
         else:
             optimizer = gtsam.LevenbergMarquardtOptimizer(graph, result, params)
@@ -809,7 +810,7 @@ _STEP_HALVINGS = 6
 
 
 def _solve_on_skeleton(graph, kin_graph, kin: _Kinematics, values, arrays, ordering, offsets: np.ndarray, F: int,
-                       options: SmoothingOptions, max_steps: int):
+                       options: SmoothingOptions, max_steps: int, base=None, jerk_info: np.ndarray | None = None):
     """Gauss-Newton on the rigid graph (graph and the kinematic kin_graph), each step followed by a
     retraction onto the skeleton.
 
@@ -828,9 +829,20 @@ def _solve_on_skeleton(graph, kin_graph, kin: _Kinematics, values, arrays, order
 
     The kinematic factors' error and linearisation are computed from the
     iterate's arrays for all frames at once (:class:`_Kinematics`) rather
-    than by a Python callback per frame; GTSAM does the rest.
+    than by a Python callback per frame; GTSAM does the rest. ``base``: the
+    graph without its jerk factors, whose error is then computed from the
+    points as 0.5 * ``jerk_info`` * |third difference|^2 (cheaper than GTSAM
+    evaluating the F J linear factors).
     """
-    error = graph.error(values) + kin.error(*arrays)
+    def total_error(vals, arrs) -> float:
+        if base is None:
+            return graph.error(vals) + kin.error(*arrs)
+        e = base.error(vals) + kin.error(*arrs)
+        if jerk_info is not None:
+            e += 0.5 * float(np.sum(jerk_info * np.sum(np.diff(arrs[0], n=3, axis=0) ** 2, axis=-1)))
+        return e
+
+    error = total_error(values, arrays)
     n = 0
     for n in range(1, max_steps + 1):
         lin = graph.linearize(values)
@@ -839,7 +851,7 @@ def _solve_on_skeleton(graph, kin_graph, kin: _Kinematics, values, arrays, order
         delta = lin.optimize(ordering)
         for _ in range(_STEP_HALVINGS + 1):
             trial, trial_arrays = _retract_onto_skeleton(values, arrays, delta, offsets, F)
-            new_error = graph.error(trial) + kin.error(*trial_arrays)
+            new_error = total_error(trial, trial_arrays)
             if new_error <= error:
                 break
             delta = delta.scale(0.5)
