@@ -49,6 +49,7 @@ factor is GTSAM's ``TriangulationFactorCal3_S2`` (a known camera, one
 from __future__ import annotations
 
 import time
+from contextlib import contextmanager, nullcontext
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -178,27 +179,43 @@ _D3 = np.array([-1.0, 3.0, -3.0, 1.0])
 _D3_BLOCKS = [[_D3[a] * _D3[b] * np.eye(3) for b in range(4)] for a in range(4)]
 
 
-def _third_difference_factor(keys: list[int], information: float, zero):
-    """GTSAM factor 0.5 * information * ||X3 - 3 X2 + 3 X1 - X0||^2 on four Point3 keys.
+def _third_difference_unit(keys: list[int]):
+    """Unit-weight GTSAM ``JacobianFactor`` with residual X3 - 3 X2 + 3 X1 - X0 on four Point3 keys.
 
-    ``information`` is 1 / sigma^2 (sigma in metres) times any robust weight.
     The Python wrapper builds Jacobian and Hessian factors of at most three
     keys, so the 4-key quadratic is assembled from three (indefinite) Hessian
     pieces that together hold every block of its Hessian, summed into one
-    HessianFactor by GTSAM, and wrapped as a nonlinear factor around a zero
-    linearisation point (exact, since the residual is linear).
+    HessianFactor by GTSAM and converted to a Jacobian (exactly: the rank-3
+    Cholesky factor of that Hessian is the third difference's own matrix).
+    Built once per window and joint; :func:`_third_difference_factor` weights
+    it, which is ten times cheaper than assembling the pieces again.
     """
     import gtsam
 
-    M, s = _D3_BLOCKS, information
+    M = _D3_BLOCKS
     Z3, z = np.zeros((3, 3)), np.zeros(3)
     k0, k1, k2, k3 = keys
     pieces = gtsam.GaussianFactorGraph()
-    pieces.add(gtsam.HessianFactor(k0, k1, k2, M[0][0] * s, M[0][1] * s, M[0][2] * s, z, M[1][1] * s, M[1][2] * s, z,
-                                   M[2][2] * s, z, 0.0))
-    pieces.add(gtsam.HessianFactor(k1, k2, k3, Z3, Z3, M[1][3] * s, z, Z3, M[2][3] * s, z, M[3][3] * s, z, 0.0))
-    pieces.add(gtsam.HessianFactor(k0, k3, Z3, M[0][3] * s, z, Z3, z, 0.0))
-    return gtsam.LinearContainerFactor(gtsam.HessianFactor(pieces), zero)
+    pieces.add(gtsam.HessianFactor(k0, k1, k2, M[0][0], M[0][1], M[0][2], z, M[1][1], M[1][2], z, M[2][2], z, 0.0))
+    pieces.add(gtsam.HessianFactor(k1, k2, k3, Z3, Z3, M[1][3], z, Z3, M[2][3], z, M[3][3], z, 0.0))
+    pieces.add(gtsam.HessianFactor(k0, k3, Z3, M[0][3], z, Z3, z, 0.0))
+    return gtsam.JacobianFactor(gtsam.HessianFactor(pieces))
+
+
+def _third_difference_factor(unit, information: float, zero):
+    """GTSAM factor 0.5 * information * ||X3 - 3 X2 + 3 X1 - X0||^2 from its unit-weight Jacobian.
+
+    ``information`` is 1 / sigma^2 (sigma in metres) times any robust weight,
+    given as the noise model of a copy of ``unit``. The factor is a
+    HessianFactor (eliminated by Cholesky with the others) wrapped as a
+    nonlinear factor around a zero linearisation point (exact, since the
+    residual is linear).
+    """
+    import gtsam
+
+    weighted = gtsam.JacobianFactor(unit)
+    weighted.setModel(False, np.full(3, 1.0 / np.sqrt(information)))
+    return gtsam.LinearContainerFactor(gtsam.HessianFactor(weighted), zero)
 
 
 def huber_weights(d3: np.ndarray, sigma_m: float, k: float) -> np.ndarray:
@@ -238,6 +255,14 @@ def marginal_sigma_m(graph, values, n_frames: int, n_joints: int, slots: dict | 
     lengths, of dimension ``other_dims[key]``) is held fixed, so the figure
     is conditional on it. None: the free-point graph, ``X(f J + j)`` only.
     """
+    return _marginals(graph, values, n_frames, n_joints, slots, slots_per_frame, other_dims)[0]
+
+
+def _marginals(graph, values, n_frames: int, n_joints: int, slots: dict | None = None,
+               slots_per_frame: int | None = None, other_dims: dict | None = None):
+    """:func:`marginal_sigma_m` and the joint marginal covariance of the keys not in ``slots`` (in key
+    order; None if there are none): with those keys eliminated last, the same forward pass gives their
+    Schur complement, whose inverse is their marginal covariance (what ``gtsam.Marginals`` gives)."""
     import gtsam
 
     lin = graph.linearize(values)
@@ -250,36 +275,38 @@ def marginal_sigma_m(graph, values, n_frames: int, n_joints: int, slots: dict | 
     n = _FRAMES_PER_BLOCK * S * 3
     nb = -(-F // _FRAMES_PER_BLOCK)
     B = np.zeros((max(nb - 1, 0), n, n))  # B[s] = H[block s, block s + 1]
-    # Every factor's information entries, placed by (block, offset) and summed with one bincount each
-    # for the diagonal and the super-diagonal blocks.
-    d_idx, d_val, b_idx, b_val = [], [], [], []
-    for i in range(lin.size()):
-        factor = lin.at(i)
-        cols, glob = [], []
-        col = 0
-        for k in factor.keys():
-            if k in slots:
-                f, slot = slots[k]
-                cols.append(np.arange(col, col + 3))
-                glob.append(3 * (f * S + slot) + np.arange(3))
-                col += 3
-            else:
-                col += other_dims[k]
-        if not cols:
-            continue
-        cols, glob = np.concatenate(cols), np.concatenate(glob)
-        info = factor.information()[np.ix_(cols, cols)]
-        blk, off = np.divmod(glob, n)
-        same = blk[:, None] == blk[None, :]
-        nxt = blk[None, :] == blk[:, None] + 1
-        flat = (blk[:, None] * n + off[:, None]) * n + off[None, :]
-        d_idx.append(flat[same])
-        d_val.append(info[same])
-        b_idx.append(flat[nxt])
-        b_val.append(info[nxt])
-    D = np.bincount(np.concatenate(d_idx), np.concatenate(d_val), minlength=nb * n * n).reshape(nb, n, n)
+    # The information matrix A^T A from GTSAM's whitened sparse Jacobian A (its columns in key order; the
+    # lengths' columns dropped, so they are held fixed), each entry placed by (block, offset) and summed
+    # with one bincount each for the diagonal and the super-diagonal blocks.
+    import scipy.sparse
+
+    rows, cols, vals = lin.sparseJacobian_()  # 1-based (i, j, value) triplets; the last column is b
+    keys = sorted(lin.keys())
+    dims = np.array([3 if k in slots else other_dims[k] for k in keys])
+    n_cols = int(dims.sum())
+    glob = np.full(n_cols, -1)  # column -> index in the frame-major order of the slots, -1: another key
+    for k, c in zip(keys, np.cumsum(dims) - dims):
+        if k in slots:
+            f, slot = slots[k]
+            glob[c:c + 3] = 3 * (f * S + slot) + np.arange(3)
+    keep = cols <= n_cols
+    A = scipy.sparse.csc_matrix((vals[keep], (rows[keep].astype(int) - 1, cols[keep].astype(int) - 1)),
+                                shape=(int(rows.max()), n_cols))
+    kept, others = np.flatnonzero(glob >= 0), np.flatnonzero(glob < 0)
+    m = len(others)
+    # the other keys' information (M) and their coupling to each block (C[s], n x m)
+    M = (A[:, others].T @ A[:, others]).toarray()
+    Hxo = (A[:, kept].T @ A[:, others]).tocoo()
+    go = glob[kept][Hxo.row]
+    C = np.bincount((go // n * n + go % n) * m + Hxo.col, Hxo.data, minlength=nb * n * m).reshape(nb, n, m)
+    H = (A[:, kept].T @ A[:, kept]).tocoo()
+    gi, gj = glob[kept][H.row], glob[kept][H.col]
+    bi, bj = gi // n, gj // n
+    flat = (bi * n + gi % n) * n + gj % n
+    same, nxt = bi == bj, bj == bi + 1
+    D = np.bincount(flat[same], H.data[same], minlength=nb * n * n).reshape(nb, n, n)
     if nb > 1:
-        B = np.bincount(np.concatenate(b_idx), np.concatenate(b_val), minlength=(nb - 1) * n * n)
+        B = np.bincount(flat[nxt], H.data[nxt], minlength=(nb - 1) * n * n)
         B = B[:(nb - 1) * n * n].reshape(nb - 1, n, n)
     pad = nb * n - 3 * F * S  # variables past the last frame: independent, unit information
     if pad:
@@ -289,14 +316,22 @@ def marginal_sigma_m(graph, values, n_frames: int, n_joints: int, slots: dict | 
         # points' marginal information), so the recursion runs on blocks of points alone.
         slot = (np.arange(n) // 3) % S
         xs, rs = np.flatnonzero(slot < J), np.flatnonzero(slot >= J)
-        Dxr = D[:, xs][:, :, rs]
-        D = D[:, xs][:, :, xs] - Dxr @ np.linalg.solve(D[:, rs][:, :, rs], np.swapaxes(Dxr, 1, 2))
+        Dxr, Cr = D[:, xs][:, :, rs], C[:, rs]
+        W = np.linalg.solve(D[:, rs][:, :, rs], np.concatenate([np.swapaxes(Dxr, 1, 2), Cr], axis=2))
+        D = D[:, xs][:, :, xs] - Dxr @ W[:, :, :len(xs)]
+        M = M - np.einsum("sia,sib->ab", Cr, W[:, :, len(xs):])
+        C = C[:, xs] - Dxr @ W[:, :, len(xs):]
         B = B[:, xs][:, :, xs]
         n, S = len(xs), J
     G = np.zeros_like(D)  # G[s] = inverse of the Schur complement of block s given blocks < s
     G[0] = np.linalg.inv(D[0])
+    T = C[0]  # coupling of block s to the other keys, given blocks < s
     for s in range(1, nb):
-        G[s] = np.linalg.inv(D[s] - B[s - 1].T @ G[s - 1] @ B[s - 1])
+        GT, BG = G[s - 1] @ T, B[s - 1].T @ G[s - 1]
+        M = M - T.T @ GT
+        T = C[s] - BG @ T
+        G[s] = np.linalg.inv(D[s] - BG @ B[s - 1])
+    M = M - T.T @ G[-1] @ T
     cov = G[-1]
     blocks = [cov]
     for s in range(nb - 2, -1, -1):
@@ -306,7 +341,7 @@ def marginal_sigma_m(graph, values, n_frames: int, n_joints: int, slots: dict | 
     blocks.reverse()
     diag = np.stack([[c[3 * v:3 * v + 3, 3 * v:3 * v + 3] for v in range(n // 3)] for c in blocks])
     diag = diag.reshape(nb * _FRAMES_PER_BLOCK, S, 3, 3)[:F, :J]
-    return np.sqrt(np.maximum(np.linalg.eigvalsh(diag)[..., -1], 0.0))
+    return np.sqrt(np.maximum(np.linalg.eigvalsh(diag)[..., -1], 0.0)), (np.linalg.inv(M) if m else None)
 
 
 def _skew(v: np.ndarray) -> np.ndarray:
@@ -330,10 +365,14 @@ class _Kinematics:
       (3 rows): zero when the lower joint turns about the hinge only.
 
     One factor per frame (not per bone) so that GTSAM calls back into
-    Python F times per linearisation, not 18 F.
+    Python F times per linearisation, not 18 F. The residuals and Jacobians
+    are computed for all frames at once (:meth:`residuals`): the solver
+    evaluates the kinematic error from them without GTSAM
+    (:meth:`error`), and linearises inside :meth:`linearizing_at`, where each
+    frame's callback only hands over its precomputed rows.
     """
 
-    def __init__(self, offsets_m: np.ndarray) -> None:
+    def __init__(self, offsets_m: np.ndarray, sigma_link_m: float, sigma_hinge_rad: float) -> None:
         par = parent_indices()
         self.bones = np.arange(1, len(JOINTS))
         self.parent = par[1:]
@@ -344,6 +383,7 @@ class _Kinematics:
         self.hinge_axis = np.array([h for _, _, h in HINGES], dtype=float)
         nb, nh = len(self.bones), len(HINGES)
         self.n_rows = 3 * nb + 3 * nh
+        self.sigmas = np.r_[np.full(3 * nb, sigma_link_m), np.full(3 * nh, sigma_hinge_rad)]
         self.HX = []  # constant Jacobians of the residual in each joint point
         for j in range(len(JOINTS)):
             H = np.zeros((self.n_rows, 3))
@@ -353,54 +393,86 @@ class _Kinematics:
                 if p == j:
                     H[3 * b:3 * b + 3] -= np.eye(3)
             self.HX.append(H)
+        self._HX = None  # HX as a GTSAM vector, made on first use
+        self._at = None  # (residuals, Jacobians) of every frame while linearizing_at is active
 
-    def noise(self, sigma_link_m: float, sigma_hinge_rad: float):
+    def noise(self):
         import gtsam
 
-        sig = np.r_[np.full(3 * len(self.bones), sigma_link_m), np.full(3 * len(HINGES), sigma_hinge_rad)]
-        return gtsam.noiseModel.Diagonal.Sigmas(sig)
+        return gtsam.noiseModel.Diagonal.Sigmas(self.sigmas)
 
-    def residual(self, X: np.ndarray, R: np.ndarray, L: np.ndarray, want_jacobians: bool):
-        """Residual (n_rows,) and, if asked, Jacobians in X (list), R (list) and L, from (15, 3), (10, 3, 3), (14,)."""
-        nb = len(self.bones)
+    def residuals(self, X: np.ndarray, R: np.ndarray, L: np.ndarray, want_jacobians: bool):
+        """Residuals (F, n_rows) and, if asked, the Jacobians in R (F, 10, n_rows, 3) and L (F, n_rows, 14),
+        from the points (F, 15, 3), the rotations (F, 10, 3, 3) and the lengths (14,); the Jacobians in the
+        points are the constant ``HX``."""
+        F, nb = len(X), len(self.bones)
         o = L[:, None] * self.dirs  # (14, 3) offsets in the parent's frame
-        Rp = R[self.slot]  # (14, 3, 3)
-        Ro = np.einsum("bij,bj->bi", Rp, o)
-        Rl, Ru = R[self.hinge_lo], R[self.hinge_up]
-        e = np.concatenate([(X[self.bones] - X[self.parent] - Ro).ravel(),
-                            (np.einsum("hij,hj->hi", Rl, self.hinge_axis)
-                             - np.einsum("hij,hj->hi", Ru, self.hinge_axis)).ravel()])
+        Rp = R[:, self.slot]  # (F, 14, 3, 3)
+        Ro = np.einsum("fbij,bj->fbi", Rp, o)
+        Rl, Ru = R[:, self.hinge_lo], R[:, self.hinge_up]
+        e = np.concatenate([(X[:, self.bones] - X[:, self.parent] - Ro).reshape(F, -1),
+                            (np.einsum("fhij,hj->fhi", Rl, self.hinge_axis)
+                             - np.einsum("fhij,hj->fhi", Ru, self.hinge_axis)).reshape(F, -1)], axis=1)
         if not want_jacobians:
-            return e, None
-        HR = np.zeros((len(ROTATED), self.n_rows, 3))
+            return e, None, None
+        HR = np.zeros((F, len(ROTATED), self.n_rows, 3))
         # d(R Exp(w) o)/dw = -R [o]x, and the residual has -R o
         blocks = Rp @ _skew(o)
         for b in range(nb):
-            HR[self.slot[b], 3 * b:3 * b + 3] += blocks[b]
+            HR[:, self.slot[b], 3 * b:3 * b + 3] += blocks[:, b]
         hx = _skew(self.hinge_axis)
         for i in range(len(HINGES)):
             rows = slice(3 * nb + 3 * i, 3 * nb + 3 * i + 3)
-            HR[self.hinge_lo[i], rows] -= Rl[i] @ hx[i]
-            HR[self.hinge_up[i], rows] += Ru[i] @ hx[i]
-        HL = np.zeros((self.n_rows, nb))
-        d = -np.einsum("bij,bj->bi", Rp, self.dirs)
+            HR[:, self.hinge_lo[i], rows] -= Rl[:, i] @ hx[i]
+            HR[:, self.hinge_up[i], rows] += Ru[:, i] @ hx[i]
+        HL = np.zeros((F, self.n_rows, nb))
+        d = -np.einsum("fbij,bj->fbi", Rp, self.dirs)
         for b in range(nb):
-            HL[3 * b:3 * b + 3, b] = d[b]
-        return e, (self.HX, list(HR), HL)
+            HL[:, 3 * b:3 * b + 3, b] = d[:, b]
+        return e, HR, HL
 
-    def factor(self, keys_x: list[int], keys_r: list[int], key_l: int, noise):
+    def error(self, X: np.ndarray, R: np.ndarray, L: np.ndarray) -> float:
+        """The kinematic factors' total error (what GTSAM's graph error adds for them) at these arrays."""
+        e, _, _ = self.residuals(X, R, L, False)
+        return 0.5 * float(np.sum((e / self.sigmas) ** 2))
+
+    @contextmanager
+    def linearizing_at(self, X: np.ndarray, R: np.ndarray, L: np.ndarray):
+        """Within it, the factors hand GTSAM the rows computed here at once for all frames: linearise only
+        at the Values these arrays were read from. Each frame's Jacobians are handed over as one GTSAM
+        vector (a slice assignment in the callback, 20 times cheaper than converting 26 arrays there)."""
+        import gtsam
+
+        e, HR, HL = self.residuals(X, R, L, True)
+        if self._HX is None:
+            self._HX = gtsam.JacobianVector(self.HX)
+        jacobians = []
+        for f in range(len(X)):
+            H = gtsam.JacobianVector(self._HX)
+            H.extend(list(HR[f]) + [HL[f]])
+            jacobians.append(H)
+        self._at = e, jacobians
+        try:
+            yield
+        finally:
+            self._at = None
+
+    def factor(self, f: int, keys_x: list[int], keys_r: list[int], key_l: int, noise):
         import gtsam
 
         kx, kr = list(keys_x), list(keys_r)
 
         def error(this, values, H):
+            if self._at is not None:
+                if H is not None:
+                    H[:] = self._at[1][f]
+                return self._at[0][f]
             X = np.array([values.atPoint3(k) for k in kx])
             R = np.array([values.atRot3(k).matrix() for k in kr])
-            L = values.atVector(key_l)
-            e, jac = self.residual(X, R, L, H is not None)
+            e, HR, HL = (None if a is None else a[0]
+                         for a in self.residuals(X[None], R[None], values.atVector(key_l), H is not None))
             if H is not None:
-                HX, HR, HL = jac
-                for i, h in enumerate(HX + HR + [HL]):
+                for i, h in enumerate(self.HX + list(HR) + [HL]):
                     H[i] = h
             return e
 
@@ -462,14 +534,16 @@ def smooth_motion(
     key = lambda f, j: variable_key(f, j, J)  # noqa: E731
 
     graph = gtsam.NonlinearFactorGraph()
+    kin_graph = gtsam.NonlinearFactorGraph()  # rigid: the kinematic factors, kept apart for the solver
     values = gtsam.Values()
     if options.rigid:
         if limbs.joints != JOINTS:
             raise ValueError(f"the rigid graph needs the artraj15 joints {JOINTS} in that order, got {limbs.joints} "
                              "(rigid=False smooths any joint set)")
-        kin, offsets, R0 = _rigid_start(limbs.positions_world, X0, lengths_m)
+        offsets, R0 = _rigid_start(limbs.positions_world, X0, lengths_m)
+        kin = _Kinematics(offsets, options.sigma_link_m, options.sigma_hinge_rad)
         X0 = rig_positions(X0[:, 0], R0, offsets, parent_indices())
-        _add_rigid(graph, values, kin, offsets, R0, F, options)
+        _add_rigid(graph, kin_graph, values, kin, offsets, R0, F, options)
     for f in range(F):
         for j in range(J):
             values.insert(key(f, j), gtsam.Point3(*X0[f, j]))
@@ -523,27 +597,40 @@ def smooth_motion(
         for f in range(F):
             for j in range(J):
                 zero.insert(key(f, j), gtsam.Point3(0, 0, 0))
+        units = [[_third_difference_unit([key(f + i, j) for i in range(4)]) for f in range(F - 3)]
+                 for j in range(J)]
 
     def with_jerk(X: np.ndarray | None):
-        """The base graph plus the jerk factors, Huber-weighted at the positions X (None: unweighted)."""
+        """The base graph plus the jerk factors, Huber-weighted at the positions X (None: unweighted), and
+        their information (F - 3, J) (None without smoothing)."""
         g = gtsam.NonlinearFactorGraph(base)
         if not smooth:
-            return g
+            return g, None
         w = np.ones((F - 3, J)) if X is None else \
             huber_weights(np.diff(X, n=3, axis=0), jerk_sigma, options.jerk_huber_k)
         for j in range(J):
             for f in range(F - 3):
                 info = w[f, j] / jerk_sigma**2
-                g.add(_third_difference_factor([key(f + i, j) for i in range(4)], info, zero))
-        return g
+                g.add(_third_difference_factor(units[j][f], info, zero))
+        return g, w / jerk_sigma**2
 
     def positions(vals) -> np.ndarray:
         """(F, J, 3) from the values (keys x(f J + j) in order, so frame-major)."""
         if options.rigid:  # extractPoint3 would take the length vector's first three numbers too
-            return np.array([vals.atPoint3(key(f, j)) for f in range(F) for j in range(J)]).reshape(F, J, 3)
+            return np.array([vals.atPoint3(k) for ks in _rig_keys(F)[0] for k in ks]).reshape(F, J, 3)
         return gtsam.utilities.extractPoint3(vals).reshape(F, J, 3)
 
-    graph = with_jerk(None)
+    def _at(arrays):
+        """Rigid: the kinematic factors evaluated for all frames at once at these arrays (see _Kinematics)."""
+        return kin.linearizing_at(*arrays) if options.rigid else nullcontext()
+
+    def whole(g):
+        """The graph g with the kinematic factors (rigid), for everything but the solver's steps."""
+        out = gtsam.NonlinearFactorGraph(g)
+        out.push_back(kin_graph)
+        return out
+
+    graph, jerk_info = with_jerk(None)
     n_smooth = J * (F - 3) if smooth else 0
     t_build = time.perf_counter() - t0
 
@@ -553,15 +640,18 @@ def smooth_motion(
     if options.rigid:
         # COLAMD's ordering, computed once for all the Gauss-Newton steps (it is 2x faster to eliminate
         # than frame by frame with the lengths last, measured)
-        ordering = gtsam.Ordering.ColamdNonlinearFactorGraph(graph)
-    initial_error = graph.error(values)
+        ordering = gtsam.Ordering.ColamdNonlinearFactorGraph(whole(graph))
+    arrays = _rig_arrays(values, F) if options.rigid else None  # the iterate's (X, R, L)
+    with _at(arrays):
+        initial_error = whole(graph).error(values)
     result, iterations = values, 0
     for r in range(1 + (options.jerk_reweights if robust else 0)):
         if r:
-            graph = with_jerk(positions(result))
+            graph, jerk_info = with_jerk(positions(result))
         if options.rigid:
-            result, n = _solve_on_skeleton(graph, result, ordering, offsets, F, options,
-                                           options.max_iterations if r == 0 else options.reweight_steps)
+            steps = options.max_iterations if r == 0 else options.reweight_steps
+            result, n, arrays = _solve_on_skeleton(graph, kin_graph, kin, result, arrays, ordering, offsets, F,
+                                                   options, steps, base, jerk_info)
             iterations += n
         else:
             optimizer = gtsam.LevenbergMarquardtOptimizer(graph, result, params)
@@ -569,24 +659,27 @@ def smooth_motion(
             iterations += int(optimizer.iterations())
     t_solve = time.perf_counter() - t0 - t_build
 
-    X = positions(result)
-    sigma, rig, rigid_diag = None, None, {}
-    if options.rigid:
-        rig, X, rigid_diag = _rigid_result(graph, result, X, offsets, F, options.marginals)
-    if options.marginals:
+    with _at(arrays):  # every use of the kinematic factors from here on is at the result
+        graph = whole(graph)
+        X = positions(result)
+        sigma, cov_L, rig, rigid_diag = None, None, None, {}
+        if options.marginals:
+            if options.rigid:
+                slots = {key(f, j): (f, j) for f in range(F) for j in range(J)}
+                slots.update({_rotation_key(f, k): (f, J + k) for f in range(F) for k in range(len(ROTATED))})
+                sigma, cov_L = _marginals(graph, result, F, J, slots, J + len(ROTATED), {_LENGTH_KEY(): J - 1})
+            else:
+                sigma = marginal_sigma_m(graph, result, F, J)
         if options.rigid:
-            slots = {key(f, j): (f, j) for f in range(F) for j in range(J)}
-            slots.update({_rotation_key(f, k): (f, J + k) for f in range(F) for k in range(len(ROTATED))})
-            sigma = marginal_sigma_m(graph, result, F, J, slots, J + len(ROTATED), {_LENGTH_KEY(): J - 1})
-        else:
-            sigma = marginal_sigma_m(graph, result, F, J)
+            rig, X, rigid_diag = _rigid_result(result, X, offsets, F, cov_L)
+        error_final = graph.error(result)
     seconds = time.perf_counter() - t0
     diagnostics = {
         "factors": {"reprojection": int(use.sum()), "bone_length": len(bones) * F, "smoothness": n_smooth,
                     "prior": int(has_limb.sum()), "kinematic": F if options.rigid else 0},
         **rigid_diag,
         "graph_error_initial": float(initial_error),
-        "graph_error_final": float(graph.error(result)),
+        "graph_error_final": float(error_final),
         "iterations": iterations,
         "reprojection_rms_px_before": json_number(_reprojection_rms_px(cameras, keypoints, limbs.positions_world, use)),
         "reprojection_rms_px_after": json_number(_reprojection_rms_px(cameras, keypoints, X, use)),
@@ -612,6 +705,16 @@ def _rotation_key(f: int, k: int) -> int:
     return gtsam.symbol("r", f * len(ROTATED) + k)
 
 
+def _rig_keys(F: int) -> tuple[list, list]:
+    """The keys of the joint points (F lists of 15) and of the rotations (F lists of 10), frame by frame."""
+    import gtsam
+
+    J, K = len(JOINTS), len(ROTATED)
+    x, r = gtsam.symbol("x", 0), gtsam.symbol("r", 0)
+    return ([[x + f * J + j for j in range(J)] for f in range(F)],
+            [[r + f * K + k for k in range(K)] for f in range(F)])
+
+
 def _LENGTH_KEY() -> int:  # noqa: N802
     """GTSAM key of the bone-length vector (14, metres): ``L(0)``."""
     import gtsam
@@ -620,7 +723,7 @@ def _LENGTH_KEY() -> int:  # noqa: N802
 
 
 def _rigid_start(positions: np.ndarray, filled: np.ndarray, lengths_m: np.ndarray):
-    """The kinematic factor maker, the (15, 3) rest offsets and (F, 15, 3, 3) start rotations.
+    """The (15, 3) rest offsets and (F, 15, 3, 3) start rotations.
 
     Offsets from ``lengths_m`` where given, else the input's median bone
     lengths (:func:`artraj.core.rig.rest_offsets`); rotations fitted to the input
@@ -630,12 +733,13 @@ def _rigid_start(positions: np.ndarray, filled: np.ndarray, lengths_m: np.ndarra
     known = np.where(np.all(np.isfinite(positions), axis=-1, keepdims=True), positions, np.nan)
     known[:, 0] = filled[:, 0]
     R0 = fit_rotations(known, offsets)
-    return _Kinematics(offsets), offsets, R0
+    return offsets, R0
 
 
-def _add_rigid(graph, values, kin: _Kinematics, offsets: np.ndarray, R0: np.ndarray, F: int,
+def _add_rigid(graph, kin_graph, values, kin: _Kinematics, offsets: np.ndarray, R0: np.ndarray, F: int,
                options: SmoothingOptions) -> None:
-    """Rotation and length variables, the per-frame kinematic factors and their weak priors."""
+    """Rotation and length variables with their weak priors (to graph), the per-frame kinematic factors (to
+    kin_graph)."""
     import gtsam
 
     J = len(JOINTS)
@@ -644,7 +748,7 @@ def _add_rigid(graph, values, kin: _Kinematics, offsets: np.ndarray, R0: np.ndar
     graph.add(gtsam.PriorFactorVector(_LENGTH_KEY(), L0, gtsam.noiseModel.Isotropic.Sigma(J - 1,
                                                                                           options.sigma_length_m)))
     rot_noise = gtsam.noiseModel.Isotropic.Sigma(3, options.sigma_rotation_rad)
-    kin_noise = kin.noise(options.sigma_link_m, options.sigma_hinge_rad)
+    kin_noise = kin.noise()
     cols = [JOINTS.index(n) for n in ROTATED]
     for f in range(F):
         keys_r = [_rotation_key(f, k) for k in range(len(ROTATED))]
@@ -652,37 +756,63 @@ def _add_rigid(graph, values, kin: _Kinematics, offsets: np.ndarray, R0: np.ndar
             R = gtsam.Rot3(R0[f, c])
             values.insert(k, R)
             graph.add(gtsam.PriorFactorRot3(k, R, rot_noise))
-        graph.add(kin.factor([variable_key(f, j, J) for j in range(J)], keys_r, _LENGTH_KEY(), kin_noise))
+        kin_graph.add(kin.factor(f, [variable_key(f, j, J) for j in range(J)], keys_r, _LENGTH_KEY(), kin_noise))
 
 
-def _project_onto_skeleton(values, offsets: np.ndarray, F: int):
-    """Values with every joint point reset to the forward kinematics of the root, rotations and lengths."""
-    import gtsam
+def _rig_arrays(values, F: int):
+    """The points (F, 15, 3), the rotations of ROTATED (F, 10, 3, 3) and the lengths (14,) in the values."""
+    keys_x, keys_r = _rig_keys(F)
+    X = np.array([[values.atPoint3(k) for k in ks] for ks in keys_x])
+    R = np.array([[values.atRot3(k).matrix() for k in ks] for ks in keys_r])
+    return X, R, values.atVector(_LENGTH_KEY())
 
-    J = len(JOINTS)
-    dirs = offsets[1:] / np.linalg.norm(offsets[1:], axis=1, keepdims=True)
-    off = np.zeros_like(offsets)
-    off[1:] = values.atVector(_LENGTH_KEY())[:, None] * dirs
-    par = parent_indices()
-    cols = [JOINTS.index(n) for n in ROTATED]
+
+def _exp_so3(w: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) rotation matrices Exp(w) of (..., 3) rotation vectors (Rodrigues, as GTSAM's Expmap)."""
+    theta = np.linalg.norm(w, axis=-1)[..., None, None]
+    K = _skew(w)
+    small = theta < 1e-5  # Taylor series there: sin(t)/t and (1 - cos(t))/t^2 lose digits
+    t = np.where(small, 1.0, theta)
+    a = np.where(small, 1.0 - theta**2 / 6.0, np.sin(t) / t)
+    b = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(t)) / t**2)
+    return np.eye(3) + a * K + b * K @ K
+
+
+def _retract_onto_skeleton(values, arrays, delta, offsets: np.ndarray, F: int):
+    """``values.retract(delta)`` with every joint point then reset to the forward kinematics of the new
+    root, rotations and lengths, and its arrays (as :func:`_rig_arrays`, from the values' ``arrays``).
+
+    The rotations' matrices are retracted here as GTSAM does (R Exp(w), to rounding) rather than read
+    back from the values, which costs more than the rest.
+    """
+    J, K = len(JOINTS), len(ROTATED)
+    out = values.retract(delta)
+    d = delta.vector()  # in key order: the lengths l0 (J - 1), the rotations r (frame-major), the points x
+    w = d[J - 1:J - 1 + 3 * F * K].reshape(F, K, 3)
     R = np.zeros((F, J, 3, 3))
-    R[:, cols] = [[values.atRot3(_rotation_key(f, k)).matrix() for k in range(len(ROTATED))] for f in range(F)]
-    root = np.array([values.atPoint3(variable_key(f, 0, J)) for f in range(F)])
-    X = rig_positions(root, R, off, par)
-    out = gtsam.Values(values)
-    for f in range(F):
+    cols = [JOINTS.index(n) for n in ROTATED]
+    R[:, cols] = arrays[1] @ _exp_so3(w)
+    dirs = offsets[1:] / np.linalg.norm(offsets[1:], axis=1, keepdims=True)
+    L = out.atVector(_LENGTH_KEY())
+    off = np.zeros_like(offsets)
+    off[1:] = L[:, None] * dirs
+    keys_x, _ = _rig_keys(F)
+    root = np.array([out.atPoint3(ks[0]) for ks in keys_x])
+    X = rig_positions(root, R, off, parent_indices())
+    for f, ks in enumerate(keys_x):
         for j in range(1, J):
-            out.update(variable_key(f, j, J), X[f, j])
-    return out
+            out.update(ks[j], X[f, j])
+    return out, (X, R[:, cols], L)
 
 
 #: a rigid Gauss-Newton step that raises the error is halved at most this many times, then the solve stops
 _STEP_HALVINGS = 6
 
 
-def _solve_on_skeleton(graph, values, ordering, offsets: np.ndarray, F: int, options: SmoothingOptions,
-                       max_steps: int):
-    """Gauss-Newton on the rigid graph, each step followed by a retraction onto the skeleton.
+def _solve_on_skeleton(graph, kin_graph, kin: _Kinematics, values, arrays, ordering, offsets: np.ndarray, F: int,
+                       options: SmoothingOptions, max_steps: int, base=None, jerk_info: np.ndarray | None = None):
+    """Gauss-Newton on the rigid graph (graph and the kinematic kin_graph), each step followed by a
+    retraction onto the skeleton.
 
     The joint points are tied to the forward kinematics by a stiff factor
     (``sigma_link_m``); GTSAM's Levenberg-Marquardt cannot move along it (a
@@ -694,31 +824,49 @@ def _solve_on_skeleton(graph, values, ordering, offsets: np.ndarray, F: int, opt
     the step is the Gauss-Newton step over the rotations, root and lengths.
     A step that raises the error is halved (up to ``_STEP_HALVINGS`` times). Stops when the
     error falls by less than ``relative_error_tol`` or after
-    ``max_iterations``. Returns the values and the number of steps taken.
+    ``max_iterations``. Returns the values, the number of steps taken and the values' arrays (``arrays``:
+    those of the start, as :func:`_rig_arrays`).
+
+    The kinematic factors' error and linearisation are computed from the
+    iterate's arrays for all frames at once (:class:`_Kinematics`) rather
+    than by a Python callback per frame; GTSAM does the rest. ``base``: the
+    graph without its jerk factors, whose error is then computed from the
+    points as 0.5 * ``jerk_info`` * |third difference|^2 (cheaper than GTSAM
+    evaluating the F J linear factors).
     """
-    error = graph.error(values)
+    def total_error(vals, arrs) -> float:
+        if base is None:
+            return graph.error(vals) + kin.error(*arrs)
+        e = base.error(vals) + kin.error(*arrs)
+        if jerk_info is not None:
+            e += 0.5 * float(np.sum(jerk_info * np.sum(np.diff(arrs[0], n=3, axis=0) ** 2, axis=-1)))
+        return e
+
+    error = total_error(values, arrays)
     n = 0
     for n in range(1, max_steps + 1):
-        delta = graph.linearize(values).optimize(ordering)
+        lin = graph.linearize(values)
+        with kin.linearizing_at(*arrays):
+            lin.push_back(kin_graph.linearize(values))
+        delta = lin.optimize(ordering)
         for _ in range(_STEP_HALVINGS + 1):
-            trial = _project_onto_skeleton(values.retract(delta), offsets, F)
-            new_error = graph.error(trial)
+            trial, trial_arrays = _retract_onto_skeleton(values, arrays, delta, offsets, F)
+            new_error = total_error(trial, trial_arrays)
             if new_error <= error:
                 break
             delta = delta.scale(0.5)
         else:
-            return values, n
-        values, old = trial, error
+            return values, n, arrays
+        values, arrays, old = trial, trial_arrays, error
         error = new_error
         if old - error <= options.relative_error_tol * old:
             break
-    return values, n
+    return values, n, arrays
 
 
-def _rigid_result(graph, result, X_points: np.ndarray, offsets: np.ndarray, F: int, marginals: bool):
-    """The solved rig, its forward-kinematics positions (F, 15, 3) and the rigid diagnostics."""
-    import gtsam
-
+def _rigid_result(result, X_points: np.ndarray, offsets: np.ndarray, F: int, cov_L: np.ndarray | None):
+    """The solved rig, its forward-kinematics positions (F, 15, 3) and the rigid diagnostics; ``cov_L``: the
+    lengths' marginal covariance (None: no length sigmas)."""
     dirs = offsets[1:] / np.linalg.norm(offsets[1:], axis=1, keepdims=True)
     L = result.atVector(_LENGTH_KEY())
     off = np.zeros_like(offsets)
@@ -733,9 +881,8 @@ def _rigid_result(graph, result, X_points: np.ndarray, offsets: np.ndarray, F: i
             R[:, j] = R[:, par[j]]
     X = rig_positions(X_points[:, 0], R, off, par)
     sigma_L = np.full(len(JOINTS), np.nan)
-    if marginals:
-        cov = gtsam.Marginals(graph, result).marginalCovariance(_LENGTH_KEY())
-        sigma_L[1:] = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    if cov_L is not None:
+        sigma_L[1:] = np.sqrt(np.maximum(np.diag(cov_L), 0.0))
     rig = Rig(off, sigma_L, R)
     gap = np.linalg.norm(X - X_points, axis=-1)
     diag = {"bone_lengths_m": {n: round(float(v), 6) for n, v in zip(JOINTS[1:], L)},
