@@ -38,7 +38,7 @@ from artraj.core.synthetic import CameraKind, SceneOptions, make_scene  # noqa: 
 from artraj.core.tracks import Motion  # noqa: E402
 from artraj.pipeline.mocap import load_mocap  # noqa: E402
 
-from .limbs import CLIPS, DEFAULT_CLIPS  # noqa: E402
+from .limbs import CLIPS, DEFAULT_CLIPS, HELDOUT_CLIPS  # noqa: E402
 from .output import Output  # noqa: E402
 from .registry import Settings  # noqa: E402
 
@@ -52,16 +52,18 @@ def _mean_error_mm(X: np.ndarray, truth: np.ndarray) -> float:
     return 1000 * mpjpe(X, truth, li)
 
 
-def scenes(quick: bool, seed: int):
-    """The limb benchmark's scenes (same clips, kinds, frames and seed as :func:`benchmarks.limbs.run`)."""
-    clips = DEFAULT_CLIPS[:1] if quick else DEFAULT_CLIPS
+def scenes(quick: bool, seed: int, heldout: bool = False):
+    """The limb benchmark's scenes (same clips, kinds, frames and seed as :func:`benchmarks.limbs.run`);
+    ``heldout``: its held-out windows of the playground jumps instead (``HELDOUT_CLIPS``)."""
+    pool = HELDOUT_CLIPS if heldout else DEFAULT_CLIPS
+    clips = pool[:1] if quick else pool
     kinds = [CameraKind.STATIONARY_FAR, CameraKind.ORBIT90] if quick else list(CameraKind)
     frames = 60 if quick else 150
     for clip, start in clips:
         motion = load_mocap(CLIPS / clip)
         for kind in kinds:
             rng = np.random.default_rng(seed)
-            yield clip, kind, make_scene(motion, rng, SceneOptions(camera=kind, n_frames=frames, start_frame=start))
+            yield (f"{clip} from {start}" if heldout else clip), kind, make_scene(motion, rng, SceneOptions(camera=kind, n_frames=frames, start_frame=start))
 
 
 def time_300(options: SmoothingOptions, repeats: int = 3, seed: int = 0) -> tuple[float, float]:
@@ -80,12 +82,13 @@ def time_300(options: SmoothingOptions, repeats: int = 3, seed: int = 0) -> tupl
     return best_wall, best_cpu
 
 
-def measure(quick: bool = False, seed: int = 0, options: SmoothingOptions | None = None) -> dict:
+def measure(quick: bool = False, seed: int = 0, options: SmoothingOptions | None = None,
+            heldout: bool = False) -> dict:
     """One record per scene (limb stage, then smoothing with ``options``) and the 300-frame timing."""
     options = options or SmoothingOptions()
     ti = [JOINTS.index(j) for j in TORSO]
     rows = []
-    for clip, kind, scene in scenes(quick, seed):
+    for clip, kind, scene in scenes(quick, seed, heldout):
         truth = scene.motion.positions_world
         skel = Skeleton(lengths_m=bone_lengths_from_positions(truth))
         limbs, _ = reconstruct_limbs(scene.cameras, scene.keypoints, scene.motion.subset(TORSO), skel, LimbOptions())
@@ -103,18 +106,29 @@ def measure(quick: bool = False, seed: int = 0, options: SmoothingOptions | None
                                                                            axis=-1))),
                      "s": seconds})
     wall, cpu = time_300(options)
-    return {"quick": quick, "seed": seed, "rows": rows, "time_300": {"wall_s": wall, "cpu_s": cpu}}
+    return {"quick": quick, "seed": seed, "heldout": heldout, "rows": rows, "time_300": {"wall_s": wall, "cpu_s": cpu}}
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--heldout", action="store_true",
+                   help="the limb benchmark's held-out windows (playground jumps, 4 x 4 scenes) instead of its clips: "
+                        "a check of the smoothing defaults on motion they were not chosen on")
+
+
+def command_options(settings: Settings) -> list[str]:
+    return ["--heldout"] if settings.options.get("heldout") else []
 
 
 def compute(settings: Settings, out: Output) -> dict:
-    return measure(settings.quick, settings.seed)
+    return measure(settings.quick, settings.seed, heldout=bool(settings.options.get("heldout")))
 
 
 def render(data: dict, command: str, out: Output | None = None) -> str:
     lines = [
         f"# Smoothing benchmark (`{command}`, seed {data['seed']})",
         "",
-        "The limb benchmark's scenes; limb stage with default options, then `artraj smooth` defaults.",
+        ("The limb benchmark's held-out windows (playground jumps)" if data.get("heldout") else
+         "The limb benchmark's scenes") + "; limb stage with default options, then `artraj smooth` defaults.",
         "Error: mean over the articulated joints (mm). Jitter: mean |third difference| x fps^3 (m/s^3), all joints.",
         "",
         "| clip | camera | limbs mm | smoothed mm | limbs jitter | smoothed jitter | jitter ratio | truth jitter "
