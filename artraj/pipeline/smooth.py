@@ -69,6 +69,8 @@ class Config:
         """The core's options (its other fields at their defaults); a value it refuses is an InputError."""
         from .errors import InputError
 
+        # the core's field for each flag that is not named after it, so that a refusal names the flag
+        renamed = {"sigma_jerk_mps3": "--sigma-jerk", "marginals": "--no-marginals", "rigid": "--free-points"}
         try:
             return SmoothingOptions(smoothing=self.smoothing, sigma_px=self.sigma_px,
                                     sigma_jerk_mps3=self.sigma_jerk, jerk_huber_k=self.jerk_huber_k,
@@ -77,7 +79,10 @@ class Config:
                                     sigma_prior_m=self.sigma_prior_m, marginals=not self.no_marginals,
                                     rigid=not self.free_points)
         except ValueError as e:
-            raise InputError(f"option: {e}") from None
+            message = str(e)
+            field = message.split("=", 1)[0].strip()
+            flag = renamed.get(field, "--" + field.replace("_", "-"))
+            raise InputError(f"option {flag}: {message}") from None
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
