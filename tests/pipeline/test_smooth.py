@@ -237,6 +237,8 @@ def test_bad_input_exits_2_and_writes_nothing(run_dir, capsys):
     run = RunFolder(run_dir)
     assert main(["smooth", str(run_dir), "--smoothing", "-1"]) == 2
     assert "smoothing" in capsys.readouterr().err
+    assert main(["smooth", str(run_dir), "--sigma-jerk", "-1"]) == 2  # the core's sigma_jerk_mps3: the flag named
+    assert "option --sigma-jerk: sigma_jerk_mps3=-1.0" in capsys.readouterr().err
     assert not run.motion.exists()
     assert main(["smooth", str(run_dir)]) == 0
     run.motion_limbs.unlink()  # motion.json is smoothed: it must not become the limb input
