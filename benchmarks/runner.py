@@ -87,9 +87,6 @@ def run_one(bench: Benchmark, settings: Settings, out: Output) -> dict:
 
 def render_one(bench: Benchmark, doc: dict, out: Output) -> str:
     """``bench``'s Markdown from its stored document."""
-    if "legacy_markdown" in doc:
-        # stored before this benchmark kept records: its last text, until it is run again
-        return doc["legacy_markdown"]
     return module_of(bench).render(doc["records"], doc["command"], out)
 
 

@@ -72,15 +72,14 @@ def posed_where_seen(cams_path: Path | str, cams: CameraTrack, kp_path: Path | s
 
 
 def limb_inputs(run, kp: Keypoints2D, cams: CameraTrack, root: Motion, limb_joints: tuple[str, ...],
-                cams_path: Path | str | None = None) -> None:
+                cams_path: Path | str) -> None:
     """The limb stage: metric cameras and root, one image, and every limb joint seen at least once.
 
     A joint never seen would be its trajectory basis fitted to nothing, a
     motion made up: it is refused. A joint seen in fewer than half the frames
     is reported, since the others are filled by its trajectory basis. ``cams_path``: the file ``cams`` was
-    read from (default ``run.cameras``).
+    read from (``RunFolder.latest_cameras``).
     """
-    cams_path = run.cameras if cams_path is None else cams_path
     metric(cams_path, cams.units, "the limb stage places bones of metric length")
     metric(run.root_json, root.units, "the limb stage places bones of metric length")
     same_image(run.keypoints2d, kp, cams_path, cams.intrinsics)
@@ -97,9 +96,8 @@ def limb_inputs(run, kp: Keypoints2D, cams: CameraTrack, root: Motion, limb_join
                     ", ".join(f"{j} {n}" for j, n in few.items()))
 
 
-def smooth_inputs(run, kp: Keypoints2D, cams: CameraTrack, cams_path: Path | str | None = None) -> None:
+def smooth_inputs(run, kp: Keypoints2D, cams: CameraTrack, cams_path: Path | str) -> None:
     """The smoothing stage: keypoints and cameras of one image, a pose wherever there are keypoints."""
-    cams_path = run.cameras if cams_path is None else cams_path
     same_image(run.keypoints2d, kp, cams_path, cams.intrinsics)
     posed_where_seen(cams_path, cams, run.keypoints2d, kp)
 

@@ -23,9 +23,9 @@ from pathlib import Path
 from artraj.core.candidates import MissPolicy
 from artraj.core.limbs import Program
 from artraj.core.priors import PriorKind
+from artraj.core.skeleton import DEFAULT_HEIGHT_M
 
 from .options import add_dataclass_arguments, config_from_args, config_to_dict, option
-from .ranges import DEFAULT_HEIGHT_M
 
 HELP = "reconstruct the articulated joints (Park & Sheikh 2011)"
 log = logging.getLogger(__name__)

@@ -77,8 +77,9 @@ def _fields(cls: type) -> tuple[_Field, ...]:
             if len(args) != 1:
                 raise TypeError(f"{cls.__name__}.{f.name}: {tp}: expected one type, or one type | None")
             tp = args[0]
-        if tp not in (bool, int, float, str, Path) and not (isinstance(tp, type) and issubclass(tp, enum.Enum)):
-            raise TypeError(f"{cls.__name__}.{f.name}: {tp}: expected bool, int, float, str, Path or an enum")
+        if tp not in (bool, int, float, str, Path) and not (isinstance(tp, type) and issubclass(tp, enum.StrEnum)):
+            # a StrEnum: a flag's value and a TOML value are its member's string
+            raise TypeError(f"{cls.__name__}.{f.name}: {tp}: expected bool, int, float, str, Path or a StrEnum")
         if f.default is dataclasses.MISSING:
             raise TypeError(f"{cls.__name__}.{f.name}: an option needs a default")
         if tp is bool and (optional or f.default is not False):

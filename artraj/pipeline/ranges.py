@@ -11,8 +11,6 @@ merely unusual input.
 
 from __future__ import annotations
 
-from artraj.core.skeleton import DEFAULT_HEIGHT_M  # noqa: F401  (re-exported for the stages)
-
 from . import _json as J
 from .errors import InputError
 

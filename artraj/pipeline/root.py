@@ -41,8 +41,9 @@ from dataclasses import dataclass, replace
 from enum import StrEnum
 from pathlib import Path
 
+from artraj.core.skeleton import DEFAULT_HEIGHT_M
+
 from .options import add_dataclass_arguments, config_from_args, config_to_dict, option
-from .ranges import DEFAULT_HEIGHT_M
 
 HELP = "reconstruct the torso and align it to the world, in metres"
 log = logging.getLogger(__name__)
@@ -223,8 +224,6 @@ def run_stage(config: Config, run_dir: Path) -> Path:
     for path in (run.keypoints2d, cams_path):
         if not path.exists():
             raise InputError(f"{path}: missing (the root stage needs keypoints2d.json and cameras.json)")
-    if not (np.isfinite(height_m) and 0.5 < height_m < 2.6):
-        raise InputError(f"--height-m {height_m}: expected a person's height in metres (0.5 to 2.6)")
     kp = read_keypoints2d(run.keypoints2d)
     missing = [j for j in ("pelvis", "l_hip", "r_hip", "neck", "l_shoulder", "r_shoulder") if j not in kp.joints]
     if missing:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import enum
 import sys
 from enum import StrEnum
 from pathlib import Path
@@ -110,6 +111,21 @@ def test_a_bool_option_is_a_flag_that_sets_it():
         refine: bool = O.option(True)
 
     with pytest.raises(TypeError, match="default False"):
+        O.add_dataclass_arguments(argparse.ArgumentParser(), Bad)
+
+
+class _PlainEnum(enum.Enum):
+    A = "a"
+
+
+def test_an_enum_option_is_a_str_enum():
+    """A flag's and a TOML value is a string: a plain Enum could not take its own default back."""
+
+    @dataclasses.dataclass(frozen=True, kw_only=True)
+    class Bad:
+        kind: _PlainEnum = O.option(_PlainEnum.A)
+
+    with pytest.raises(TypeError, match="StrEnum"):
         O.add_dataclass_arguments(argparse.ArgumentParser(), Bad)
 
 

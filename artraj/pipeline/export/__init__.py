@@ -22,8 +22,9 @@ import logging
 from dataclasses import dataclass
 from pathlib import Path
 
+from artraj.core.skeleton import DEFAULT_HEIGHT_M
+
 from ..options import add_dataclass_arguments, config_from_args, option
-from ..ranges import DEFAULT_HEIGHT_M
 
 HELP = "write BVH and glTF (GLB) files"
 log = logging.getLogger(__name__)
