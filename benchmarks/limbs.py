@@ -17,14 +17,13 @@ from pathlib import Path
 
 import numpy as np
 
-from artraj.core.candidates import ray_sphere_candidates
+from artraj.core.baselines import oracle_motion
 from artraj.core.limbs import default_options, reconstruct_limbs
 from artraj.core.metrics import mpjpe, relative_error
 from artraj.core.priors import PriorKind
 from artraj.core.skeleton import (
     JOINTS,
     LIMB_JOINTS,
-    PARENTS,
     TORSO,
     Skeleton,
     bone_lengths_from_positions,
@@ -63,17 +62,13 @@ def stage_cpu_seconds(repeats: int = 3, seed: int = 0, prior: PriorKind = PriorK
 
 
 def oracle(scene, lengths: np.ndarray) -> np.ndarray:
-    """(F, J) error of the per-frame candidate nearest the truth (NaN for torso and unseen)."""
+    """(F, J) error of the per-frame candidate nearest the truth (:func:`artraj.core.baselines.oracle_motion`;
+    NaN for torso and unseen)."""
     X = scene.motion.positions_world
-    err = np.full(X.shape[:2], np.nan)
     C, rays = scene.cameras.rays_world(scene.keypoints.points_px)
-    for j in LIMB_JOINTS:
-        i, p = JOINTS.index(j), JOINTS.index(PARENTS[j])
-        cand = ray_sphere_candidates(C, rays[:, i], X[:, p], lengths[i])
-        d = X[:, i] - X[:, p]
-        e = np.minimum(np.linalg.norm(cand.points(np.ones(len(d))) - d, axis=1),
-                       np.linalg.norm(cand.points(-np.ones(len(d))) - d, axis=1))
-        err[:, i] = e
+    err = np.full(X.shape[:2], np.nan)
+    li = [JOINTS.index(j) for j in LIMB_JOINTS]
+    err[:, li] = np.linalg.norm(oracle_motion(C, rays, X, lengths)[:, li] - X[:, li], axis=-1)
     return err
 
 

@@ -188,7 +188,7 @@ def _third_difference_unit(keys: list[int]):
     HessianFactor by GTSAM and converted to a Jacobian (exactly: the rank-3
     Cholesky factor of that Hessian is the third difference's own matrix).
     Built once per window and joint; :func:`_third_difference_factor` weights
-    it, which is ten times cheaper than assembling the pieces again.
+    it, instead of assembling the pieces again at every reweighting.
     """
     import gtsam
 
@@ -440,7 +440,7 @@ class _Kinematics:
     def linearizing_at(self, X: np.ndarray, R: np.ndarray, L: np.ndarray):
         """Within it, the factors hand GTSAM the rows computed here at once for all frames: linearise only
         at the Values these arrays were read from. Each frame's Jacobians are handed over as one GTSAM
-        vector (a slice assignment in the callback, 20 times cheaper than converting 26 arrays there)."""
+        vector (a slice assignment in the callback, not an array conversion per Jacobian)."""
         import gtsam
 
         e, HR, HL = self.residuals(X, R, L, True)
@@ -638,8 +638,8 @@ def smooth_motion(
     params.setMaxIterations(options.max_iterations)
     params.setRelativeErrorTol(options.relative_error_tol)
     if options.rigid:
-        # COLAMD's ordering, computed once for all the Gauss-Newton steps (it is 2x faster to eliminate
-        # than frame by frame with the lengths last, measured)
+        # COLAMD's ordering, computed once for all the Gauss-Newton steps (the fastest of the orderings
+        # tried, docs/smoothing.md)
         ordering = gtsam.Ordering.ColamdNonlinearFactorGraph(whole(graph))
     arrays = _rig_arrays(values, F) if options.rigid else None  # the iterate's (X, R, L)
     with _at(arrays):

@@ -19,9 +19,8 @@ from collections.abc import Callable
 from typing import Any
 
 # The math core works on many small matrices (30 x 30 and the like), where a
-# threaded BLAS spends more time waking threads than computing (measured: the
-# demo's limb stage 33 s threaded, 26 s single-threaded on 2 cores). Set before
-# numpy loads; a user's own setting wins.
+# threaded BLAS spends more time waking threads than computing (docs/tuning-log.md,
+# "BLAS threads"). Set before numpy loads; a user's own setting wins.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from .errors import InputError

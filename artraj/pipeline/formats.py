@@ -155,8 +155,12 @@ class RunFolder:
 
 
 def sha256_of(path: PathLike) -> str:
-    """The hex SHA-256 of a file's bytes."""
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    """The hex SHA-256 of a file's bytes, read in chunks (a video may be large)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
 
 
 #: a file more than this much older than the one it was made from is reported as out of date

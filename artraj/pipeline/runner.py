@@ -177,16 +177,16 @@ def call_stage(stage: str, config: Any, run_dir: Path) -> int:
 
 
 def _digest(path: Path) -> str:
+    """A file's SHA-256; a folder's, over its files' relative names and digests."""
+    from .formats import sha256_of
+
+    if not path.is_dir():
+        return sha256_of(path)
     h = hashlib.sha256()
-    if path.is_dir():
-        for p in sorted(path.rglob("*")):
-            if p.is_file():
-                h.update(str(p.relative_to(path)).encode())
-                h.update(_digest(p).encode())
-        return h.hexdigest()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
+    for p in sorted(path.rglob("*")):
+        if p.is_file():
+            h.update(str(p.relative_to(path)).encode())
+            h.update(sha256_of(p).encode())
     return h.hexdigest()
 
 
