@@ -13,7 +13,9 @@ modelled *given* the direction of its upper bone:
 - lower bones (forearm, shank): ``p(v | u)``, the density of the lower bone's
   direction ``v`` in the same frame given the upper bone's ``u``, times
   ``p(v | up) / p(v)`` where the up is known (gravity again, combined as if
-  independent of the upper bone given ``v``).
+  independent of the upper bone given ``v``);
+- the torso itself: the density of the world's up in the torso's frame (how
+  people lean, bend and lie), for the root stage's choice of the torso's tilt.
 
 Both are tables over directions: kernel density estimates with a von
 Mises-Fisher kernel, evaluated on a Fibonacci lattice of the sphere (for
@@ -119,6 +121,8 @@ class PosePrior:
             not down the spine, when the torso bends), and at row G its density whatever the up.
         log_lower: table name -> (M, N) log density of a lower bone's direction given the upper
             bone's lattice point.
+        log_torso_up: (N,) log density of the world's up in the torso frame, on ``grid``, left and
+            right pooled (None in a file built before it was added).
         settings: the kernel widths, the floor and the lattice sizes it was built with.
         source: what it was trained on (clip names, counts), recorded for the user.
     """
@@ -130,6 +134,7 @@ class PosePrior:
     log_lower: dict[str, np.ndarray]
     settings: dict = field(default_factory=dict)
     source: dict = field(default_factory=dict)
+    log_torso_up: np.ndarray | None = None
 
     # --- fitting -----------------------------------------------------------
 
@@ -203,9 +208,14 @@ class PosePrior:
                 m2 = cu.sum(axis=0)
                 log_upper[name + "_given_up"] = density(np.vstack([cu + prior_samples * (m2 / m2.sum())[None, :],
                                                                    m2[None, :]]))
+        # the torso's tilt: the up in the torso frame, with its mirror image (a subject leaning left is as
+        # likely as one leaning right), kernel as wide as the up's conditioning
+        up = stacked["up"][np.isfinite(stacked["up"]).all(axis=1)]
+        up = np.concatenate([up, up * np.array([-1.0, 1.0, 1.0])])
+        log_torso_up = density(_chunked_kernel_sum(grid, up, kappa_up))
         settings = dict(n_grid=n_grid, n_parent=n_parent, n_up=n_up, kappa=kappa, kappa_parent=kappa_parent,
                         kappa_up=kappa_up, floor=floor, prior_samples=prior_samples, lower_up=lower_up, samples=int(sum(len(X) for X in motions)))
-        return cls(grid, pgrid, ugrid, log_upper, log_lower, settings, dict(source or {}))
+        return cls(grid, pgrid, ugrid, log_upper, log_lower, settings, dict(source or {}), log_torso_up)
 
     # --- evaluation --------------------------------------------------------
 
@@ -245,6 +255,50 @@ class PosePrior:
             i = np.where(m < 0, -1, i)
         return np.where(i < 0, np.nan, out)
 
+    def nll_torso_up(self, up_body: np.ndarray) -> np.ndarray:
+        """(F,) -log density of the world's up ``up_body`` (F, 3) in the torso frame, above the table's
+        least value (0 for the most common tilt); NaN where not finite. ValueError if the prior has no
+        torso table (a file built before it was added)."""
+        if self.log_torso_up is None:
+            raise ValueError("this prior has no torso table (rebuild it with `artraj prior build`)")
+        i = nearest(self.grid, _unit(np.atleast_2d(up_body)))
+        out = self.log_torso_up.max() - self.log_torso_up[np.maximum(i, 0)]
+        return np.where(i < 0, np.nan, out)
+
+    def torso_up_smooth(self, kappa: float = 150.0):
+        """A smooth version of :meth:`nll_torso_up` for gradient-based fitting: a function (F, 3) -> (F,).
+
+        The lattice's nearest-point lookup is a step function, which a least-squares solver cannot
+        follow; this smooths the table with a von Mises-Fisher kernel (``kappa``: about 5 degrees),
+        tabulates it every 2 degrees in polar angle from the torso's y and azimuth about it, and
+        interpolates linearly. Built once per prior.
+        """
+        cached = getattr(self, "_torso_up_smooth", None)
+        if cached is not None and cached[0] == kappa:
+            return cached[1]
+        from scipy.interpolate import RegularGridInterpolator
+
+        if self.log_torso_up is None:
+            raise ValueError("this prior has no torso table (rebuild it with `artraj prior build`)")
+        theta = np.radians(np.arange(0.0, 180.1, 2.0))
+        phi = np.radians(np.arange(-180.0, 180.1, 2.0))
+        T, P = np.meshgrid(theta, phi, indexing="ij")
+        d = np.stack([np.sin(T) * np.sin(P), np.cos(T), np.sin(T) * np.cos(P)], axis=-1).reshape(-1, 3)
+        w = np.exp(kappa * (d @ self.grid.T - 1.0))
+        p = (w @ np.exp(self.log_torso_up)) / w.sum(axis=1)
+        nll = -np.log(p)
+        table = (nll - nll.min()).reshape(T.shape)
+        interp = RegularGridInterpolator((theta, phi), table, bounds_error=False, fill_value=None)
+
+        def f(up_body: np.ndarray) -> np.ndarray:
+            u = _unit(np.atleast_2d(up_body))
+            th = np.arccos(np.clip(u[:, 1], -1.0, 1.0))
+            ph = np.arctan2(u[:, 0], u[:, 2])
+            return interp(np.stack([th, ph], axis=-1))
+
+        object.__setattr__(self, "_torso_up_smooth", (kappa, f))
+        return f
+
     def nll_floor(self, joint: str) -> float:
         """The smallest -log density the bone's table holds (its most likely direction)."""
         name, _, _, upper = BONES[joint]
@@ -256,10 +310,13 @@ class PosePrior:
     def to_arrays(self) -> tuple[dict, dict[str, np.ndarray]]:
         """(header, arrays) that :meth:`from_arrays` turns back into this prior."""
         header = {"format": FORMAT, "settings": self.settings, "source": self.source,
-                  "upper": list(self.log_upper), "lower": list(self.log_lower)}
+                  "upper": list(self.log_upper), "lower": list(self.log_lower),
+                  "torso_up": self.log_torso_up is not None}
         arrays = {"grid": self.grid, "parent_grid": self.parent_grid, "up_grid": self.up_grid,
                   **{f"upper_{k}": v.astype(np.float16) for k, v in self.log_upper.items()},
                   **{f"lower_{k}": v.astype(np.float16) for k, v in self.log_lower.items()}}
+        if self.log_torso_up is not None:
+            arrays["torso_up"] = self.log_torso_up.astype(np.float16)
         return header, arrays
 
     @classmethod
@@ -271,6 +328,7 @@ class PosePrior:
             grid, pgrid, ugrid = (np.asarray(arrays[k], dtype=float) for k in ("grid", "parent_grid", "up_grid"))
             upper = {k: np.asarray(arrays[f"upper_{k}"], dtype=float) for k in header["upper"]}
             lower = {k: np.asarray(arrays[f"lower_{k}"], dtype=float) for k in header["lower"]}
+            torso_up = np.asarray(arrays["torso_up"], dtype=float) if header.get("torso_up") else None
         except KeyError as e:
             raise ValueError(f"array {e} missing") from None
         missing = [k for k in UPPER if k not in upper] + [k for k in LOWER if k not in lower]
@@ -282,10 +340,13 @@ class PosePrior:
         if any(t.shape != (len(ugrid) + 1, len(grid)) for t in upper.values()) or \
                 any(t.shape != (len(pgrid), len(grid)) for t in lower.values()):
             raise ValueError("table shapes do not match the lattices")
-        if not all(np.isfinite(t).all() for t in [*upper.values(), *lower.values()]):
+        if torso_up is not None and torso_up.shape != (len(grid),):
+            raise ValueError(f"torso table of shape {torso_up.shape}, expected ({len(grid)},)")
+        if not all(np.isfinite(t).all() for t in [*upper.values(), *lower.values(),
+                                                   *([] if torso_up is None else [torso_up])]):
             raise ValueError("a table holds non-finite values")
         return cls(grid, pgrid, ugrid, upper, lower, dict(header.get("settings", {})),
-                   dict(header.get("source", {})))
+                   dict(header.get("source", {})), torso_up)
 
 
 def _unit(x: np.ndarray) -> np.ndarray:

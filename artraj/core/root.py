@@ -135,6 +135,15 @@ class RootOptions:
         rigid_sigma_m: spread of the torso keypoints about the rigid template,
             metres, on top of one pixel of detector noise: 0 for motion
             capture's joint centres, a few centimetres for a detector's.
+        lean_weight: weight of the learned prior on the torso's forward or
+            backward lean from the world's up
+            (:meth:`artraj.core.pose_prior.PosePrior.nll_torso_up` of the up's
+            projection on the torso's sagittal plane, :func:`sagittal_up`), used
+            where the up is known and a prior is given: its negative log
+            likelihood times this in the planar-flip choice and the bundle
+            adjustment. Seen from the front, a torso leaning towards the camera
+            and one leaning away project alike; people stand upright more often
+            than they lean back. 0 turns it off.
     """
 
     height_m: float = DEFAULT_HEIGHT_M
@@ -151,6 +160,7 @@ class RootOptions:
     knee_sigma_m: float = 0.03
     fit_proportions: bool = True
     stationary_accel_sigma_m: float = 0.01
+    lean_weight: float = 1.0
     tuning: RootTuning = field(default_factory=RootTuning)
 
 
@@ -249,11 +259,21 @@ def _project(X_cam: np.ndarray) -> np.ndarray:
         return X_cam[..., :2] / X_cam[..., 2:3]
 
 
+def sagittal_up(up_body: np.ndarray) -> np.ndarray:
+    """The world's up in the torso frame (..., 3) with its sideways part dropped: what the tilt's prior
+    reads. A detector's torso frame (its hips and shoulders on the body's outline) leans sideways by 10 to
+    25 degrees where motion capture's joint centres stand upright (measured on Pose2Sim's single-person
+    demo, docs/root.md), so the prior learned from the latter says nothing true about the side lean; the
+    forward lean is what a frontal view cannot see, and that one it holds."""
+    return np.asarray(up_body, dtype=float) * np.array([0.0, 1.0, 1.0])
+
+
 def pnp_poses(template: np.ndarray, xn: np.ndarray, R_cam_world: np.ndarray | None = None, *,
               min_points: int = 4, focal_px: np.ndarray | float = 1000.0, head_body: np.ndarray | None = None,
               head_xn: np.ndarray | None = None, sigma_px: float = 5.0, head_sigma_m: float = 0.06,
               turn_sigma_rad: float = 0.05, rigid_sigma_m: float = 0.0, legs_xn: np.ndarray | None = None,
-              knee_sigma_m: float = 0.03, tuning: RootTuning = DEFAULT_ROOT_TUNING
+              knee_sigma_m: float = 0.03, up_world: np.ndarray | None = None, lean_nll=None,
+              lean_weight: float = 1.0, tuning: RootTuning = DEFAULT_ROOT_TUNING
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per-frame torso pose in camera coordinates from the 2D keypoints.
 
@@ -277,6 +297,9 @@ def pnp_poses(template: np.ndarray, xn: np.ndarray, R_cam_world: np.ndarray | No
       side-on the solution sees the torso and by how much the facing crosses
       the leg in the image (none from the front, nor from above, where the
       facing runs along the leg);
+    - where the world's up is known (``up_world``) and ``lean_nll`` given (a
+      function of the up in the torso frame, (n, 3) -> (n,) negative log
+      likelihood), twice ``lean_weight`` times it (truncated): the torso's tilt;
     - between frames, the torso's turn in the world (the camera's own
       rotation ``R_cam_world`` taken out) over ``turn_sigma_rad`` per frame.
 
@@ -293,6 +316,9 @@ def pnp_poses(template: np.ndarray, xn: np.ndarray, R_cam_world: np.ndarray | No
     focal = np.broadcast_to(np.asarray(focal_px, dtype=float), (F,))
     use_head = head_body is not None and head_xn is not None
     cap = tuning.truncate_sigmas**2  # each cost truncated at this many sigmas
+    # the world's up in each frame's camera axes, for the tilt's cost
+    up_cam = None if up_world is None or lean_nll is None or lean_weight <= 0 else \
+        np.einsum("fij,j->fi", Rc, np.asarray(up_world, dtype=float))
     sols_R = np.full((F, 2, 3, 3), np.nan)
     sols_t = np.full((F, 2, 3), np.nan)
     cost = np.full((F, 2), np.inf)
@@ -323,6 +349,8 @@ def pnp_poses(template: np.ndarray, xn: np.ndarray, R_cam_world: np.ndarray | No
                     c += min((e_m / head_sigma_m) ** 2, cap)
             if legs_xn is not None:
                 c += _knee_cost(R, t, legs_xn[f], knee_sigma_m, tuning)
+            if up_cam is not None:
+                c += min(2.0 * lean_weight * float(lean_nll((R.T @ up_cam[f])[None])[0]), cap)
             sols_R[f, k], sols_t[f, k] = R, t
             cost[f, k] = c
     ok = np.isfinite(cost).any(axis=1)
@@ -452,7 +480,7 @@ def _rodrigues(w: np.ndarray) -> np.ndarray:
 def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0: np.ndarray, t0: np.ndarray,
                   options: RootOptions = RootOptions(), R_cam_world: np.ndarray | None = None, *,
                   head_body: np.ndarray | None = None, head_xn: np.ndarray | None = None,
-                  max_nfev: int = 50) -> TorsoFit:
+                  up_world: np.ndarray | None = None, lean_nll=None, max_nfev: int = 50) -> TorsoFit:
     """Refine the torso shape and every pose together by minimising reprojection error.
 
     Residuals, all dimensionless or in pixels:
@@ -471,7 +499,11 @@ def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0
       ``head_body`` puts it in the torso frame, in metres at its depth, over
       ``options.head_sigma_m``: seen from the front the torso's own points
       hardly tell its turn (a width shrinks with the cosine of the turn),
-      while the head, in front of them, moves sideways with its sine.
+      while the head, in front of them, moves sideways with its sine;
+    - where the world's up is known (``up_world``) and ``lean_nll`` given (a
+      smooth function of the up in the torso frame, (n, 3) -> (n,) negative
+      log likelihood, 0 at its least), per posed frame
+      ``sqrt(2 lean_weight nll)``: the learned prior on the torso's tilt.
 
     Frames PnP could not place start from :func:`_initial_poses`; frames
     with fewer than 3 torso points stay unposed.
@@ -520,6 +552,9 @@ def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0
     acc_w = 1.0 / options.accel_sigma_m
     if not np.isfinite(options.accel_sigma_m):
         trip = trip[:0]
+    use_lean = up_world is not None and lean_nll is not None and options.lean_weight > 0
+    lean_f = np.arange(n) if use_lean else np.zeros(0, int)
+    up_cam = np.einsum("fij,j->fi", Rcf, np.asarray(up_world, dtype=float)) if use_lean else np.zeros((0, 3))
 
     def unpack(x):
         rv = x[: 3 * n].reshape(n, 3)
@@ -541,9 +576,14 @@ def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0
         acc = (D[trip] - 2 * D[trip + 1] + D[trip + 2]) * acc_w
         Hc = np.einsum("fij,j->fi", R[head_f], head_b) + tt[head_f]
         head = np.sum((_project(Hc) - head_target) * head_perp, axis=-1, keepdims=True) * head_scale
-        return np.concatenate([r.ravel(), prior, turn.ravel(), acc.ravel(), head.ravel()])
+        if use_lean:
+            lean = np.sqrt(2.0 * options.lean_weight * np.maximum(lean_nll(np.einsum("fji,fj->fi", R, up_cam)), 0.0)
+                           + 1e-12)
+        else:
+            lean = np.zeros(0)
+        return np.concatenate([r.ravel(), prior, turn.ravel(), acc.ravel(), head.ravel(), lean])
 
-    n_rows = 2 * n_obs + 18 + 3 * len(pair) + 3 * len(trip) + len(head_f)
+    n_rows = 2 * n_obs + 18 + 3 * len(pair) + 3 * len(trip) + len(head_f) + len(lean_f)
     sparsity = lil_matrix((n_rows, n_par), dtype=np.int8)
     rows = np.arange(n_obs)
     for c in range(3):
@@ -565,6 +605,9 @@ def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0
     for i, f in enumerate(head_f):
         sparsity[base + i, 3 * f: 3 * f + 3] = 1
         sparsity[base + i, 3 * n + 3 * f: 3 * n + 3 * f + 3] = 1
+    base += len(head_f)
+    for i, f in enumerate(lean_f):
+        sparsity[base + i, 3 * f: 3 * f + 3] = 1
     # rotations as small turns from the start, R = R0 exp([w]x): a torso facing the camera is half a turn
     # from the camera's axes, where a rotation vector of the pose itself is singular and the solver stalls
     R_start = np.ascontiguousarray(R0[frames])
@@ -752,7 +795,8 @@ def _stationary(cams: CameraTrack) -> bool:
 
 def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | None = None,
                      options: RootOptions = RootOptions(), *, floor: tuple[np.ndarray, float] | None = None,
-                     scene_points: np.ndarray | None = None) -> RootResult:
+                     scene_points: np.ndarray | None = None, pose_prior=None,
+                     up_hint: np.ndarray | None = None) -> RootResult:
     """Reconstruct the torso in the world in metres (see the module docstring).
 
     ``floor``: optional floor plane (normal, d) in the cameras' world and
@@ -761,6 +805,12 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
     unknown units, the scale comes from the floor and the pelvis height when a
     floor is known (measured to be the more reliable of the two, see
     BENCHMARKS.md), else from the trajectory-basis search; both are reported.
+
+    ``pose_prior`` (:class:`artraj.core.pose_prior.PosePrior` with a torso
+    table): the learned prior on the torso's tilt, used where the world's up
+    is known: the cameras' own, ``up_hint`` (found elsewhere, say from the
+    scene's vertical lines; world axes), or the floor's normal, in which case
+    the torso is fitted a second time once the floor is found.
     """
     F = kp.n_frames
     tuning = options.tuning
@@ -777,15 +827,34 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
     if all(j in kp.joints for j in ("l_knee", "l_ankle", "r_knee", "r_ankle")):
         legs = normalized_keypoints(cams, kp, ("l_hip", "l_knee", "l_ankle", "r_hip", "r_knee", "r_ankle"))[0]
         legs_xn = legs.reshape(F, 2, 3, 2)
-    R0, t0, _ = pnp_poses(template, xn, Rc, min_points=options.min_points, focal_px=focal,
-                          head_body=head_body, head_xn=head_xn, legs_xn=legs_xn,
-                          knee_sigma_m=options.knee_sigma_m,
-                          head_sigma_m=options.head_sigma_m, turn_sigma_rad=options.turn_sigma_rad,
-                          rigid_sigma_m=options.rigid_sigma_m, tuning=options.tuning)
+    use_lean = pose_prior is not None and options.lean_weight > 0 and \
+        getattr(pose_prior, "log_torso_up", None) is not None
     ba_options = options
     if _stationary(cams) and not np.isfinite(options.accel_sigma_m):
         ba_options = replace(options, accel_sigma_m=options.stationary_accel_sigma_m)
-    fit = bundle_adjust(template, xn, focal, R0, t0, ba_options, Rc, head_body=head_body, head_xn=head_xn)
+
+    def fit_torso(template, head_body, up, start=None):
+        """PnP's choice (or ``start``'s poses) then the bundle adjustment; ``up``: for the tilt's prior."""
+        lean = use_lean and up is not None
+        if start is None:
+            R0, t0, _ = pnp_poses(template, xn, Rc, min_points=options.min_points, focal_px=focal,
+                                  head_body=head_body, head_xn=head_xn, legs_xn=legs_xn,
+                                  knee_sigma_m=options.knee_sigma_m,
+                                  head_sigma_m=options.head_sigma_m, turn_sigma_rad=options.turn_sigma_rad,
+                                  rigid_sigma_m=options.rigid_sigma_m, up_world=up if lean else None,
+                                  lean_nll=(lambda u: pose_prior.nll_torso_up(sagittal_up(u))) if lean else None,
+                                  lean_weight=options.lean_weight, tuning=options.tuning)
+        else:
+            R0, t0 = start
+        smooth = pose_prior.torso_up_smooth() if lean else None
+        return bundle_adjust(template, xn, focal, R0, t0, ba_options, Rc, head_body=head_body, head_xn=head_xn,
+                             up_world=up if lean else None,
+                             lean_nll=(lambda u: smooth(sagittal_up(u))) if lean else None)
+
+    up_known = cams.up_world if cams.up_world is not None else up_hint
+    lean_up_source = None if up_known is None or not use_lean else ("cameras" if cams.up_world is not None
+                                                                     else "hint")
+    fit = fit_torso(template, head_body, up_known)
     proportions = None
     if options.fit_proportions and not _torso_given(skeleton):
         proportions = subject_proportions(kp, cams, fit, definition, options.height_m, tuning)
@@ -794,17 +863,25 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
             grow = proportions["template"][3, 1] / template[3, 1]
             template = proportions["template"]
             head_body = head_point(template, definition, options.height_m)
-            fit = bundle_adjust(template, xn, focal, fit.R, fit.t * grow, ba_options, Rc, head_body=head_body,
-                                head_xn=head_xn)
+            fit = fit_torso(template, head_body, up_known, start=(fit.R, fit.t * grow))
     posed = fit.posed & cams.valid
     frames = np.flatnonzero(posed)
     if len(frames) < 2:
         raise ValueError(f"the torso could be posed in {len(frames)} of {F} frames; "
                          f"it needs at least {options.min_points} torso keypoints in two frames or more")
     D, C = camera_offsets(fit, cams)
-    floor_est = None
     if floor is None and scene_points is not None and len(scene_points):
         floor = find_floor(scene_points, torso_up(fit, cams), C[frames], tuning=tuning)
+    if floor is not None and up_known is None and use_lean:
+        # the floor's normal is the up: the torso again, with its tilt's prior
+        up_known, lean_up_source = np.asarray(floor[0], dtype=float), "floor"
+        fit = fit_torso(template, head_body, up_known)
+        posed = fit.posed & cams.valid
+        frames = np.flatnonzero(posed)
+        if len(frames) < 2:
+            raise ValueError(f"the torso could be posed in {len(frames)} of {F} frames")
+        D, C = camera_offsets(fit, cams)
+    floor_est = None
     if floor is not None:
         leg = _leg_length(skeleton, options.height_m)
         # the pelvis stands at that height only when the torso is upright (not crouching, bending, lying):
@@ -876,6 +953,7 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
         "shape_m": [[r(v) for v in p] for p in S],
         "torso_lengths_m": {k: r(v) for k, v in lengths.items()},
         "up_world": [r(v) for v in up],
+        "lean_prior_up": lean_up_source,
         "frontal_or_back_frames": _frontal_or_back(fit, posed, tuning.facing_max_angle_deg),
         "torso_proportions": None if proportions is None else {
             k: r(v, 4) for k, v in zip(("spine", "hip_width", "shoulder_width"), proportions["ratio"])},

@@ -26,7 +26,10 @@ a floor plane was found among the structure-from-motion points in
 ``RUN/sfm/``), ``reprojection_rms_px`` and ``reprojection_inlier_rms_px``,
 ``posed_frames``, ``filled_frames`` (frames filled from the trajectory basis),
 ``shape_m`` (the fitted torso in its body frame), ``torso_lengths_m``,
-``up_world``, ``cameras_source`` (the cameras file read), ``seconds``,
+``up_world``, ``lean_prior_up`` (where the up that the learned prior on the
+torso's lean used came from: cameras, hint (the scene's vertical lines) or
+floor; null when it was off or no up was known), ``cameras_source`` (the
+cameras file read), ``seconds``,
 ``skeleton_given_m`` (the lengths skeleton.json gave), and in an old-layout
 folder only, the old stage's ``cameras_written_sha256`` and
 ``skeleton_written_sha256``, kept so that its files stay recognised.
@@ -36,6 +39,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import time
 from dataclasses import dataclass, replace
 from enum import StrEnum
@@ -86,6 +90,10 @@ class Config:
                                            "where the keypoints sit on the body: auto (from keypoints2d.json's "
                                            "detector record; joint-centres when there is none), or as named "
                                            "(default auto)")
+    lean_weight: float = option(1.0, "weight of the learned prior on the torso's tilt from the world's up, used "
+                                     "where the up is known (docs/root.md); 0 turns it off (default 1)")
+    prior_file: Path | None = option(None, "the learned prior with the torso's tilt (default: the one shipped, "
+                                           "artraj/core/data/pose_prior.npz)", metavar="FILE")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -195,6 +203,10 @@ def run_stage(config: Config, run_dir: Path) -> Path:
     """Run the root stage on a run folder; returns the root.json written. ``config.height_m`` None: not
     given (``ASSUMED_HEIGHT_M`` assumed, and said so with its uncertainty)."""
     height_m, floor, up, keypoints = config.height_m, config.floor, config.up, config.keypoints
+    if not math.isfinite(config.lean_weight) or config.lean_weight < 0:
+        from .errors import InputError
+
+        raise InputError(f"option --lean-weight: {config.lean_weight}: expected a finite number >= 0")
     from .checks import root_stage
 
     height_given = height_m is not None
@@ -238,13 +250,22 @@ def run_stage(config: Config, run_dir: Path) -> Path:
     height_info = _height_record(given, height_m, height_given, run.skeleton)
 
     points = scene_points(run.root) if floor == "auto" else None
+    pose_prior = None
+    if config.lean_weight > 0:
+        from .prior import load_prior
+
+        pose_prior = load_prior(config.prior_file)
+        if pose_prior.log_torso_up is None:
+            log.warning("root: %s has no table of the torso's tilt (built before it was added): the tilt's prior "
+                        "is off; rebuild it with `artraj prior build`", config.prior_file or "the prior")
+            pose_prior = None
     t0 = time.perf_counter()
     try:
         definition = keypoint_definition(run.keypoints2d, keypoints)
         options = RootOptions(height_m=height_m, definition=definition,
                               rigid_sigma_m=0.0 if definition == "joint-centres" else 0.03,
-                              fit_proportions=height_given)
-        result = reconstruct_root(cams, kp, skeleton, options, scene_points=points)
+                              fit_proportions=height_given, lean_weight=config.lean_weight)
+        result = reconstruct_root(cams, kp, skeleton, options, scene_points=points, pose_prior=pose_prior)
     except ValueError as e:
         raise InputError(f"{run.keypoints2d}: {e}") from None
     diag = result.diagnostics
@@ -257,6 +278,22 @@ def run_stage(config: Config, run_dir: Path) -> Path:
                          "floor" if diag.get("floor_world") is not None else "spine")
     if cams.up_world is None and result.scale.method == "stationary" and up in ("auto", "lines"):
         result = _up_from_scene_lines(run, cams, kp, result, up)
+        if pose_prior is not None and diag["up_source"] == "vanishing-point":
+            # the up is known now: the torso again, with the prior on its tilt, its fitted lengths kept
+            fitted = Skeleton(lengths_m=np.array([result.lengths_m.get(j, np.nan) if given is None or
+                                                  not np.isfinite(given[i]) else given[i]
+                                                  for i, j in enumerate(JOINTS)]))
+            up_lines = np.asarray(diag["up_world"], dtype=float)
+            try:
+                again = reconstruct_root(cams, kp, fitted, options, pose_prior=pose_prior, up_hint=up_lines)
+            except ValueError as e:
+                raise InputError(f"{run.keypoints2d}: {e}") from None
+            keep = {k: diag[k] for k in ("up_world", "up_source", "up_lines", "torso_proportions")}
+            result = replace(again, cameras=replace(again.cameras, up_world=up_lines))
+            diag = result.diagnostics
+            diag.update(keep)
+            diag["keypoint_definition"] = definition
+            diag["height"] = height_info
     seconds = time.perf_counter() - t0
 
     diag["cameras_source"] = cams_path.name

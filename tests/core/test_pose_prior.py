@@ -114,3 +114,42 @@ def test_learned_prior_beats_the_hand_set_rules_on_another_subject():
 def test_learned_needs_a_prior():
     with pytest.raises(ValueError, match="needs a pose_prior"):
         default_options(PriorKind.LEARNED)
+
+
+def test_torso_tilt_table():
+    # bodies standing upright, some leaning 30 degrees forward: the up in the torso frame is +y or
+    # tilted back towards -z (a torso leaning forward sees the world's up behind its spine)
+    X = _standing(300, np.random.default_rng(3))
+    lean = np.radians(30)
+    R = np.array([[1, 0, 0], [0, np.cos(lean), -np.sin(lean)], [0, np.sin(lean), np.cos(lean)]])  # about x
+    bent = X.copy()
+    bent[:100] = (X[:100] - X[:100, J["pelvis"]][:, None]) @ R.T + X[:100, J["pelvis"]][:, None]
+    prior = PosePrior.fit([bent], n_grid=600, n_parent=100, n_up=30)
+    upright = np.array([[0, 1.0, 0]])
+    leaning = np.array([[0, np.cos(lean), -np.sin(lean)]])
+    lying = np.array([[0, 0, 1.0]])
+    assert prior.nll_torso_up(upright)[0] < 0.5 and prior.nll_torso_up(upright)[0] < prior.nll_torso_up(leaning)[0]
+    assert prior.nll_torso_up(leaning)[0] < prior.nll_torso_up(lying)[0] - 3
+    # left and right pooled: leaning left costs what leaning right does
+    side = np.array([[np.sin(0.3), np.cos(0.3), 0], [-np.sin(0.3), np.cos(0.3), 0]])
+    # the smooth version follows the table and is continuous (the lattice's nearest point is not
+    # mirror-symmetric, so the sides are compared on it)
+    f = prior.torso_up_smooth()
+    a, b = f(side)
+    assert abs(a - b) < 0.15
+    np.testing.assert_allclose(f(np.vstack([upright, leaning, lying])), prior.nll_torso_up(
+        np.vstack([upright, leaning, lying])), atol=0.6)
+    t = np.radians(np.linspace(0, 60, 61))
+    path = f(np.stack([np.zeros_like(t), np.cos(t), np.sin(t)], -1))
+    assert np.abs(np.diff(path)).max() < 0.5
+    # round trip, and a file built before the table loads without it
+    header, arrays = prior.to_arrays()
+    np.testing.assert_allclose(PosePrior.from_arrays(header, arrays).nll_torso_up(leaning),
+                               prior.nll_torso_up(leaning), atol=0.01)
+    old = PosePrior.from_arrays({k: v for k, v in header.items() if k != "torso_up"},
+                                {k: v for k, v in arrays.items() if k != "torso_up"})
+    assert old.log_torso_up is None
+    with pytest.raises(ValueError, match="no torso table"):
+        old.nll_torso_up(upright)
+    with pytest.raises(ValueError, match="torso table of shape"):
+        PosePrior.from_arrays(header, {**arrays, "torso_up": arrays["torso_up"][:-1]})

@@ -24,9 +24,10 @@ def axes(X):
     return np.stack([x, y, np.cross(x, y)], -1)
 
 
-def facing_scene(yaw_deg=35.0, F=120, noise_px=3.0, rigid_m=0.005, seed=0, distance=4.0):
+def facing_scene(yaw_deg=35.0, F=120, noise_px=3.0, rigid_m=0.005, seed=0, distance=4.0, pitch_deg=0.0):
     """A MediaPipe-like torso and nose (the detector's definitions) ``distance`` m before a still camera,
-    turned ``yaw_deg`` from it and swaying; keypoint noise plus millimetres of non-rigidity.
+    turned ``yaw_deg`` from it and swaying, bent forward by ``pitch_deg`` at the pelvis; keypoint noise
+    plus millimetres of non-rigidity.
     Returns the camera (world = camera frame, x right, y down), keypoints and the true torso points."""
     rng = np.random.default_rng(seed)
     S = torso_template(None, HEIGHT, MEDIAPIPE)
@@ -39,7 +40,8 @@ def facing_scene(yaw_deg=35.0, F=120, noise_px=3.0, rigid_m=0.005, seed=0, dista
     R = (Rotation.from_euler("x", -15, degrees=True).as_matrix()[None]
          @ np.einsum("ij,fjk->fik", base, Rotation.from_euler("y", yaw[:, None]).as_matrix()))
     pos = np.stack([0.2 * np.sin(t), 0.1 + 0.02 * np.sin(3 * t), distance + 0.3 * np.sin(0.5 * t)], -1)
-    pts = np.concatenate([S, head[None]])
+    pts = np.concatenate([S, head[None]]) @ Rotation.from_euler("x", pitch_deg, degrees=True).as_matrix().T
+    S = pts[:6]
     Xb = pts[None] + rng.normal(scale=rigid_m, size=(F, 7, 3))
     X = np.einsum("fij,fnj->fni", R, Xb) + pos[:, None]
     K = np.array([[1500.0, 0, 540], [0, 1500.0, 960], [0, 0, 1]])
@@ -106,3 +108,44 @@ def test_unknown_definition_is_a_clear_error():
     cams, kp, _ = facing_scene(F=10)
     with pytest.raises(ValueError, match="definition 'openpose'"):
         reconstruct_root(cams, kp, None, RootOptions(definition="openpose"))
+
+
+def test_tilt_prior_with_a_known_up_undoes_the_frontal_tilt():
+    # seen from the front, a torso leaning towards the camera and one leaning away project alike; with a
+    # detector's non-rigidity (3 cm) the points no longer pin the tilt down and it drifts (about 20 degrees
+    # here). With the world's up known, the learned prior on the tilt holds it (the subject is upright).
+    from dataclasses import replace
+
+    from artraj.pipeline.prior import load_prior
+
+    cams, kp, X = facing_scene(0.0, noise_px=4.0)
+    up = Rotation.from_euler("x", -15, degrees=True).as_matrix() @ np.array([0, -1.0, 0])  # the scene's up
+    opts = RootOptions(definition="mediapipe", rigid_sigma_m=0.03)
+    without = orientation_errors(reconstruct_root(cams, kp, None, opts), X)
+    res = reconstruct_root(replace(cams, up_world=up), kp, None, opts, pose_prior=load_prior())
+    with_prior = orientation_errors(res, X)
+    assert np.median(without) > 15.0  # the bias this is about
+    assert np.median(with_prior) < 8.0, np.median(with_prior)
+    assert res.diagnostics["lean_prior_up"] == "cameras"
+    # with the weight at 0 (or no prior) nothing changes
+    off = reconstruct_root(replace(cams, up_world=up), kp, None, replace(opts, lean_weight=0.0),
+                           pose_prior=load_prior())
+    np.testing.assert_allclose(orientation_errors(off, X), without, atol=1e-9)
+
+
+def test_tilt_prior_keeps_a_bent_torso_bent():
+    # a torso bent 40 degrees forward, seen from the side-front: the prior prefers upright, but the images
+    # (the torso's points and the head in front of them) say otherwise and must win
+    from dataclasses import replace
+
+    from artraj.pipeline.prior import load_prior
+
+    cams, kp, X = facing_scene(35.0, pitch_deg=40.0)
+    up = Rotation.from_euler("x", -15, degrees=True).as_matrix() @ np.array([0, -1.0, 0])
+    opts = RootOptions(definition="mediapipe", rigid_sigma_m=0.0)
+    without = orientation_errors(reconstruct_root(cams, kp, None, opts), X)
+    with_prior = orientation_errors(reconstruct_root(replace(cams, up_world=up), kp, None, opts,
+                                                     pose_prior=load_prior()), X)
+    assert np.median(without) < 8.0
+    assert np.mean(with_prior > 45) == 0.0 and np.median(with_prior) < np.median(without) + 3.0, \
+        (np.median(with_prior), np.median(without))

@@ -171,6 +171,25 @@ def test_bad_height_is_a_clear_error(run_dir, capsys):
     assert "--height-m" in capsys.readouterr().err
 
 
+def test_bad_lean_weight_and_prior_file_are_clear_errors(run_dir, capsys, tmp_path):
+    assert main(["root", str(run_dir), "--lean-weight", "-1"]) == 2
+    assert "--lean-weight" in capsys.readouterr().err
+    bad = tmp_path / "nope.npz"
+    assert main(["root", str(run_dir), "--prior-file", str(bad)]) == 2
+    assert str(bad) in capsys.readouterr().err
+    assert not (run_dir / "root.json").exists()
+
+
+def test_tilt_prior_is_recorded(run_dir):
+    # the sample's cameras are metric with their up: the tilt's prior uses it, and says so
+    assert json.loads((run_dir / "cameras.json").read_text()).get("up_world") is not None
+    assert main(["root", str(run_dir)]) == 0
+    diag = json.loads((run_dir / "root.json").read_text())["diagnostics"]
+    assert diag["up_source"] == "given" and diag["lean_prior_up"] == "cameras"
+    assert main(["root", str(run_dir), "--lean-weight", "0"]) == 0
+    assert json.loads((run_dir / "root.json").read_text())["diagnostics"]["lean_prior_up"] is None
+
+
 def test_stationary_up_from_the_frames_vertical_lines(tmp_path):
     """The root stage's up for a still camera: from RUN/frames's vertical lines (Pose2Sim's cam02 and its
     calibration), recorded as such, instead of the leaning mean spine."""
