@@ -56,6 +56,9 @@ def compute(settings: Settings, out: Output) -> dict:
     clips = DEFAULT_CLIPS[:1] if quick else DEFAULT_CLIPS
     kinds = [CameraKind.STATIONARY_FAR, CameraKind.ORBIT90] if quick else list(CameraKind)
     frames = 60 if quick else 150
+    from artraj.pipeline.prior import load_prior
+
+    prior = load_prior()  # the stage's default: the learned prior on the torso's lean, where the up is known
     rows = []
     given_all, height_all, floor_all, basis_all, orient_all, flips = [], [], [], [], [], [0, 0]
     for clip, start in clips:
@@ -72,7 +75,8 @@ def compute(settings: Settings, out: Output) -> dict:
             t0 = time.perf_counter()
             rel = []
             for skel in (Skeleton(lengths_m=bone_lengths_from_positions(X)), None):
-                r = reconstruct_root(scene.cameras, scene.keypoints, skel, RootOptions(height_m=height))
+                r = reconstruct_root(scene.cameras, scene.keypoints, skel, RootOptions(height_m=height),
+                                     pose_prior=prior)
                 rel.append(np.linalg.norm(r.motion.positions_world - truth, axis=-1).ravel() / dist)
             ang = _orientation_error_deg(r.motion.positions_world, truth)
             orient_all.append(ang)
@@ -83,7 +87,8 @@ def compute(settings: Settings, out: Output) -> dict:
             T = scene.cameras.T_cam_world.copy()
             T[:, :3, 3] /= UNIT_M
             cams = CameraTrack(scene.cameras.intrinsics, T, "unknown")
-            r = reconstruct_root(cams, scene.keypoints, None, RootOptions(height_m=height), floor=(UP_WORLD, 0.0))
+            r = reconstruct_root(cams, scene.keypoints, None, RootOptions(height_m=height), floor=(UP_WORLD, 0.0),
+                                 pose_prior=prior)
             fl = r.diagnostics["floor_scale"]["value"] / UNIT_M - 1
             bs = r.diagnostics["trajectory_basis_scale"]["value"]
             bs = np.nan if bs is None else bs / UNIT_M - 1
@@ -102,7 +107,7 @@ def compute(settings: Settings, out: Output) -> dict:
     for name, opts in (("with_proportions", RootOptions(fit_proportions=True)),
                        ("without", RootOptions(fit_proportions=False))):
         c0 = time.process_time()
-        reconstruct_root(long.cameras, long.keypoints, None, opts)
+        reconstruct_root(long.cameras, long.keypoints, None, opts, pose_prior=prior)
         cpu[name] = time.process_time() - c0
     summary = {"given_rel": float(np.median(np.concatenate(given_all))),
                "height_rel": float(np.median(np.concatenate(height_all))),
