@@ -56,7 +56,7 @@ import numpy as np
 
 from .camera import CameraTrack
 from .rig import HINGES, ROTATED, Rig, fit_rotations, parent_indices, rest_offsets, rig_positions
-from .skeleton import JOINTS, PARENTS
+from .skeleton import JOINTS, MIRROR, PARENTS
 from .tracks import Keypoints2D, Motion, json_number
 
 
@@ -95,6 +95,10 @@ class SmoothingOptions:
     sigma_link_m: float = 5e-5  # tie of the auxiliary joint points to the forward kinematics, metres
     sigma_hinge_rad: float = 0.05  # knee and elbow: off-hinge part of their rotation, radians
     sigma_length_m: float = 0.01  # prior of each bone length to its estimate from the input, metres
+    # rigid: one length for each left-right pair of bones (hips, shoulders, arms, forearms, thighs, shanks), as
+    # in a body; False: all 14 bones free (the left and right estimates then drift apart where one side is seen
+    # worse)
+    symmetric_lengths: bool = True
     sigma_rotation_rad: float = 1.0  # weak prior of each rotation to its start (fixes a straight limb's twist)
     # rigid: Gauss-Newton steps after each reweighting of the jerk, at most (one gives the same result as
     # converging each re-solve, in fewer steps)
@@ -372,8 +376,11 @@ class _Kinematics:
     frame's callback only hands over its precomputed rows.
     """
 
-    def __init__(self, offsets_m: np.ndarray, sigma_link_m: float, sigma_hinge_rad: float) -> None:
+    def __init__(self, offsets_m: np.ndarray, sigma_link_m: float, sigma_hinge_rad: float,
+                 tie: np.ndarray | None = None) -> None:
         par = parent_indices()
+        # (14, n): the bone lengths from the n length unknowns (identity: one per bone)
+        self.tie = np.eye(len(JOINTS) - 1) if tie is None else np.asarray(tie, dtype=float)
         self.bones = np.arange(1, len(JOINTS))
         self.parent = par[1:]
         self.slot = np.array([ROTATED.index(JOINTS[p]) for p in self.parent])  # rotation of each bone's parent
@@ -403,9 +410,11 @@ class _Kinematics:
 
     def residuals(self, X: np.ndarray, R: np.ndarray, L: np.ndarray, want_jacobians: bool):
         """Residuals (F, n_rows) and, if asked, the Jacobians in R (F, 10, n_rows, 3) and L (F, n_rows, 14),
-        from the points (F, 15, 3), the rotations (F, 10, 3, 3) and the lengths (14,); the Jacobians in the
-        points are the constant ``HX``."""
+        from the points (F, 15, 3), the rotations (F, 10, 3, 3) and the length unknowns (n,), the bone
+        lengths being ``tie @ L`` (the Jacobian in L is then (F, n_rows, n)); the Jacobians in the points
+        are the constant ``HX``."""
         F, nb = len(X), len(self.bones)
+        L = self.tie @ L
         o = L[:, None] * self.dirs  # (14, 3) offsets in the parent's frame
         Rp = R[:, self.slot]  # (F, 14, 3, 3)
         Ro = np.einsum("fbij,bj->fbi", Rp, o)
@@ -429,7 +438,7 @@ class _Kinematics:
         d = -np.einsum("fbij,bj->fbi", Rp, self.dirs)
         for b in range(nb):
             HL[:, 3 * b:3 * b + 3, b] = d[:, b]
-        return e, HR, HL
+        return e, HR, HL @ self.tie
 
     def error(self, X: np.ndarray, R: np.ndarray, L: np.ndarray) -> float:
         """The kinematic factors' total error (what GTSAM's graph error adds for them) at these arrays."""
@@ -540,8 +549,9 @@ def smooth_motion(
         if limbs.joints != JOINTS:
             raise ValueError(f"the rigid graph needs the artraj15 joints {JOINTS} in that order, got {limbs.joints} "
                              "(rigid=False smooths any joint set)")
-        offsets, R0 = _rigid_start(limbs.positions_world, X0, lengths_m)
-        kin = _Kinematics(offsets, options.sigma_link_m, options.sigma_hinge_rad)
+        tie = length_tie(options.symmetric_lengths)
+        offsets, R0 = _rigid_start(limbs.positions_world, X0, lengths_m, tie)
+        kin = _Kinematics(offsets, options.sigma_link_m, options.sigma_hinge_rad, tie)
         X0 = rig_positions(X0[:, 0], R0, offsets, parent_indices())
         _add_rigid(graph, kin_graph, values, kin, offsets, R0, F, options)
     for f in range(F):
@@ -667,11 +677,11 @@ def smooth_motion(
             if options.rigid:
                 slots = {key(f, j): (f, j) for f in range(F) for j in range(J)}
                 slots.update({_rotation_key(f, k): (f, J + k) for f in range(F) for k in range(len(ROTATED))})
-                sigma, cov_L = _marginals(graph, result, F, J, slots, J + len(ROTATED), {_LENGTH_KEY(): J - 1})
+                sigma, cov_L = _marginals(graph, result, F, J, slots, J + len(ROTATED), {_LENGTH_KEY(): tie.shape[1]})
             else:
                 sigma = marginal_sigma_m(graph, result, F, J)
         if options.rigid:
-            rig, X, rigid_diag = _rigid_result(result, X, offsets, F, cov_L)
+            rig, X, rigid_diag = _rigid_result(result, X, offsets, F, cov_L, tie)
         error_final = graph.error(result)
     seconds = time.perf_counter() - t0
     diagnostics = {
@@ -722,14 +732,31 @@ def _LENGTH_KEY() -> int:  # noqa: N802
     return gtsam.symbol("l", 0)
 
 
-def _rigid_start(positions: np.ndarray, filled: np.ndarray, lengths_m: np.ndarray):
+def length_tie(symmetric: bool) -> np.ndarray:
+    """(14, n) 0/1 matrix from the n length unknowns of the rigid graph to the bones of JOINTS[1:]: one
+    unknown per left-right pair of bones (and per middle bone) when ``symmetric``, else the identity."""
+    bones = JOINTS[1:]
+    if not symmetric:
+        return np.eye(len(bones))
+    groups = list(dict.fromkeys(min(b, MIRROR[b]) for b in bones))
+    tie = np.zeros((len(bones), len(groups)))
+    for i, b in enumerate(bones):
+        tie[i, groups.index(min(b, MIRROR[b]))] = 1.0
+    return tie
+
+
+def _rigid_start(positions: np.ndarray, filled: np.ndarray, lengths_m: np.ndarray, tie: np.ndarray):
     """The (15, 3) rest offsets and (F, 15, 3, 3) start rotations.
 
     Offsets from ``lengths_m`` where given, else the input's median bone
-    lengths (:func:`artraj.core.rig.rest_offsets`); rotations fitted to the input
-    positions (gaps slerped) with the root where ``filled`` puts it.
+    lengths (:func:`artraj.core.rig.rest_offsets`), each tied group of bones
+    (``tie``, :func:`length_tie`) then scaled to its group's mean length;
+    rotations fitted to the input positions (gaps slerped) with the root
+    where ``filled`` puts it.
     """
     offsets = rest_offsets(positions, lengths_m)
+    L = np.linalg.norm(offsets[1:], axis=1)
+    offsets[1:] *= (tie @ (tie.T @ L / tie.sum(axis=0)) / L)[:, None]
     known = np.where(np.all(np.isfinite(positions), axis=-1, keepdims=True), positions, np.nan)
     known[:, 0] = filled[:, 0]
     R0 = fit_rotations(known, offsets)
@@ -743,10 +770,13 @@ def _add_rigid(graph, kin_graph, values, kin: _Kinematics, offsets: np.ndarray, 
     import gtsam
 
     J = len(JOINTS)
-    L0 = np.linalg.norm(offsets[1:], axis=1)
+    # the tied groups' lengths (offsets are already equal within a group); a group of n bones has n
+    # estimates, so its prior is theirs combined: sigma_length_m / sqrt(n)
+    count = kin.tie.sum(axis=0)
+    L0 = kin.tie.T @ np.linalg.norm(offsets[1:], axis=1) / count
     values.insert(_LENGTH_KEY(), L0)
-    graph.add(gtsam.PriorFactorVector(_LENGTH_KEY(), L0, gtsam.noiseModel.Isotropic.Sigma(J - 1,
-                                                                                          options.sigma_length_m)))
+    graph.add(gtsam.PriorFactorVector(_LENGTH_KEY(), L0,
+                                      gtsam.noiseModel.Diagonal.Sigmas(options.sigma_length_m / np.sqrt(count))))
     rot_noise = gtsam.noiseModel.Isotropic.Sigma(3, options.sigma_rotation_rad)
     kin_noise = kin.noise()
     cols = [JOINTS.index(n) for n in ROTATED]
@@ -778,31 +808,33 @@ def _exp_so3(w: np.ndarray) -> np.ndarray:
     return np.eye(3) + a * K + b * K @ K
 
 
-def _retract_onto_skeleton(values, arrays, delta, offsets: np.ndarray, F: int):
+def _retract_onto_skeleton(values, arrays, delta, offsets: np.ndarray, F: int, tie: np.ndarray):
     """``values.retract(delta)`` with every joint point then reset to the forward kinematics of the new
-    root, rotations and lengths, and its arrays (as :func:`_rig_arrays`, from the values' ``arrays``).
+    root, rotations and lengths (bone lengths ``tie @`` the length unknowns), and its arrays (as
+    :func:`_rig_arrays`, from the values' ``arrays``).
 
     The rotations' matrices are retracted here as GTSAM does (R Exp(w), to rounding) rather than read
     back from the values, which costs more than the rest.
     """
     J, K = len(JOINTS), len(ROTATED)
     out = values.retract(delta)
-    d = delta.vector()  # in key order: the lengths l0 (J - 1), the rotations r (frame-major), the points x
-    w = d[J - 1:J - 1 + 3 * F * K].reshape(F, K, 3)
+    nl = tie.shape[1]
+    d = delta.vector()  # in key order: the length unknowns l0 (nl), the rotations r (frame-major), the points x
+    w = d[nl:nl + 3 * F * K].reshape(F, K, 3)
     R = np.zeros((F, J, 3, 3))
     cols = [JOINTS.index(n) for n in ROTATED]
     R[:, cols] = arrays[1] @ _exp_so3(w)
     dirs = offsets[1:] / np.linalg.norm(offsets[1:], axis=1, keepdims=True)
-    L = out.atVector(_LENGTH_KEY())
+    lv = out.atVector(_LENGTH_KEY())
     off = np.zeros_like(offsets)
-    off[1:] = L[:, None] * dirs
+    off[1:] = (tie @ lv)[:, None] * dirs
     keys_x, _ = _rig_keys(F)
     root = np.array([out.atPoint3(ks[0]) for ks in keys_x])
     X = rig_positions(root, R, off, parent_indices())
     for f, ks in enumerate(keys_x):
         for j in range(1, J):
             out.update(ks[j], X[f, j])
-    return out, (X, R[:, cols], L)
+    return out, (X, R[:, cols], lv)
 
 
 #: a rigid Gauss-Newton step that raises the error is halved at most this many times, then the solve stops
@@ -850,7 +882,7 @@ def _solve_on_skeleton(graph, kin_graph, kin: _Kinematics, values, arrays, order
             lin.push_back(kin_graph.linearize(values))
         delta = lin.optimize(ordering)
         for _ in range(_STEP_HALVINGS + 1):
-            trial, trial_arrays = _retract_onto_skeleton(values, arrays, delta, offsets, F)
+            trial, trial_arrays = _retract_onto_skeleton(values, arrays, delta, offsets, F, kin.tie)
             new_error = total_error(trial, trial_arrays)
             if new_error <= error:
                 break
@@ -864,11 +896,14 @@ def _solve_on_skeleton(graph, kin_graph, kin: _Kinematics, values, arrays, order
     return values, n, arrays
 
 
-def _rigid_result(result, X_points: np.ndarray, offsets: np.ndarray, F: int, cov_L: np.ndarray | None):
+def _rigid_result(result, X_points: np.ndarray, offsets: np.ndarray, F: int, cov_L: np.ndarray | None,
+                  tie: np.ndarray):
     """The solved rig, its forward-kinematics positions (F, 15, 3) and the rigid diagnostics; ``cov_L``: the
-    lengths' marginal covariance (None: no length sigmas)."""
+    length unknowns' marginal covariance (None: no length sigmas), ``tie``: the bones' lengths from them."""
     dirs = offsets[1:] / np.linalg.norm(offsets[1:], axis=1, keepdims=True)
-    L = result.atVector(_LENGTH_KEY())
+    L = tie @ result.atVector(_LENGTH_KEY())
+    if cov_L is not None:
+        cov_L = tie @ cov_L @ tie.T
     off = np.zeros_like(offsets)
     off[1:] = L[:, None] * dirs
     par = parent_indices()

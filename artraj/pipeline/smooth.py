@@ -64,20 +64,24 @@ class Config:
     free_points: bool = option(False, "smooth free 3-D points with soft bone lengths (--sigma-bone-m) instead of "
                                       "the rigid skeleton (joint rotations, one length per bone); motion.json then "
                                       "has no rotations")
+    asymmetric_lengths: bool = option(False, "rigid skeleton: a length for each bone, left and right apart, instead "
+                                             "of one for each left-right pair (hips, shoulders, upper arms, "
+                                             "forearms, thighs, shanks)")
 
     def smoothing_options(self) -> SmoothingOptions:
         """The core's options (its other fields at their defaults); a value it refuses is an InputError."""
         from .errors import InputError
 
         # the core's field for each flag that is not named after it, so that a refusal names the flag
-        renamed = {"sigma_jerk_mps3": "--sigma-jerk", "marginals": "--no-marginals", "rigid": "--free-points"}
+        renamed = {"sigma_jerk_mps3": "--sigma-jerk", "marginals": "--no-marginals", "rigid": "--free-points",
+                   "symmetric_lengths": "--asymmetric-lengths"}
         try:
             return SmoothingOptions(smoothing=self.smoothing, sigma_px=self.sigma_px,
                                     sigma_jerk_mps3=self.sigma_jerk, jerk_huber_k=self.jerk_huber_k,
                                     jerk_reweights=self.jerk_reweights, huber_k=self.huber_k,
                                     prior_noise_factor=self.prior_noise_factor, sigma_bone_m=self.sigma_bone_m,
                                     sigma_prior_m=self.sigma_prior_m, marginals=not self.no_marginals,
-                                    rigid=not self.free_points)
+                                    rigid=not self.free_points, symmetric_lengths=not self.asymmetric_lengths)
         except ValueError as e:
             message = str(e)
             field = message.split("=", 1)[0].strip()

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from artraj.core.camera import CameraTrack
-from artraj.core.skeleton import JOINTS, LIMB_JOINTS, bone_lengths_from_positions
+from artraj.core.skeleton import JOINTS, LIMB_JOINTS, PARENTS, bone_lengths_from_positions
 from artraj.core.smoothing import (
     SmoothingOptions,
     frame_noise_m,
@@ -30,7 +30,9 @@ LIMBS = [JOINTS.index(j) for j in LIMB_JOINTS]
 #: These tests start from the truth plus noise rather than a limb result: a weak prior, and a jerk sigma
 #: near this walk's own (the default, 14 m/s^3 with Huber reweighting, is tighter, to halve the limb
 #: stage's jitter).
-WEAK = SmoothingOptions(sigma_prior_m=0.1, sigma_jerk_mps3=60.0)
+#: The truth's own lengths are given, and this CMU skeleton is not symmetric (upper arms 240 and 252 mm):
+#: one length per bone, not per left-right pair.
+WEAK = SmoothingOptions(sigma_prior_m=0.1, sigma_jerk_mps3=60.0, symmetric_lengths=False)
 #: The same on free 3-D points with soft bone lengths (rigid=False), the graph before the rigid skeleton.
 FREE = SmoothingOptions(sigma_prior_m=0.1, sigma_jerk_mps3=60.0, rigid=False)
 
@@ -316,7 +318,6 @@ def test_keypoints_where_the_camera_is_null_are_refused(run_dir, capsys):
 
 def test_rigid_graph_keeps_one_length_per_bone_and_its_rotations_give_the_positions(scene):
     """The default graph: root pose, joint rotations and one length per bone (artraj.core.rig)."""
-    from artraj.core.skeleton import PARENTS
 
     truth = scene.motion.positions_world
     noisy = _noisy(scene, sigma_m=0.01)
@@ -345,3 +346,56 @@ def test_rigid_graph_keeps_one_length_per_bone_and_its_rotations_give_the_positi
     for upper, lower, h in HINGES:
         off = np.linalg.norm(R[:, JOINTS.index(lower)] @ h - R[:, JOINTS.index(upper)] @ h, axis=-1)
         assert off.max() < 0.2, (upper, lower)
+
+
+def test_left_and_right_bones_share_one_length_by_default(scene):
+    """The default rigid graph ties each left-right pair of bones (artraj.core.smoothing.length_tie). Given
+    lengths that disagree left to right by +-3 cm (as a noisy limb result's medians do), the fitted pairs
+    are equal and come back near the truth's pair means; with the pairs apart, some stay more than 1 cm apart."""
+    from artraj.core.skeleton import MIRROR
+    from artraj.core.smoothing import length_tie
+
+    tie = length_tie(True)
+    assert tie.shape == (14, 8) and np.all(tie.sum(axis=1) == 1)
+    truth = scene.motion.positions_world
+    lengths = bone_lengths_from_positions(truth)
+    given = lengths.copy()
+    for j, name in enumerate(JOINTS):
+        if name.startswith("l_"):
+            given[j] += 0.03
+            given[JOINTS.index(MIRROR[name])] -= 0.03
+    noisy = _noisy(scene, sigma_m=0.01)
+    opts = SmoothingOptions(sigma_prior_m=0.03)
+    res = smooth_motion(noisy, scene.cameras, scene.keypoints, given, opts)
+    L, d = res.rig.lengths_m, res.diagnostics["bone_lengths_m"]
+    pairs = [(JOINTS.index(n), JOINTS.index(MIRROR[n])) for n in JOINTS if n.startswith("l_")]
+    assert len(pairs) == 6
+    for left, right in pairs:
+        assert abs(L[left] - L[right]) < 1e-9
+        assert d[JOINTS[left]] == d[JOINTS[right]]
+        assert abs(res.rig.length_sigma_m[left] - res.rig.length_sigma_m[right]) < 1e-12
+        # the truth's pair mean to within 1.5 cm (the given lengths were 3 cm off on each side)
+        assert abs(L[left] - 0.5 * (lengths[left] + lengths[right])) < 0.015, JOINTS[left]
+    X = res.motion.positions_world
+    par = [JOINTS.index(PARENTS[j]) for j in JOINTS[1:]]
+    bone = np.linalg.norm(X[:, 1:] - X[:, par], axis=-1)
+    assert np.abs(bone - L[1:]).max() < 1e-6  # the positions are the tied rig's forward kinematics
+    apart = smooth_motion(noisy, scene.cameras, scene.keypoints, given,
+                          SmoothingOptions(sigma_prior_m=0.03, symmetric_lengths=False, marginals=False))
+    assert max(abs(apart.rig.lengths_m[a] - apart.rig.lengths_m[b]) for a, b in pairs) > 0.01
+
+
+def test_stage_writes_equal_left_and_right_lengths(run_dir):
+    """motion.json's rig: the left and right bones of a pair have one length (to 1e-6 m, its rounding);
+    --asymmetric-lengths gives each bone its own."""
+    from artraj.core.skeleton import MIRROR
+    from artraj.pipeline.formats import read_motion_rig
+
+    run = RunFolder(run_dir)
+    left = [n for n in JOINTS if n.startswith("l_")]
+    assert main(["smooth", str(run_dir), "--no-marginals"]) == 0
+    L = read_motion_rig(run.motion).lengths_m
+    assert max(abs(L[JOINTS.index(n)] - L[JOINTS.index(MIRROR[n])]) for n in left) <= 1e-6
+    assert main(["smooth", str(run_dir), "--no-marginals", "--asymmetric-lengths"]) == 0
+    L = read_motion_rig(run.motion).lengths_m
+    assert max(abs(L[JOINTS.index(n)] - L[JOINTS.index(MIRROR[n])]) for n in left) > 1e-4
