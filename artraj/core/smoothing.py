@@ -2,7 +2,8 @@
 
 By default (``SmoothingOptions.rigid``) the graph is over a rigid skeleton
 (:mod:`artraj.core.rig`): the root's pose, a ``Rot3`` per joint with children and
-one length per bone (a shared vector, ``L(0)``), with the joint points
+one length per bone, the left and right bones of a pair sharing one
+(``symmetric_lengths``; a shared vector, ``L(0)``), with the joint points
 below kept as auxiliary variables tied to the forward kinematics
 (:class:`_Kinematics`), solved by Gauss-Newton steps each followed by a
 retraction onto the skeleton (:func:`_solve_on_skeleton`); see
@@ -90,14 +91,14 @@ class SmoothingOptions:
     relative_error_tol: float = 1e-4
     marginals: bool = True
     # Rigid skeleton (the default): the graph is over the root's pose and the joint rotations with one
-    # length per bone (see the module docstring); False: free 3-D points with soft bone lengths.
+    # length per bone or bone pair (see the module docstring); False: free 3-D points with soft bone lengths.
     rigid: bool = True
     sigma_link_m: float = 5e-5  # tie of the auxiliary joint points to the forward kinematics, metres
     sigma_hinge_rad: float = 0.05  # knee and elbow: off-hinge part of their rotation, radians
     sigma_length_m: float = 0.01  # prior of each bone length to its estimate from the input, metres
-    # rigid: one length for each left-right pair of bones (hips, shoulders, arms, forearms, thighs, shanks), as
-    # in a body; False: all 14 bones free (the left and right estimates then drift apart where one side is seen
-    # worse)
+    # rigid: one length for each left-right pair of bones (hips, shoulders, upper arms, forearms, thighs,
+    # shanks), as in a body, 8 unknowns; False: 14, one per bone (a side seen worse then drifts from the other
+    # by centimetres, docs/smoothing.md)
     symmetric_lengths: bool = True
     sigma_rotation_rad: float = 1.0  # weak prior of each rotation to its start (fixes a straight limb's twist)
     # rigid: Gauss-Newton steps after each reweighting of the jerk, at most (one gives the same result as
@@ -360,8 +361,8 @@ class _Kinematics:
 
     Keys: the frame's 15 joint points ``X``, the rotations ``R_world_j`` of
     the joints in :data:`artraj.core.rig.ROTATED` (GTSAM ``Rot3``, retracted as
-    ``R Exp(w)``), and the one bone-length vector ``L`` (14, metres) shared by
-    all frames. Residual, whitened by ``sigma_link_m`` and ``sigma_hinge_rad``:
+    ``R Exp(w)``), and the one length vector ``L`` (metres) shared by all
+    frames, the 14 bone lengths being ``tie @ L`` (:func:`length_tie`). Residual, whitened by ``sigma_link_m`` and ``sigma_hinge_rad``:
 
     - per bone j with parent p: ``X_j - X_p - R_p (L_j u_j)``, u_j the unit
       rest direction (3 rows each): the points are the forward kinematics;
@@ -726,7 +727,7 @@ def _rig_keys(F: int) -> tuple[list, list]:
 
 
 def _LENGTH_KEY() -> int:  # noqa: N802
-    """GTSAM key of the bone-length vector (14, metres): ``L(0)``."""
+    """GTSAM key of the length vector (metres; the bones' lengths are ``tie @`` it): ``L(0)``."""
     import gtsam
 
     return gtsam.symbol("l", 0)
@@ -790,7 +791,7 @@ def _add_rigid(graph, kin_graph, values, kin: _Kinematics, offsets: np.ndarray, 
 
 
 def _rig_arrays(values, F: int):
-    """The points (F, 15, 3), the rotations of ROTATED (F, 10, 3, 3) and the lengths (14,) in the values."""
+    """The points (F, 15, 3), the rotations of ROTATED (F, 10, 3, 3) and the length unknowns in the values."""
     keys_x, keys_r = _rig_keys(F)
     X = np.array([[values.atPoint3(k) for k in ks] for ks in keys_x])
     R = np.array([[values.atRot3(k).matrix() for k in ks] for ks in keys_r])

@@ -1,7 +1,8 @@
 """``artraj smooth RUN``: the smoothing factor graph (GTSAM) on the limb stage's output.
 
 By default the graph is over the rigid skeleton (the root's pose, the joint
-rotations and one length per bone, :mod:`artraj.core.smoothing`), and
+rotations and one length per bone, left and right bones sharing one unless
+``--asymmetric-lengths``, :mod:`artraj.core.smoothing`), and
 ``motion.json`` also carries the skeleton (rest offsets, length sigmas) and
 every frame's joint rotations; ``--free-points`` smooths free 3-D points
 with soft bone lengths instead (the graph before issue 21).
@@ -62,8 +63,8 @@ class Config:
                                        "frame-to-frame noise; 0 = always --sigma-prior-m (default %(default)g)")
     no_marginals: bool = option(False, "skip the marginal standard deviations")
     free_points: bool = option(False, "smooth free 3-D points with soft bone lengths (--sigma-bone-m) instead of "
-                                      "the rigid skeleton (joint rotations, one length per bone); motion.json then "
-                                      "has no rotations")
+                                      "the rigid skeleton (joint rotations, one length per bone or pair); "
+                                      "motion.json then has no rotations")
     asymmetric_lengths: bool = option(False, "rigid skeleton: a length for each bone, left and right apart, instead "
                                              "of one for each left-right pair (hips, shoulders, upper arms, "
                                              "forearms, thighs, shanks)")
