@@ -65,6 +65,8 @@ class Config:
     free_points: bool = option(False, "smooth free 3-D points with soft bone lengths (--sigma-bone-m) instead of "
                                       "the rigid skeleton (joint rotations, one length per bone or pair); "
                                       "motion.json then has no rotations")
+    sigma_length_m: float = option(_D.sigma_length_m, "rigid skeleton: prior of each bone length to its given "
+                                                      "length, metres (default %(default)g)")
     asymmetric_lengths: bool = option(False, "rigid skeleton: a length for each bone, left and right apart, instead "
                                              "of one for each left-right pair (hips, shoulders, upper arms, "
                                              "forearms, thighs, shanks)")
@@ -82,7 +84,8 @@ class Config:
                                     jerk_reweights=self.jerk_reweights, huber_k=self.huber_k,
                                     prior_noise_factor=self.prior_noise_factor, sigma_bone_m=self.sigma_bone_m,
                                     sigma_prior_m=self.sigma_prior_m, marginals=not self.no_marginals,
-                                    rigid=not self.free_points, symmetric_lengths=not self.asymmetric_lengths)
+                                    rigid=not self.free_points, symmetric_lengths=not self.asymmetric_lengths,
+                                    sigma_length_m=self.sigma_length_m)
         except ValueError as e:
             message = str(e)
             field = message.split("=", 1)[0].strip()

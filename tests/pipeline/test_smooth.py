@@ -241,6 +241,8 @@ def test_bad_input_exits_2_and_writes_nothing(run_dir, capsys):
     assert "smoothing" in capsys.readouterr().err
     assert main(["smooth", str(run_dir), "--sigma-jerk", "-1"]) == 2  # the core's sigma_jerk_mps3: the flag named
     assert "option --sigma-jerk: sigma_jerk_mps3=-1.0" in capsys.readouterr().err
+    assert main(["smooth", str(run_dir), "--sigma-length-m", "0"]) == 2
+    assert "option --sigma-length-m: sigma_length_m=0.0" in capsys.readouterr().err
     assert not run.motion.exists()
     assert main(["smooth", str(run_dir)]) == 0
     run.motion_limbs.unlink()  # motion.json is smoothed: it must not become the limb input
@@ -333,7 +335,8 @@ def test_rigid_graph_keeps_one_length_per_bone_and_its_rotations_give_the_positi
     assert np.all((res.rig.length_sigma_m[1:] > 1e-4) & (res.rig.length_sigma_m[1:] < 0.01))
     # No rigid artraj15 skeleton fits this motion capture exactly (its spine bends by 4 cm): the rig
     # fitted to the truth itself is 13.7 mm off. The graph ends near that floor from 1 cm of noise per
-    # coordinate (measured 19.0 mm; the free graph 15.4), with the jitter removed
+    # coordinate (measured 19.5 mm with the pairs tied, 19.0 one length per bone; the free graph 15.4),
+    # with the jitter removed
     from artraj.core.rig import fit_rotations, parent_indices, rest_offsets, rig_positions
     off = rest_offsets(truth, lengths)
     floor = _err_mm(rig_positions(truth[:, 0], fit_rotations(truth, off), off, parent_indices()), truth)
