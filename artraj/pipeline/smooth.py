@@ -1,7 +1,8 @@
 """``artraj smooth RUN``: the smoothing factor graph (GTSAM) on the limb stage's output.
 
 By default the graph is over the rigid skeleton (the root's pose, the joint
-rotations and one length per bone, :mod:`artraj.core.smoothing`), and
+rotations and one length per bone, left and right bones sharing one unless
+``--asymmetric-lengths``, :mod:`artraj.core.smoothing`), and
 ``motion.json`` also carries the skeleton (rest offsets, length sigmas) and
 every frame's joint rotations; ``--free-points`` smooths free 3-D points
 with soft bone lengths instead (the graph before issue 21).
@@ -62,22 +63,29 @@ class Config:
                                        "frame-to-frame noise; 0 = always --sigma-prior-m (default %(default)g)")
     no_marginals: bool = option(False, "skip the marginal standard deviations")
     free_points: bool = option(False, "smooth free 3-D points with soft bone lengths (--sigma-bone-m) instead of "
-                                      "the rigid skeleton (joint rotations, one length per bone); motion.json then "
-                                      "has no rotations")
+                                      "the rigid skeleton (joint rotations, one length per bone or pair); "
+                                      "motion.json then has no rotations")
+    sigma_length_m: float = option(_D.sigma_length_m, "rigid skeleton: prior of each bone length to its given "
+                                                      "length, metres (default %(default)g)")
+    asymmetric_lengths: bool = option(False, "rigid skeleton: a length for each bone, left and right apart, instead "
+                                             "of one for each left-right pair (hips, shoulders, upper arms, "
+                                             "forearms, thighs, shanks)")
 
     def smoothing_options(self) -> SmoothingOptions:
         """The core's options (its other fields at their defaults); a value it refuses is an InputError."""
         from .errors import InputError
 
         # the core's field for each flag that is not named after it, so that a refusal names the flag
-        renamed = {"sigma_jerk_mps3": "--sigma-jerk", "marginals": "--no-marginals", "rigid": "--free-points"}
+        renamed = {"sigma_jerk_mps3": "--sigma-jerk", "marginals": "--no-marginals", "rigid": "--free-points",
+                   "symmetric_lengths": "--asymmetric-lengths"}
         try:
             return SmoothingOptions(smoothing=self.smoothing, sigma_px=self.sigma_px,
                                     sigma_jerk_mps3=self.sigma_jerk, jerk_huber_k=self.jerk_huber_k,
                                     jerk_reweights=self.jerk_reweights, huber_k=self.huber_k,
                                     prior_noise_factor=self.prior_noise_factor, sigma_bone_m=self.sigma_bone_m,
                                     sigma_prior_m=self.sigma_prior_m, marginals=not self.no_marginals,
-                                    rigid=not self.free_points)
+                                    rigid=not self.free_points, symmetric_lengths=not self.asymmetric_lengths,
+                                    sigma_length_m=self.sigma_length_m)
         except ValueError as e:
             message = str(e)
             field = message.split("=", 1)[0].strip()
