@@ -810,7 +810,7 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
     table): the learned prior on the torso's tilt, used where the world's up
     is known: the cameras' own, ``up_hint`` (found elsewhere, say from the
     scene's vertical lines; world axes), or the floor's normal, in which case
-    the torso is fitted a second time once the floor is found.
+    the first fit is bundle-adjusted again with it once the floor is found.
     """
     F = kp.n_frames
     tuning = options.tuning
@@ -832,6 +832,9 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
     ba_options = options
     if _stationary(cams) and not np.isfinite(options.accel_sigma_m):
         ba_options = replace(options, accel_sigma_m=options.stationary_accel_sigma_m)
+    # the prior was learned on motion capture's joint centres: all of the lean for those; a detector's
+    # torso frame leans sideways where they do not, so only its forward lean is read (sagittal_up)
+    lean_part = (lambda u: u) if definition.name == "joint-centres" else sagittal_up
 
     def fit_torso(template, head_body, up, start=None):
         """PnP's choice (or ``start``'s poses) then the bundle adjustment; ``up``: for the tilt's prior."""
@@ -842,14 +845,14 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
                                   knee_sigma_m=options.knee_sigma_m,
                                   head_sigma_m=options.head_sigma_m, turn_sigma_rad=options.turn_sigma_rad,
                                   rigid_sigma_m=options.rigid_sigma_m, up_world=up if lean else None,
-                                  lean_nll=(lambda u: pose_prior.nll_torso_up(sagittal_up(u))) if lean else None,
+                                  lean_nll=(lambda u: pose_prior.nll_torso_up(lean_part(u))) if lean else None,
                                   lean_weight=options.lean_weight, tuning=options.tuning)
         else:
             R0, t0 = start
         smooth = pose_prior.torso_up_smooth() if lean else None
         return bundle_adjust(template, xn, focal, R0, t0, ba_options, Rc, head_body=head_body, head_xn=head_xn,
                              up_world=up if lean else None,
-                             lean_nll=(lambda u: smooth(sagittal_up(u))) if lean else None)
+                             lean_nll=(lambda u: smooth(lean_part(u))) if lean else None)
 
     up_known = cams.up_world if cams.up_world is not None else up_hint
     lean_up_source = None if up_known is None or not use_lean else ("cameras" if cams.up_world is not None
@@ -873,9 +876,10 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
     if floor is None and scene_points is not None and len(scene_points):
         floor = find_floor(scene_points, torso_up(fit, cams), C[frames], tuning=tuning)
     if floor is not None and up_known is None and use_lean:
-        # the floor's normal is the up: the torso again, with its tilt's prior
+        # the floor's normal is the up: the first fit refined with the lean's prior (its planar-flip choice
+        # kept: choosing the twins again from PnP was worse on the development renders, docs/root.md)
         up_known, lean_up_source = np.asarray(floor[0], dtype=float), "floor"
-        fit = fit_torso(template, head_body, up_known)
+        fit = fit_torso(template, head_body, up_known, start=(fit.R, fit.t))
         posed = fit.posed & cams.valid
         frames = np.flatnonzero(posed)
         if len(frames) < 2:
