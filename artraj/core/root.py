@@ -480,7 +480,8 @@ def _rodrigues(w: np.ndarray) -> np.ndarray:
 def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0: np.ndarray, t0: np.ndarray,
                   options: RootOptions = RootOptions(), R_cam_world: np.ndarray | None = None, *,
                   head_body: np.ndarray | None = None, head_xn: np.ndarray | None = None,
-                  up_world: np.ndarray | None = None, lean_nll=None, max_nfev: int = 50) -> TorsoFit:
+                  up_world: np.ndarray | None = None, lean_nll=None, fix_shape: bool = False,
+                  max_nfev: int = 50) -> TorsoFit:
     """Refine the torso shape and every pose together by minimising reprojection error.
 
     Residuals, all dimensionless or in pixels:
@@ -504,6 +505,8 @@ def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0
       smooth function of the up in the torso frame, (n, 3) -> (n,) negative
       log likelihood, 0 at its least), per posed frame
       ``sqrt(2 lean_weight nll)``: the learned prior on the torso's tilt.
+
+    ``fix_shape``: the shape stays ``template`` (only the poses move).
 
     Frames PnP could not place start from :func:`_initial_poses`; frames
     with fewer than 3 torso points stay unposed.
@@ -543,7 +546,8 @@ def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0
     sigma_obs = np.sqrt(1.0 + (options.rigid_sigma_m * f_obs / z0[obs_f]) ** 2)
     scale = (f_obs / sigma_obs)[:, None]
     n_obs = len(obs_f)
-    n_par = 6 * n + 18
+    n_shape = 0 if fix_shape else 18
+    n_par = 6 * n + n_shape
     Rcf = np.ascontiguousarray(Rc[frames])
     gap = np.diff(frames).astype(float)
     pair = np.flatnonzero(gap <= options.tuning.bridge_gaps_frames)  # consecutive frames (small gaps bridged)
@@ -559,7 +563,7 @@ def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0
     def unpack(x):
         rv = x[: 3 * n].reshape(n, 3)
         tt = x[3 * n: 6 * n].reshape(n, 3)
-        S = x[6 * n:].reshape(6, 3)
+        S = template if fix_shape else x[6 * n:].reshape(6, 3)
         return rv, tt, S
 
     def residuals(x):
@@ -567,7 +571,7 @@ def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0
         R = R_start @ _rodrigues(rv)
         Xc = np.einsum("fij,fj->fi", R[obs_f], S[obs_j]) + tt[obs_f]
         r = (_project(Xc) - target) * scale
-        prior = (S - template).ravel() / options.shape_sigma_m
+        prior = np.zeros(0) if fix_shape else (S - template).ravel() / options.shape_sigma_m
         Rw = np.einsum("fji,fjk->fik", Rcf, R)
         M = np.einsum("fji,fjk->fik", Rw[pair], Rw[pair + 1])  # the turn between frames
         # sin(angle) times the axis: the rotation vector's first order, cheaper than its logarithm
@@ -583,17 +587,18 @@ def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0
             lean = np.zeros(0)
         return np.concatenate([r.ravel(), prior, turn.ravel(), acc.ravel(), head.ravel(), lean])
 
-    n_rows = 2 * n_obs + 18 + 3 * len(pair) + 3 * len(trip) + len(head_f) + len(lean_f)
+    n_rows = 2 * n_obs + n_shape + 3 * len(pair) + 3 * len(trip) + len(head_f) + len(lean_f)
     sparsity = lil_matrix((n_rows, n_par), dtype=np.int8)
     rows = np.arange(n_obs)
     for c in range(3):
         for k in range(2):
             sparsity[2 * rows + k, 3 * obs_f + c] = 1
             sparsity[2 * rows + k, 3 * n + 3 * obs_f + c] = 1
-            sparsity[2 * rows + k, 6 * n + 3 * obs_j + c] = 1
-    for i in range(18):
+            if not fix_shape:
+                sparsity[2 * rows + k, 6 * n + 3 * obs_j + c] = 1
+    for i in range(n_shape):
         sparsity[2 * n_obs + i, 6 * n + i] = 1
-    base = 2 * n_obs + 18
+    base = 2 * n_obs + n_shape
     for i, f in enumerate(pair):
         for c in range(3):
             sparsity[base + 3 * i + c, 3 * f: 3 * f + 6] = 1
@@ -611,7 +616,7 @@ def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0
     # rotations as small turns from the start, R = R0 exp([w]x): a torso facing the camera is half a turn
     # from the camera's axes, where a rotation vector of the pose itself is singular and the solver stalls
     R_start = np.ascontiguousarray(R0[frames])
-    x0 = np.concatenate([np.zeros(3 * n), t0[frames].ravel(), template.ravel()])
+    x0 = np.concatenate([np.zeros(3 * n), t0[frames].ravel(), np.zeros(0) if fix_shape else template.ravel()])
     # Huber (in pixels) acts on every row; the prior and smoothness rows are
     # in units of their sigmas and stay well inside the threshold.
     # lsmr's default tolerances give steps too rough for this problem (it stalls, then stops on max_nfev);
@@ -836,7 +841,7 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
     # torso frame leans sideways where they do not, so only its forward lean is read (sagittal_up)
     lean_part = (lambda u: u) if definition.name == "joint-centres" else sagittal_up
 
-    def fit_torso(template, head_body, up, start=None):
+    def fit_torso(template, head_body, up, start=None, fix_shape=False):
         """PnP's choice (or ``start``'s poses) then the bundle adjustment; ``up``: for the tilt's prior."""
         lean = use_lean and up is not None
         if start is None:
@@ -851,7 +856,7 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
             R0, t0 = start
         smooth = pose_prior.torso_up_smooth() if lean else None
         return bundle_adjust(template, xn, focal, R0, t0, ba_options, Rc, head_body=head_body, head_xn=head_xn,
-                             up_world=up if lean else None,
+                             up_world=up if lean else None, fix_shape=fix_shape,
                              lean_nll=(lambda u: smooth(lean_part(u))) if lean else None)
 
     up_known = cams.up_world if cams.up_world is not None else up_hint
@@ -879,7 +884,9 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
         # the floor's normal is the up: the first fit refined with the lean's prior (its planar-flip choice
         # kept: choosing the twins again from PnP was worse on the development renders, docs/root.md)
         up_known, lean_up_source = np.asarray(floor[0], dtype=float), "floor"
-        fit = fit_torso(template, head_body, up_known, start=(fit.R, fit.t))
+        # the shape as fitted: the prior is on the poses (a per-frame prior would otherwise outweigh the
+        # shape's one prior and squeeze a torso seen only side-on)
+        fit = fit_torso(fit.shape, head_body, up_known, start=(fit.R, fit.t), fix_shape=True)
         posed = fit.posed & cams.valid
         frames = np.flatnonzero(posed)
         if len(frames) < 2:

@@ -49,6 +49,7 @@ factor is GTSAM's ``TriangulationFactorCal3_S2`` (a known camera, one
 
 from __future__ import annotations
 
+import logging
 import time
 from contextlib import contextmanager, nullcontext
 from dataclasses import asdict, dataclass
@@ -59,6 +60,8 @@ from .camera import CameraTrack
 from .rig import HINGES, ROTATED, Rig, fit_rotations, parent_indices, rest_offsets, rig_positions
 from .skeleton import JOINTS, MIRROR, PARENTS
 from .tracks import Keypoints2D, Motion, json_number
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -505,6 +508,12 @@ def _reprojection_rms_px(cameras: CameraTrack, kp: Keypoints2D, X: np.ndarray, u
     return float(np.sqrt(np.mean(err**2))) if len(err) else float("nan")
 
 
+#: a rigid graph's bone length that ends outside this range of its start (the input's estimate) is one the
+#: images cannot support (a torso seen edge-on lets a width shrink to nothing): it is held at its start
+#: and the graph solved again. No adult's bone is half or twice the length its height gives.
+LENGTH_RANGE = (0.5, 2.0)
+
+
 def smooth_motion(
     limbs: Motion,
     cameras: CameraTrack,
@@ -513,6 +522,9 @@ def smooth_motion(
     options: SmoothingOptions = SmoothingOptions(),
 ) -> SmoothingResult:
     """Smooth the limb stage's motion with the factor graph of this module.
+
+    On the rigid skeleton, a length unknown that ends outside :data:`LENGTH_RANGE` of its start is held
+    there and the graph solved once more; ``diagnostics["lengths_held"]`` names those bones.
 
     Args:
         limbs: (F, J, 3) limb-stage motion in metres (NaN where unknown; its
@@ -528,6 +540,33 @@ def smooth_motion(
         ``options.marginals``) and diagnostics (errors before and after,
         iterations, seconds, the options).
     """
+    result = _smooth(limbs, cameras, keypoints, lengths_m, options, None)
+    if not options.rigid:
+        return result
+    tie = length_tie(options.symmetric_lengths)
+    start = _start_lengths(limbs.positions_world, np.asarray(lengths_m, dtype=float), tie)
+    end = tie.T @ np.array([result.diagnostics["bone_lengths_m"][n] for n in JOINTS[1:]]) / tie.sum(axis=0)
+    hold = (end < LENGTH_RANGE[0] * start) | (end > LENGTH_RANGE[1] * start)
+    if not hold.any():
+        result.diagnostics["lengths_held"] = []
+        return result
+    held = [n for n in JOINTS[1:] if hold[tie[JOINTS[1:].index(n)].argmax()]]
+    log.warning("smooth: %s left %.1f-%.1f times the input's length; held there and solved again",
+                ", ".join(held), *LENGTH_RANGE)
+    result = _smooth(limbs, cameras, keypoints, lengths_m, options, hold)
+    result.diagnostics["lengths_held"] = held
+    return result
+
+
+def _start_lengths(positions: np.ndarray, lengths_m: np.ndarray, tie: np.ndarray) -> np.ndarray:
+    """The length unknowns' start (as :func:`_rigid_start` makes it)."""
+    L = np.linalg.norm(rest_offsets(positions, lengths_m)[1:], axis=1)
+    return tie.T @ L / tie.sum(axis=0)
+
+
+def _smooth(limbs: Motion, cameras: CameraTrack, keypoints: Keypoints2D, lengths_m: np.ndarray,
+            options: SmoothingOptions, hold: np.ndarray | None) -> SmoothingResult:
+    """:func:`smooth_motion`'s graph and solve; ``hold``: (n,) length unknowns held at their start."""
     import gtsam
 
     t0 = time.perf_counter()
@@ -554,7 +593,7 @@ def smooth_motion(
         offsets, R0 = _rigid_start(limbs.positions_world, X0, lengths_m, tie)
         kin = _Kinematics(offsets, options.sigma_link_m, options.sigma_hinge_rad, tie)
         X0 = rig_positions(X0[:, 0], R0, offsets, parent_indices())
-        _add_rigid(graph, kin_graph, values, kin, offsets, R0, F, options)
+        _add_rigid(graph, kin_graph, values, kin, offsets, R0, F, options, hold)
     for f in range(F):
         for j in range(J):
             values.insert(key(f, j), gtsam.Point3(*X0[f, j]))
@@ -765,7 +804,7 @@ def _rigid_start(positions: np.ndarray, filled: np.ndarray, lengths_m: np.ndarra
 
 
 def _add_rigid(graph, kin_graph, values, kin: _Kinematics, offsets: np.ndarray, R0: np.ndarray, F: int,
-               options: SmoothingOptions) -> None:
+               options: SmoothingOptions, hold: np.ndarray | None = None) -> None:
     """Rotation and length variables with their weak priors (to graph), the per-frame kinematic factors (to
     kin_graph)."""
     import gtsam
@@ -776,8 +815,10 @@ def _add_rigid(graph, kin_graph, values, kin: _Kinematics, offsets: np.ndarray, 
     count = kin.tie.sum(axis=0)
     L0 = kin.tie.T @ np.linalg.norm(offsets[1:], axis=1) / count
     values.insert(_LENGTH_KEY(), L0)
-    graph.add(gtsam.PriorFactorVector(_LENGTH_KEY(), L0,
-                                      gtsam.noiseModel.Diagonal.Sigmas(options.sigma_length_m / np.sqrt(count))))
+    sigmas = options.sigma_length_m / np.sqrt(count)
+    if hold is not None:  # held: a tenth of a millimetre
+        sigmas = np.where(hold, 1e-4, sigmas)
+    graph.add(gtsam.PriorFactorVector(_LENGTH_KEY(), L0, gtsam.noiseModel.Diagonal.Sigmas(sigmas)))
     rot_noise = gtsam.noiseModel.Isotropic.Sigma(3, options.sigma_rotation_rad)
     kin_noise = kin.noise()
     cols = [JOINTS.index(n) for n in ROTATED]

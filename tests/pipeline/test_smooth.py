@@ -402,3 +402,27 @@ def test_stage_writes_equal_left_and_right_lengths(run_dir):
     assert main(["smooth", str(run_dir), "--no-marginals", "--asymmetric-lengths"]) == 0
     L = read_motion_rig(run.motion).lengths_m
     assert max(abs(L[JOINTS.index(n)] - L[JOINTS.index(MIRROR[n])]) for n in left) > 1e-4
+
+
+def test_a_length_the_images_would_collapse_is_held(scene):
+    # shoulder keypoints drawn on the neck in every frame: the reprojection alone would shrink the
+    # shoulders towards nothing; the graph holds them at the input's length and says so
+    from artraj.core.smoothing import LENGTH_RANGE
+
+    truth = scene.motion.positions_world
+    lengths = bone_lengths_from_positions(truth)
+    px = scene.keypoints.points_px.copy()
+    for side in ("l_shoulder", "r_shoulder"):
+        px[:, JOINTS.index(side)] = px[:, JOINTS.index("neck")]
+    kp = Keypoints2D(px, scene.keypoints.scores, scene.keypoints.image_size, scene.keypoints.fps,
+                     scene.keypoints.joints)
+    opts = SmoothingOptions(sigma_prior_m=0.1, sigma_jerk_mps3=60.0, sigma_length_m=0.1)
+    res = smooth_motion(_noisy(scene, 0.01), scene.cameras, kp, lengths, opts)
+    got = res.diagnostics["bone_lengths_m"]
+    assert set(res.diagnostics["lengths_held"]) >= {"l_shoulder", "r_shoulder"}
+    want = 0.5 * (lengths[JOINTS.index("l_shoulder")] + lengths[JOINTS.index("r_shoulder")])
+    assert LENGTH_RANGE[0] * want < got["l_shoulder"] == got["r_shoulder"] < LENGTH_RANGE[1] * want
+    assert abs(got["l_shoulder"] - want) < 0.005
+    # the clean keypoints hold nothing
+    clean = smooth_motion(_noisy(scene, 0.01), scene.cameras, scene.keypoints, lengths, opts)
+    assert clean.diagnostics["lengths_held"] == []
