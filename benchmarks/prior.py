@@ -252,6 +252,7 @@ class ScenePoint:
     seed: int | tuple[int, ...]
     methods: tuple[str, ...]
     prior_path: str | None  # pickled PosePrior for "learned"
+    learned_options: tuple[tuple[str, object], ...] = ()  # LimbOptions fields for "learned" (--learned-option)
 
 
 @functools.lru_cache(maxsize=8)
@@ -260,13 +261,31 @@ def _load_prior(path: str):
         return pickle.load(f)
 
 
-def _options(method: str, prior_path: str | None):
+def parse_learned_options(items: Sequence[str]) -> tuple[tuple[str, object], ...]:
+    """``KEY=VALUE`` strings (``--learned-option``) as LimbOptions fields: a number where it is one."""
+    from artraj.core.limbs import LimbOptions
+
+    names = set(LimbOptions.__dataclass_fields__)
+    out = []
+    for item in items:
+        key, sep, value = item.partition("=")
+        key = key.strip().replace("-", "_")
+        if not sep or key not in names:
+            raise InputError(f"--learned-option {item!r}: expected FIELD=VALUE, FIELD a LimbOptions field")
+        try:
+            out.append((key, float(value)))
+        except ValueError:
+            out.append((key, value.strip()))
+    return tuple(out)
+
+
+def _options(method: str, prior_path: str | None, learned_options: tuple = ()):
     if method == "none":
         return default_options(PriorKind.NONE)
     if method == "anatomical":
         return default_options(PriorKind.ANATOMICAL)
     if method == "learned":
-        return default_options(PriorKind("learned"), pose_prior=_load_prior(prior_path))
+        return default_options(PriorKind("learned"), pose_prior=_load_prior(prior_path), **dict(learned_options))
     raise ValueError(f"method={method!r} but expected one of {', '.join(METHODS)}")
 
 
@@ -286,7 +305,7 @@ def run_point(p: ScenePoint) -> dict:
         if method == "oracle":
             errors[method] = 1000 * float(np.nanmean(oracle(scene, lengths)[:, li]))
         else:
-            est, _ = reconstruct_limbs(scene.cameras, scene.keypoints, root, skel, _options(method, p.prior_path))
+            est, _ = reconstruct_limbs(scene.cameras, scene.keypoints, root, skel, _options(method, p.prior_path, p.learned_options))
             errors[method] = 1000 * mpjpe(est.positions_world, truth, li)
         seconds[method] = time.process_time() - t0
     return {"fold": p.fold, "family": p.family, "clip": p.clip, "start": p.start, "kind": p.kind.value,
@@ -336,7 +355,8 @@ def _corpus_dir(corpus: str | Path | None) -> tuple[Path, str | None]:
 
 def measure(quick: bool = False, seed: int = 0, *, corpus: str | Path | None = None, split: str | None = None,
             folds: int = K_FOLDS, jobs: int | None = None, methods: Sequence[str] | None = None,
-            windows_per_family: int | None = None, cache_dir: str | Path | None = None) -> dict:
+            windows_per_family: int | None = None, cache_dir: str | Path | None = None,
+            learned_options: Sequence[str] = ()) -> dict:
     """The benchmark's records (module docstring): every scene's errors, with the split, folds,
     windows, prior fits and corpus they came from (JSON-serialisable; :func:`render` draws the tables).
 
@@ -353,6 +373,9 @@ def measure(quick: bool = False, seed: int = 0, *, corpus: str | Path | None = N
     if bad:
         raise ValueError(f"methods {bad} but expected some of {', '.join(METHODS)}")
     notes = [note] if note else []
+    learned_opts = parse_learned_options(learned_options)
+    if learned_opts and "learned" in methods:
+        notes.append("learned with " + ", ".join(f"{k}={v}" for k, v in learned_opts))
     if "learned" in methods:
         why = learned_status()
         if why:
@@ -385,8 +408,9 @@ def measure(quick: bool = False, seed: int = 0, *, corpus: str | Path | None = N
                 X = by_name[w.clip].positions_world[w.start:w.start + frames]
                 for kind in kinds:
                     points.append(ScenePoint(fold.name, w.family, w.clip, w.start, kind, X, data.fps, frames, 0,
-                                             _seed(seed, w.clip, w.start, kind), methods, prior_path))
-        bench_points = [] if quick else _benchmark_points(methods, seed, fits[BENCH_ROW]["path"] if fits else None)
+                                             _seed(seed, w.clip, w.start, kind), methods, prior_path, learned_opts))
+        bench_points = [] if quick else _benchmark_points(methods, seed, fits[BENCH_ROW]["path"] if fits else None,
+                                                          learned_opts)
         records = pool_map(run_point, points + bench_points, jobs, cost=lambda p: p.frames * len(p.methods))
     corpus_records, bench_records = records[:len(points)], records[len(points):]
     wall = time.perf_counter() - t_start
@@ -414,6 +438,8 @@ def add_arguments(p) -> None:
     p.add_argument("--windows-per-family", type=int, default=None,
                    help=f"windows per family and fold (default {WINDOWS_PER_FAMILY})")
     p.add_argument("--cache-dir", type=Path, default=None, help="the corpus's cache of loaded clips")
+    p.add_argument("--learned-option", action="append", default=[], metavar="FIELD=VALUE",
+                   help="a LimbOptions field for the learned method, e.g. pair_prior=two-pass (repeatable)")
 
 
 def command_options(settings: Settings) -> list[str]:
@@ -425,6 +451,7 @@ def command_options(settings: Settings) -> list[str]:
         out.append(f"--methods {o['methods']}")
     if o.get("windows_per_family") is not None:
         out.append(f"--windows-per-family {o['windows_per_family']}")
+    out += [f"--learned-option {x}" for x in o.get("learned_option") or []]
     return out
 
 
@@ -433,7 +460,8 @@ def compute(settings: Settings, out: Output) -> dict:
     return measure(settings.quick, settings.seed, corpus=o.get("corpus"), split=o.get("split"),
                    folds=o.get("folds", K_FOLDS), jobs=settings.jobs,
                    methods=[m for m in o.get("methods", ",".join(METHODS)).split(",") if m],
-                   windows_per_family=o.get("windows_per_family"), cache_dir=o.get("cache_dir"))
+                   windows_per_family=o.get("windows_per_family"), cache_dir=o.get("cache_dir"),
+                   learned_options=o.get("learned_option") or ())
 
 
 BENCH_ROW = "benchmark clips"
@@ -469,14 +497,15 @@ def _fit_priors(data: Corpus, trains: dict[str, tuple[str, ...]], tmp: Path, job
     return {name: done[tuple(sorted(t, key=subject_key))] for name, t in trains.items()}
 
 
-def _benchmark_points(methods: tuple[str, ...], seed: int, prior_path: str | None) -> list[ScenePoint]:
+def _benchmark_points(methods: tuple[str, ...], seed: int, prior_path: str | None,
+                      learned_options: tuple = ()) -> list[ScenePoint]:
     """The limb benchmark's own scenes (its clips, windows and seed), as ``python -m benchmarks limbs``."""
     out = []
     for clip, start in DEFAULT_CLIPS:
         motion = load_mocap(SHIPPED_CLIPS / clip)
         for kind in CameraKind:
             out.append(ScenePoint(BENCH_ROW, "benchmark", clip, start, kind, motion.positions_world,
-                                  motion.fps, WINDOW_FRAMES, start, seed, methods, prior_path))
+                                  motion.fps, WINDOW_FRAMES, start, seed, methods, prior_path, learned_options))
     return out
 
 

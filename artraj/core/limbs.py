@@ -19,6 +19,7 @@ from .basis import dct_basis, outside_projector
 from .branch import BranchSolution, build_quadratic, flip_descent, solve_branches, viterbi_incumbent
 from .camera import CameraTrack
 from .candidates import Candidates, MissPolicy, ray_sphere_candidates
+from .pose_prior import PARTNER
 from .priors import (
     PriorKind,
     PriorTuning,
@@ -40,6 +41,14 @@ class Program(StrEnum):
 
     SEGMENTS = "segments"  # one sign per stretch between grazing frames, exact chain (default)
     FRAMES = "frames"  # one sign per frame, eq. 10-12 with the global basis (the paper's)
+
+
+class PairMode(StrEnum):
+    """Whether an upper arm's learned prior also depends on the other arm's choice (issue 19)."""
+
+    OFF = "off"  # each limb alone
+    SEQUENTIAL = "sequential"  # the second of a pair given the first's choice (the limb order)
+    TWO_PASS = "two-pass"  # then each again given the other's latest choice
 
 
 def default_program(prior: PriorKind) -> Program:
@@ -107,6 +116,11 @@ class LimbOptions:
         pose_prior: with ``prior="learned"``, the :class:`artraj.core.pose_prior.PosePrior`.
         learned_weight: scale of the learned prior's cost (m^2 per nat per m^2 of bone length).
         learned_limits: with the learned prior, also the hand-set joint limits.
+        pair_prior: with the learned prior, whether an upper arm's cost also depends on the other
+            one's chosen direction (:meth:`artraj.core.pose_prior.PosePrior.nll_pair`), for the bones
+            whose pair table the prior holds (the shipped one: the upper arms; a file built before
+            the tables: none, each limb alone). Default two passes (docs/prior.md).
+        pair_weight: scale of that cost against the bone's own learned cost.
         prior_tuning: the anatomical priors' limits, bands and sizes (:class:`artraj.core.priors.PriorTuning`).
         tuning: the stage's other tuned numbers (:class:`LimbTuning`).
     """
@@ -130,6 +144,8 @@ class LimbOptions:
     pose_prior: object | None = None
     learned_weight: float = 0.03
     learned_limits: bool = False
+    pair_prior: PairMode = PairMode.TWO_PASS
+    pair_weight: float = 1.0
     prior_tuning: PriorTuning = field(default_factory=PriorTuning)
     tuning: LimbTuning = field(default_factory=LimbTuning)
 
@@ -142,6 +158,7 @@ class LimbOptions:
         if self.program is None:
             object.__setattr__(self, "program", Program.FRAMES if paper else Program.SEGMENTS)
         object.__setattr__(self, "program", Program(self.program))  # "frames" as well as Program.FRAMES
+        object.__setattr__(self, "pair_prior", PairMode(self.pair_prior))
         if self.refine_k_fraction is None:
             object.__setattr__(self, "refine_k_fraction", 0.0 if paper else 0.25)
         if self.accel_weight_px is None:
@@ -303,6 +320,27 @@ class _ChildHinge:
         return out
 
 
+def _pair_costs(joint: str, cand: Candidates, body: np.ndarray, partner_rel: np.ndarray, radius: float,
+                opts: LimbOptions) -> tuple[np.ndarray, np.ndarray]:
+    """(F,) costs of the + and - candidates of an upper arm given its partner's chosen
+    direction ``partner_rel`` (F, 3, world; NaN where unknown): ``pair_weight * learned_weight * r^2``
+    times ``-log p(v | partner) + log p(v)`` (capped at the learned cap either way), less the smaller
+    of the two per frame, so a frame pays only for the candidate its partner makes less likely."""
+    prior, t = opts.pose_prior, opts.prior_tuning
+    F = cand.n_frames
+
+    def to_body(v: np.ndarray) -> np.ndarray:
+        return np.einsum("fij,fj->fi", body, v)
+
+    w = to_body(partner_rel)
+    c = [np.clip(prior.nll_pair(joint, to_body(cand.points(np.full(F, s))), w), -t.nll_cap, t.nll_cap)
+         for s in (1.0, -1.0)]
+    low = np.minimum(c[0], c[1])
+    scale = opts.pair_weight * opts.learned_weight * radius**2
+    ok = cand.observed & np.isfinite(low)
+    return tuple(np.where(ok, scale * (x - low), 0.0) for x in c)
+
+
 def _implied_costs(cand: Candidates, parent_world: np.ndarray, implied_world: np.ndarray, radius: float,
                    weight: float) -> tuple[np.ndarray, np.ndarray]:
     """(F,) costs of the + and - candidates of a wrist (ankle): ``weight * r^2`` for the one farther
@@ -447,6 +485,29 @@ def _length_from_rays(joint: str, cand: Candidates, anthropometric_m: float, opt
     return float(np.clip(np.percentile(need, opts.length_percentile), lo * anthropometric_m, hi * anthropometric_m))
 
 
+def _solve(joint: str, setup: tuple, partner_rel: np.ndarray | None, body: np.ndarray | None,
+           opts: LimbOptions) -> BranchSolution:
+    """One limb's branch program, from its ``setup`` (candidates, length, prior costs, basis size,
+    cross-validation, child hinge) and, for an upper arm (thigh), its partner's chosen direction."""
+    cand, radius, pp, pm, k, _, hinge = setup
+    if partner_rel is not None and pp is not None:
+        qp, qm = _pair_costs(joint, cand, body, partner_rel, radius, opts)
+        pp, pm = pp + qp, pm + qm
+    if opts.program is Program.SEGMENTS:
+        return solve_segments(cand, k, pp, pm, radius_m=radius, segment_cost=None if hinge is None else hinge.cost)
+    return solve_branches(cand, dct_basis(cand.n_frames, k), pp, pm, max_nodes=opts.max_nodes)
+
+
+def _chosen(setups: dict, sols: dict, joint: str | None) -> np.ndarray | None:
+    """(F, 3) the candidate ``joint``'s program chose, relative to its parent; NaN where unseen; None
+    if it has not been solved."""
+    if joint not in sols:
+        return None
+    cand, sol = setups[joint][0], sols[joint]
+    rel = cand.points(sol.sign.astype(float))
+    return np.where((cand.observed & (sol.sign != 0))[:, None], rel, np.nan)
+
+
 def reconstruct_limbs(
     cams: CameraTrack,
     keypoints: Keypoints2D,
@@ -484,9 +545,9 @@ def reconstruct_limbs(
     levels = [[j for j in LIMB_JOINTS if PARENTS[j] in TORSO], [j for j in LIMB_JOINTS if PARENTS[j] not in TORSO]]
     for level in levels:
         terms, level_results = [], []
+        setups = {}
         for joint in level:
             parent = PARENTS[joint]
-            kp = keypoints.joint(joint)
             radius = float(lengths.length(joint))
             cand = ray_sphere_candidates(centers, rays_of[joint], pos[parent], radius)
             if not known[skeleton.joints.index(joint)]:
@@ -509,17 +570,32 @@ def reconstruct_limbs(
             elif options.program is Program.SEGMENTS:
                 k, cv = max(options.k_min, int(round(options.k_max_fraction * F))), {}
             else:
-                k, cv = _cv_basis_size(cand, cams, pos[parent], kp, radius, (pp, pm), options)
+                k, cv = _cv_basis_size(cand, cams, pos[parent], keypoints.joint(joint), radius, (pp, pm), options)
+            hinge = None
+            if options.program is Program.SEGMENTS and child is not None and body is not None:
+                hinge = _ChildHinge(joint, cand, child, body, options, cams.up_world)
+            setups[joint] = (cand, radius, pp, pm, k, cv, hinge)
+
+        sols: dict[str, BranchSolution] = {}
+        pairing = options.pair_prior if (options.prior is PriorKind.LEARNED and body is not None) else PairMode.OFF
+        has_pair = getattr(options.pose_prior, "has_pair", None)
+        paired = {j: p for j, p in PARTNER.items() if pairing is not PairMode.OFF and has_pair and has_pair(j)}
+        for joint in level:  # in order: a limb's partner, if solved already, conditions it
+            sols[joint] = _solve(joint, setups[joint], _chosen(setups, sols, paired.get(joint)), body, options)
+        if pairing is PairMode.TWO_PASS:  # again, each paired limb given its partner's latest choice (the
+            # first of a pair was solved alone; coordinate descent on the pair's joint cost)
+            for joint in level:
+                if joint in paired:
+                    sols[joint] = _solve(joint, setups[joint], _chosen(setups, sols, paired[joint]), body, options)
+
+        for joint in level:
+            parent = PARENTS[joint]
+            kp = keypoints.joint(joint)
+            cand, radius, pp, pm, k, cv, hinge = setups[joint]
+            sol = sols[joint]
+            if hinge is not None:
+                implied[CHILD[joint]] = hinge.implied_child(sol.segments, sol.segment_sign)
             theta = dct_basis(F, k)
-            if options.program is Program.SEGMENTS:
-                hinge = None
-                if child is not None and body is not None:
-                    hinge = _ChildHinge(joint, cand, child, body, options, cams.up_world)
-                sol = solve_segments(cand, k, pp, pm, radius_m=radius, segment_cost=None if hinge is None else hinge.cost)
-                if hinge is not None:
-                    implied[CHILD[joint]] = hinge.implied_child(sol.segments, sol.segment_sign)
-            else:
-                sol = solve_branches(cand, theta, pp, pm, max_nodes=options.max_nodes)
             rel = cand.points(sol.sign.astype(float))
             theta_fine = theta
             if options.refine and options.refine_k_fraction * F > k:
@@ -572,6 +648,8 @@ def _options_dict(o: LimbOptions) -> dict:
         "parent_choice_weight": o.parent_choice_weight,
         "length_percentile": o.length_percentile,
         **({"learned_weight": o.learned_weight, "learned_limits": o.learned_limits,
+            "pair_prior": o.pair_prior.value, "pair_weight": o.pair_weight,
+            "pair_tables": sorted(getattr(o.pose_prior, "log_pair", None) or []),
             "pose_prior": getattr(o.pose_prior, "source", {}).get("name")}
            if o.prior is PriorKind.LEARNED else {}),
     }

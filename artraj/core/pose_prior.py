@@ -52,6 +52,12 @@ BONES: dict[str, tuple[str, str, bool, str | None]] = {
 }
 UPPER = ("head", "upper_arm", "thigh")
 LOWER = {"forearm": "upper_arm", "shank": "thigh"}
+#: the upper bones' contralateral partner (issue 19): an upper arm's direction given the other upper
+#: arm's, a thigh's given the other thigh's (both mirrored to the left side)
+PARTNER = {"l_elbow": "r_elbow", "r_elbow": "l_elbow", "l_knee": "r_knee", "r_knee": "l_knee"}
+#: the pair tables :meth:`PosePrior.fit` builds by default: the upper arms only (the thighs' table
+#: made the development subjects worse, docs/prior.md)
+PAIRED = ("upper_arm",)
 
 
 #: the world's up when none is given: +Y
@@ -123,6 +129,9 @@ class PosePrior:
             bone's lattice point.
         log_torso_up: (N,) log density of the world's up in the torso frame, on ``grid``, left and
             right pooled (None in a file built before it was added).
+        log_pair: table name (``"upper_arm"``, ``"thigh"``) -> (M + 1, N) log density of an upper
+            bone's direction given its contralateral partner's on ``parent_grid`` (both mirrored to
+            the left), its marginal at row M (None in a file built before it was added).
         settings: the kernel widths, the floor and the lattice sizes it was built with.
         source: what it was trained on (clip names, counts), recorded for the user.
     """
@@ -135,6 +144,7 @@ class PosePrior:
     settings: dict = field(default_factory=dict)
     source: dict = field(default_factory=dict)
     log_torso_up: np.ndarray | None = None
+    log_pair: dict[str, np.ndarray] | None = None
 
     # --- fitting -----------------------------------------------------------
 
@@ -142,7 +152,7 @@ class PosePrior:
     def fit(cls, motions: list[np.ndarray], joints: tuple[str, ...] | None = None, *, n_grid: int = 1000,
             n_parent: int = 300, n_up: int = 200, kappa: float = 40.0, kappa_parent: float = 25.0,
             kappa_up: float = 25.0, floor: float = 0.01, prior_samples: float = 5.0,
-            lower_up: bool = True, source: dict | None = None) -> PosePrior:
+            lower_up: bool = True, pairs: tuple[str, ...] = PAIRED, source: dict | None = None) -> PosePrior:
         """Fit the tables to motion capture.
 
         Args:
@@ -159,6 +169,8 @@ class PosePrior:
             lower_up: also tabulate the lower bones given the up (``log_upper["forearm_given_up"]``,
                 ``["shank_given_up"]``), combined with the table given the upper bone as if the two
                 were independent given the lower bone: ``p(v|u) p(v|up) / p(v)``.
+            pairs: the upper bones (``"upper_arm"``, ``"thigh"``) also tabulated given their
+                contralateral partner (``log_pair``); empty: none.
         """
         from .skeleton import JOINTS
 
@@ -213,9 +225,24 @@ class PosePrior:
         up = stacked["up"][np.isfinite(stacked["up"]).all(axis=1)]
         up = np.concatenate([up, up * np.array([-1.0, 1.0, 1.0])])
         log_torso_up = density(_chunked_kernel_sum(grid, up, kappa_up))
+        # an upper arm (thigh) given the other one, both mirrored to the left; both orders pooled, so the
+        # table serves whichever side is solved second (mirroring the body swaps the two roles)
+        log_pair = None
+        if pairs:
+            log_pair = {}
+            for name in pairs:
+                a, b = (stacked[c] for c, bone in BONES.items() if bone[0] == name)
+                cond, target = np.concatenate([a, b]), np.concatenate([b, a])
+                ok = np.isfinite(cond).all(axis=1) & np.isfinite(target).all(axis=1)
+                joint_counts = _chunked_joint_sum(pgrid, cond[ok], kappa_parent, grid, target[ok], kappa)
+                marginal = joint_counts.sum(axis=0)
+                log_pair[name] = density(np.vstack([joint_counts + prior_samples * (marginal / marginal.sum())[None, :],
+                                                    marginal[None, :]]))
         settings = dict(n_grid=n_grid, n_parent=n_parent, n_up=n_up, kappa=kappa, kappa_parent=kappa_parent,
                         kappa_up=kappa_up, floor=floor, prior_samples=prior_samples, lower_up=lower_up, samples=int(sum(len(X) for X in motions)))
-        return cls(grid, pgrid, ugrid, log_upper, log_lower, settings, dict(source or {}), log_torso_up)
+        if pairs:
+            settings["pairs"] = list(pairs)
+        return cls(grid, pgrid, ugrid, log_upper, log_lower, settings, dict(source or {}), log_torso_up, log_pair)
 
     # --- evaluation --------------------------------------------------------
 
@@ -254,6 +281,26 @@ class PosePrior:
                 out = out - np.where(ok, extra[np.maximum(gi, 0), np.maximum(i, 0)] - extra[-1, np.maximum(i, 0)], 0.0)
             i = np.where(m < 0, -1, i)
         return np.where(i < 0, np.nan, out)
+
+    def has_pair(self, joint: str) -> bool:
+        """Whether the prior holds a pair table for the bone ending at ``joint``."""
+        return bool(self.log_pair) and joint in PARTNER and BONES[joint][0] in self.log_pair
+
+    def nll_pair(self, joint: str, bone_body: np.ndarray, partner_body: np.ndarray) -> np.ndarray:
+        """(F,) ``-log p(v | w) + log p(v)`` of an upper arm's (a thigh's) direction ``v`` given its
+        contralateral partner's ``w`` (:data:`PARTNER`), both (F, 3) in the torso frame, unmirrored:
+        what the partner adds to the bone's own prior (negative where it makes ``v`` likelier). NaN
+        where either is not finite. ValueError if the prior has no such table."""
+        name, _, right, _ = BONES[joint]
+        if not self.log_pair or name not in self.log_pair:
+            raise ValueError(f"this prior has no {name} pair table (rebuild it with `artraj prior build`)")
+        flip = np.array([-1.0, 1.0, 1.0])
+        v = _unit(bone_body) * (flip if right else 1.0)
+        w = _unit(np.broadcast_to(partner_body, v.shape)) * (1.0 if right else flip)
+        i, m = nearest(self.grid, v), nearest(self.parent_grid, w)
+        table = self.log_pair[name]
+        out = table[-1, np.maximum(i, 0)] - table[np.maximum(m, 0), np.maximum(i, 0)]
+        return np.where((i < 0) | (m < 0), np.nan, out)
 
     def nll_torso_up(self, up_body: np.ndarray) -> np.ndarray:
         """(F,) -log density of the world's up ``up_body`` (F, 3) in the torso frame, above the table's
@@ -311,12 +358,14 @@ class PosePrior:
         """(header, arrays) that :meth:`from_arrays` turns back into this prior."""
         header = {"format": FORMAT, "settings": self.settings, "source": self.source,
                   "upper": list(self.log_upper), "lower": list(self.log_lower),
-                  "torso_up": self.log_torso_up is not None}
+                  "torso_up": self.log_torso_up is not None, **({"pair": list(self.log_pair)} if self.log_pair else {})}
         arrays = {"grid": self.grid, "parent_grid": self.parent_grid, "up_grid": self.up_grid,
                   **{f"upper_{k}": v.astype(np.float16) for k, v in self.log_upper.items()},
                   **{f"lower_{k}": v.astype(np.float16) for k, v in self.log_lower.items()}}
         if self.log_torso_up is not None:
             arrays["torso_up"] = self.log_torso_up.astype(np.float16)
+        for k, v in (self.log_pair or {}).items():
+            arrays[f"pair_{k}"] = v.astype(np.float16)
         return header, arrays
 
     @classmethod
@@ -329,6 +378,7 @@ class PosePrior:
             upper = {k: np.asarray(arrays[f"upper_{k}"], dtype=float) for k in header["upper"]}
             lower = {k: np.asarray(arrays[f"lower_{k}"], dtype=float) for k in header["lower"]}
             torso_up = np.asarray(arrays["torso_up"], dtype=float) if header.get("torso_up") else None
+            pair = {k: np.asarray(arrays[f"pair_{k}"], dtype=float) for k in header.get("pair", [])} or None
         except KeyError as e:
             raise ValueError(f"array {e} missing") from None
         missing = [k for k in UPPER if k not in upper] + [k for k in LOWER if k not in lower]
@@ -340,13 +390,15 @@ class PosePrior:
         if any(t.shape != (len(ugrid) + 1, len(grid)) for t in upper.values()) or \
                 any(t.shape != (len(pgrid), len(grid)) for t in lower.values()):
             raise ValueError("table shapes do not match the lattices")
+        if pair is not None and any(t.shape != (len(pgrid) + 1, len(grid)) for t in pair.values()):
+            raise ValueError("pair table shapes do not match the lattices")
         if torso_up is not None and torso_up.shape != (len(grid),):
             raise ValueError(f"torso table of shape {torso_up.shape}, expected ({len(grid)},)")
-        if not all(np.isfinite(t).all() for t in [*upper.values(), *lower.values(),
+        if not all(np.isfinite(t).all() for t in [*upper.values(), *lower.values(), *(pair or {}).values(),
                                                    *([] if torso_up is None else [torso_up])]):
             raise ValueError("a table holds non-finite values")
         return cls(grid, pgrid, ugrid, upper, lower, dict(header.get("settings", {})),
-                   dict(header.get("source", {})), torso_up)
+                   dict(header.get("source", {})), torso_up, pair)
 
 
 def _unit(x: np.ndarray) -> np.ndarray:

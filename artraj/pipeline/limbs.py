@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from artraj.core.candidates import MissPolicy
-from artraj.core.limbs import Program
+from artraj.core.limbs import PairMode, Program
 from artraj.core.priors import PriorKind
 from artraj.core.skeleton import DEFAULT_HEIGHT_M
 
@@ -42,6 +42,10 @@ class Config:
     prior_file: Path | None = option(None, "the learned prior (default: the one shipped, "
                                            "artraj/core/data/pose_prior.npz; `artraj prior build` makes one)",
                                      metavar="PRIOR")
+    pair_prior: PairMode = option(PairMode.TWO_PASS, "with the learned prior, each upper arm's cost also given the "
+                                                     "other arm's choice: solved again given it (two-pass, default), "
+                                                     "the second arm given the first (sequential), or off "
+                                                     "(docs/prior.md)")
     program: Program | None = option(None, "branch program: one sign per segment between grazes (default with the "
                                            "anatomical prior) or per frame, eq. 10-12 (the paper's; default with "
                                            "--prior none)")
@@ -121,6 +125,7 @@ def run_stage(config: Config, run_dir: Path) -> Path:
         from .prior import load_prior
 
         extra["pose_prior"] = load_prior(config.prior_file)
+        extra["pair_prior"] = config.pair_prior
     if length_percentile is not None:
         extra["length_percentile"] = length_percentile
     try:

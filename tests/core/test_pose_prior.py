@@ -153,3 +153,67 @@ def test_torso_tilt_table():
         old.nll_torso_up(upright)
     with pytest.raises(ValueError, match="torso table of shape"):
         PosePrior.from_arrays(header, {**arrays, "torso_up": arrays["torso_up"][:-1]})
+
+
+def test_pair_table_couples_the_thighs_of_a_gait():
+    # a gait: the thighs swing in antiphase (one forward when the other is back), the arms hang;
+    # given the left thigh forward, the right thigh's density peaks backward, and the other way round
+    X = _standing(400, np.random.default_rng(4))
+    swing = np.radians(30) * np.sin(np.linspace(0, 8 * np.pi, 400))
+    for side, s in (("l", 1.0), ("r", -1.0)):
+        d = np.stack([np.zeros(400), -np.cos(s * swing), np.sin(s * swing)], axis=1)
+        X[:, J[f"{side}_knee"]] = X[:, J[f"{side}_hip"]] + 0.45 * d
+        X[:, J[f"{side}_ankle"]] = X[:, J[f"{side}_knee"]] + 0.45 * d
+    prior = PosePrior.fit([X], n_grid=600, n_parent=100, n_up=30, pairs=("upper_arm", "thigh"))
+    assert prior.has_pair("r_knee") and not prior.has_pair("r_wrist")
+    assert not PosePrior.fit([X], n_grid=200, n_parent=50, n_up=20).has_pair("r_knee")  # arms only by default
+    fwd = np.array([[0, -np.cos(0.5), np.sin(0.5)]])
+    back = np.array([[0, -np.cos(0.5), -np.sin(0.5)]])
+    for joint in ("r_knee", "l_knee"):
+        # the bone's own table cannot tell forward from back (both seen as often) ...
+        assert abs(prior.nll(joint, fwd)[0] - prior.nll(joint, back)[0]) < 0.5
+        # ... its partner can: the table's peak given the partner forward lies backward, and vice versa
+        assert prior.nll_pair(joint, back, fwd)[0] < prior.nll_pair(joint, fwd, fwd)[0] - 2
+        assert prior.nll_pair(joint, fwd, back)[0] < prior.nll_pair(joint, back, back)[0] - 2
+    best = prior.grid[np.argmax(prior.log_pair["thigh"][nearest(prior.parent_grid, fwd)[0]])]
+    assert best[2] < -0.3 and best[1] < -0.7
+    # the right side is the left mirrored: a right thigh out to its right given a left one out to its left
+    out_l, out_r = np.array([[0.5, -0.866, 0]]), np.array([[-0.5, -0.866, 0]])
+    np.testing.assert_allclose(prior.nll_pair("r_knee", out_r, out_l), prior.nll_pair("l_knee", out_l, out_r))
+    # round trip; a file built before the table loads without it
+    header, arrays = prior.to_arrays()
+    np.testing.assert_allclose(PosePrior.from_arrays(header, arrays).nll_pair("r_knee", back, fwd),
+                               prior.nll_pair("r_knee", back, fwd), atol=0.01)
+    old = PosePrior.from_arrays({k: v for k, v in header.items() if k != "pair"},
+                                {k: v for k, v in arrays.items() if not k.startswith("pair_")})
+    assert old.log_pair is None
+    with pytest.raises(ValueError, match="no thigh pair table"):
+        old.nll_pair("r_knee", back, fwd)
+    assert not old.has_pair("r_elbow")
+
+
+def test_pair_prior_in_the_limb_stage():
+    """The upper arms' pair table through the limb stage: two passes, one, or none, and a prior
+    without the table (a file built before it) solving each arm alone."""
+    train = [load_mocap(CLIPS / c) for c in ("cmu131_01_walk_bvh11.bvh", "cmu02_01_walk_ccrig60.bvh")]
+    prior = PosePrior.fit([m.positions_world[::4] for m in train], n_grid=400, n_parent=100, n_up=30)
+    assert prior.has_pair("l_elbow") and prior.has_pair("r_elbow")
+    header, arrays = prior.to_arrays()
+    old = PosePrior.from_arrays({k: v for k, v in header.items() if k != "pair"},
+                                {k: v for k, v in arrays.items() if not k.startswith("pair_")})
+    test = load_mocap(CLIPS / "cmu01_01_playground_jumps_mb.bvh")
+    scene = make_scene(test, np.random.default_rng(0),
+                       SceneOptions(camera=CameraKind.STATIONARY_NEAR, n_frames=60, start_frame=10))
+    skel = Skeleton(lengths_m=bone_lengths_from_positions(scene.motion.positions_world))
+    out = {}
+    for name, p, mode in (("two-pass", prior, "two-pass"), ("off", prior, "off"), ("old", old, "two-pass")):
+        est, _ = reconstruct_limbs(scene.cameras, scene.keypoints, scene.motion.subset(TORSO), skel,
+                                   default_options(PriorKind.LEARNED, pose_prior=p, pair_prior=mode))
+        out[name] = est
+        assert np.isfinite(est.positions_world).all()
+    assert out["two-pass"].diagnostics["options"]["pair_tables"] == ["upper_arm"]
+    assert out["old"].diagnostics["options"]["pair_tables"] == []
+    # without the table, two passes are the limbs alone; the legs and head never see the arms' table
+    np.testing.assert_array_equal(out["old"].positions_world, out["off"].positions_world)
+    legs = [J[j] for j in ("head", "l_knee", "r_knee", "l_ankle", "r_ankle")]
+    np.testing.assert_array_equal(out["two-pass"].positions_world[:, legs], out["off"].positions_world[:, legs])
