@@ -331,8 +331,11 @@ class PosePrior:
         phi = np.radians(np.arange(-180.0, 180.1, 2.0))
         T, P = np.meshgrid(theta, phi, indexing="ij")
         d = np.stack([np.sin(T) * np.sin(P), np.cos(T), np.sin(T) * np.cos(P)], axis=-1).reshape(-1, 3)
-        w = np.exp(kappa * (d @ self.grid.T - 1.0))
-        p = (w @ np.exp(self.log_torso_up)) / w.sum(axis=1)
+        density = np.exp(self.log_torso_up)
+        p = np.empty(len(d))
+        for a in range(0, len(d), 2000):  # chunks bound the kernel matrix to about 16 MB
+            w = np.exp(kappa * (d[a:a + 2000] @ self.grid.T - 1.0))
+            p[a:a + 2000] = (w @ density) / w.sum(axis=1)
         nll = -np.log(p)
         table = (nll - nll.min()).reshape(T.shape)
         interp = RegularGridInterpolator((theta, phi), table, bounds_error=False, fill_value=None)

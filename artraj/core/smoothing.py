@@ -544,13 +544,14 @@ def smooth_motion(
     if not options.rigid:
         return result
     tie = length_tie(options.symmetric_lengths)
-    start = _start_lengths(limbs.positions_world, np.asarray(lengths_m, dtype=float), tie)
-    end = tie.T @ np.array([result.diagnostics["bone_lengths_m"][n] for n in JOINTS[1:]]) / tie.sum(axis=0)
+    start = _group_means(np.linalg.norm(rest_offsets(limbs.positions_world, np.asarray(lengths_m, dtype=float))[1:],
+                                        axis=1), tie)  # as _rigid_start makes them
+    end = _group_means(np.array([result.diagnostics["bone_lengths_m"][n] for n in JOINTS[1:]]), tie)
     hold = (end < LENGTH_RANGE[0] * start) | (end > LENGTH_RANGE[1] * start)
     if not hold.any():
         result.diagnostics["lengths_held"] = []
         return result
-    held = [n for n in JOINTS[1:] if hold[tie[JOINTS[1:].index(n)].argmax()]]
+    held = [n for n, g in zip(JOINTS[1:], tie.argmax(axis=1)) if hold[g]]
     log.warning("smooth: %s left %.1f-%.1f times the input's length; held there and solved again",
                 ", ".join(held), *LENGTH_RANGE)
     result = _smooth(limbs, cameras, keypoints, lengths_m, options, hold)
@@ -558,10 +559,9 @@ def smooth_motion(
     return result
 
 
-def _start_lengths(positions: np.ndarray, lengths_m: np.ndarray, tie: np.ndarray) -> np.ndarray:
-    """The length unknowns' start (as :func:`_rigid_start` makes it)."""
-    L = np.linalg.norm(rest_offsets(positions, lengths_m)[1:], axis=1)
-    return tie.T @ L / tie.sum(axis=0)
+def _group_means(bone_lengths: np.ndarray, tie: np.ndarray) -> np.ndarray:
+    """(n,) the mean of each tied group's bone lengths (14,) (``tie``: :func:`length_tie`)."""
+    return tie.T @ bone_lengths / tie.sum(axis=0)
 
 
 def _smooth(limbs: Motion, cameras: CameraTrack, keypoints: Keypoints2D, lengths_m: np.ndarray,
@@ -796,7 +796,7 @@ def _rigid_start(positions: np.ndarray, filled: np.ndarray, lengths_m: np.ndarra
     """
     offsets = rest_offsets(positions, lengths_m)
     L = np.linalg.norm(offsets[1:], axis=1)
-    offsets[1:] *= (tie @ (tie.T @ L / tie.sum(axis=0)) / L)[:, None]
+    offsets[1:] *= (tie @ _group_means(L, tie) / L)[:, None]
     known = np.where(np.all(np.isfinite(positions), axis=-1, keepdims=True), positions, np.nan)
     known[:, 0] = filled[:, 0]
     R0 = fit_rotations(known, offsets)
@@ -813,7 +813,7 @@ def _add_rigid(graph, kin_graph, values, kin: _Kinematics, offsets: np.ndarray, 
     # the tied groups' lengths (offsets are already equal within a group); a group of n bones has n
     # estimates, so its prior is theirs combined: sigma_length_m / sqrt(n)
     count = kin.tie.sum(axis=0)
-    L0 = kin.tie.T @ np.linalg.norm(offsets[1:], axis=1) / count
+    L0 = _group_means(np.linalg.norm(offsets[1:], axis=1), kin.tie)
     values.insert(_LENGTH_KEY(), L0)
     sigmas = options.sigma_length_m / np.sqrt(count)
     if hold is not None:  # held: a tenth of a millimetre

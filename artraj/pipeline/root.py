@@ -217,7 +217,7 @@ def run_stage(config: Config, run_dir: Path) -> Path:
 
     from artraj.core.camera import CameraTrack
     from artraj.core.root import RootOptions, reconstruct_root
-    from artraj.core.skeleton import JOINTS, Skeleton
+    from artraj.core.skeleton import Skeleton
 
     from .checks import posed_where_seen
     from .errors import InputError
@@ -280,9 +280,7 @@ def run_stage(config: Config, run_dir: Path) -> Path:
         result = _up_from_scene_lines(run, cams, kp, result, up)
         if pose_prior is not None and diag["up_source"] == "vanishing-point":
             # the up is known now: the torso again, with the prior on its tilt, its fitted lengths kept
-            fitted = Skeleton(lengths_m=np.array([result.lengths_m.get(j, np.nan) if given is None or
-                                                  not np.isfinite(given[i]) else given[i]
-                                                  for i, j in enumerate(JOINTS)]))
+            fitted = Skeleton(lengths_m=_given_or_fitted(given, result.lengths_m))
             up_lines = np.asarray(diag["up_world"], dtype=float)
             try:
                 again = reconstruct_root(cams, kp, fitted, options, pose_prior=pose_prior, up_hint=up_lines)
@@ -312,12 +310,7 @@ def run_stage(config: Config, run_dir: Path) -> Path:
     write_cameras(run.cameras_metric, metric, diagnostics={
         "from": cams_path.name, "metres_per_unit": result.scale.scale, "scale_method": result.scale.method,
         "up_source": diag["up_source"]})
-    lengths = np.full(len(JOINTS), np.nan) if given is None else given.copy()
-    for j, v in result.lengths_m.items():
-        i = JOINTS.index(j)
-        if not np.isfinite(lengths[i]):
-            lengths[i] = v
-    write_skeleton(run.skeleton_fitted, Skeleton(lengths_m=lengths))
+    write_skeleton(run.skeleton_fitted, Skeleton(lengths_m=_given_or_fitted(given, result.lengths_m)))
     out = write_root(run.root_json, result.motion)
 
     s = result.scale
@@ -331,6 +324,21 @@ def run_stage(config: Config, run_dir: Path) -> Path:
                     "give cameras in metres or a skeleton.json with lengths if you can")
     log.info("wrote %s in %.1f s", out, seconds)
     return out
+
+
+def _given_or_fitted(given, fitted: dict[str, float]):
+    """(15,) skeleton.json's lengths (``given``, or None), with the root's fitted torso lengths where it
+    gives none."""
+    import numpy as np
+
+    from artraj.core.skeleton import JOINTS
+
+    lengths = np.full(len(JOINTS), np.nan) if given is None else given.copy()
+    for j, v in fitted.items():
+        i = JOINTS.index(j)
+        if not np.isfinite(lengths[i]):
+            lengths[i] = v
+    return lengths
 
 
 def _given_lengths(run, cams_path: Path):
