@@ -82,6 +82,8 @@ MAX_ERROR_PX = 15.0
 MAX_BONE_DEVIATION = 0.25
 #: frames whose per-frame alignment uses fewer joints than this are left out of PA-MPJPE
 MIN_JOINTS_PA = 6
+#: the limb stage's --depth-weight in the depth-hint rows (MediaPipe's z; chosen on another clip: docs/prior.md)
+DEPTH_WEIGHT = 3.0
 SECTION_TITLE = "## 5. Real video: Pose2Sim's four calibrated views"
 
 
@@ -284,7 +286,8 @@ def mean_pose(X: np.ndarray, iterations: int = 5) -> np.ndarray:
 # --- the limb stage alone ------------------------------------------------------------------------
 
 
-def limbs_on_reference(camera, keypoints: Keypoints2D, ref: Reference, fps: float = 60.0) -> dict:
+def limbs_on_reference(camera, keypoints: Keypoints2D, ref: Reference, fps: float = 60.0,
+                       depth_weight: float = DEPTH_WEIGHT) -> dict:
     """The limb stage alone on one view's detections, with the reference's torso and bone lengths and
     the calibrated camera (world up known): PA-/WA-MPJPE per prior. It tells the limb stage's branch
     choice (issue 19) apart from the root stage's torso (issue 20), which the full runs compound."""
@@ -309,17 +312,20 @@ def limbs_on_reference(camera, keypoints: Keypoints2D, ref: Reference, fps: floa
     K = camera.intrinsics.K
     und = camera.normalised(keypoints.points_px)  # the limb stage's camera is a pinhole
     px = np.stack([und[..., 0] * K[0, 0] + K[0, 1] * und[..., 1] + K[0, 2], und[..., 1] * K[1, 1] + K[1, 2]], -1)
-    kp = Keypoints2D(px, keypoints.scores, keypoints.image_size, keypoints.fps, keypoints.joints)
-    idx = [kp.joints.index(j) for j in JOINTS]
-    kp = Keypoints2D(kp.points_px[:, idx], kp.scores[:, idx], kp.image_size, kp.fps, JOINTS)
+    kp = Keypoints2D(px, keypoints.scores, keypoints.image_size, keypoints.fps, keypoints.joints,
+                     keypoints.depth_px).select(JOINTS)
     cams = CameraTrack(Intrinsics(camera.intrinsics.width, camera.intrinsics.height, K),
                        np.broadcast_to(camera.T_cam_world, (F, 4, 4)).copy(), units="m",
                        up_world=np.array([0.0, 0.0, 1.0]))  # Qualisys: z up
     root = Motion(filled, fps, JOINTS, "m", {}).subset(TORSO)
+    variants = [("learned", PriorKind.LEARNED, {}), ("anatomical", PriorKind.ANATOMICAL, {})]
+    if kp.depth_px is not None and np.isfinite(kp.depth_px).any():
+        variants.append(("learned_depth", PriorKind.LEARNED, {"depth_weight": depth_weight}))
     out = {}
-    for name, prior in (("learned", PriorKind.LEARNED), ("anatomical", PriorKind.ANATOMICAL)):
+    for name, prior, more in variants:
         extra = {"pose_prior": load_prior()} if prior is PriorKind.LEARNED else {}
-        est, _ = reconstruct_limbs(cams, kp, root, Skeleton(lengths_m=lengths), default_options(prior, **extra))
+        est, _ = reconstruct_limbs(cams, kp, root, Skeleton(lengths_m=lengths),
+                                   default_options(prior, **extra, **more))
         out[name] = mpjpe_mm(est.positions_world, X)
     return out
 
@@ -568,12 +574,18 @@ def render(data: dict, command: str, out: Output | None = None) -> str:
                   "the calibrated camera (world up known): what the branch choice does when the torso is right. "
                   "The torso joints are then the reference's own, so these figures flatter; compare the two priors. "
                   "The full runs above add the root stage's torso (its depth, tilt and up).", "",
-                  "| view | learned prior PA / WA mm | anatomical rules PA / WA mm | constant pose PA / WA mm |",
-                  "|---|---|---|---|"]
+                  f"The depth-hint column adds MediaPipe's z (`--depth-weight {DEPTH_WEIGHT:g}`, legs and head; "
+                  "off by default).", "",
+                  "| view | learned prior PA / WA mm | learned + depth hints PA / WA mm | anatomical rules PA / WA mm "
+                  "| constant pose PA / WA mm |",
+                  "|---|---|---|---|---|"]
+
+        def pa_wa(d):
+            return "-" if d is None else f"{d['pa_mm']:.0f} / {d['wa_mm']:.0f}"
         for r in alone:
-            a, n, c = r["limbs_alone"]["learned"], r["limbs_alone"]["anatomical"], r.get("constant")
-            lines.append(f"| {r['view']} | {a['pa_mm']:.0f} / {a['wa_mm']:.0f} | {n['pa_mm']:.0f} / {n['wa_mm']:.0f} "
-                         f"| " + (f"{c['pa_mm']:.0f} / {c['wa_mm']:.0f}" if c else "-") + " |")
+            la = r["limbs_alone"]
+            lines.append(f"| {r['view']} | {pa_wa(la['learned'])} | {pa_wa(la.get('learned_depth'))} | "
+                         f"{pa_wa(la['anatomical'])} | {pa_wa(r.get('constant'))} |")
         lines.append("")
     for r in data["results"]:
         if "artraj" not in r:

@@ -121,6 +121,13 @@ class LimbOptions:
             whose pair table the prior holds (the shipped one: the upper arms; a file built before
             the tables: none, each limb alone). Default two passes (docs/prior.md).
         pair_weight: scale of that cost against the bone's own learned cost.
+        depth_weight: where the keypoints carry the detector's depths (``Keypoints2D.depth_px``,
+            MediaPipe's ``z``), how much the candidate nearer the depth they imply is preferred
+            (:func:`depth_hint_costs`; nats of the learned prior's scale, 0 = off). Without
+            depths it does nothing.
+        depth_scale: the detector's depth over the true relative depth (MediaPipe's ``z`` is
+            about three times too deep: docs/prior.md).
+        depth_sigma: the hint's error, as a fraction of the bone's length.
         prior_tuning: the anatomical priors' limits, bands and sizes (:class:`artraj.core.priors.PriorTuning`).
         tuning: the stage's other tuned numbers (:class:`LimbTuning`).
     """
@@ -146,6 +153,9 @@ class LimbOptions:
     learned_limits: bool = False
     pair_prior: PairMode = PairMode.TWO_PASS
     pair_weight: float = 1.0
+    depth_weight: float = 0.0
+    depth_scale: float = 0.3
+    depth_sigma: float = 0.5
     prior_tuning: PriorTuning = field(default_factory=PriorTuning)
     tuning: LimbTuning = field(default_factory=LimbTuning)
 
@@ -169,6 +179,10 @@ class LimbOptions:
             raise ValueError(f"parent_choice_weight={self.parent_choice_weight} but expected >= 0 (0 = off)")
         if self.prior is PriorKind.LEARNED and self.pose_prior is None:
             raise ValueError("prior='learned' needs a pose_prior (artraj.core.pose_prior.PosePrior)")
+        if not self.depth_weight >= 0:
+            raise ValueError(f"depth_weight={self.depth_weight} but expected >= 0 (0 = off)")
+        if not (self.depth_scale > 0 and self.depth_sigma > 0):
+            raise ValueError(f"depth_scale={self.depth_scale}, depth_sigma={self.depth_sigma}: expected both > 0")
         if not 0.0 <= self.length_percentile <= 100.0:
             raise ValueError(f"length_percentile={self.length_percentile} but expected 0 to 100 (0 = off)")
 
@@ -318,6 +332,42 @@ class _ChildHinge:
             chosen = frames & (child_sign != 0)  # where the hinge chose a side
             out[chosen] = (self.parent + self.rel[s] + child_cand.points(child_sign.astype(float)))[chosen]
         return out
+
+
+#: a depth hint's cost is capped (nats): a detector's depth that is far off costs a bounded amount
+DEPTH_CAP_NATS = 4.0
+#: the joints whose detected depth is used. MediaPipe's z orders a knee, an ankle or the head in front
+#: of or behind its parent as the multi-view reference does in 67-100% of frames (mean 92%), an
+#: elbow or a wrist in 13-100% (mean 75%; whole views below 50%): on the arms it misleads
+#: (docs/prior.md, "Depth hints")
+DEPTH_HINT_JOINTS = ("l_knee", "r_knee", "l_ankle", "r_ankle", "head")
+
+
+def depth_hint_costs(cand: Candidates, cams: CameraTrack, parent_world: np.ndarray, hint_px: np.ndarray,
+                     radius: float, opts: LimbOptions) -> tuple[np.ndarray, np.ndarray]:
+    """(F,) costs of the + and - candidates from the detector's relative depth of the bone.
+
+    ``hint_px`` (F,) is the child's detected depth minus its parent's (pixels, smaller = nearer).
+    At the parent's distance Z it is ``hint_px * Z / f`` metres along the optical axis, times
+    ``1 / depth_scale`` (the detector's depths are too deep); each candidate pays
+    ``min(cap, (d - hint)^2 / (2 (depth_sigma r)^2))`` nats for its own depth ``d`` relative to
+    the parent, scaled like the learned prior (``depth_weight * learned_weight * r^2``). A cost
+    per frame and candidate, so the branch program stays exact. Zero where either depth is
+    missing or the joint is unseen.
+    """
+    R = cams.T_cam_world[:, :3, :3]
+    t = cams.T_cam_world[:, :3, 3]
+    axis = R[:, 2]  # (F, 3) the optical axis in the world
+    z_parent = np.einsum("fi,fi->f", axis, parent_world) + t[:, 2]
+    hint_m = hint_px * z_parent / cams.K()[:, 0, 0] * opts.depth_scale
+    sigma = opts.depth_sigma * radius
+    scale = opts.depth_weight * opts.learned_weight * radius ** 2
+    out = []
+    for sign in (1.0, -1.0):
+        d = np.einsum("fi,fi->f", axis, cand.points(np.full(cand.n_frames, sign)))
+        nats = np.minimum(DEPTH_CAP_NATS, 0.5 * ((d - hint_m) / sigma) ** 2)
+        out.append(np.where(cand.observed & np.isfinite(nats), scale * nats, 0.0))
+    return out[0], out[1]
 
 
 def _pair_costs(joint: str, cand: Candidates, body: np.ndarray, partner_rel: np.ndarray, radius: float,
@@ -562,6 +612,11 @@ def reconstruct_limbs(
                 child = (pos[parent], centers, rays_of[CHILD[joint]], float(lengths.length(CHILD[joint])))
             pp, pm = _priors(joint, cand, body, grand_bone, radius, options, child, {j: pos[j] for j in TORSO},
                              pos[parent], cams.up_world)
+            if options.depth_weight > 0 and keypoints.depth_px is not None and joint in DEPTH_HINT_JOINTS:
+                depth = keypoints.depth_px
+                hint = depth[:, keypoints.joints.index(joint)] - depth[:, keypoints.joints.index(parent)]
+                hp, hm = depth_hint_costs(cand, cams, pos[parent], hint, radius, options)
+                pp, pm = (hp, hm) if pp is None else (pp + hp, pm + hm)
             if joint in implied and pp is not None and options.parent_choice_weight > 0:
                 ip, im = _implied_costs(cand, pos[parent], implied[joint], radius, options.parent_choice_weight)
                 pp, pm = pp + ip, pm + im
@@ -647,6 +702,8 @@ def _options_dict(o: LimbOptions) -> dict:
         "f_scale_px": o.f_scale_px,
         "parent_choice_weight": o.parent_choice_weight,
         "length_percentile": o.length_percentile,
+        "depth_weight": o.depth_weight,
+        **({"depth_scale": o.depth_scale, "depth_sigma": o.depth_sigma} if o.depth_weight > 0 else {}),
         **({"learned_weight": o.learned_weight, "learned_limits": o.learned_limits,
             "pair_prior": o.pair_prior.value, "pair_weight": o.pair_weight,
             "pair_tables": sorted(getattr(o.pose_prior, "log_pair", None) or []),

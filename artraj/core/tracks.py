@@ -36,6 +36,9 @@ class Keypoints2D:
         scores: (F, J) detector confidence in [0, 1]; NaN where not seen.
         image_size: (width, height) in pixels.
         fps: frames per second.
+        depth_px: optional (F, J) depth of each joint relative to the hips' midpoint as the detector
+            guessed it (MediaPipe's ``z``), pixels at the image's scale, smaller = nearer the
+            camera; NaN where not given. None when the detector gives none.
     """
 
     points_px: np.ndarray
@@ -43,6 +46,7 @@ class Keypoints2D:
     image_size: tuple[int, int]
     fps: float
     joints: tuple[str, ...] = JOINTS
+    depth_px: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         p = np.asarray(self.points_px, dtype=float)
@@ -54,6 +58,17 @@ class Keypoints2D:
         object.__setattr__(self, "points_px", p)
         object.__setattr__(self, "scores", s)
         object.__setattr__(self, "image_size", (int(self.image_size[0]), int(self.image_size[1])))
+        if self.depth_px is not None:
+            d = np.asarray(self.depth_px, dtype=float)
+            if d.shape != p.shape[:2]:
+                raise ValueError(f"depth_px shape {d.shape} but expected {p.shape[:2]}")
+            object.__setattr__(self, "depth_px", d)
+
+    def select(self, joints: tuple[str, ...]) -> Keypoints2D:
+        """These keypoints (scores, depths) for ``joints``, in that order."""
+        idx = [self.joints.index(j) for j in joints]
+        depth = None if self.depth_px is None else self.depth_px[:, idx]
+        return Keypoints2D(self.points_px[:, idx], self.scores[:, idx], self.image_size, self.fps, tuple(joints), depth)
 
     @property
     def n_frames(self) -> int:

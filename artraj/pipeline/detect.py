@@ -142,6 +142,7 @@ def detect(run_dir: Path, *, backend: str = Config.backend, model: str = Config.
         layout = D.COCO_17
         net = D.RTMPose(model)
     people: dict[int, list[np.ndarray]] = {}
+    depths: dict[int, np.ndarray] = {}  # the followed person's depth per frame, where the detector gives one
     n = 0
     t0 = time.perf_counter()
     try:
@@ -151,6 +152,8 @@ def detect(run_dir: Path, *, backend: str = Config.backend, model: str = Config.
             found = net(image)
             if found:
                 people[index] = [p.raw for p in found]
+                if len(found) == 1 and found[0].depth is not None:
+                    depths[index] = found[0].depth
             n = index + 1
     finally:
         net.close()
@@ -158,7 +161,15 @@ def detect(run_dir: Path, *, backend: str = Config.backend, model: str = Config.
     n = max(n, n_stated or 0)
     chosen, summary = _choose(people, n, layout, backend, point, threshold)
     points = to_artraj15(layout, chosen, threshold)
-    kp = Keypoints2D(points[..., :2], points[..., 2], size, fps)
+    depth = None
+    if depths and backend == "mediapipe":  # one person a frame: the depths are the chosen one's
+        z = np.full(chosen.shape[:2], np.nan)
+        for f, d in depths.items():
+            z[f] = d
+        # mapped as the points are (a joint made of several keypoints: their mean), seen where they are
+        depth = to_artraj15(layout, np.stack([z, z, chosen[..., 2]], axis=-1), threshold)[..., 0]
+        depth = np.where(np.isfinite(points[..., 0]), depth, np.nan)
+    kp = Keypoints2D(points[..., :2], points[..., 2], size, fps, depth_px=depth)
     found = kp.seen.any(axis=1)
     if not found.any():
         raise InputError(f"{what}: no person found in any of its {n} frames"

@@ -213,6 +213,7 @@ def _parse_keypoints2d(where: J.Where, doc: Any) -> Keypoints2D:
     # a keypoint may be a detector's guess outside the image, but not further than the margin
     margin = R.KEYPOINT_MARGIN * max(width, height)
     box = ((-margin, width + margin), (-margin, height + margin))
+    depth = None
     for f, frame in enumerate(frames):
         name = f"frames[{f}].points"
         entries = J.json_list(where, J.member(where, frame, "points", name, "one entry per joint"), name,
@@ -220,7 +221,26 @@ def _parse_keypoints2d(where: J.Where, doc: Any) -> Keypoints2D:
         for j, entry in enumerate(entries):
             if entry is not None:
                 points[f, j] = _keypoint(where, entry, f"{name}[{j}]", joints[j], box)
-    return Keypoints2D(points[..., :2], points[..., 2], (width, height), fps, joints)
+        if isinstance(frame, dict) and "depth" in frame:
+            if depth is None:
+                depth = np.full((len(frames), len(joints)), np.nan)
+            depth[f] = _depths(where, frame["depth"], f"frames[{f}].depth", joints, margin + max(width, height))
+    return Keypoints2D(points[..., :2], points[..., 2], (width, height), fps, joints, depth)
+
+
+def _depths(where: J.Where, value: Any, field_: str, joints: tuple[str, ...], bound: float) -> np.ndarray:
+    """One frame's optional detector depths: a number (px) or null per joint, within ``bound`` px."""
+    entries = J.json_list(where, value, field_, len(joints), "one depth in pixels or null per joint in `joints`")
+    out = np.full(len(joints), np.nan)
+    for j, entry in enumerate(entries):
+        if entry is None:
+            continue
+        out[j] = J.number(where, entry, J.named(f"{field_}[{j}]", joints[j]))
+        if not abs(out[j]) <= bound:
+            raise where.error(J.named(f"{field_}[{j}]", joints[j]),
+                              f"{entry:g} px, expected a depth within {bound:g} px of the hips' (the image's "
+                              f"size and margin)")
+    return out
 
 
 def _keypoint(where: J.Where, entry: Any, field_: str, joint: str, box: tuple) -> np.ndarray:
@@ -257,6 +277,7 @@ def write_keypoints2d(path: PathLike, kp: Keypoints2D, detector: dict[str, Any] 
     where = J.Where(os.fspath(path))
     px = J.rounded(kp.points_px, decimals=3)
     scores = J.rounded(kp.scores, decimals=4)
+    depth = None if kp.depth_px is None else J.rounded(kp.depth_px, decimals=2)
     # NaN anywhere means "not seen"; an infinity is kept for the checks to report.
     seen = ~np.isnan(kp.points_px).any(axis=-1)
     frames = []
@@ -268,6 +289,8 @@ def write_keypoints2d(path: PathLike, kp: Keypoints2D, detector: dict[str, Any] 
                                   "score is NaN for a seen joint, expected a score in [0, 1]")
             entries.append([*px[f][j], scores[f][j]] if seen[f, j] else None)
         frames.append({"index": f, "points": entries})
+        if depth is not None:
+            frames[-1]["depth"] = [d if s else None for d, s in zip(depth[f], seen[f])]
     doc = {"format": KEYPOINTS2D_FORMAT, "image_size": list(kp.image_size), "fps": float(kp.fps),
            "joints": list(kp.joints)}
     if detector is not None:

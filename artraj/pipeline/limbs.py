@@ -46,6 +46,9 @@ class Config:
                                                      "other arm's choice: solved again given it (two-pass, default), "
                                                      "the second arm given the first (sequential), or off "
                                                      "(docs/prior.md)")
+    depth_weight: float = option(0.0, "how much the detector's depths (MediaPipe's z, in keypoints2d.json's "
+                                      "frames[i].depth) count in the mirror choice, against the learned prior; "
+                                      "0 = not used (default; docs/prior.md)")
     program: Program | None = option(None, "branch program: one sign per segment between grazes (default with the "
                                            "anatomical prior) or per frame, eq. 10-12 (the paper's; default with "
                                            "--prior none)")
@@ -128,6 +131,12 @@ def run_stage(config: Config, run_dir: Path) -> Path:
         extra["pair_prior"] = config.pair_prior
     if length_percentile is not None:
         extra["length_percentile"] = length_percentile
+    if not config.depth_weight >= 0:
+        raise InputError(f"--depth-weight {config.depth_weight:g}: expected >= 0 (0 = off)")
+    extra["depth_weight"] = config.depth_weight
+    if config.depth_weight > 0 and kp.depth_px is None:
+        log.warning("limbs: --depth-weight %g, but %s has no depths (frames[i].depth: `artraj detect` with "
+                    "MediaPipe writes them); the mirror choice uses none", config.depth_weight, run.keypoints2d)
     try:
         opts = default_options(prior, k=basis_size, miss_policy=config.miss_policy, refine=not config.no_refine,
                                **extra)
@@ -149,10 +158,8 @@ def run_stage(config: Config, run_dir: Path) -> Path:
 
 def _reorder(kp):
     from artraj.core.skeleton import JOINTS
-    from artraj.core.tracks import Keypoints2D
 
-    idx = [kp.joints.index(j) for j in JOINTS]
-    return Keypoints2D(kp.points_px[:, idx], kp.scores[:, idx], kp.image_size, kp.fps, JOINTS)
+    return kp.select(JOINTS)
 
 
 def run(args: argparse.Namespace) -> int:

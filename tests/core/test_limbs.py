@@ -443,3 +443,51 @@ def test_options_take_names_as_well_as_enums():
     assert opts.program is Program.FRAMES and opts.prior is PriorKind.ANATOMICAL
     with pytest.raises(ValueError):
         LimbOptions(program="viterbi")
+
+
+def _with_depths(scene, sign: float = 1.0, scale: float = 0.3) -> Keypoints2D:
+    """The scene's keypoints with a detector's depths as MediaPipe gives them: relative to the hips'
+    midpoint, in pixels at the hips' distance, 1 / ``scale`` times too deep (``sign`` -1: backwards)."""
+    X = scene.motion.positions_world
+    T = scene.cameras.T_cam_world
+    Zc = np.einsum("fi,fji->fj", T[:, 2, :3], X) + T[:, 2, 3][:, None]
+    hips = (Zc[:, JOINTS.index("l_hip")] + Zc[:, JOINTS.index("r_hip")]) / 2
+    f = scene.cameras.K()[:, 0, 0]
+    depth = sign * (Zc - hips[:, None]) * (f / hips)[:, None] / scale
+    kp = scene.keypoints
+    return Keypoints2D(kp.points_px, kp.scores, kp.image_size, kp.fps, kp.joints, np.where(kp.seen, depth, np.nan))
+
+
+def test_depth_hints_pick_the_legs_branch_and_only_when_asked(walk_scene):
+    # a still camera, the paper's method (no prior): the legs' mirror choice is near chance, and the
+    # detector's depths decide it (measured: legs 223 mm without, 68 with the true depths, 296 with
+    # them reversed); the arms do not use them (DEPTH_HINT_JOINTS)
+    from artraj.core.limbs import DEPTH_HINT_JOINTS
+    from artraj.core.skeleton import bone_lengths_from_positions
+
+    X = walk_scene.motion.positions_world
+    skel = Skeleton(lengths_m=bone_lengths_from_positions(X))
+    root = walk_scene.motion.subset(TORSO)
+    legs = [JOINTS.index(j) for j in DEPTH_HINT_JOINTS if j != "head"]
+    arms = [JOINTS.index(j) for j in LIMB_JOINTS if j not in DEPTH_HINT_JOINTS]
+
+    def run(kp, weight):
+        est, _ = reconstruct_limbs(walk_scene.cameras, kp, root, skel, LimbOptions(prior="none", depth_weight=weight))
+        e = 1000 * np.linalg.norm(est.positions_world - X, axis=-1)
+        return est.positions_world, e[:, legs].mean(), e[:, arms].mean()
+
+    plain, legs_plain, arms_plain = run(walk_scene.keypoints, 0.0)
+    same, _, _ = run(_with_depths(walk_scene), 0.0)
+    np.testing.assert_array_equal(same, plain)  # weight 0: depths present or not, the same result
+    _, legs_hint, arms_hint = run(_with_depths(walk_scene), 3.0)
+    _, legs_wrong, _ = run(_with_depths(walk_scene, sign=-1.0), 3.0)
+    assert legs_hint < 0.4 * legs_plain and legs_hint < 90, (legs_plain, legs_hint)
+    assert legs_wrong > legs_plain + 20, (legs_plain, legs_wrong)
+    assert abs(arms_hint - arms_plain) < 1e-6  # an arm's choice does not read its depth
+
+
+def test_depth_options_are_checked():
+    with pytest.raises(ValueError, match="depth_weight"):
+        LimbOptions(depth_weight=-1)
+    with pytest.raises(ValueError, match="depth_scale"):
+        LimbOptions(depth_scale=0)

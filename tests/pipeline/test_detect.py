@@ -86,6 +86,23 @@ def test_person_chosen_by_a_point_is_followed(man):
     assert record["swaps_repaired"] >= np.sum(dx_raw < 0)
 
 
+def test_mediapipe_depths_are_kept_and_follow_the_repair(man):
+    # MediaPipe's z (depth from the hips' midpoint) is kept per joint where the joint is seen
+    raw, fixed, _ = man
+    for kp in (raw, fixed):
+        assert kp.depth_px is not None
+        np.testing.assert_array_equal(np.isnan(kp.depth_px), ~kp.seen)
+    # the pelvis is the hips' midpoint, MediaPipe's origin of z
+    assert np.nanmax(np.abs(fixed.depth_px[:, J["pelvis"]])) < 1.0
+    # he swings his arms in front of him: the wrists are nearer the camera than the hips in most frames
+    assert np.nanmean(fixed.depth_px[:, [J["l_wrist"], J["r_wrist"]]] < 0) > 0.6
+    # where the repair swapped the sides, the depths were swapped with the points
+    swapped = np.isclose(fixed.points_px[:, J["l_knee"], 0], raw.points_px[:, J["r_knee"], 0]) & \
+        ~np.isclose(raw.points_px[:, J["l_knee"], 0], raw.points_px[:, J["r_knee"], 0])
+    assert swapped.sum() >= 10
+    np.testing.assert_array_equal(fixed.depth_px[swapped, J["l_knee"]], raw.depth_px[swapped, J["r_knee"]])
+
+
 def _inject(kp: Keypoints2D, body: slice, legs: slice) -> Keypoints2D:
     p, s = kp.points_px.copy(), kp.scores.copy()
     for frames, pairs in ((body, BODY_PAIRS), (legs, LEG_PAIRS)):

@@ -101,6 +101,25 @@ def test_keypoints_partly_nan_point_is_written_as_unseen(tmp_path: Path) -> None
     assert back.points_px[0, 1].tolist() == [20.0, 30.0] and back.scores[0, 1] == 0.7
 
 
+def test_keypoint_depths_round_trip_and_are_optional(tmp_path: Path) -> None:
+    # the detector's depths (frames[i].depth) are written where given, null where a joint is unseen
+    rng = np.random.default_rng(3)
+    kp = random_keypoints(rng, 6)
+    depth = np.where(kp.seen, rng.normal(scale=80.0, size=kp.scores.shape), np.nan)
+    depth[2, 0] = np.nan  # seen but no depth
+    with_depth = Keypoints2D(kp.points_px, kp.scores, kp.image_size, kp.fps, kp.joints, depth)
+    fm.write_keypoints2d(tmp_path / "d.json", with_depth)
+    back = fm.read_keypoints2d(tmp_path / "d.json")
+    assert nan_close(back.depth_px, depth, 0.005)
+    doc = json.loads((tmp_path / "d.json").read_text())
+    unseen = int(np.flatnonzero(~kp.seen[1])[0]) if (~kp.seen[1]).any() else None
+    if unseen is not None:
+        assert doc["frames"][1]["depth"][unseen] is None
+    fm.write_keypoints2d(tmp_path / "n.json", kp)
+    assert "depth" not in (tmp_path / "n.json").read_text()
+    assert fm.read_keypoints2d(tmp_path / "n.json").depth_px is None
+
+
 def test_intrinsics_round_trip(tmp_path: Path) -> None:
     rng = np.random.default_rng(3)
     K = np.array([[rng.uniform(300, 2000), 0.0, 319.5], [0, rng.uniform(300, 2000), 239.5], [0, 0, 1]])
@@ -302,6 +321,12 @@ CASES: list[tuple[str, str, Mutate, tuple[str, ...]]] = [
      ("frames[2].points[", "][0] (", "x = -5000 px", "-640 to 1280 px")),
     ("keypoint at 1e300", "keypoints2d", lambda d: d["frames"][1]["points"][first_seen(d, 1)].__setitem__(1, 1e300),
      ("frames[1].points[", "][1] (", "y = 1e+300 px")),
+    ("depth type", "keypoints2d", lambda d: d["frames"][2].__setitem__("depth", ["near"] + [None] * 14),
+     ("frames[2].depth[0] (pelvis)", "expected a number")),
+    ("depth entries", "keypoints2d", lambda d: d["frames"][2].__setitem__("depth", [0.0] * 3),
+     ("frames[2].depth", "3 entries", "15")),
+    ("depth 1e9", "keypoints2d", lambda d: d["frames"][4].__setitem__("depth", [None] * 7 + [1e9] + [None] * 7),
+     ("frames[4].depth[7] (l_elbow)", "1e+09 px")),
     ("tiny image", "keypoints2d", set_in(("image_size",), [4, 3]), ("image_size[0]", "4 px", "16 px to 65536 px")),
     ("fps 1e12", "keypoints2d", set_in(("fps",), 1e12), ("fps", "1e+12 fps", "0.1 fps to 10000 fps")),
     ("focal 1e12", "intrinsics", set_in(("intrinsics", "K", 0, 0), 1e12), ("intrinsics.K", "fx = 1e+12 px", "64000 px")),

@@ -140,3 +140,15 @@ def test_bench_command_points_at_the_benchmarks_package(capsys):
     assert main(["bench", "limbs", "--quick"]) == 2
     assert "python -m benchmarks" in capsys.readouterr().err
 
+
+
+def test_depth_weight_is_checked_and_warns_without_depths(run_dir, capsys, caplog):
+    shorten(run_dir, 30)
+    assert main(["limbs", str(run_dir), "--depth-weight", "-1"]) == 2
+    err = capsys.readouterr().err
+    assert "--depth-weight -1" in err and "Traceback" not in err
+    assert not RunFolder(run_dir).motion_limbs.exists()
+    with caplog.at_level("WARNING"):
+        assert main(["limbs", str(run_dir), "--basis-size", "6", "--depth-weight", "3"]) == 0
+    assert "has no depths" in caplog.text
+    assert read_motion(RunFolder(run_dir).motion_limbs).diagnostics["options"]["depth_weight"] == 3.0

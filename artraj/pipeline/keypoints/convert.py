@@ -221,7 +221,7 @@ def _read_artraj(path: Path, image_size: tuple[int, int] | None, fps: float | No
         raise InputError(f"{path}: {kp.n_frames} frames, but --frames {n_frames}")
     if image_size is None and fps is None:
         return kp
-    return Keypoints2D(kp.points_px, kp.scores, image_size or kp.image_size, fps or kp.fps, kp.joints)
+    return Keypoints2D(kp.points_px, kp.scores, image_size or kp.image_size, fps or kp.fps, kp.joints, kp.depth_px)
 
 
 def _choose(det: Detections, n: int, threshold: float, person: int, min_iou: float,

@@ -164,5 +164,6 @@ def repair_swaps(kp: Keypoints2D) -> tuple[Keypoints2D, SwapReport]:
     state = swap_states(kp.points_px, perms, pairs, scale)
     rows = np.arange(kp.n_frames)[:, None]
     points, scores = kp.points_px[rows, perms[state]], kp.scores[rows, perms[state]]
-    fixed = Keypoints2D(points, scores, kp.image_size, kp.fps, kp.joints)
+    depth = None if kp.depth_px is None else kp.depth_px[rows, perms[state]]
+    fixed = Keypoints2D(points, scores, kp.image_size, kp.fps, kp.joints, depth)
     return fixed, SwapReport(state, _jumps(points, scale), scale)
