@@ -102,6 +102,10 @@ class RootOptions:
         huber_px: Huber threshold of the reprojection residuals, pixels.
         shape_sigma_m: standard deviation of the weak prior keeping each
             template point near its anthropometric place, metres.
+        shape_twist_sigma_m: the prior on the fitted shape's twist, metres: on
+            half the difference of the left and right hip's (shoulder's)
+            offsets out of the torso's plane (the template's z, its forward
+            axis) from the template's.
         min_points: torso keypoints a frame needs for PnP (4).
         turn_sigma_rad: smoothness of the torso's turn, radians per frame.
         accel_sigma_m: smoothness of its position, metres per frame squared;
@@ -149,6 +153,7 @@ class RootOptions:
     height_m: float = DEFAULT_HEIGHT_M
     huber_px: float = 3.0
     shape_sigma_m: float = 0.03
+    shape_twist_sigma_m: float = 0.01
     min_points: int = 4
     turn_sigma_rad: float = 0.05
     accel_sigma_m: float = float("inf")
@@ -560,6 +565,14 @@ def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0
     lean_f = np.arange(n) if use_lean else np.zeros(0, int)
     up_cam = np.einsum("fij,j->fi", Rcf, np.asarray(up_world, dtype=float)) if use_lean else np.zeros((0, 3))
 
+    # the shape's twist: the left hip's (shoulder's) offset out of the torso's plane, its z, against the
+    # right one's. One still camera hardly sees it (the points' depths), a detector's surface points that
+    # move with the view turned the hips 40 degrees against the shoulders (docs/root.md), and a body is not
+    # twisted on average over a sequence: a prior holds it near the template's
+    pairs = np.array([(TORSO_JOINTS.index(a), TORSO_JOINTS.index(b)) for a, b in (("l_hip", "r_hip"),
+                                                                                    ("l_shoulder", "r_shoulder"))])
+    n_twist = 0 if fix_shape else len(pairs)
+
     def unpack(x):
         rv = x[: 3 * n].reshape(n, 3)
         tt = x[3 * n: 6 * n].reshape(n, 3)
@@ -571,7 +584,12 @@ def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0
         R = R_start @ _rodrigues(rv)
         Xc = np.einsum("fij,fj->fi", R[obs_f], S[obs_j]) + tt[obs_f]
         r = (_project(Xc) - target) * scale
-        prior = np.zeros(0) if fix_shape else (S - template).ravel() / options.shape_sigma_m
+        if fix_shape:
+            prior = np.zeros(0)
+        else:
+            dz = S[:, 2] - template[:, 2]
+            twist = 0.5 * (dz[pairs[:, 0]] - dz[pairs[:, 1]]) / options.shape_twist_sigma_m
+            prior = np.concatenate([(S - template).ravel() / options.shape_sigma_m, twist])
         Rw = np.einsum("fji,fjk->fik", Rcf, R)
         M = np.einsum("fji,fjk->fik", Rw[pair], Rw[pair + 1])  # the turn between frames
         # sin(angle) times the axis: the rotation vector's first order, cheaper than its logarithm
@@ -587,7 +605,7 @@ def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0
             lean = np.zeros(0)
         return np.concatenate([r.ravel(), prior, turn.ravel(), acc.ravel(), head.ravel(), lean])
 
-    n_rows = 2 * n_obs + n_shape + 3 * len(pair) + 3 * len(trip) + len(head_f) + len(lean_f)
+    n_rows = 2 * n_obs + n_shape + n_twist + 3 * len(pair) + 3 * len(trip) + len(head_f) + len(lean_f)
     sparsity = lil_matrix((n_rows, n_par), dtype=np.int8)
     rows = np.arange(n_obs)
     for c in range(3):
@@ -598,7 +616,9 @@ def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0
                 sparsity[2 * rows + k, 6 * n + 3 * obs_j + c] = 1
     for i in range(n_shape):
         sparsity[2 * n_obs + i, 6 * n + i] = 1
-    base = 2 * n_obs + n_shape
+    for i, (a, b) in enumerate(pairs[:n_twist]):
+        sparsity[2 * n_obs + n_shape + i, [6 * n + 3 * a + 2, 6 * n + 3 * b + 2]] = 1
+    base = 2 * n_obs + n_shape + n_twist
     for i, f in enumerate(pair):
         for c in range(3):
             sparsity[base + 3 * i + c, 3 * f: 3 * f + 6] = 1

@@ -24,7 +24,8 @@ def axes(X):
     return np.stack([x, y, np.cross(x, y)], -1)
 
 
-def facing_scene(yaw_deg=35.0, F=120, noise_px=3.0, rigid_m=0.005, seed=0, distance=4.0, pitch_deg=0.0):
+def facing_scene(yaw_deg=35.0, F=120, noise_px=3.0, rigid_m=0.005, seed=0, distance=4.0, pitch_deg=0.0,
+                 hip_scale=1.0):
     """A MediaPipe-like torso and nose (the detector's definitions) ``distance`` m before a still camera,
     turned ``yaw_deg`` from it and swaying, bent forward by ``pitch_deg`` at the pelvis; keypoint noise
     plus millimetres of non-rigidity.
@@ -32,6 +33,7 @@ def facing_scene(yaw_deg=35.0, F=120, noise_px=3.0, rigid_m=0.005, seed=0, dista
     rng = np.random.default_rng(seed)
     S = torso_template(None, HEIGHT, MEDIAPIPE)
     head = head_point(S, MEDIAPIPE, HEIGHT)
+    S[1:3, 0] *= hip_scale  # the subject's hips narrower or wider than the template's
     t = np.arange(F) / 30.0
     yaw = np.radians(yaw_deg) + 0.15 * np.sin(2 * np.pi * 0.3 * t)
     # body frame (x left, y up, z forward) to the camera's (x right, y down, z away) when facing the
@@ -149,3 +151,25 @@ def test_tilt_prior_keeps_a_bent_torso_bent():
     assert np.median(without) < 8.0
     assert np.mean(with_prior > 45) == 0.0 and np.median(with_prior) < np.median(without) + 3.0, \
         (np.median(with_prior), np.median(without))
+
+
+def _twist_deg(shape):
+    """The fitted shape's twist: the hip line's turn about the spine against the shoulder line's, degrees."""
+    hips, shoulders = shape[1] - shape[2], shape[4] - shape[5]
+    return float(np.degrees(np.arctan2(hips[2], hips[0]) - np.arctan2(shoulders[2], shoulders[0])))
+
+
+def test_shape_twist_prior_holds_the_hips_against_the_shoulders():
+    # hips 20% narrower than the template, 3 cm of non-rigidity, seen nearly from the front: the fit
+    # explains the narrow hips partly by turning them against the shoulders (a twist the body does
+    # not have); the twist's prior holds it (measured: 12.4 degrees without, 0.1 at 0.1 mm). The prior
+    # row is under the bundle adjustment's Huber loss like every row, so beyond 3 sigmas it grows
+    # linearly: the default, 1 cm, chosen on real video (docs/root.md), lets these data twist the
+    # hips by 12 degrees and MediaPipe's on the development clip by 14 to 22 (40 without)
+    cams, kp, X = facing_scene(15.0, hip_scale=0.8, rigid_m=0.03)
+    twist = {}
+    for sigma in (1.0, 0.0001):
+        res = reconstruct_root(cams, kp, None, RootOptions(definition="mediapipe", shape_twist_sigma_m=sigma))
+        twist[sigma] = _twist_deg(np.asarray(res.motion.diagnostics["shape_m"]))
+    assert abs(twist[1.0]) > 8, twist
+    assert abs(twist[0.0001]) < 1, twist
