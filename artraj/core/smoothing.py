@@ -585,14 +585,27 @@ def _smooth(limbs: Motion, cameras: CameraTrack, keypoints: Keypoints2D, lengths
     graph = gtsam.NonlinearFactorGraph()
     kin_graph = gtsam.NonlinearFactorGraph()  # rigid: the kinematic factors, kept apart for the solver
     values = gtsam.Values()
+    # Prior to the limb result: its sigma_m where given, else sigma_prior_m or, when the
+    # input is noisier than that, a multiple of its measured frame-to-frame noise.
+    noise_m = frame_noise_m(limbs.positions_world)
+    prior_m = max(options.sigma_prior_m, options.prior_noise_factor * noise_m) if np.isfinite(noise_m) \
+        else options.sigma_prior_m
+    sig = limbs.sigma_m if limbs.sigma_m is not None else np.full((F, J), np.nan)
+    sig = np.where(np.isfinite(sig) & (sig > 0), sig, prior_m)
+    smooth = options.smoothing > 0 and F >= 4
+    jerk_sigma = options.sigma_jerk_mps3 / limbs.fps**3 / options.smoothing if smooth else np.inf
     if options.rigid:
         if limbs.joints != JOINTS:
             raise ValueError(f"the rigid graph needs the artraj15 joints {JOINTS} in that order, got {limbs.joints} "
                              "(rigid=False smooths any joint set)")
         tie = length_tie(options.symmetric_lengths)
-        offsets, R0 = _rigid_start(limbs.positions_world, X0, lengths_m, tie)
+        # The start: the rotations fitted to the input smoothed by the graph's own prior and jerk (linear, so
+        # solved at once): from the noisy input itself the solve took twice the Gauss-Newton steps
+        # (docs/smoothing.md).
+        start = _presmoothed(X0, np.where(has_limb, sig, np.inf), jerk_sigma) if smooth else X0
+        offsets, R0 = _rigid_start(limbs.positions_world, start, lengths_m, tie, smooth)
         kin = _Kinematics(offsets, options.sigma_link_m, options.sigma_hinge_rad, tie)
-        X0 = rig_positions(X0[:, 0], R0, offsets, parent_indices())
+        X0 = rig_positions(start[:, 0], R0, offsets, parent_indices())
         _add_rigid(graph, kin_graph, values, kin, offsets, R0, F, options, hold)
     for f in range(F):
         for j in range(J):
@@ -623,13 +636,6 @@ def _smooth(limbs: Motion, cameras: CameraTrack, keypoints: Keypoints2D, lengths
         for j, p in bones:
             graph.add(gtsam.RangeFactor3(key(f, j), key(f, p), float(lengths_m[j]), bone_noise))
 
-    # Prior to the limb result: its sigma_m where given, else sigma_prior_m or, when the
-    # input is noisier than that, a multiple of its measured frame-to-frame noise.
-    noise_m = frame_noise_m(limbs.positions_world)
-    prior_m = max(options.sigma_prior_m, options.prior_noise_factor * noise_m) if np.isfinite(noise_m) \
-        else options.sigma_prior_m
-    sig = limbs.sigma_m if limbs.sigma_m is not None else np.full((F, J), np.nan)
-    sig = np.where(np.isfinite(sig) & (sig > 0), sig, prior_m)
     for f, j in zip(*np.nonzero(has_limb)):
         noise = gtsam.noiseModel.Isotropic.Sigma(3, float(sig[f, j]))
         graph.add(gtsam.PriorFactorPoint3(key(f, j), gtsam.Point3(*limbs.positions_world[f, j]), noise))
@@ -638,8 +644,6 @@ def _smooth(limbs: Motion, cameras: CameraTrack, keypoints: Keypoints2D, lengths
     # exact quadratic factor (see _third_difference_factor), made robust (Huber on
     # its norm) by iteratively reweighted least squares: solved unweighted first,
     # then reweighted from the solution and re-solved ``jerk_reweights`` times.
-    smooth = options.smoothing > 0 and F >= 4
-    jerk_sigma = options.sigma_jerk_mps3 / limbs.fps**3 / options.smoothing if smooth else np.inf
     robust = smooth and options.jerk_huber_k > 0
     base = graph
     zero = gtsam.Values()
@@ -785,20 +789,49 @@ def length_tie(symmetric: bool) -> np.ndarray:
     return tie
 
 
-def _rigid_start(positions: np.ndarray, filled: np.ndarray, lengths_m: np.ndarray, tie: np.ndarray):
+def _presmoothed(X: np.ndarray, sigma: np.ndarray, jerk_sigma: float) -> np.ndarray:
+    """(F, J, 3) the least-squares positions under the graph's prior (to X, per joint and frame ``sigma``
+    in metres, inf: none) and its unit-weight jerk (``jerk_sigma``, metres), ignoring the images and the
+    skeleton: the rigid graph's start.
+
+    Linear, and separate per joint and coordinate: one banded (bandwidth 3) F x F solve per joint.
+    """
+    import scipy.linalg
+
+    F, J = X.shape[:2]
+    ab = np.zeros((4, F))  # D^T D / jerk_sigma^2 in upper banded form (D: the third difference)
+    for i in range(4):
+        for k in range(4 - i):  # entry (r + i, r + i + k) for every row r of D
+            ab[3 - k, i + k:i + k + F - 3] += _D3[i] * _D3[i + k] / jerk_sigma**2
+    out = np.empty_like(X)
+    for j in range(J):
+        p = 1.0 / sigma[:, j] ** 2
+        p = np.maximum(p, 1e-9 * p.max())  # frames without a prior: a trace of their interpolated start
+        a = ab.copy()
+        a[3] += p
+        out[:, j] = scipy.linalg.solveh_banded(a, p[:, None] * X[:, j])
+    return out
+
+
+def _rigid_start(positions: np.ndarray, start: np.ndarray, lengths_m: np.ndarray, tie: np.ndarray,
+                 fit_start: bool):
     """The (15, 3) rest offsets and (F, 15, 3, 3) start rotations.
 
     Offsets from ``lengths_m`` where given, else the input's median bone
     lengths (:func:`artraj.core.rig.rest_offsets`), each tied group of bones
-    (``tie``, :func:`length_tie`) then scaled to its group's mean length;
-    rotations fitted to the input positions (gaps slerped) with the root
-    where ``filled`` puts it.
+    (``tie``, :func:`length_tie`) then scaled to its group's mean length.
+    Rotations fitted to ``start`` (F, 15, 3) if ``fit_start`` (the smoothed
+    input, :func:`_presmoothed`), else to the input positions (gaps slerped)
+    with the root where ``start`` puts it.
     """
     offsets = rest_offsets(positions, lengths_m)
     L = np.linalg.norm(offsets[1:], axis=1)
     offsets[1:] *= (tie @ _group_means(L, tie) / L)[:, None]
-    known = np.where(np.all(np.isfinite(positions), axis=-1, keepdims=True), positions, np.nan)
-    known[:, 0] = filled[:, 0]
+    if fit_start:
+        known = start
+    else:
+        known = np.where(np.all(np.isfinite(positions), axis=-1, keepdims=True), positions, np.nan)
+        known[:, 0] = start[:, 0]
     R0 = fit_rotations(known, offsets)
     return offsets, R0
 
