@@ -64,6 +64,12 @@ from .tracks import Keypoints2D, Motion, json_number
 log = logging.getLogger(__name__)
 
 
+#: The jerk sigma's defaults (m/s^3). Free points: chosen on the limb benchmark's scenes; the rigid skeleton:
+#: the largest that brings its mean jitter ratio on the held-out scenes down to the free points' (docs/smoothing.md).
+FREE_JERK_MPS3 = 12.5
+RIGID_JERK_MPS3 = 10.5
+
+
 @dataclass(frozen=True, kw_only=True)
 class SmoothingOptions:
     """Every noise sigma of the graph, with its unit, and the solver settings."""
@@ -74,7 +80,9 @@ class SmoothingOptions:
     # 1.345 (the 1-D textbook value) down-weights a third of good 2-D residuals and cost accuracy here.
     huber_k: float = 4.0
     sigma_bone_m: float = 0.005  # bone-length constancy, metres
-    sigma_jerk_mps3: float = 12.5  # joint jerk (third derivative) at smoothing 1, m/s^3
+    # joint jerk (third derivative) at smoothing 1, m/s^3; None: the graph's default, RIGID_JERK_MPS3 on the
+    # rigid skeleton (whose chains come out jerkier at the same sigma), FREE_JERK_MPS3 on free points
+    sigma_jerk_mps3: float | None = None
     smoothing: float = 1.0  # user factor: divides sigma_jerk_mps3; 0 = no smoothness factors
     # Robust jerk: Huber on the norm of each third difference, threshold in multiples of the jerk sigma
     # (0 = plain least squares), solved by reweighting (``jerk_reweights`` re-solves after the first).
@@ -109,6 +117,8 @@ class SmoothingOptions:
     reweight_steps: int = 1
 
     def __post_init__(self) -> None:
+        if self.sigma_jerk_mps3 is None:
+            object.__setattr__(self, "sigma_jerk_mps3", RIGID_JERK_MPS3 if self.rigid else FREE_JERK_MPS3)
         if not (np.isfinite(self.prior_noise_factor) and self.prior_noise_factor >= 0):
             raise ValueError(f"prior_noise_factor={self.prior_noise_factor} but expected a number >= 0 (0 = off)")
         for name in ("sigma_px", "huber_k", "sigma_bone_m", "sigma_jerk_mps3", "sigma_prior_m", "sigma_link_m",

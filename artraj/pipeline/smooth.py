@@ -32,7 +32,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from artraj.core.smoothing import SmoothingOptions
+from artraj.core.smoothing import FREE_JERK_MPS3, RIGID_JERK_MPS3, SmoothingOptions
 
 from .options import add_dataclass_arguments, config_from_args, config_to_dict, option
 
@@ -49,7 +49,8 @@ class Config:
     smoothing: float = option(_D.smoothing, "smoothing factor: divides the jerk sigma; 0 = no smoothness factors "
                                             "(default %(default)g)")
     sigma_px: float = option(_D.sigma_px, "keypoint noise, pixels (default %(default)g)")
-    sigma_jerk: float = option(_D.sigma_jerk_mps3, "joint jerk sigma at smoothing 1, m/s^3 (default %(default)g)")
+    sigma_jerk: float | None = option(None, f"joint jerk sigma at smoothing 1, m/s^3 (default {RIGID_JERK_MPS3:g} "
+                                            f"on the rigid skeleton, {FREE_JERK_MPS3:g} with --free-points)")
     jerk_huber_k: float = option(_D.jerk_huber_k, "Huber threshold of the jerk, in jerk sigmas; 0 = plain least "
                                                   "squares (default %(default)g)")
     jerk_reweights: int = option(_D.jerk_reweights, "re-solves with the jerk's Huber weights updated "

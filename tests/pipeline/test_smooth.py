@@ -272,9 +272,10 @@ def test_defaults_on_a_limb_result_halve_the_jitter_and_keep_the_error(tmp_path)
     limbs = read_motion(run.motion_limbs).positions_world
     smoothed = read_motion(run.motion).positions_world
     e0, e1 = _err_mm(limbs[:, LIMBS], truth[:, LIMBS]), _err_mm(smoothed[:, LIMBS], truth[:, LIMBS])
-    # the benchmark's criterion is "never worse" (met there by 0.07 mm or more, docs/smoothing.md); this
-    # short sample is not one of its scenes, so allow a little
-    assert e1 < e0 + 1.0
+    # the benchmark's criterion is "never worse" (missed there by up to 0.3 mm, docs/smoothing.md); this
+    # short sample is not one of its scenes, so allow a little: +0.86 mm at the free points' jerk sigma
+    # (12.5), +1.03 at the rigid skeleton's (10.5), which is smoother here (jitter ratio 0.445 -> 0.425)
+    assert e1 < e0 + 1.2
     assert jitter(smoothed, 30) < 0.5 * jitter(limbs, 30)
 
 
@@ -335,13 +336,13 @@ def test_rigid_graph_keeps_one_length_per_bone_and_its_rotations_give_the_positi
     assert np.all((res.rig.length_sigma_m[1:] > 1e-4) & (res.rig.length_sigma_m[1:] < 0.01))
     # No rigid artraj15 skeleton fits this motion capture exactly (its spine bends by 4 cm): the rig
     # fitted to the truth itself is 13.7 mm off. The graph ends near that floor from 1 cm of noise per
-    # coordinate (measured 19.5 mm with the pairs tied, 19.0 one length per bone; the free graph 15.4),
-    # with the jitter removed
+    # coordinate (measured 20.7 mm with the pairs tied, 20.2 one length per bone, at the rigid jerk sigma
+    # 10.5; 19.6 and 19.1 at the free points' 12.5; the free graph 15.4), with the jitter removed
     from artraj.core.rig import fit_rotations, parent_indices, rest_offsets, rig_positions
     off = rest_offsets(truth, lengths)
     floor = _err_mm(rig_positions(truth[:, 0], fit_rotations(truth, off), off, parent_indices()), truth)
     assert 12 < floor < 15
-    assert _err_mm(X, truth) < floor + 6
+    assert _err_mm(X, truth) < floor + 7.5
     assert jitter(X, 30) < 0.1 * jitter(noisy.positions_world, 30)
     # knees and elbows turn about their hinge (soft, 0.05 rad)
     from artraj.core.rig import HINGES
@@ -426,3 +427,42 @@ def test_a_length_the_images_would_collapse_is_held(scene):
     # the clean keypoints hold nothing
     clean = smooth_motion(_noisy(scene, 0.01), scene.cameras, scene.keypoints, lengths, opts)
     assert clean.diagnostics["lengths_held"] == []
+
+
+def test_jerk_sigma_default_depends_on_the_graph():
+    """None resolves to the graph's own default (the rigid skeleton is jerkier at the same sigma); a given
+    sigma is kept; the stage's flag leaves it unset."""
+    from artraj.core.smoothing import FREE_JERK_MPS3, RIGID_JERK_MPS3
+    from artraj.pipeline.smooth import Config
+
+    assert (RIGID_JERK_MPS3, FREE_JERK_MPS3) == (10.5, 12.5)
+    assert SmoothingOptions().sigma_jerk_mps3 == 10.5
+    assert SmoothingOptions(rigid=False).sigma_jerk_mps3 == 12.5
+    assert SmoothingOptions(rigid=False, sigma_jerk_mps3=60.0).sigma_jerk_mps3 == 60.0
+    assert Config().smoothing_options().sigma_jerk_mps3 == 10.5
+    assert Config(free_points=True).smoothing_options().sigma_jerk_mps3 == 12.5
+    with pytest.raises(ValueError, match="sigma_jerk_mps3=0.0"):
+        SmoothingOptions(sigma_jerk_mps3=0.0)
+
+
+def test_presmoothed_start_is_the_least_squares_of_prior_and_jerk():
+    """The rigid graph's start: the banded solve equals the dense normal equations, frames without a
+    prior are bridged, and a straight line (no jerk) is kept."""
+    from artraj.core.smoothing import _presmoothed
+
+    F = 20
+    D = np.zeros((F - 3, F))
+    for i, c in enumerate([-1.0, 3.0, -3.0, 1.0]):
+        D[np.arange(F - 3), np.arange(F - 3) + i] = c
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(F, 2, 3))
+    sigma = rng.uniform(0.5, 2.0, (F, 2))
+    sigma[5:8, 0] = np.inf  # no prior there
+    out = _presmoothed(X, sigma, 0.3)
+    for j in range(2):
+        p = 1.0 / sigma[:, j] ** 2
+        p = np.maximum(p, 1e-9 * p.max())
+        ref = np.linalg.solve(np.diag(p) + D.T @ D / 0.3**2, p[:, None] * X[:, j])
+        assert np.abs(out[:, j] - ref).max() < 1e-10
+    line = np.arange(F)[:, None, None] * np.array([0.01, -0.02, 0.03]) + np.zeros((F, 2, 3))
+    assert np.abs(_presmoothed(line, sigma, 1e-3) - line).max() < 1e-9
