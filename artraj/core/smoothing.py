@@ -111,6 +111,11 @@ class SmoothingOptions:
     # shanks), as in a body, 8 unknowns; False: 14, one per bone (a side seen worse then drifts from the other
     # by centimetres, docs/smoothing.md)
     symmetric_lengths: bool = True
+    # rigid: the torso's rest offsets (hips, spine, shoulders, head in their parent's body axes) estimated as
+    # vectors, a pair's right one the left's mirror, instead of lengths along the input's median directions;
+    # off: on the held-out scenes 15 of 16 errors fall (up to 1.1 mm) but one rises by 0.14 mm
+    # (docs/smoothing.md)
+    torso_shape: bool = False
     sigma_rotation_rad: float = 1.0  # weak prior of each rotation to its start (fixes a straight limb's twist)
     # rigid: Gauss-Newton steps after each reweighting of the jerk, at most (one gives the same result as
     # converging each re-solve, in fewer steps)
@@ -374,11 +379,13 @@ class _Kinematics:
 
     Keys: the frame's 15 joint points ``X``, the rotations ``R_world_j`` of
     the joints in :data:`artraj.core.rig.ROTATED` (GTSAM ``Rot3``, retracted as
-    ``R Exp(w)``), and the one length vector ``L`` (metres) shared by all
-    frames, the 14 bone lengths being ``tie @ L`` (:func:`length_tie`). Residual, whitened by ``sigma_link_m`` and ``sigma_hinge_rad``:
+    ``R Exp(w)``), and the one vector ``L`` (metres) of shape unknowns shared
+    by all frames, bone j's rest offset being ``M_j L`` (:func:`offset_map`:
+    its length along a fixed rest direction, or a torso vector). Residual,
+    whitened by ``sigma_link_m`` and ``sigma_hinge_rad``:
 
-    - per bone j with parent p: ``X_j - X_p - R_p (L_j u_j)``, u_j the unit
-      rest direction (3 rows each): the points are the forward kinematics;
+    - per bone j with parent p: ``X_j - X_p - R_p M_j L`` (3 rows each): the
+      points are the forward kinematics;
     - per knee and elbow with rest hinge axis h: ``R_lower h - R_upper h``
       (3 rows): zero when the lower joint turns about the hinge only.
 
@@ -391,14 +398,14 @@ class _Kinematics:
     """
 
     def __init__(self, offsets_m: np.ndarray, sigma_link_m: float, sigma_hinge_rad: float,
-                 tie: np.ndarray | None = None) -> None:
+                 tie: np.ndarray | None = None, torso_vectors: bool = False) -> None:
         par = parent_indices()
-        # (14, n): the bone lengths from the n length unknowns (identity: one per bone)
+        # (14, g): the tied groups of bones (identity: one per bone); the rest offsets from the unknowns
         self.tie = np.eye(len(JOINTS) - 1) if tie is None else np.asarray(tie, dtype=float)
+        self.M, self.l0, self.columns = offset_map(offsets_m, self.tie, torso_vectors)
         self.bones = np.arange(1, len(JOINTS))
         self.parent = par[1:]
         self.slot = np.array([ROTATED.index(JOINTS[p]) for p in self.parent])  # rotation of each bone's parent
-        self.dirs = offsets_m[1:] / np.linalg.norm(offsets_m[1:], axis=1, keepdims=True)
         self.hinge_up = np.array([ROTATED.index(u) for u, _, _ in HINGES])
         self.hinge_lo = np.array([ROTATED.index(lo) for _, lo, _ in HINGES])
         self.hinge_axis = np.array([h for _, _, h in HINGES], dtype=float)
@@ -424,12 +431,11 @@ class _Kinematics:
 
     def residuals(self, X: np.ndarray, R: np.ndarray, L: np.ndarray, want_jacobians: bool):
         """Residuals (F, n_rows) and, if asked, the Jacobians in R (F, 10, n_rows, 3) and L (F, n_rows, 14),
-        from the points (F, 15, 3), the rotations (F, 10, 3, 3) and the length unknowns (n,), the bone
-        lengths being ``tie @ L`` (the Jacobian in L is then (F, n_rows, n)); the Jacobians in the points
+        from the points (F, 15, 3), the rotations (F, 10, 3, 3) and the shape unknowns (n,), the rest
+        offsets being ``M @ L`` (the Jacobian in L is (F, n_rows, n)); the Jacobians in the points
         are the constant ``HX``."""
         F, nb = len(X), len(self.bones)
-        L = self.tie @ L
-        o = L[:, None] * self.dirs  # (14, 3) offsets in the parent's frame
+        o = self.M @ L  # (14, 3) offsets in the parent's frame
         Rp = R[:, self.slot]  # (F, 14, 3, 3)
         Ro = np.einsum("fbij,bj->fbi", Rp, o)
         Rl, Ru = R[:, self.hinge_lo], R[:, self.hinge_up]
@@ -448,11 +454,9 @@ class _Kinematics:
             rows = slice(3 * nb + 3 * i, 3 * nb + 3 * i + 3)
             HR[:, self.hinge_lo[i], rows] -= Rl[:, i] @ hx[i]
             HR[:, self.hinge_up[i], rows] += Ru[:, i] @ hx[i]
-        HL = np.zeros((F, self.n_rows, nb))
-        d = -np.einsum("fbij,bj->fbi", Rp, self.dirs)
-        for b in range(nb):
-            HL[:, 3 * b:3 * b + 3, b] = d[:, b]
-        return e, HR, HL @ self.tie
+        HL = np.zeros((F, self.n_rows, self.M.shape[2]))
+        HL[:, :3 * nb] = -np.einsum("fbij,bjn->fbin", Rp, self.M).reshape(F, 3 * nb, -1)
+        return e, HR, HL
 
     def error(self, X: np.ndarray, R: np.ndarray, L: np.ndarray) -> float:
         """The kinematic factors' total error (what GTSAM's graph error adds for them) at these arrays."""
@@ -613,8 +617,8 @@ def _smooth(limbs: Motion, cameras: CameraTrack, keypoints: Keypoints2D, lengths
         # solved at once): from the noisy input itself the solve took twice the Gauss-Newton steps
         # (docs/smoothing.md).
         start = _presmoothed(X0, np.where(has_limb, sig, np.inf), jerk_sigma) if smooth else X0
-        offsets, R0 = _rigid_start(limbs.positions_world, start, lengths_m, tie, smooth)
-        kin = _Kinematics(offsets, options.sigma_link_m, options.sigma_hinge_rad, tie)
+        offsets, R0 = _rigid_start(limbs.positions_world, start, lengths_m, tie, smooth, options.torso_shape)
+        kin = _Kinematics(offsets, options.sigma_link_m, options.sigma_hinge_rad, tie, options.torso_shape)
         X0 = rig_positions(start[:, 0], R0, offsets, parent_indices())
         _add_rigid(graph, kin_graph, values, kin, offsets, R0, F, options, hold)
     for f in range(F):
@@ -731,11 +735,11 @@ def _smooth(limbs: Motion, cameras: CameraTrack, keypoints: Keypoints2D, lengths
             if options.rigid:
                 slots = {key(f, j): (f, j) for f in range(F) for j in range(J)}
                 slots.update({_rotation_key(f, k): (f, J + k) for f in range(F) for k in range(len(ROTATED))})
-                sigma, cov_L = _marginals(graph, result, F, J, slots, J + len(ROTATED), {_LENGTH_KEY(): tie.shape[1]})
+                sigma, cov_L = _marginals(graph, result, F, J, slots, J + len(ROTATED), {_LENGTH_KEY(): kin.M.shape[2]})
             else:
                 sigma = marginal_sigma_m(graph, result, F, J)
         if options.rigid:
-            rig, X, rigid_diag = _rigid_result(result, X, offsets, F, cov_L, tie)
+            rig, X, rigid_diag = _rigid_result(result, X, offsets, F, cov_L, kin.M)
         error_final = graph.error(result)
     seconds = time.perf_counter() - t0
     diagnostics = {
@@ -780,7 +784,7 @@ def _rig_keys(F: int) -> tuple[list, list]:
 
 
 def _LENGTH_KEY() -> int:  # noqa: N802
-    """GTSAM key of the length vector (metres; the bones' lengths are ``tie @`` it): ``L(0)``."""
+    """GTSAM key of the shape vector (metres; the rest offsets are ``M @`` it, :func:`offset_map`): ``L(0)``."""
     import gtsam
 
     return gtsam.symbol("l", 0)
@@ -823,8 +827,48 @@ def _presmoothed(X: np.ndarray, sigma: np.ndarray, jerk_sigma: float) -> np.ndar
     return out
 
 
+#: Joints whose children's rest offsets are estimated as vectors when ``torso_vectors`` (offset_map).
+_VECTOR_PARENTS = ("pelvis", "neck")
+#: A right bone's rest offset from its left twin's, in the parent's body axes (x to the subject's left).
+_MIRROR_X = np.diag([-1.0, 1.0, 1.0])
+
+
+def _is_right(bone: str) -> bool:
+    return MIRROR[bone] != bone and bone.startswith("r_")
+
+
+def offset_map(offsets_m: np.ndarray, tie: np.ndarray, torso_vectors: bool):
+    """The rigid graph's shape unknowns: ``M`` (14, 3, n) with the rest offset of bone b (JOINTS[1:]) =
+    ``M[b] @ l``, the start ``l0`` (n,) and each tied group's (``tie``) columns of l.
+
+    A group of limb bones: one length along its fixed rest direction. With ``torso_vectors``, a group of
+    the torso's children (hips, spine, shoulders, head): one 3-vector in the parent's body axes, the right
+    bone of a pair its mirror, so the graph moves the torso's shape, not only its lengths. ``offsets_m``
+    (15, 3): the start, each group's offsets already equal (up to the mirror).
+    """
+    bones = JOINTS[1:]
+    cols, l0, blocks = [], [], []
+    for g in range(tie.shape[1]):
+        members = np.flatnonzero(tie[:, g])
+        start = sum(len(c) for c in cols)
+        if torso_vectors and all(PARENTS[bones[i]] in _VECTOR_PARENTS for i in members):
+            cols.append(np.arange(start, start + 3))
+            ref = members[0]
+            l0.extend((_MIRROR_X if _is_right(bones[ref]) else np.eye(3)) @ offsets_m[1 + ref])
+            blocks.append([(i, _MIRROR_X if _is_right(bones[i]) else np.eye(3)) for i in members])
+        else:
+            cols.append(np.array([start]))
+            l0.append(np.linalg.norm(offsets_m[1 + members[0]]))
+            blocks.append([(i, (offsets_m[1 + i] / np.linalg.norm(offsets_m[1 + i]))[:, None]) for i in members])
+    M = np.zeros((len(bones), 3, len(l0)))
+    for c, block in zip(cols, blocks):
+        for i, A in block:
+            M[i][:, c] = A
+    return M, np.array(l0), cols
+
+
 def _rigid_start(positions: np.ndarray, start: np.ndarray, lengths_m: np.ndarray, tie: np.ndarray,
-                 fit_start: bool):
+                 fit_start: bool, torso_vectors: bool = False):
     """The (15, 3) rest offsets and (F, 15, 3, 3) start rotations.
 
     Offsets from ``lengths_m`` where given, else the input's median bone
@@ -837,6 +881,15 @@ def _rigid_start(positions: np.ndarray, start: np.ndarray, lengths_m: np.ndarray
     offsets = rest_offsets(positions, lengths_m)
     L = np.linalg.norm(offsets[1:], axis=1)
     offsets[1:] *= (tie @ _group_means(L, tie) / L)[:, None]
+    if torso_vectors:  # a torso pair's two offsets: their mean, one the other's mirror (offset_map)
+        bones = JOINTS[1:]
+        for g in range(tie.shape[1]):
+            members = np.flatnonzero(tie[:, g])
+            if len(members) > 1 and all(PARENTS[bones[i]] in _VECTOR_PARENTS for i in members):
+                S = [_MIRROR_X if _is_right(bones[i]) else np.eye(3) for i in members]
+                v = np.mean([A @ offsets[1 + i] for A, i in zip(S, members)], axis=0)
+                for A, i in zip(S, members):
+                    offsets[1 + i] = A @ v
     if fit_start:
         known = start
     else:
@@ -853,14 +906,17 @@ def _add_rigid(graph, kin_graph, values, kin: _Kinematics, offsets: np.ndarray, 
     import gtsam
 
     J = len(JOINTS)
-    # the tied groups' lengths (offsets are already equal within a group); a group of n bones has n
-    # estimates, so its prior is theirs combined: sigma_length_m / sqrt(n)
+    # the tied groups' unknowns (offsets are already equal within a group, up to the mirror); a group of n
+    # bones has n estimates, so its prior is theirs combined: sigma_length_m / sqrt(n) (per coordinate
+    # for a torso vector)
     count = kin.tie.sum(axis=0)
-    L0 = _group_means(np.linalg.norm(offsets[1:], axis=1), kin.tie)
+    L0 = kin.l0
     values.insert(_LENGTH_KEY(), L0)
-    sigmas = options.sigma_length_m / np.sqrt(count)
-    if hold is not None:  # held: a tenth of a millimetre
-        sigmas = np.where(hold, 1e-4, sigmas)
+    sigmas = np.zeros(len(L0))
+    for g, c in enumerate(kin.columns):
+        sigmas[c] = options.sigma_length_m / np.sqrt(count[g])
+        if hold is not None and hold[g]:  # held: a tenth of a millimetre
+            sigmas[c] = 1e-4
     graph.add(gtsam.PriorFactorVector(_LENGTH_KEY(), L0, gtsam.noiseModel.Diagonal.Sigmas(sigmas)))
     rot_noise = gtsam.noiseModel.Isotropic.Sigma(3, options.sigma_rotation_rad)
     kin_noise = kin.noise()
@@ -893,9 +949,9 @@ def _exp_so3(w: np.ndarray) -> np.ndarray:
     return np.eye(3) + a * K + b * K @ K
 
 
-def _retract_onto_skeleton(values, arrays, delta, offsets: np.ndarray, F: int, tie: np.ndarray):
+def _retract_onto_skeleton(values, arrays, delta, offsets: np.ndarray, F: int, M: np.ndarray):
     """``values.retract(delta)`` with every joint point then reset to the forward kinematics of the new
-    root, rotations and lengths (bone lengths ``tie @`` the length unknowns), and its arrays (as
+    root, rotations and shape (rest offsets ``M @`` the shape unknowns), and its arrays (as
     :func:`_rig_arrays`, from the values' ``arrays``).
 
     The rotations' matrices are retracted here as GTSAM does (R Exp(w), to rounding) rather than read
@@ -903,16 +959,15 @@ def _retract_onto_skeleton(values, arrays, delta, offsets: np.ndarray, F: int, t
     """
     J, K = len(JOINTS), len(ROTATED)
     out = values.retract(delta)
-    nl = tie.shape[1]
-    d = delta.vector()  # in key order: the length unknowns l0 (nl), the rotations r (frame-major), the points x
+    nl = M.shape[2]
+    d = delta.vector()  # in key order: the shape unknowns l0 (nl), the rotations r (frame-major), the points x
     w = d[nl:nl + 3 * F * K].reshape(F, K, 3)
     R = np.zeros((F, J, 3, 3))
     cols = [JOINTS.index(n) for n in ROTATED]
     R[:, cols] = arrays[1] @ _exp_so3(w)
-    dirs = offsets[1:] / np.linalg.norm(offsets[1:], axis=1, keepdims=True)
     lv = out.atVector(_LENGTH_KEY())
     off = np.zeros_like(offsets)
-    off[1:] = (tie @ lv)[:, None] * dirs
+    off[1:] = M @ lv
     keys_x, _ = _rig_keys(F)
     root = np.array([out.atPoint3(ks[0]) for ks in keys_x])
     X = rig_positions(root, R, off, parent_indices())
@@ -967,7 +1022,7 @@ def _solve_on_skeleton(graph, kin_graph, kin: _Kinematics, values, arrays, order
             lin.push_back(kin_graph.linearize(values))
         delta = lin.optimize(ordering)
         for _ in range(_STEP_HALVINGS + 1):
-            trial, trial_arrays = _retract_onto_skeleton(values, arrays, delta, offsets, F, kin.tie)
+            trial, trial_arrays = _retract_onto_skeleton(values, arrays, delta, offsets, F, kin.M)
             new_error = total_error(trial, trial_arrays)
             if new_error <= error:
                 break
@@ -982,15 +1037,16 @@ def _solve_on_skeleton(graph, kin_graph, kin: _Kinematics, values, arrays, order
 
 
 def _rigid_result(result, X_points: np.ndarray, offsets: np.ndarray, F: int, cov_L: np.ndarray | None,
-                  tie: np.ndarray):
+                  M: np.ndarray):
     """The solved rig, its forward-kinematics positions (F, 15, 3) and the rigid diagnostics; ``cov_L``: the
-    length unknowns' marginal covariance (None: no length sigmas), ``tie``: the bones' lengths from them."""
-    dirs = offsets[1:] / np.linalg.norm(offsets[1:], axis=1, keepdims=True)
-    L = tie @ result.atVector(_LENGTH_KEY())
-    if cov_L is not None:
-        cov_L = tie @ cov_L @ tie.T
+    shape unknowns' marginal covariance (None: no length sigmas), ``M``: the rest offsets from them
+    (:func:`offset_map`)."""
     off = np.zeros_like(offsets)
-    off[1:] = L[:, None] * dirs
+    off[1:] = M @ result.atVector(_LENGTH_KEY())
+    L = np.linalg.norm(off[1:], axis=1)
+    if cov_L is not None:  # each length's gradient in the unknowns: its direction through M
+        G = np.einsum("bk,bkn->bn", off[1:] / L[:, None], M)
+        cov_L = G @ cov_L @ G.T
     par = parent_indices()
     R = np.empty((F, len(JOINTS), 3, 3))
     for j, name in enumerate(JOINTS):  # parents first: a leaf takes its parent's frame

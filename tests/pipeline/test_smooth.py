@@ -466,3 +466,28 @@ def test_presmoothed_start_is_the_least_squares_of_prior_and_jerk():
         assert np.abs(out[:, j] - ref).max() < 1e-10
     line = np.arange(F)[:, None, None] * np.array([0.01, -0.02, 0.03]) + np.zeros((F, 2, 3))
     assert np.abs(_presmoothed(line, sigma, 1e-3) - line).max() < 1e-9
+
+
+def test_torso_shape_estimates_the_torso_offsets_as_vectors(scene):
+    """``torso_shape`` (off by default): the torso's rest offsets are unknown vectors, a pair's right one
+    the left's mirror; the skeleton stays exactly rigid. From 1 cm of noise on this walk it ends at
+    20.1 mm against 20.7 with the input's median directions (measured)."""
+    truth = scene.motion.positions_world
+    noisy = _noisy(scene, sigma_m=0.01)
+    lengths = bone_lengths_from_positions(truth)
+    res = {ts: smooth_motion(noisy, scene.cameras, scene.keypoints, lengths,
+                             SmoothingOptions(sigma_prior_m=0.03, torso_shape=ts, marginals=ts))
+           for ts in (False, True)}
+    X, rig = res[True].motion.positions_world, res[True].rig
+    par = [JOINTS.index(PARENTS[j]) for j in JOINTS[1:]]
+    assert np.linalg.norm(X[:, 1:] - X[:, par], axis=-1).std(axis=0).max() < 1e-6
+    assert np.abs(rig.positions(X[:, 0]) - X).max() < 1e-9
+    o, mirror = rig.offsets_m, np.array([-1.0, 1.0, 1.0])
+    for left, right in (("l_hip", "r_hip"), ("l_shoulder", "r_shoulder")):
+        assert np.abs(o[JOINTS.index(right)] - mirror * o[JOINTS.index(left)]).max() < 1e-12
+    # the head's direction in the neck's axes moved off the input's median plane (z = 0 there by construction)
+    assert abs(res[False].rig.offsets_m[JOINTS.index("head"), 2]) < 1e-12
+    assert abs(o[JOINTS.index("head"), 2]) > 1e-4
+    assert np.all((rig.length_sigma_m[1:] > 1e-4) & (rig.length_sigma_m[1:] < 0.01))
+    e = {ts: _err_mm(r.motion.positions_world, truth) for ts, r in res.items()}
+    assert 19.5 < e[True] < 20.5 and 20.2 < e[False] < 21.2
