@@ -60,6 +60,12 @@ PARTNER = {"l_elbow": "r_elbow", "r_elbow": "l_elbow", "l_knee": "r_knee", "r_kn
 PAIRED = ("upper_arm",)
 
 
+#: kernel mass of a lower bone's fallback (its density relative to the upper bone) in each conditional
+#: table of :meth:`PosePrior.fit`; a sample at a lattice point adds about ``n_grid / (2 kappa)`` (12.5
+#: at the defaults), so the fallback weighs as much as some 160 samples there (docs/prior.md)
+LOWER_SAMPLES = 2000.0
+
+
 #: the world's up when none is given: +Y
 Y_UP = np.array([0.0, 1.0, 0.0])
 
@@ -152,7 +158,8 @@ class PosePrior:
     def fit(cls, motions: list[np.ndarray], joints: tuple[str, ...] | None = None, *, n_grid: int = 1000,
             n_parent: int = 300, n_up: int = 200, kappa: float = 40.0, kappa_parent: float = 25.0,
             kappa_up: float = 25.0, floor: float = 0.01, prior_samples: float = 5.0,
-            lower_up: bool = True, pairs: tuple[str, ...] = PAIRED, source: dict | None = None) -> PosePrior:
+            lower_up: bool = True, pairs: tuple[str, ...] = PAIRED, lower_fallback: str = "swing",
+            lower_samples: float | None = LOWER_SAMPLES, source: dict | None = None) -> PosePrior:
         """Fit the tables to motion capture.
 
         Args:
@@ -171,6 +178,11 @@ class PosePrior:
                 were independent given the lower bone: ``p(v|u) p(v|up) / p(v)``.
             pairs: the upper bones (``"upper_arm"``, ``"thigh"``) also tabulated given their
                 contralateral partner (``log_pair``); empty: none.
+            lower_fallback: what a lower bone's conditional falls back on where its upper bone was
+                rarely seen: ``"marginal"``, the lower bone's density in the torso frame whatever the
+                upper bone; ``"swing"``, its density relative to the upper bone (in the upper bone's
+                swing frame, :func:`swing_frames`: a knee's flexion whatever way the thigh points).
+            lower_samples: kernel mass of that fallback in each conditional (default ``prior_samples``).
         """
         from .skeleton import JOINTS
 
@@ -208,10 +220,18 @@ class PosePrior:
             u, v = np.concatenate(u), np.concatenate(v)
             ok = np.isfinite(u).all(axis=1) & np.isfinite(v).all(axis=1)
             joint_counts = _chunked_joint_sum(pgrid, u[ok], kappa_parent, grid, v[ok], kappa)
-            # where the upper bone was rarely seen, the conditional falls back on the lower bone's marginal
-            marginal = joint_counts.sum(axis=0)
-            marginal = marginal / marginal.sum()
-            log_lower[name] = density(joint_counts + prior_samples * marginal[None, :])
+            # where the upper bone was rarely seen, the conditional falls back on the lower bone's marginal,
+            # or on its density relative to the upper bone (the joint's flexion, which generalises over
+            # upper-bone directions the corpus rarely holds)
+            if lower_fallback == "swing":
+                fallback = _swing_fallback(pgrid, grid, u[ok], v[ok], kappa)
+            elif lower_fallback == "marginal":
+                fallback = joint_counts.sum(axis=0)[None, :]
+            else:
+                raise ValueError(f"lower_fallback={lower_fallback!r} but expected 'marginal' or 'swing'")
+            fallback = fallback / fallback.sum(axis=1, keepdims=True)
+            mass = prior_samples if lower_samples is None else lower_samples
+            log_lower[name] = density(joint_counts + mass * fallback)
             if lower_up:  # the lower bone given the up as well, combined as if independent given the bone
                 up = np.concatenate([stacked["up"] * (np.array([-1.0, 1.0, 1.0]) if b[2] else 1.0)
                                      for c, b in BONES.items() if b[0] == name])
@@ -239,7 +259,10 @@ class PosePrior:
                 log_pair[name] = density(np.vstack([joint_counts + prior_samples * (marginal / marginal.sum())[None, :],
                                                     marginal[None, :]]))
         settings = dict(n_grid=n_grid, n_parent=n_parent, n_up=n_up, kappa=kappa, kappa_parent=kappa_parent,
-                        kappa_up=kappa_up, floor=floor, prior_samples=prior_samples, lower_up=lower_up, samples=int(sum(len(X) for X in motions)))
+                        kappa_up=kappa_up, floor=floor, prior_samples=prior_samples, lower_up=lower_up,
+                        lower_fallback=lower_fallback, samples=int(sum(len(X) for X in motions)))
+        if lower_samples is not None:
+            settings["lower_samples"] = lower_samples
         if pairs:
             settings["pairs"] = list(pairs)
         return cls(grid, pgrid, ugrid, log_upper, log_lower, settings, dict(source or {}), log_torso_up, log_pair)
@@ -408,6 +431,41 @@ def _unit(x: np.ndarray) -> np.ndarray:
     n = np.linalg.norm(x, axis=-1, keepdims=True)
     with np.errstate(invalid="ignore", divide="ignore"):
         return x / n
+
+
+def swing_frames(u: np.ndarray, rest: np.ndarray = -Y_UP) -> np.ndarray:
+    """(n, 3, 3) rotations taking ``rest`` (the bone hanging down the spine) to each unit ``u`` (n, 3)
+    about the axis ``rest x u`` (the swing without twist): the upper bone's own frame, whose
+    columns are where the torso frame's axes go. Near ``u = -rest`` (a bone straight up) the axis is
+    ill-defined; there the rotation about the torso's x is used."""
+    u = _unit(np.asarray(u, dtype=float))
+    a = np.cross(rest, u)
+    c = u @ rest
+    K = np.zeros((len(u), 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -a[:, 2], a[:, 1], -a[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = a[:, 2], -a[:, 1], a[:, 0]
+    R = np.eye(3)[None] + K + (K @ K) / np.maximum(1.0 + c, 1e-6)[:, None, None]
+    flip = 1.0 + c < 1e-6  # straight up: half a turn about x
+    R[flip] = np.diag([1.0, -1.0, -1.0])
+    return R
+
+
+#: lattice of the relative direction in :func:`_swing_fallback`: fine, since it is looked up rotated
+_SWING_GRID = 4000
+
+
+def _swing_fallback(pgrid: np.ndarray, grid: np.ndarray, u: np.ndarray, v: np.ndarray, kappa: float) -> np.ndarray:
+    """(M, N) kernel density of the lower bone relative to its upper bone, ``R(u)^T v``
+    (:func:`swing_frames`), expressed in the torso frame for each upper-bone lattice point ``m``:
+    its value at ``R(pgrid[m])^T grid[n]``."""
+    rel = np.einsum("nji,nj->ni", swing_frames(u), v)
+    fine = fibonacci_sphere(_SWING_GRID)
+    dens = _chunked_kernel_sum(fine, rel, kappa)
+    Rm = swing_frames(pgrid)
+    out = np.empty((len(pgrid), len(grid)))
+    for m in range(len(pgrid)):
+        out[m] = dens[nearest(fine, grid @ Rm[m])]
+    return out
 
 
 #: samples per chunk of the kernel sums: bounds the (grid x chunk) kernel matrices to about 100 MB

@@ -107,3 +107,35 @@ def test_command_line_writes_records_and_benchmarks_md(tmp_path, monkeypatch) ->
     assert "Command: `python -m benchmarks prior --split dev --quick`" in md and "| **all** |" in md
     assert "**Where it fails.**" in md
     assert list(tmp_path.glob("artraj/corpus/*/*.npz"))
+
+
+def test_diagnosis_with_the_oracle_signs(tmp_path) -> None:
+    """``python -m benchmarks.prior_diag``'s scene: the program's signs replaced by the oracle's
+    (everything downstream kept) give a smaller error than the program's own, every wrong frame is
+    counted once, and the right share matches the counts."""
+    import pickle
+
+    from artraj.core.pose_prior import PosePrior
+    from artraj.core.synthetic import CameraKind
+    from artraj.pipeline.mocap import load_mocap
+    from benchmarks import prior_diag
+    from tests.paths import MOCAP_CLIPS
+
+    train = load_mocap(MOCAP_CLIPS / "cmu131_01_walk_bvh11.bvh").positions_world
+    path = tmp_path / "prior.pkl"
+    path.write_bytes(pickle.dumps(PosePrior.fit([train[::4]], n_grid=300, n_parent=100, n_up=50)))
+    X = load_mocap(MOCAP_CLIPS / "cmu01_01_playground_jumps_mb.bvh").positions_world[350:410]
+    point = bench_prior.ScenePoint("dev", "acrobatics", "01_01", 350, CameraKind.STATIONARY_NEAR, X, 30.0, 60, 0,
+                                   (0, 1), prior_diag.MODES, str(path))
+    rec = prior_diag.run_diag(point)
+    mm = {m: np.mean([rec["modes"][m][j]["mm"] for j in rec["oracle"]]) for m in prior_diag.MODES}
+    # measured: learned 61.2, oracle signs 13.0, oracle upper only 16.9 mm (the right elbow mirrored
+    # in all its 51 decisive frames, by its own prior's preference)
+    assert mm["oracle_signs"] < mm["oracle_upper"] < mm["learned"]
+    assert mm["oracle_signs"] < 0.3 * mm["learned"]
+    elbow = rec["modes"]["learned"]["r_elbow"]
+    assert elbow["wrong"] == elbow["dec"] == elbow["fault_prior"] > 40
+    for r in rec["modes"]["learned"].values():
+        assert r["whole"] + r["partial"] + r["scattered"] + r["outside"] == r["wrong"] <= r["dec"]
+        assert r["fault_prior"] + r["fault_link"] <= r["wrong"]
+    assert "learned: all" in prior_diag.summarize([rec])

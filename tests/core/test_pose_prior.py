@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from artraj.core.limbs import default_options, reconstruct_limbs
-from artraj.core.pose_prior import PosePrior, bone_directions, fibonacci_sphere, nearest
+from artraj.core.pose_prior import PosePrior, bone_directions, fibonacci_sphere, nearest, swing_frames
 from artraj.core.priors import PriorKind
 from artraj.core.skeleton import JOINTS, LIMB_JOINTS, TORSO, Skeleton, bone_lengths_from_positions
 from artraj.core.synthetic import CameraKind, SceneOptions, make_scene
@@ -67,6 +67,34 @@ def test_densities_peak_where_the_data_is_and_condition_on_the_parent():
     assert prior.nll("l_elbow", down)[0] >= prior.nll_floor("l_elbow") - 1e-9
     with pytest.raises(ValueError, match="needs the upper bone"):
         prior.nll("l_wrist", down)
+
+
+def test_swing_frames_take_the_hanging_bone_to_each_direction():
+    u = fibonacci_sphere(64)
+    R = swing_frames(u)
+    np.testing.assert_allclose(R @ np.array([0, -1.0, 0]), u, atol=1e-12)
+    np.testing.assert_allclose(np.einsum("nij,nkj->nik", R, R), np.tile(np.eye(3), (64, 1, 1)), atol=1e-12)
+    np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-12)
+    # a swing without twist: a bone swung forward keeps the torso's x as its own
+    np.testing.assert_allclose(swing_frames(np.array([[0, 0, 1.0]]))[0] @ [1.0, 0, 0], [1.0, 0, 0], atol=1e-12)
+    # straight up (the axis ill-defined): half a turn about x
+    np.testing.assert_allclose(swing_frames(np.array([[0, 1.0, 0]]))[0], np.diag([1.0, -1.0, -1.0]))
+
+
+def test_lower_bone_falls_back_on_its_flexion_where_the_upper_bone_was_not_seen():
+    # the data's upper arms hang or point down-forward; never sideways. Given a sideways upper arm,
+    # the swing fallback carries the elbow's flexions over (forearm straight on: likely; hanging down
+    # the torso: not), the marginal one the forearm's directions in the torso frame (the reverse)
+    X = _standing(400, np.random.default_rng(0))
+    side, down = np.array([[1.0, 0, 0]]), np.array([[0, -1.0, 0]])
+    swing = PosePrior.fit([X], n_grid=600, n_parent=200, n_up=50, lower_fallback="swing")
+    marginal = PosePrior.fit([X], n_grid=600, n_parent=200, n_up=50, lower_fallback="marginal")
+    # measured: swing -1.0 straight, 7.1 down; marginal 7.1 straight, -1.1 down
+    assert swing.nll("l_wrist", side, side)[0] < swing.nll("l_wrist", down, side)[0] - 6
+    assert marginal.nll("l_wrist", down, side)[0] < marginal.nll("l_wrist", side, side)[0] - 6
+    assert swing.settings["lower_fallback"] == "swing" and swing.settings["lower_samples"] == 2000.0
+    with pytest.raises(ValueError, match="lower_fallback"):
+        PosePrior.fit([X[:20]], n_grid=100, n_parent=50, n_up=20, lower_fallback="nearest")
 
 
 def test_bone_directions_mirror_the_right_side():
