@@ -13,7 +13,9 @@ modelled *given* the direction of its upper bone:
 - lower bones (forearm, shank): ``p(v | u)``, the density of the lower bone's
   direction ``v`` in the same frame given the upper bone's ``u``, times
   ``p(v | up) / p(v)`` where the up is known (gravity again, combined as if
-  independent of the upper bone given ``v``);
+  independent of the upper bone given ``v``); where ``u`` was rarely seen,
+  ``p(v | u)`` leans on the density of ``v`` relative to ``u`` (in ``u``'s
+  swing frame: the joint's flexion, whatever way ``u`` points);
 - the torso itself: the density of the world's up in the torso's frame (how
   people lean, bend and lie), for the root stage's choice of the torso's tilt.
 
@@ -171,8 +173,9 @@ class PosePrior:
             kappa, kappa_parent, kappa_up: von Mises-Fisher concentrations of the kernels
                 (1/kappa is about the kernel's variance in rad^2).
             floor: share of the uniform density mixed in, so no direction is impossible.
-            prior_samples: kernel mass of the lower bone's marginal added to each conditional, so
-                that an upper-bone direction seen rarely does not decide alone.
+            prior_samples: kernel mass of the marginal added to each conditional of the tables given
+                the up and given the partner, so that a conditioning direction seen rarely does not
+                decide alone (the lower bones' tables: ``lower_samples``).
             lower_up: also tabulate the lower bones given the up (``log_upper["forearm_given_up"]``,
                 ``["shank_given_up"]``), combined with the table given the upper bone as if the two
                 were independent given the lower bone: ``p(v|u) p(v|up) / p(v)``.
