@@ -131,6 +131,24 @@ def report_errors(command: str, fn: Callable[..., Any], *args: Any) -> int:
     except OSError as e:
         print(f"artraj {command}: error: {os_error_line(e)}", file=sys.stderr)
         return 1
+    except Exception as e:
+        # Ctrl-C while an extension initialises (pycolmap's C++ core) comes back as that library's
+        # ImportError or RuntimeError with the KeyboardInterrupt as its cause: still an interrupt
+        if _caused_by_interrupt(e):
+            print(f"artraj {command}: interrupted", file=sys.stderr)
+            return 130
+        raise
+
+
+def _caused_by_interrupt(e: BaseException) -> bool:
+    """Whether a KeyboardInterrupt is in ``e``'s chain of causes (``raise ... from`` or during handling)."""
+    seen = set()
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return True
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return False
 
 
 def _run_command(args: argparse.Namespace) -> int | None:

@@ -474,3 +474,27 @@ def test_sigkill_at_a_random_point_of_each_stage_then_rerun_gives_a_clean_runs_o
     assert main(["run", str(rendered), "--out", str(out), *argv]) == 0
     assert not hidden_leftovers(out)
     assert final_outputs(out) == final_outputs(clean)
+
+
+def test_ctrl_c_inside_an_extensions_import_is_still_an_interrupt(capsys):
+    # Ctrl-C while pycolmap's C++ core initialises surfaces as its RuntimeError, caused by an
+    # ImportError, caused by the KeyboardInterrupt (seen in CI): exit 130, not a traceback
+    from artraj.pipeline.cli import report_errors
+
+    def importing():
+        try:
+            try:
+                raise KeyboardInterrupt
+            except KeyboardInterrupt as e:
+                raise ImportError("initialization failed") from e
+        except ImportError as e:
+            raise RuntimeError("Cannot import the C++ backend pycolmap._core.") from e
+
+    assert report_errors("cameras", importing) == 130
+    assert "artraj cameras: interrupted" in capsys.readouterr().err
+
+    def bug():
+        raise RuntimeError("a bug")
+
+    with pytest.raises(RuntimeError, match="a bug"):  # anything else still propagates
+        report_errors("cameras", bug)
