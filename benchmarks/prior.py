@@ -289,15 +289,19 @@ def _options(method: str, prior_path: str | None, learned_options: tuple = ()):
     raise ValueError(f"method={method!r} but expected one of {', '.join(METHODS)}")
 
 
-def run_point(p: ScenePoint) -> dict:
-    """Mean limb error (mm) and CPU seconds of every method on one scene."""
-    motion = Motion(p.positions_world, p.fps)
+def scene_of(p: ScenePoint):
+    """One point's scene, its true joints and bone lengths, the skeleton and the true torso."""
     rng = np.random.default_rng(p.seed)
-    scene = make_scene(motion, rng, SceneOptions(camera=p.kind, n_frames=p.frames, start_frame=p.start_frame))
+    scene = make_scene(Motion(p.positions_world, p.fps), rng,
+                       SceneOptions(camera=p.kind, n_frames=p.frames, start_frame=p.start_frame))
     truth = scene.motion.positions_world
     lengths = bone_lengths_from_positions(truth)
-    skel = Skeleton(lengths_m=lengths)
-    root = scene.motion.subset(TORSO)
+    return scene, truth, lengths, Skeleton(lengths_m=lengths), scene.motion.subset(TORSO)
+
+
+def run_point(p: ScenePoint) -> dict:
+    """Mean limb error (mm) and CPU seconds of every method on one scene."""
+    scene, truth, lengths, skel, root = scene_of(p)
     li = [JOINTS.index(j) for j in LIMB_JOINTS]
     errors, seconds = {}, {}
     for method in p.methods:

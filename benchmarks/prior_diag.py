@@ -30,9 +30,8 @@ from pathlib import Path
 import numpy as np
 
 from artraj.core import limbs as L
-from artraj.core.skeleton import JOINTS, LIMB_JOINTS, TORSO, Skeleton, bone_lengths_from_positions
-from artraj.core.synthetic import CameraKind, SceneOptions, make_scene
-from artraj.core.tracks import Motion
+from artraj.core.skeleton import JOINTS, LIMB_JOINTS
+from artraj.core.synthetic import CameraKind
 from artraj.pipeline.corpus import load_corpus
 
 from .limbs import oracle
@@ -45,6 +44,7 @@ from .prior import (
     _options,
     _seed,
     make_folds,
+    scene_of,
     select_windows,
 )
 
@@ -135,13 +135,7 @@ def _run_mode(scene, skel, root, opts, truth, override):
 
 
 def run_diag(p: ScenePoint) -> dict:
-    motion = Motion(p.positions_world, p.fps)
-    rng = np.random.default_rng(p.seed)
-    scene = make_scene(motion, rng, SceneOptions(camera=p.kind, n_frames=p.frames, start_frame=p.start_frame))
-    truth = scene.motion.positions_world
-    lengths = bone_lengths_from_positions(truth)
-    skel = Skeleton(lengths_m=lengths)
-    root = scene.motion.subset(TORSO)
+    scene, truth, lengths, skel, root = scene_of(p)
     opts = _options("learned", p.prior_path, p.learned_options)
     rec = {"family": p.family, "clip": p.clip, "start": p.start, "kind": p.kind.value, "modes": {}}
     overrides = {"learned": lambda j: False, "oracle_signs": lambda j: True, "oracle_upper": lambda j: j in UPPER}
@@ -193,18 +187,24 @@ def summarize(recs: list[dict]) -> str:
     lines.append("Per joint (learned mm / oracle-signs mm / right share of decisive frames), all scenes; then dance, sports:")
     groups = {"head": ["head"], "elbows": ["l_elbow", "r_elbow"], "wrists": ["l_wrist", "r_wrist"],
               "knees": ["l_knee", "r_knee"], "ankles": ["l_ankle", "r_ankle"]}
-    lines.append("| family | " + " | ".join(groups) + " |")
-    lines.append("|---|" + "---|" * len(groups))
-    for f in fams + ["all"]:
-        rs = [r for r in recs if f == "all" or r["family"] == f]
-        cells = []
-        for js in groups.values():
-            lm = np.mean([r["modes"]["learned"][j]["mm"] for r in rs for j in js])
-            om = np.mean([r["modes"]["oracle_signs"][j]["mm"] for r in rs for j in js])
-            dec = sum(r["modes"]["learned"][j]["dec"] for r in rs for j in js)
-            wr = sum(r["modes"]["learned"][j]["wrong"] for r in rs for j in js)
-            cells.append(f"{lm:.1f} / {om:.1f} / {1 - wr / max(dec, 1):.2f}")
-        lines.append(f"| {f} | " + " | ".join(cells) + " |")
+    def group_table(cell) -> None:
+        """A row per family, a column per joint group: ``cell(scenes, joints)``."""
+        lines.append("| family | " + " | ".join(groups) + " |")
+        lines.append("|---|" + "---|" * len(groups))
+        for f in fams + ["all"]:
+            rs = [r for r in recs if f == "all" or r["family"] == f]
+            lines.append(f"| {f} | " + " | ".join(cell(rs, js) for js in groups.values()) + " |")
+
+    def sum_of(rs, js, mode, key):
+        return sum(r["modes"][mode][j].get(key, 0) for r in rs for j in js)
+
+    def errors_and_share(rs, js):
+        lm = np.mean([r["modes"]["learned"][j]["mm"] for r in rs for j in js])
+        om = np.mean([r["modes"]["oracle_signs"][j]["mm"] for r in rs for j in js])
+        share = 1 - sum_of(rs, js, "learned", "wrong") / max(sum_of(rs, js, "learned", "dec"), 1)
+        return f"{lm:.1f} / {om:.1f} / {share:.2f}"
+
+    group_table(errors_and_share)
     lines.append("")
     lines.append("Wrong decisive frames by segment (learned): whole (>=80% of segment wrong) / partial / scattered / outside segments")
     lines.append("| family | joints | whole | partial | scattered | outside | wrong frames | segments per limb |")
@@ -221,16 +221,7 @@ def summarize(recs: list[dict]) -> str:
     lines.append("")
     lines.append("Wrong segments' decisive frames (learned): the segment's own costs prefer the wrong sign (prior) "
                  "or the right one (the chain's crossing terms overrule):")
-    lines.append("| family | " + " | ".join(groups) + " |")
-    lines.append("|---|" + "---|" * len(groups))
-    for f in fams + ["all"]:
-        rs = [r for r in recs if f == "all" or r["family"] == f]
-        cells = []
-        for js in groups.values():
-            fp = sum(r["modes"]["learned"][j].get("fault_prior", 0) for r in rs for j in js)
-            fl = sum(r["modes"]["learned"][j].get("fault_link", 0) for r in rs for j in js)
-            cells.append(f"{fp} / {fl}")
-        lines.append(f"| {f} | " + " | ".join(cells) + " |")
+    group_table(lambda rs, js: f"{sum_of(rs, js, 'learned', 'fault_prior')} / {sum_of(rs, js, 'learned', 'fault_link')}")
     lines.append("")
     lines.append("Worst scenes (learned - oracle signs refined, mm):")
     worst = sorted(recs, key=lambda r: -(mean_mm([r], "learned") - mean_mm([r], "oracle_signs")))[:12]

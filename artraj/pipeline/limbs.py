@@ -122,7 +122,7 @@ def run_stage(config: Config, run_dir: Path) -> Path:
     if missing_kp:
         raise InputError(f"{run.keypoints2d}: joints: lacks {missing_kp}")
     checks.limb_inputs(run, kp, cams, root, tuple(j for j in JOINTS if j not in TORSO), cams_path)
-    kp = _reorder(kp)
+    kp = kp.select(JOINTS)
     extra = {} if program is None else {"program": Program(program)}
     if prior == "learned":
         from .prior import load_prior
@@ -154,12 +154,6 @@ def run_stage(config: Config, run_dir: Path) -> Path:
                  "" if d["certified"] else " (not certified: fast mode)")
     log.info("wrote %s in %.1f s", out, motion.diagnostics["seconds"])
     return out
-
-
-def _reorder(kp):
-    from artraj.core.skeleton import JOINTS
-
-    return kp.select(JOINTS)
 
 
 def run(args: argparse.Namespace) -> int:

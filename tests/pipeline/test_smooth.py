@@ -273,8 +273,8 @@ def test_defaults_on_a_limb_result_halve_the_jitter_and_keep_the_error(tmp_path)
     smoothed = read_motion(run.motion).positions_world
     e0, e1 = _err_mm(limbs[:, LIMBS], truth[:, LIMBS]), _err_mm(smoothed[:, LIMBS], truth[:, LIMBS])
     # the benchmark's criterion is "never worse" (missed there by up to 0.3 mm, docs/smoothing.md); this
-    # short sample is not one of its scenes, so allow a little: +0.86 mm at the free points' jerk sigma
-    # (12.5), +1.03 at the rigid skeleton's (10.5), which is smoother here (jitter ratio 0.445 -> 0.425)
+    # short sample is not one of its scenes, so allow a little (measured +1.03 mm at the rigid skeleton's
+    # jerk sigma; docs/smoothing.md)
     assert e1 < e0 + 1.2
     assert jitter(smoothed, 30) < 0.5 * jitter(limbs, 30)
 
