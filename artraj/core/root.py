@@ -69,6 +69,9 @@ class RootTuning:
         floor_band_bins: the plane is fitted to the points within this many bins of that level.
         floor_inlier_bins: a point within this many bins of a plane is its inlier.
         floor_ransac_iterations: RANSAC samples of the floor plane.
+        depth_outlier_ratio: a posed frame whose depth is more than this times (or less than its
+            inverse) its neighbours' median is started from them instead (:func:`depth_outliers`),
+            and after the bundle adjustment left unposed and filled.
     """
 
     truncate_sigmas: float = 3.0
@@ -87,6 +90,7 @@ class RootTuning:
     floor_band_bins: float = 12.0
     floor_inlier_bins: float = 0.5
     floor_ransac_iterations: int = 400
+    depth_outlier_ratio: float = 1.5
 
 
 #: the defaults, for the functions called outside :func:`reconstruct_root`
@@ -338,11 +342,18 @@ def pnp_poses(template: np.ndarray, xn: np.ndarray, R_cam_world: np.ndarray | No
             n, rvecs, tvecs, _ = cv2.solvePnPGeneric(obj, img, np.eye(3), None, flags=flags)
         except cv2.error:
             n = 0
+        # the torso cannot look smaller than its size at its depth allows: its image extent times its depth is
+        # at most its largest dimension (twice that, for perspective). Nearly collinear points (seen edge-on)
+        # can give a solution 1e17 m away whose capped cost still wins, and the Huber-weighted bundle
+        # adjustment cannot pull it back (a render of CMU 55_01 seen orbiting)
+        extent = float(np.max(np.linalg.norm(img[:, None] - img[None], axis=-1)))
+        size = float(np.max(np.linalg.norm(obj[:, None] - obj[None], axis=-1)))
+        z_max = 2.0 * size / max(extent, 1e-12)
         for k in range(min(n, 2)):
             R = cv2.Rodrigues(rvecs[k])[0]
             t = tvecs[k].ravel()
             Xc = obj @ R.T + t
-            if np.any(Xc[:, 2] <= 0):
+            if np.any(Xc[:, 2] <= 0) or not np.all(Xc[:, 2] < z_max):
                 continue
             sigma = np.hypot(sigma_px, rigid_sigma_m * focal[f] / t[2])
             r = (_project(Xc) - img) * focal[f] / sigma
@@ -384,7 +395,30 @@ def pnp_poses(template: np.ndarray, xn: np.ndarray, R_cam_world: np.ndarray | No
         f = frames[i]
         R_out[f], t_out[f] = sols_R[f, k], sols_t[f, k]
         k = back[i, k]
-    return R_out, t_out, ok
+    far = depth_outliers(t_out, tuning.depth_outlier_ratio)
+    R_out[far], t_out[far] = np.nan, np.nan  # the bundle adjustment starts them from their neighbours
+    return R_out, t_out, ok & ~far
+
+
+def depth_outliers(t: np.ndarray, ratio: float, half_window: int = 7) -> np.ndarray:
+    """(F,) frames whose depth ``t[:, 2]`` is more than ``ratio`` times (or less than 1/``ratio``) the
+    median of the placed frames within ``half_window`` of it: a torso does not jump in depth from one frame to
+    the next, but a pose from nearly collinear points (seen edge-on) can be far off, and the Huber-weighted
+    bundle adjustment, with nothing tying a frame's position to its neighbours' for a moving camera, may
+    then carry it further (1e17 m, seen on a render of CMU 55_01 orbiting)."""
+    z = np.asarray(t, dtype=float)[:, 2]
+    placed = np.isfinite(z) & (z > 0)
+    out = np.zeros(len(z), dtype=bool)
+    idx = np.flatnonzero(placed)
+    if len(idx) < 3:
+        return out
+    for f in idx:
+        near = idx[(np.abs(idx - f) <= half_window) & (idx != f)]
+        if len(near) < 2:
+            continue
+        m = float(np.median(z[near]))
+        out[f] = not (m / ratio <= z[f] <= m * ratio)
+    return out
 
 
 def _knee_cost(R: np.ndarray, t: np.ndarray, legs: np.ndarray, sigma_m: float, tuning: RootTuning) -> float:
@@ -875,9 +909,17 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
         else:
             R0, t0 = start
         smooth = pose_prior.torso_up_smooth() if lean else None
-        return bundle_adjust(template, xn, focal, R0, t0, ba_options, Rc, head_body=head_body, head_xn=head_xn,
-                             up_world=up if lean else None, fix_shape=fix_shape,
-                             lean_nll=(lambda u: smooth(lean_part(u))) if lean else None)
+        fit = bundle_adjust(template, xn, focal, R0, t0, ba_options, Rc, head_body=head_body, head_xn=head_xn,
+                            up_world=up if lean else None, fix_shape=fix_shape,
+                            lean_nll=(lambda u: smooth(lean_part(u))) if lean else None)
+        # a frame that still jumps in depth from its neighbours is left unposed: filled from them below
+        far = depth_outliers(np.where(fit.posed[:, None], fit.t, np.nan), tuning.depth_outlier_ratio)
+        if far.any():
+            log.info("root: %d frame(s) far off their neighbours' depth left unposed: %s", int(far.sum()),
+                     np.flatnonzero(far).tolist())
+            fit = replace(fit, R=np.where(far[:, None, None], np.nan, fit.R), t=np.where(far[:, None], np.nan, fit.t),
+                          posed=fit.posed & ~far)
+        return fit
 
     up_known = cams.up_world if cams.up_world is not None else up_hint
     lean_up_source = None if up_known is None or not use_lean else ("cameras" if cams.up_world is not None

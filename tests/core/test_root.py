@@ -2,17 +2,20 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
 from artraj.core.basis import dct_basis
 from artraj.core.camera import CameraTrack, Intrinsics, look_at
-from artraj.core.root import RootOptions, find_floor, reconstruct_root, torso_template
+from artraj.core.root import RootOptions, RootTuning, depth_outliers, find_floor, reconstruct_root, torso_template
 from artraj.core.skeleton import JOINTS, TORSO, Skeleton, bone_lengths_from_positions
 from artraj.core.synthetic import CameraKind, SceneOptions, make_scene
 from artraj.core.tracks import Keypoints2D
-from tests.paths import MOCAP_CLIPS
+from artraj.pipeline.formats import read_cameras, read_keypoints2d
+from tests.paths import MOCAP_CLIPS, TEST_DATA
 
 CLIPS = MOCAP_CLIPS
 UP = np.array([0.0, 1.0, 0.0])
@@ -163,3 +166,31 @@ def test_look_at_gives_an_upright_image():
     R = T[:3, :3]
     np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
     assert np.linalg.det(R) == pytest.approx(1.0)
+
+
+def test_depth_outliers_are_frames_far_off_their_neighbours():
+    z = np.full(20, 4.0)
+    z[5], z[12] = 0.8, 1e17
+    t = np.zeros((20, 3))
+    t[:, 2] = z
+    t[15] = np.nan  # unposed: neither flagged nor used
+    far = depth_outliers(t, 1.5)
+    assert np.flatnonzero(far).tolist() == [5, 12]
+    t[5, 2], t[12, 2] = 5.0, 3.0  # within 1.5x
+    assert not depth_outliers(t, 1.5).any()
+
+
+def test_a_torso_seen_edge_on_stays_at_its_neighbours_depth():
+    """20 frames of a render of CMU 55_01 seen orbiting (tests/data/root/README.md): in one frame the hips
+    are nearly on top of each other and the neck unseen, PnP put the torso at 0.8 m among frames at 3.7 m, and
+    the bundle adjustment carried it to about 1e7 m (1e17 m on the whole clip), which the stage then refused
+    to write."""
+    kp = read_keypoints2d(TEST_DATA / "root" / "edge_on_keypoints2d.json")
+    cams = read_cameras(TEST_DATA / "root" / "edge_on_cameras.json")
+    options = RootOptions(height_m=1.86, fit_proportions=True)
+    z = reconstruct_root(cams, kp, None, options).fit.t[:, 2]
+    assert np.isfinite(z).all()
+    assert z.max() / np.median(z) < 1.3 and z.min() / np.median(z) > 0.75
+    # without the check (the ratio infinite) the same input runs away: the test sees the failure
+    off = reconstruct_root(cams, kp, None, replace(options, tuning=RootTuning(depth_outlier_ratio=np.inf)))
+    assert np.nanmax(off.fit.t[:, 2]) > 100 * np.median(z)
