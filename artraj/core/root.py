@@ -69,9 +69,9 @@ class RootTuning:
         floor_band_bins: the plane is fitted to the points within this many bins of that level.
         floor_inlier_bins: a point within this many bins of a plane is its inlier.
         floor_ransac_iterations: RANSAC samples of the floor plane.
-        depth_outlier_ratio: a posed frame whose depth is more than this times (or less than its
-            inverse) its neighbours' median is started from them instead (:func:`depth_outliers`),
-            and after the bundle adjustment left unposed and filled.
+        depth_outlier_ratio: a frame whose depth after the bundle adjustment is more than this times
+            (or less than its inverse) its neighbours' median is left unposed and filled
+            (:func:`depth_outliers`).
     """
 
     truncate_sigmas: float = 3.0
@@ -90,7 +90,7 @@ class RootTuning:
     floor_band_bins: float = 12.0
     floor_inlier_bins: float = 0.5
     floor_ransac_iterations: int = 400
-    depth_outlier_ratio: float = 1.5
+    depth_outlier_ratio: float = 3.0
 
 
 #: the defaults, for the functions called outside :func:`reconstruct_root`
@@ -395,9 +395,7 @@ def pnp_poses(template: np.ndarray, xn: np.ndarray, R_cam_world: np.ndarray | No
         f = frames[i]
         R_out[f], t_out[f] = sols_R[f, k], sols_t[f, k]
         k = back[i, k]
-    far = depth_outliers(t_out, tuning.depth_outlier_ratio)
-    R_out[far], t_out[far] = np.nan, np.nan  # the bundle adjustment starts them from their neighbours
-    return R_out, t_out, ok & ~far
+    return R_out, t_out, ok
 
 
 def depth_outliers(t: np.ndarray, ratio: float, half_window: int = 7) -> np.ndarray:
