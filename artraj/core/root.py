@@ -70,8 +70,8 @@ class RootTuning:
         floor_inlier_bins: a point within this many bins of a plane is its inlier.
         floor_ransac_iterations: RANSAC samples of the floor plane.
         depth_outlier_ratio: a frame whose depth after the bundle adjustment is more than this times
-            (or less than its inverse) its neighbours' median is left unposed and filled
-            (:func:`depth_outliers`).
+            (or less than its inverse) its neighbours' median (:func:`depth_outliers`) is adjusted
+            again from their pose, and left unposed and filled if it is still that far off.
     """
 
     truncate_sigmas: float = 3.0
@@ -910,9 +910,18 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
         fit = bundle_adjust(template, xn, focal, R0, t0, ba_options, Rc, head_body=head_body, head_xn=head_xn,
                             up_world=up if lean else None, fix_shape=fix_shape,
                             lean_nll=(lambda u: smooth(lean_part(u))) if lean else None)
-        # a frame that still jumps in depth from its neighbours is left unposed: filled from them below
         far = depth_outliers(np.where(fit.posed[:, None], fit.t, np.nan), tuning.depth_outlier_ratio)
         if far.any():
+            # a frame far off its neighbours' depth: adjusted again from its neighbours' pose (the bundle
+            # adjustment starts unposed frames from the nearest posed one)
+            R1, t1 = fit.R.copy(), fit.t.copy()
+            R1[far], t1[far] = np.nan, np.nan
+            fit = bundle_adjust(template, xn, focal, R1, t1, ba_options, Rc,
+                                head_body=head_body, head_xn=head_xn, up_world=up if lean else None,
+                                fix_shape=fix_shape, lean_nll=(lambda u: smooth(lean_part(u))) if lean else None)
+            far = depth_outliers(np.where(fit.posed[:, None], fit.t, np.nan), tuning.depth_outlier_ratio)
+        if far.any():
+            # still far off: left unposed, filled from the others below
             log.info("root: %d frame(s) far off their neighbours' depth left unposed: %s", int(far.sum()),
                      np.flatnonzero(far).tolist())
             fit = replace(fit, R=np.where(far[:, None, None], np.nan, fit.R), t=np.where(far[:, None], np.nan, fit.t),

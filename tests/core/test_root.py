@@ -184,7 +184,7 @@ def test_a_torso_seen_edge_on_stays_at_its_neighbours_depth():
     """20 frames of a render of CMU 55_01 seen orbiting (tests/data/root/README.md): in one frame the hips
     are nearly on top of each other and the neck unseen, PnP put the torso at 0.8 m among frames at 3.7 m, and
     the bundle adjustment carried it to about 1e7 m (1e17 m on the whole clip), which the stage then refused
-    to write. That frame is now left unposed and filled."""
+    to write. That frame is now adjusted again from its neighbours' pose."""
     kp = read_keypoints2d(TEST_DATA / "root" / "edge_on_keypoints2d.json")
     cams = read_cameras(TEST_DATA / "root" / "edge_on_cameras.json")
     options = RootOptions(height_m=1.86, fit_proportions=True)
@@ -193,7 +193,9 @@ def test_a_torso_seen_edge_on_stays_at_its_neighbours_depth():
     dist = np.linalg.norm(pelvis - res.cameras.centers_world(), axis=1)
     assert np.isfinite(dist).all()
     assert dist.max() / np.median(dist) < 1.3 and dist.min() / np.median(dist) > 0.75
-    assert res.diagnostics["filled_frames"] == [10]  # the frame that ran away, filled from the others
+    assert res.diagnostics["filled_frames"] == []  # adjusted again from its neighbours, it stays posed
+    z = res.fit.t[:, 2]
+    assert z.max() / np.median(z) < 1.3 and z.min() / np.median(z) > 0.75
     # without the check (the ratio infinite) the same input runs away: the test sees the failure
     off = reconstruct_root(cams, kp, None, replace(options, tuning=RootTuning(depth_outlier_ratio=np.inf)))
     assert np.nanmax(off.fit.t[:, 2]) > 100 * np.nanmedian(off.fit.t[:, 2])
