@@ -342,18 +342,11 @@ def pnp_poses(template: np.ndarray, xn: np.ndarray, R_cam_world: np.ndarray | No
             n, rvecs, tvecs, _ = cv2.solvePnPGeneric(obj, img, np.eye(3), None, flags=flags)
         except cv2.error:
             n = 0
-        # the torso cannot look smaller than its size at its depth allows: its image extent times its depth is
-        # at most its largest dimension (twice that, for perspective). Nearly collinear points (seen edge-on)
-        # can give a solution 1e17 m away whose capped cost still wins, and the Huber-weighted bundle
-        # adjustment cannot pull it back (a render of CMU 55_01 seen orbiting)
-        extent = float(np.max(np.linalg.norm(img[:, None] - img[None], axis=-1)))
-        size = float(np.max(np.linalg.norm(obj[:, None] - obj[None], axis=-1)))
-        z_max = 2.0 * size / max(extent, 1e-12)
         for k in range(min(n, 2)):
             R = cv2.Rodrigues(rvecs[k])[0]
             t = tvecs[k].ravel()
             Xc = obj @ R.T + t
-            if np.any(Xc[:, 2] <= 0) or not np.all(Xc[:, 2] < z_max):
+            if np.any(Xc[:, 2] <= 0):
                 continue
             sigma = np.hypot(sigma_px, rigid_sigma_m * focal[f] / t[2])
             r = (_project(Xc) - img) * focal[f] / sigma
@@ -907,19 +900,18 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
         else:
             R0, t0 = start
         smooth = pose_prior.torso_up_smooth() if lean else None
-        fit = bundle_adjust(template, xn, focal, R0, t0, ba_options, Rc, head_body=head_body, head_xn=head_xn,
-                            up_world=up if lean else None, fix_shape=fix_shape,
-                            lean_nll=(lambda u: smooth(lean_part(u))) if lean else None)
-        far = depth_outliers(np.where(fit.posed[:, None], fit.t, np.nan), tuning.depth_outlier_ratio)
+
+        def adjust(R0, t0):
+            fit = bundle_adjust(template, xn, focal, R0, t0, ba_options, Rc, head_body=head_body, head_xn=head_xn,
+                                up_world=up if lean else None, fix_shape=fix_shape,
+                                lean_nll=(lambda u: smooth(lean_part(u))) if lean else None)
+            return fit, depth_outliers(np.where(fit.posed[:, None], fit.t, np.nan), tuning.depth_outlier_ratio)
+
+        fit, far = adjust(R0, t0)
         if far.any():
             # a frame far off its neighbours' depth: adjusted again from its neighbours' pose (the bundle
             # adjustment starts unposed frames from the nearest posed one)
-            R1, t1 = fit.R.copy(), fit.t.copy()
-            R1[far], t1[far] = np.nan, np.nan
-            fit = bundle_adjust(template, xn, focal, R1, t1, ba_options, Rc,
-                                head_body=head_body, head_xn=head_xn, up_world=up if lean else None,
-                                fix_shape=fix_shape, lean_nll=(lambda u: smooth(lean_part(u))) if lean else None)
-            far = depth_outliers(np.where(fit.posed[:, None], fit.t, np.nan), tuning.depth_outlier_ratio)
+            fit, far = adjust(np.where(far[:, None, None], np.nan, fit.R), np.where(far[:, None], np.nan, fit.t))
         if far.any():
             # still far off: left unposed, filled from the others below
             log.info("root: %d frame(s) far off their neighbours' depth left unposed: %s", int(far.sum()),
