@@ -1046,18 +1046,24 @@ def subject_proportions(kp: Keypoints2D, cams: CameraTrack, fit: TorsoFit, defin
 
     Every bone's image length times the torso's depth is its length foreshortened; its
     ``tuning.proportions_percentile`` over the frames is about its length where it is seen side-on. The legs (hip to knee to ankle) and the
-    spine together stand for a fixed fraction of the height, ``0.491 + definition.spine``; the common
-    factor that maps them onto it corrects the depth of the first fit, and the spine and the widths
-    follow. A subject's torso varies about the table by several per cent (rigs and people differ), which
+    spine (for joint centres, the pelvis to the head) together stand for a fixed fraction of the height,
+    ``0.491 + definition.spine`` (plus the head's); the common factor that maps them onto it corrects the
+    depth of the first fit, and the spine and the widths follow. A subject's torso varies about the table by several per cent (rigs and people differ), which
     a template from the height alone cannot follow. The widths are measured on the frames that face the
-    camera or turn their back to it (the table's where there are too few). Returns {"template",
-    "ratio" (each length over the table's)}, or None when the legs or the spine are not seen or a length
-    moves more than ``tuning.proportions_max_change``.
+    camera or turn their back to it (the table's where there are too few, or where a width moves more
+    than ``tuning.proportions_max_change`` from it: a torso seen mostly side-on). Returns {"template",
+    "ratio" (each length over the table's)}, or None when the legs or the spine are not seen or the
+    spine moves more than ``tuning.proportions_max_change``.
     """
     need = ("pelvis", "l_hip", "r_hip", "neck", "l_shoulder", "r_shoulder", "l_knee", "r_knee", "l_ankle", "r_ankle")
     if not all(j in kp.joints for j in need):
         return None
-    P = {j: normalized_keypoints(cams, kp, (j,))[0][:, 0] for j in need}
+    # the head as well where it is a joint centre, about on the spine's line: pelvis to head, the legs with it,
+    # are 0.874 of the height in the table, not 0.756, so less of the height rests on the table's proportions
+    # (legs and spine make 0.69 to 0.75 of the ankle-to-head height of CMU subjects). A detector's head is the nose,
+    # whose image length follows where the face looks: left out
+    joint_head = definition.name == "joint-centres" and "head" in kp.joints
+    P = {j: normalized_keypoints(cams, kp, (j,))[0][:, 0] for j in need + (("head",) if joint_head else ())}
     z = fit.t[:, 2]
 
     # the widths are seen side-on only from the front or the back: those frames alone measure them
@@ -1078,14 +1084,27 @@ def subject_proportions(kp: Keypoints2D, cams: CameraTrack, fit: TorsoFit, defin
     if not np.all(np.isfinite([thigh, shank, spine])):
         return None
     leg_fraction = LENGTH_FRACTION_OF_HEIGHT["l_knee"] + LENGTH_FRACTION_OF_HEIGHT["l_ankle"]
-    k = (thigh + shank + spine) / ((leg_fraction + definition.spine) * height_m)
+    measured, fraction = thigh + shank + spine, leg_fraction + definition.spine
+    # pelvis to head as one segment: 2 px of noise lengthen a short bone's high percentile (the head's alone
+    # came out ~10% long against the spine's ~5% on the synthetic scenes)
+    upper = length("pelvis", "head") if joint_head else float("nan")
+    if np.isfinite(upper):
+        measured, fraction = thigh + shank + upper, fraction + float(np.linalg.norm(definition.head))
+    k = measured / (fraction * height_m)
     table = np.array([definition.spine, 2 * definition.hip_half, 2 * definition.shoulder_half]) * height_m
     ratio = np.array([spine, hips, shoulders]) / k / table
     ratio = np.where(np.isfinite(ratio), ratio, 1.0)  # widths never seen from the front: the table's
-    if np.any(np.abs(ratio - 1) > tuning.proportions_max_change):
+    implausible = np.abs(ratio - 1) > tuning.proportions_max_change
+    if implausible[0]:
         log.info("root: the torso's proportions from the images (%s of the table) are implausible; the table's kept",
                  np.round(ratio, 2).tolist())
         return None
+    if implausible[1:].any():
+        # a width squeezed by a torso seen mostly side-on says nothing about the spine, which sets the depth
+        log.info("root: the torso's %s from the images is implausible (%s of the table); the table's kept for it",
+                 " and ".join(n for n, bad in zip(("hip width", "shoulder width"), implausible[1:]) if bad),
+                 np.round(ratio, 2).tolist())
+        ratio = np.where(implausible, 1.0, ratio)
     d = replace(definition, spine=definition.spine * ratio[0], hip_half=definition.hip_half * ratio[1],
                 shoulder_half=definition.shoulder_half * ratio[2])
     return {"template": torso_template(None, height_m, d), "ratio": ratio}

@@ -200,3 +200,30 @@ def test_a_torso_seen_edge_on_stays_at_its_neighbours_depth():
     off = reconstruct_root(cams, kp, None, replace(options, tuning=RootTuning(depth_outlier_ratio=np.inf)))
     assert np.nanmax(off.fit.t[:, 2]) > 100 * np.nanmedian(off.fit.t[:, 2])
     assert off.diagnostics["filled_frames"] == []
+
+
+def test_a_width_that_cannot_be_measured_does_not_veto_the_spine(caplog: pytest.LogCaptureFixture):
+    """The jumps of CMU 01 seen by the orbiting camera, the height given: the hips measure 0.7 of the table
+    (a torso seen mostly side-on), which once threw out the whole fitted torso, the spine with it, and the
+    torso came out 9% too far (subject 01's spine is 9% shorter than the table's). An implausible width now
+    falls back on the table's alone; the spine, which sets the depth, stays fitted."""
+    from artraj.core.skeleton import LENGTH_FRACTION_OF_HEIGHT
+    from artraj.pipeline.mocap import load_mocap
+
+    scene = make_scene(load_mocap(CLIPS / "cmu01_01_playground_jumps_mb.bvh"), np.random.default_rng(0),
+                       SceneOptions(camera=CameraKind.ORBIT90, n_frames=150))
+    X = scene.motion.positions_world
+    L = bone_lengths_from_positions(X)
+    chain = ("l_knee", "l_ankle", "neck", "head")  # as benchmarks/root.py: the height from the standing chain
+    height = float(sum(L[JOINTS.index(j)] for j in chain) / sum(LENGTH_FRACTION_OF_HEIGHT[j] for j in chain))
+    with caplog.at_level("INFO", logger="artraj.core.root"):
+        res = reconstruct_root(scene.cameras, scene.keypoints, None, RootOptions(height_m=height))
+    assert "hip width from the images" in caplog.text  # the path under test was taken
+    fitted = res.diagnostics["torso_proportions"]
+    assert fitted is not None and fitted["hip_width"] == 1.0  # the table's width, the fitted spine
+    true_spine = L[JOINTS.index("neck")] / (LENGTH_FRACTION_OF_HEIGHT["neck"] * height)
+    assert fitted["spine"] == pytest.approx(true_spine, abs=0.03)
+    truth = scene.motion.subset(TORSO).positions_world
+    depth = np.linalg.norm(res.motion.positions_world[:, 0] - scene.cameras.centers_world(), axis=1)
+    true_depth = np.linalg.norm(truth[:, 0] - scene.cameras.centers_world(), axis=1)
+    assert np.median(np.abs(depth / true_depth - 1)) < 0.03
