@@ -393,13 +393,14 @@ def pnp_poses(template: np.ndarray, xn: np.ndarray, R_cam_world: np.ndarray | No
 
 def depth_outliers(t: np.ndarray, ratio: float, half_window: int = 7) -> np.ndarray:
     """(F,) frames whose depth ``t[:, 2]`` is more than ``ratio`` times (or less than 1/``ratio``) the
-    median of the placed frames within ``half_window`` of it: a torso does not jump in depth from one frame to
-    the next, but a pose from nearly collinear points (seen edge-on) can be far off, and the Huber-weighted
-    bundle adjustment, with nothing tying a frame's position to its neighbours' for a moving camera, may
-    then carry it further (1e17 m, seen on a render of CMU 55_01 orbiting)."""
+    median of the placed frames within ``half_window`` of it, or not in front of the camera at all: a torso
+    does not jump in depth from one frame to the next, but a pose from nearly collinear points (seen edge-on)
+    can be far off, and the Huber-weighted bundle adjustment, with nothing tying a frame's position to its
+    neighbours' for a moving camera, may then carry it further (1e17 m, seen on a render of CMU 55_01
+    orbiting), or behind the camera (a subject leaving the image)."""
     z = np.asarray(t, dtype=float)[:, 2]
     placed = np.isfinite(z) & (z > 0)
-    out = np.zeros(len(z), dtype=bool)
+    out = np.isfinite(z) & ~placed  # posed at or behind the camera: off whatever its neighbours say
     idx = np.flatnonzero(placed)
     if len(idx) < 3:
         return out

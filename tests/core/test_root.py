@@ -178,6 +178,10 @@ def test_depth_outliers_are_frames_far_off_their_neighbours():
     assert np.flatnonzero(far).tolist() == [5, 12]
     t[5, 2], t[12, 2] = 5.0, 3.0  # within 1.5x
     assert not depth_outliers(t, 1.5).any()
+    # behind (or at) the camera: off, however few placed neighbours it has (the last frames of a render
+    # of CMU 01_01 seen still: the subject leaving the image, five frames at z < 0 were kept as posed)
+    t[17:, 2] = [-0.1, 0.0, -0.1]
+    assert np.flatnonzero(depth_outliers(t, 1.5)).tolist() == [17, 18, 19]
 
 
 def test_a_torso_seen_edge_on_stays_at_its_neighbours_depth():
