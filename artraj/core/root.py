@@ -956,7 +956,7 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
         D, C = camera_offsets(fit, cams)
     floor_est = None
     if floor is not None:
-        leg = _leg_length(skeleton, options.height_m)
+        leg = _leg_length(skeleton, options.height_m, None if proportions is None else proportions["legs"])
         # the pelvis stands at that height only when the torso is upright (not crouching, bending, lying):
         # those frames alone, when there are enough of them
         spine = D[frames, TORSO_JOINTS.index("neck")] - D[frames, TORSO_JOINTS.index("pelvis")]
@@ -1029,7 +1029,8 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
         "lean_prior_up": lean_up_source,
         "frontal_or_back_frames": _frontal_or_back(fit, posed, tuning.facing_max_angle_deg),
         "torso_proportions": None if proportions is None else {
-            k: r(v, 4) for k, v in zip(("spine", "hip_width", "shoulder_width"), proportions["ratio"])},
+            **{k: r(v, 4) for k, v in zip(("spine", "hip_width", "shoulder_width"), proportions["ratio"])},
+            "legs": r(proportions["legs"], 4)},
     }
     motion = Motion(X, kp.fps, TORSO_JOINTS, "m", diag)
     return RootResult(motion, metric, scale, fit, filled, lengths, diag)
@@ -1108,7 +1109,8 @@ def subject_proportions(kp: Keypoints2D, cams: CameraTrack, fit: TorsoFit, defin
         ratio = np.where(implausible, 1.0, ratio)
     d = replace(definition, spine=definition.spine * ratio[0], hip_half=definition.hip_half * ratio[1],
                 shoulder_half=definition.shoulder_half * ratio[2])
-    return {"template": torso_template(None, height_m, d), "ratio": ratio}
+    legs = (thigh + shank) / k / (leg_fraction * height_m)
+    return {"template": torso_template(None, height_m, d), "ratio": ratio, "legs": float(legs)}
 
 
 def _frontal_or_back(fit: TorsoFit, posed: np.ndarray, max_angle_deg: float) -> int:
@@ -1122,8 +1124,12 @@ def _frontal_or_back(fit: TorsoFit, posed: np.ndarray, max_angle_deg: float) -> 
     return int(np.sum(np.abs(np.sum(forward * ray, axis=1)) > np.cos(np.radians(max_angle_deg))))
 
 
-def _leg_length(skeleton: Skeleton | None, height_m: float) -> float:
+def _leg_length(skeleton: Skeleton | None, height_m: float, fitted_ratio: float | None = None) -> float:
+    """Hip to floor: the thigh and shank (given, else the table's, times the subject's fitted ratio of
+    :func:`subject_proportions` where there is one) and the ankle's height."""
     L = dict(zip(JOINTS, anthropometric_lengths(height_m)))
+    if fitted_ratio is not None and np.isfinite(fitted_ratio):
+        L["l_knee"], L["l_ankle"] = L["l_knee"] * fitted_ratio, L["l_ankle"] * fitted_ratio
     if skeleton is not None:
         for j in ("l_knee", "l_ankle"):
             if j in skeleton.joints and np.isfinite(skeleton.length(j)):
