@@ -1054,8 +1054,9 @@ def subject_proportions(kp: Keypoints2D, cams: CameraTrack, fit: TorsoFit, defin
     a template from the height alone cannot follow. The widths are measured on the frames that face the
     camera or turn their back to it (the table's where there are too few, or where a width moves more
     than ``tuning.proportions_max_change`` from it: a torso seen mostly side-on). Returns {"template",
-    "ratio" (each length over the table's)}, or None when the legs or the spine are not seen or the
-    spine moves more than ``tuning.proportions_max_change``.
+    "ratio" (each length over the table's), "legs" (thigh and shank over the table's, for the floor's
+    scale; within about 20% of 1 whenever the spine is)}, or None when the legs or the spine are not seen
+    or the spine moves more than ``tuning.proportions_max_change``.
     """
     need = ("pelvis", "l_hip", "r_hip", "neck", "l_shoulder", "r_shoulder", "l_knee", "r_knee", "l_ankle", "r_ankle")
     if not all(j in kp.joints for j in need):
