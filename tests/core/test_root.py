@@ -228,8 +228,8 @@ def test_a_width_that_cannot_be_measured_does_not_veto_the_spine(caplog: pytest.
     true_spine = L[JOINTS.index("neck")] / (LENGTH_FRACTION_OF_HEIGHT["neck"] * height)
     assert fitted["spine"] == pytest.approx(true_spine, abs=0.03)
     # the legs, measured with the spine, set the pelvis's height for the floor's scale
-    leg = lambda names: sum(L[JOINTS.index(j)] for j in names)  # noqa: E731
-    true_legs = leg(("l_knee", "l_ankle")) / (sum(LENGTH_FRACTION_OF_HEIGHT[j] for j in ("l_knee", "l_ankle")) * height)
+    legs = ("l_knee", "l_ankle")
+    true_legs = sum(L[JOINTS.index(j)] for j in legs) / (sum(LENGTH_FRACTION_OF_HEIGHT[j] for j in legs) * height)
     assert fitted["legs"] == pytest.approx(true_legs, abs=0.03)
     truth = scene.motion.subset(TORSO).positions_world
     depth = np.linalg.norm(res.motion.positions_world[:, 0] - scene.cameras.centers_world(), axis=1)
