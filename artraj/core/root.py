@@ -60,6 +60,9 @@ class RootTuning:
             within ``floor_upright_deg`` of the floor's normal, when there are at least this many.
         proportions_percentile: the percentile of a bone's foreshortened lengths taken as its length.
         proportions_max_change: fitted proportions further than this from the table are refused.
+        shape_max_ratio: a bundle-adjusted torso whose hip or shoulder width or spine is more than this
+            times its template's (or less than its inverse) is refused, and the torso fitted again with
+            the template's shape (:func:`shape_out_of_range`).
         proportions_facing_deg: the widths are measured on frames facing the camera (or turned away)
             within this angle.
         proportions_min_frames: a length needs this many frames, else the table's.
@@ -82,6 +85,7 @@ class RootTuning:
     floor_min_upright_frames: int = 10
     proportions_percentile: float = 90.0
     proportions_max_change: float = 0.25
+    shape_max_ratio: float = 1.5
     proportions_facing_deg: float = 45.0
     proportions_min_frames: int = 10
     facing_max_angle_deg: float = 60.0
@@ -909,6 +913,15 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
             return fit, depth_outliers(np.where(fit.posed[:, None], fit.t, np.nan), tuning.depth_outlier_ratio)
 
         fit, far = adjust(R0, t0)
+        wrong = [] if fix_shape else shape_out_of_range(fit.shape, template, tuning.shape_max_ratio)
+        if wrong:
+            q = torso_measures(fit.shape) / torso_measures(template)
+            log.warning("root: the fitted torso's %s came out %s times the template's: fitted again with the "
+                        "template's shape", " and ".join(wrong),
+                        " and ".join(f"{v:.2f}" for v, n in zip(q, ("hip width", "shoulder width", "spine"))
+                                     if n in wrong))
+            shape_refused.extend(w for w in wrong if w not in shape_refused)
+            return fit_torso(template, head_body, up, start=None if start is None else (R0, t0), fix_shape=True)
         if far.any():
             # a frame far off its neighbours' depth: adjusted again from its neighbours' pose (the bundle
             # adjustment starts unposed frames from the nearest posed one)
@@ -921,6 +934,7 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
                           posed=fit.posed & ~far)
         return fit
 
+    shape_refused: list[str] = []  # fit_torso's guard: the measures of a fitted shape it refused
     up_known = cams.up_world if cams.up_world is not None else up_hint
     lean_up_source = None if up_known is None or not use_lean else ("cameras" if cams.up_world is not None
                                                                      else "hint")
@@ -1028,12 +1042,36 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
         "up_world": [r(v) for v in up],
         "lean_prior_up": lean_up_source,
         "frontal_or_back_frames": _frontal_or_back(fit, posed, tuning.facing_max_angle_deg),
+        "shape_refused": shape_refused,
         "torso_proportions": None if proportions is None else {
             **{k: r(v, 4) for k, v in zip(("spine", "hip_width", "shoulder_width"), proportions["ratio"])},
             "legs": r(proportions["legs"], 4)},
     }
     motion = Motion(X, kp.fps, TORSO_JOINTS, "m", diag)
     return RootResult(motion, metric, scale, fit, filled, lengths, diag)
+
+
+def torso_measures(shape: np.ndarray) -> np.ndarray:
+    """(3,) a torso shape's (6, 3) hip width, shoulder width and spine (pelvis to neck), metres."""
+    ji = {j: i for i, j in enumerate(TORSO_JOINTS)}
+    return np.array([np.linalg.norm(shape[ji[a]] - shape[ji[b]])
+                     for a, b in (("l_hip", "r_hip"), ("l_shoulder", "r_shoulder"), ("neck", "pelvis"))])
+
+
+def shape_out_of_range(shape: np.ndarray, template: np.ndarray, max_ratio: float) -> list[str]:
+    """The measures of ``shape`` (hip width, shoulder width, spine) more than ``max_ratio`` times its
+    template's or less than its inverse.
+
+    One still camera cannot tell a torso's width from its turn (a wide torso turned away projects as a
+    narrow one facing the camera), and a weak prior on the shape loses to a hundred frames of a
+    detector's surface points: on a real back view the shoulders came out 0.73 m wide, twice the
+    template's, with the torso turned 40 degrees too far (docs/root.md). No adult's torso is half or one
+    and a half times what their height gives.
+    """
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = torso_measures(shape) / torso_measures(template)
+    names = ("hip width", "shoulder width", "spine")
+    return [n for n, q in zip(names, ratio) if not (1.0 / max_ratio <= q <= max_ratio)]
 
 
 def _torso_given(skeleton: Skeleton | None) -> bool:

@@ -287,9 +287,11 @@ def run_stage(config: Config, run_dir: Path) -> Path:
             except ValueError as e:
                 raise InputError(f"{run.keypoints2d}: {e}") from None
             keep = {k: diag[k] for k in ("up_world", "up_source", "up_lines", "torso_proportions")}
+            refused = diag.get("shape_refused", [])
             result = replace(again, cameras=replace(again.cameras, up_world=up_lines))
             diag = result.diagnostics
             diag.update(keep)
+            diag["shape_refused"] = refused + [n for n in diag.get("shape_refused", []) if n not in refused]
             diag["keypoint_definition"] = definition
             diag["height"] = height_info
     seconds = time.perf_counter() - t0

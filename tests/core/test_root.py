@@ -235,3 +235,26 @@ def test_a_width_that_cannot_be_measured_does_not_veto_the_spine(caplog: pytest.
     depth = np.linalg.norm(res.motion.positions_world[:, 0] - scene.cameras.centers_world(), axis=1)
     true_depth = np.linalg.norm(truth[:, 0] - scene.cameras.centers_world(), axis=1)
     assert np.median(np.abs(depth / true_depth - 1)) < 0.03
+
+
+def test_an_implausible_fitted_shape_is_refused_for_the_template():
+    """A real view from behind (Pose2Sim's multi-person demo, view 3; MediaPipe's keypoints,
+    tests/data/real/README.md), the height not given: one still camera cannot tell the torso's width from
+    its turn, and fitted freely its shoulders came out 1.6 times the template's and its hips 1.35, the
+    torso turned the more. No adult's torso is that wide for their height: the shape is refused and the
+    torso fitted again with the template's."""
+    from artraj.core.root import MEDIAPIPE, torso_measures
+    from artraj.pipeline import pose2sim
+
+    kp = read_keypoints2d(TEST_DATA / "real" / "pose2sim_cam03_keypoints2d.json")
+    cam = {c.name: c for c in pose2sim.read_qca(TEST_DATA / "real" / "pose2sim_Calib.qca.txt")}["cam03"]
+    cams = CameraTrack(cam.intrinsics, np.broadcast_to(np.eye(4), (kp.n_frames, 4, 4)).copy(), "m")
+    options = RootOptions(height_m=1.7, definition="mediapipe", rigid_sigma_m=0.03, fit_proportions=False)
+    template = torso_measures(torso_template(None, 1.7, MEDIAPIPE))
+    res = reconstruct_root(cams, kp, None, options)
+    assert res.diagnostics["shape_refused"] == ["shoulder width"]
+    assert torso_measures(res.fit.shape) / template == pytest.approx(1.0, abs=1e-6)
+    # the guard off: the failure it catches
+    off = reconstruct_root(cams, kp, None, replace(options, tuning=RootTuning(shape_max_ratio=np.inf)))
+    ratio = torso_measures(off.fit.shape) / template
+    assert off.diagnostics["shape_refused"] == [] and ratio[1] > 1.5
