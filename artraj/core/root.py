@@ -912,20 +912,28 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
                                 lean_nll=(lambda u: smooth(lean_part(u))) if lean else None)
             return fit, depth_outliers(np.where(fit.posed[:, None], fit.t, np.nan), tuning.depth_outlier_ratio)
 
+        def refused(fit) -> bool:
+            """The guard on the fitted shape (:func:`shape_out_of_range`); records and logs what it refused."""
+            wrong = [] if fix_shape else shape_out_of_range(fit.shape, template, tuning.shape_max_ratio)
+            if wrong:
+                q = dict(zip(("hip width", "shoulder width", "spine"), torso_measures(fit.shape) / torso_measures(template)))
+                log.warning("root: the fitted torso's %s came out %s times the template's: fitted again with the "
+                            "template's shape", " and ".join(wrong), " and ".join(f"{q[n]:.2f}" for n in wrong))
+                shape_refused.extend(w for w in wrong if w not in shape_refused)
+            return bool(wrong)
+
         fit, far = adjust(R0, t0)
-        wrong = [] if fix_shape else shape_out_of_range(fit.shape, template, tuning.shape_max_ratio)
-        if wrong:
-            q = torso_measures(fit.shape) / torso_measures(template)
-            log.warning("root: the fitted torso's %s came out %s times the template's: fitted again with the "
-                        "template's shape", " and ".join(wrong),
-                        " and ".join(f"{v:.2f}" for v, n in zip(q, ("hip width", "shoulder width", "spine"))
-                                     if n in wrong))
-            shape_refused.extend(w for w in wrong if w not in shape_refused)
-            return fit_torso(template, head_body, up, start=None if start is None else (R0, t0), fix_shape=True)
+        if refused(fit):
+            # its poses followed the wrong shape: PnP's choice again (or the given start) with the template's
+            return fit_torso(template, head_body, up, start=start, fix_shape=True)
         if far.any():
             # a frame far off its neighbours' depth: adjusted again from its neighbours' pose (the bundle
             # adjustment starts unposed frames from the nearest posed one)
             fit, far = adjust(np.where(far[:, None, None], np.nan, fit.R), np.where(far[:, None], np.nan, fit.t))
+            if refused(fit):
+                # the first adjustment's shape was plausible and its poses with it: the poses as adjusted again
+                # are kept, the shape held
+                return fit_torso(template, head_body, up, start=(fit.R, fit.t), fix_shape=True)
         if far.any():
             # still far off: left unposed, filled from the others below
             log.info("root: %d frame(s) far off their neighbours' depth left unposed: %s", int(far.sum()),

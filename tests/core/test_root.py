@@ -258,3 +258,23 @@ def test_an_implausible_fitted_shape_is_refused_for_the_template():
     off = reconstruct_root(cams, kp, None, replace(options, tuning=RootTuning(shape_max_ratio=np.inf)))
     ratio = torso_measures(off.fit.shape) / template
     assert off.diagnostics["shape_refused"] == [] and ratio[1] > 1.5
+
+
+def test_a_shape_narrowed_when_outlier_frames_are_adjusted_again_is_refused():
+    """CMU 01_01's jumps seen by a camera walking by (tests/data/root/README.md): the first bundle
+    adjustment's torso is plausible, but adjusting its frames far off their neighbours' depth again
+    narrowed the hips to 0.41 of the template's and the shoulders to 0.58. The guard checks the shape
+    the fit ends with, and holds the template's from the poses reached."""
+    from artraj.core.root import torso_measures
+
+    kp = read_keypoints2d(TEST_DATA / "root" / "jumps_walkby_keypoints2d.json")
+    cams = read_cameras(TEST_DATA / "root" / "jumps_walkby_cameras.json")
+    options = RootOptions(height_m=1.659, fit_proportions=True)
+    template = torso_measures(torso_template(None, 1.659))
+    res = reconstruct_root(cams, kp, None, options)
+    assert res.diagnostics["shape_refused"] == ["hip width", "shoulder width"]
+    assert torso_measures(res.fit.shape) / template == pytest.approx(1.0, abs=1e-6)
+    assert res.diagnostics["posed_frames"] == 150
+    off = reconstruct_root(cams, kp, None, replace(options, tuning=RootTuning(shape_max_ratio=np.inf)))
+    ratio = torso_measures(off.fit.shape) / template
+    assert off.diagnostics["shape_refused"] == [] and ratio[0] < 0.5 and ratio[1] < 0.667
