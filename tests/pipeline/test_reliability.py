@@ -269,9 +269,13 @@ def rendered(rendered_walk, tmp_path_factory) -> Path:
 
 
 def artraj(*argv: str, **kw) -> subprocess.Popen:
-    """``artraj ARGV`` as its own process (stderr piped, line by line)."""
+    """``artraj ARGV`` as its own process (stderr piped, line by line).
+
+    Ctrl-C's default is restored in the child: a test run started in the background by a shell without
+    job control (``make test &`` in a script) inherits SIGINT ignored, and Python then never raises
+    KeyboardInterrupt, so the interrupt tests would see the run finish instead."""
     return subprocess.Popen([sys.executable, "-m", "artraj", *argv], stderr=subprocess.PIPE, text=True,
-                            bufsize=1, **kw)
+                            bufsize=1, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL), **kw)
 
 
 def wait_for(proc: subprocess.Popen, text: str, timeout_s: float = 120) -> list[str]:
