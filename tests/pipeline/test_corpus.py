@@ -111,3 +111,58 @@ def test_family_rules() -> None:
     assert family_of("sit on stool, stand up") == "everyday"
     assert family_of("walk") == "locomotion"
     assert family_of("unknown") == "other"
+
+
+def _git(repo: Path, *args: str) -> str:
+    import subprocess
+    r = subprocess.run(["git", "-C", str(repo), *args], capture_output=True, text=True, check=True,
+                       env={**os.environ, "GIT_AUTHOR_NAME": "t", "GIT_AUTHOR_EMAIL": "t@t", "GIT_COMMITTER_NAME": "t",
+                            "GIT_COMMITTER_EMAIL": "t@t"})
+    return r.stdout.strip()
+
+
+def test_the_corpus_assembled_from_source_repositories_reads_as_the_originals(tmp_path: Path) -> None:
+    """scripts/assemble_cmu_corpus.py on a source repository laid out as the table's (BVH, and AMC with its ASF)."""
+    import subprocess
+    import sys
+    src = tmp_path / "src"
+    (src / "Rotations" / "asf").mkdir(parents=True)
+    (src / "Rotations" / "Training").mkdir()
+    (src / "data" / "131").mkdir(parents=True)
+    shutil.copy(DATA / "cmu01.asf", src / "Rotations" / "asf" / "01.asf")
+    shutil.copy(DATA / "cmu01_01_playground_jumps.amc", src / "Rotations" / "Training" / "01_01 - jumps.amc")
+    shutil.copy(DATA / "cmu131_01_walk_bvh11.bvh", src / "data" / "131" / "131_01.bvh")
+    _git(src, "init", "-q")
+    _git(src, "add", ".")
+    _git(src, "commit", "-qm", "clips")
+    commit = _git(src, "rev-parse", "HEAD")
+    (src / "data" / "131" / "131_01.bvh").write_text("changed after the recorded commit")  # the commit's bytes count
+    cols = "clip subject trial family format cmu_fps description source_repository source_commit source_path".split()
+    rows = [("01_01", "01", "01", "acrobatics", "cmu_asf", "120.0", "playground - jumps", "o/r", commit,
+             "Rotations/Training/01_01 - jumps.amc"),
+            ("131_01", "131", "01", "locomotion", "cmu_bvh11", "120.0", "walk", "o/r", commit, "data/131/131_01.bvh")]
+    table = tmp_path / "clips.tsv"
+    table.write_text("# comment\n" + "\n".join("\t".join(r) for r in [cols, *rows]) + "\n")
+    script = REPO / "scripts" / "assemble_cmu_corpus.py"
+    out = tmp_path / "corpus"
+
+    r = subprocess.run([sys.executable, str(script), str(out), "--table", str(table)], capture_output=True, text=True)
+    assert r.returncode == 2 and "needs --source for o/r" in r.stderr and not out.exists()
+
+    r = subprocess.run([sys.executable, str(script), str(out), "--table", str(table), "--source", f"o/r={src}"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "2 clips of 2 subjects" in r.stdout
+    assert (out / "01" / "01.asf").is_file() and (out / "01" / "01_01.amc").is_file()
+    c = load_corpus(out, cache_dir=tmp_path / "cache")
+    assert c.indexed and c.names() == ["01_01", "131_01"] and not c.failures
+    by = {x.name: x for x in c.clips}
+    assert by["01_01"].family == "acrobatics" and by["131_01"].description == "walk"
+    want = resample(load_mocap(DATA / "cmu131_01_walk_bvh11.bvh", drop_tpose=True), 30.0).positions_world
+    np.testing.assert_array_equal(by["131_01"].positions_world, want)
+    want = resample(load_mocap(DATA / "cmu01_01_playground_jumps.amc", drop_tpose=True), 30.0).positions_world
+    np.testing.assert_allclose(by["01_01"].positions_world, want, atol=1e-9)
+
+    r = subprocess.run([sys.executable, str(script), str(out), "--table", str(table), "--source", f"o/r={src}"],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "not empty" in r.stderr
