@@ -28,6 +28,12 @@ of subjects outside the prior's development split (none of 05, 07, 13, 55,
 dance balance on one bent leg, bending over to scoop. Without it, the shipped
 playground-jumps clip alone. Settings were not chosen on these cases.
 
+``python -m benchmarks e2e-dev`` (not in ``make bench``; ``benchmarks/e2e_dev.py``)
+runs instead the development renders that settings are chosen on: twelve
+clips of the development subjects 05, 07, 13 and 55 (:data:`DEV_CASES`), each
+seen by the three cameras, 36 runs, ``--jobs`` at a time. Its records go to
+``benchmarks/records/e2e-dev.json`` and it prints its table.
+
     python -m benchmarks e2e [--quick] [--keep DIR]
 """
 
@@ -51,16 +57,27 @@ SHIPPED = ROOT / "data_samples" / "mocap" / "cmu01_01_playground_jumps_mb.bvh"
 CORPUS_CASES = (("01/01_01.bvh", 0, "jumps, turn around"), ("93/93_06.amc", 0, "lindy hop, spins"),
                 ("10/10_05.amc", 0, "soccer kick"), ("49/49_22.amc", 0, "dance, balance on a bent leg"),
                 ("02/02_06.bvh", 0, "bend over, scoop up"))
+#: the development renders (subjects of the prior's development split; settings are chosen on these)
+DEV_CASES = (("05/05_03.bvh", 0, "dance, arabesque, turn"), ("05/05_12.bvh", 0, "dance, arms high, rotation"),
+             ("07/07_01.bvh", 0, "walk"), ("13/13_10.bvh", 0, "jump up, reach, tiptoe"),
+             ("13/13_31.amc", 0, "jumping jacks, twists, bend"), ("55/55_01.amc", 0, "dance, whirl"),
+             ("05/05_05.bvh", 0, "dance, raised leg, jete"), ("05/05_16.bvh", 0, "dance, coupe, jete"),
+             ("07/07_05.bvh", 0, "slow walk"), ("13/13_13.amc", 0, "forward jump"), ("13/13_40.amc", 0, "jump"),
+             ("55/55_02.amc", 0, "lambada dance"))
 KINDS = ("stationary_near", "orbit90", "walkby")
 FRAMES = 150
 SECTION_TITLE = "## 7. The whole pipeline on rendered motion that is not a walk"
+DEV_TITLE = "## The whole pipeline on the development renders (settings are chosen here)"
 
 
-def cases(quick: bool) -> list[tuple[Path, int, str]]:
+def cases(quick: bool, split: str = "report") -> list[tuple[Path, int, str]]:
     corpus = os.environ.get("ARTRAJ_CORPUS")
     found = []
+    if split == "dev" and not corpus:
+        raise SystemExit("e2e --split dev: the development renders need the CMU corpus; set ARTRAJ_CORPUS "
+                         "(docs/prior.md, 'Rebuilding it')")
     if corpus:
-        for rel, start, label in CORPUS_CASES:
+        for rel, start, label in DEV_CASES if split == "dev" else CORPUS_CASES:
             p = Path(corpus) / rel
             if p.is_file():
                 found.append((p, start, label))
@@ -152,26 +169,34 @@ def add_arguments(p) -> None:
 
 
 def compute(settings: Settings, out: Output) -> dict:
-    """Every case in turn (each run is a child process with its own stage processes)."""
+    """Every report case in turn, one at a time (the table times each run)."""
     return measure(settings.quick, settings.options.get("keep"), settings.seed)
 
 
-def measure(quick: bool = False, keep: Path | None = None, seed: int = 0) -> dict:
+def measure(quick: bool = False, keep: Path | None = None, seed: int = 0, split: str = "report",
+            jobs: int = 1) -> dict:
+    from concurrent.futures import ThreadPoolExecutor
+
     kinds = KINDS[:1] if quick else KINDS  # quick: the still camera alone (no structure from motion)
-    rows = []
+    todo = [(clip, start, label, kind) for clip, start, label in cases(quick, split) for kind in kinds]
     t0 = time.perf_counter()
+
+    def one(case) -> dict:
+        clip, start, label, kind = case
+        r = run_case(clip, start, kind, work, seed, max_frames=60 if quick else FRAMES)
+        r["label"] = label
+        print(f"bench_e2e: {label} / {kind}: exit {r.get('code')}, "
+              f"W/PA {r.get('w_mpjpe_mm', float('nan')):.0f}/{r.get('pa_mpjpe_mm', float('nan')):.0f} mm",
+              file=sys.stderr, flush=True)
+        return r
+
     with tempfile.TemporaryDirectory(prefix="artraj-e2e-") as tmp:
         work = Path(keep) if keep else Path(tmp)
         work.mkdir(parents=True, exist_ok=True)
-        for clip, start, label in cases(quick):
-            for kind in kinds:
-                r = run_case(clip, start, kind, work, seed, max_frames=60 if quick else FRAMES)
-                r["label"] = label
-                rows.append(r)
-                print(f"bench_e2e: {label} / {kind}: exit {r.get('code')}, "
-                      f"W/PA {r.get('w_mpjpe_mm', float('nan')):.0f}/{r.get('pa_mpjpe_mm', float('nan')):.0f} mm",
-                      file=sys.stderr, flush=True)
-    return {"quick": quick, "rows": rows, "seconds": time.perf_counter() - t0,
+        # threads suffice: each case waits on its own child processes; rows keep the cases' order
+        with ThreadPoolExecutor(max(1, jobs)) as pool:
+            rows = list(pool.map(one, todo))
+    return {"quick": quick, "split": split, "jobs": jobs, "rows": rows, "seconds": time.perf_counter() - t0,
             "corpus": bool(os.environ.get("ARTRAJ_CORPUS"))}
 
 
@@ -181,12 +206,15 @@ def _f(v, fmt: str) -> str:
 
 def render(data: dict, command: str, out: Output | None = None) -> str:
     n = 60 if data["quick"] else FRAMES
-    lines = [SECTION_TITLE, "",
+    dev = data.get("split") == "dev"
+    lines = [DEV_TITLE if dev else SECTION_TITLE, "",
              f"Command: `{command}`. Each clip rendered by `artraj render` ({n} frames at 30 fps or the clip's "
              "length, 960x540, detector-like keypoints) and run by `artraj run --height-m H` with the subject's "
              "height given (`benchmarks/e2e.py` says how each figure is measured). "
-             + ("Clips from the CMU corpus (`ARTRAJ_CORPUS`), subjects outside the prior's development split."
-                if data["corpus"] else "Without the CMU corpus: the shipped playground-jumps clip only."), "",
+             + ("Clips of the development subjects (05, 07, 13, 55), on which settings are chosen: not a result."
+                if dev else "Clips from the CMU corpus (`ARTRAJ_CORPUS`), subjects outside the prior's development "
+                "split." if data["corpus"] else "Without the CMU corpus: the shipped playground-jumps clip only."),
+             "",
              "| clip | camera | exit | cam rot deg / centre % / placed | torso depth err | torso orientation deg "
              "/ flipped | up err deg (from) | scale | W-MPJPE mm | PA-MPJPE mm | run s |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -208,7 +236,11 @@ def render(data: dict, command: str, out: Output | None = None) -> str:
                   f"{np.median([r['depth_pct'] for r in done]):.1f}%, torso orientation "
                   f"{np.median([r['orientation_deg'] for r in done]):.0f} deg. "
                   f"Total {data['seconds'] / 60:.0f} min."]
-    lines += ["", _discussion(data)]
+    if done and dev:  # what a setting is compared by
+        lines[-1] += (f" Sums: W-MPJPE {sum(w):.0f} mm, PA-MPJPE {sum(r['pa_mpjpe_mm'] for r in done):.0f} mm; "
+                      f"flipped torso frames {sum(r['flipped'] for r in done)}.")
+    if not dev:
+        lines += ["", _discussion(data)]
     failed = [r for r in data["rows"] if "w_mpjpe_mm" not in r]
     for r in failed:
         lines += ["", f"{r['label']} / {r['kind']}: no result; log: `" + " / ".join(r.get("log_tail", [])) + "`"]

@@ -54,6 +54,8 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "the limb stage on CMU subjects held out, by activity family: paper, rules, learned prior, oracle"),
     Benchmark("e2e", "benchmarks.e2e", True,
               "the whole pipeline on rendered CMU clips that are not walks, per-stage errors"),
+    Benchmark("e2e-dev", "benchmarks.e2e_dev", False,
+              "the whole pipeline on the development renders (subjects 05, 07, 13, 55): where settings are chosen"),
     Benchmark("limbs", "benchmarks.limbs", False,
               "limb accuracy per camera kind: prior none, default, per-frame oracle"),
     Benchmark("limbs-heldout", "benchmarks.limbs_heldout", False,
