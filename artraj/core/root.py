@@ -65,8 +65,6 @@ class RootTuning:
             the template's shape (:func:`shape_out_of_range`).
         proportions_facing_deg: the widths are measured on frames facing the camera (or turned away)
             within this angle.
-        proportions_width_percentile: the percentile, over those frames, of a width's image length
-            over the spine's taken as their ratio.
         proportions_min_frames: a length needs this many frames, else the table's.
         facing_max_angle_deg: the diagnostics count frames facing (or turned away) within this angle.
         floor_bins: :func:`find_floor`'s height histogram has this many bins over the height span.
@@ -89,7 +87,6 @@ class RootTuning:
     proportions_max_change: float = 0.25
     shape_max_ratio: float = 1.5
     proportions_facing_deg: float = 45.0
-    proportions_width_percentile: float = 75.0
     proportions_min_frames: int = 10
     facing_max_angle_deg: float = 60.0
     floor_bins: int = 60
@@ -1099,14 +1096,10 @@ def subject_proportions(kp: Keypoints2D, cams: CameraTrack, fit: TorsoFit, defin
     ``tuning.proportions_percentile`` over the frames is about its length where it is seen side-on. The legs (hip to knee to ankle) and the
     spine (for joint centres, the pelvis to the head) together stand for a fixed fraction of the height,
     ``0.491 + definition.spine`` (plus the head's); the common factor that maps them onto it corrects the
-    depth of the first fit, and the spine follows. A subject's torso varies about the table by several per
-    cent, and its widths by up to a third (rigs and people differ), which a template from the height alone
-    cannot follow. Each width is the spine's length times the ratio of their image lengths in one frame,
-    its ``tuning.proportions_width_percentile`` over the frames that face the camera or turn their back to
-    it: a ratio within one frame does not depend on that frame's depth, which the first fit gets wrong
-    by several per cent, differently from frame to frame (the table's where there are too few such
-    frames, or where a width moves more than ``tuning.proportions_max_change`` from it: a torso seen
-    mostly side-on). Returns {"template",
+    depth of the first fit, and the spine and the widths follow. A subject's torso varies about the table by several per cent (rigs and people differ), which
+    a template from the height alone cannot follow. The widths are measured on the frames that face the
+    camera or turn their back to it (the table's where there are too few, or where a width moves more
+    than ``tuning.proportions_max_change`` from it: a torso seen mostly side-on). Returns {"template",
     "ratio" (each length over the table's), "legs" (thigh and shank over the table's, for the floor's
     scale; within about 20% of 1 whenever the spine is)}, or None when the legs or the spine are not seen
     or the spine moves more than ``tuning.proportions_max_change``.
@@ -1127,25 +1120,16 @@ def subject_proportions(kp: Keypoints2D, cams: CameraTrack, fit: TorsoFit, defin
         ray = fit.t / np.linalg.norm(fit.t, axis=1, keepdims=True)
         facing = np.abs(np.sum(fit.R[:, :, 2] * ray, axis=1)) > np.cos(np.radians(tuning.proportions_facing_deg))
 
-    def length(a: str, b: str) -> float:
+    def length(a: str, b: str, frames: np.ndarray | None = None) -> float:
         v = np.linalg.norm(P[a] - P[b], axis=-1) * z
-        v = v[np.isfinite(v)]
+        v = v[np.isfinite(v) & (True if frames is None else frames)]
         enough = len(v) >= tuning.proportions_min_frames
         return float(np.percentile(v, tuning.proportions_percentile)) if enough else float("nan")
 
     thigh = 0.5 * (length("l_hip", "l_knee") + length("r_hip", "r_knee"))
     shank = 0.5 * (length("l_knee", "l_ankle") + length("r_knee", "r_ankle"))
     spine = length("pelvis", "neck")
-
-    def over_spine(a: str, b: str) -> float:
-        """The width a-b over the spine, within each facing frame: the first fit's depth cancels."""
-        with np.errstate(invalid="ignore", divide="ignore"):
-            r = np.linalg.norm(P[a] - P[b], axis=-1) / np.linalg.norm(P["pelvis"] - P["neck"], axis=-1)
-        r = r[np.isfinite(r) & facing]
-        return float(np.percentile(r, tuning.proportions_width_percentile)) \
-            if len(r) >= tuning.proportions_min_frames else float("nan")
-
-    hips, shoulders = spine * over_spine("l_hip", "r_hip"), spine * over_spine("l_shoulder", "r_shoulder")
+    hips, shoulders = length("l_hip", "r_hip", facing), length("l_shoulder", "r_shoulder", facing)
     if not np.all(np.isfinite([thigh, shank, spine])):
         return None
     leg_fraction = LENGTH_FRACTION_OF_HEIGHT["l_knee"] + LENGTH_FRACTION_OF_HEIGHT["l_ankle"]
