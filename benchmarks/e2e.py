@@ -74,7 +74,7 @@ def cases(quick: bool, split: str = "report") -> list[tuple[Path, int, str]]:
     corpus = os.environ.get("ARTRAJ_CORPUS")
     found = []
     if split == "dev" and not corpus:
-        raise SystemExit("e2e --split dev: the development renders need the CMU corpus; set ARTRAJ_CORPUS "
+        raise SystemExit("e2e-dev: the development renders need the CMU corpus; set ARTRAJ_CORPUS "
                          "(docs/prior.md, 'Rebuilding it')")
     if corpus:
         for rel, start, label in DEV_CASES if split == "dev" else CORPUS_CASES:

@@ -12,13 +12,15 @@ corpus (``ARTRAJ_CORPUS``, docs/prior.md). About 10 minutes with ``--jobs 2``.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from . import e2e
 from .output import Output
 from .registry import Settings
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--keep", type=e2e.Path, default=None, help="keep the rendered inputs and runs in this folder")
+    p.add_argument("--keep", type=Path, default=None, help="keep the rendered inputs and runs in this folder")
 
 
 def compute(settings: Settings, out: Output) -> dict:

@@ -914,11 +914,10 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
 
         def refused(fit) -> bool:
             """The guard on the fitted shape (:func:`shape_out_of_range`); records and logs what it refused."""
-            wrong = [] if fix_shape else shape_out_of_range(fit.shape, template, tuning.shape_max_ratio)
+            wrong = {} if fix_shape else shape_out_of_range(fit.shape, template, tuning.shape_max_ratio)
             if wrong:
-                q = dict(zip(("hip width", "shoulder width", "spine"), torso_measures(fit.shape) / torso_measures(template)))
                 log.warning("root: the fitted torso's %s came out %s times the template's: fitted again with the "
-                            "template's shape", " and ".join(wrong), " and ".join(f"{q[n]:.2f}" for n in wrong))
+                            "template's shape", " and ".join(wrong), " and ".join(f"{q:.2f}" for q in wrong.values()))
                 shape_refused.extend(w for w in wrong if w not in shape_refused)
             return bool(wrong)
 
@@ -1066,9 +1065,9 @@ def torso_measures(shape: np.ndarray) -> np.ndarray:
                      for a, b in (("l_hip", "r_hip"), ("l_shoulder", "r_shoulder"), ("neck", "pelvis"))])
 
 
-def shape_out_of_range(shape: np.ndarray, template: np.ndarray, max_ratio: float) -> list[str]:
+def shape_out_of_range(shape: np.ndarray, template: np.ndarray, max_ratio: float) -> dict[str, float]:
     """The measures of ``shape`` (hip width, shoulder width, spine) more than ``max_ratio`` times its
-    template's or less than its inverse.
+    template's or less than its inverse, each with its ratio to the template's.
 
     One still camera cannot tell a torso's width from its turn (a wide torso turned away projects as a
     narrow one facing the camera), and a weak prior on the shape loses to a hundred frames of a
@@ -1079,7 +1078,7 @@ def shape_out_of_range(shape: np.ndarray, template: np.ndarray, max_ratio: float
     with np.errstate(invalid="ignore", divide="ignore"):
         ratio = torso_measures(shape) / torso_measures(template)
     names = ("hip width", "shoulder width", "spine")
-    return [n for n, q in zip(names, ratio) if not (1.0 / max_ratio <= q <= max_ratio)]
+    return {n: float(q) for n, q in zip(names, ratio) if not (1.0 / max_ratio <= q <= max_ratio)}
 
 
 def _torso_given(skeleton: Skeleton | None) -> bool:
