@@ -49,7 +49,7 @@ import sys
 import tempfile
 import time
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -85,12 +85,46 @@ MIN_JOINTS_PA = 6
 #: the limb stage's --depth-weight in the depth-hint rows (MediaPipe's z; chosen on another clip: docs/prior.md)
 DEPTH_WEIGHT = 3.0
 SECTION_TITLE = "## 5. Real video: Pose2Sim's four calibrated views"
+DEV_TITLE = "## Real video, the development clip (settings are chosen here)"
 
 
-def skip_reason() -> str | None:
+@dataclass(frozen=True)
+class Dataset:
+    """A Pose2Sim demo folder: its calibration, the videos/camNN.mp4 of :data:`VIEWS`, and how to find the
+    person of interest (a pixel on them in the first frame per view; None: the detector's most prominent
+    person, for a clip where that is them)."""
+
+    name: str
+    calibration: Path
+    videos: Path
+    person_px: dict | None
+    dev: bool = False
+
+    def video(self, view: str) -> Path:
+        return self.videos / f"{view}.mp4"
+
+
+def report_dataset() -> Dataset:
+    """The report clip: Pose2Sim's multi-person demo in :data:`DATA`, the man on the treadmill."""
+    return Dataset("Pose2Sim's multi-person demo", DATA / "Calib.qca.txt", DATA / "videos", PERSON_PX)
+
+
+def dev_dataset(folder: Path) -> Dataset:
+    """The development clip: a Pose2Sim single-person demo folder (``Pose2Sim/Demo_SinglePerson`` of
+    perfanalytics/pose2sim: ``calibration/Calib.qca.txt`` and ``videos/``). The man on the treadmill is the
+    detector's most prominent person there (a woman stands well behind him)."""
+    folder = Path(folder)
+    calib = next((c for c in (folder / "calibration" / "Calib.qca.txt", folder / "Calib.qca.txt") if c.is_file()),
+                 folder / "calibration" / "Calib.qca.txt")
+    return Dataset(f"{folder.name} (development clip)", calib, folder / "videos", None, dev=True)
+
+
+def skip_reason(data: Dataset | None = None) -> str | None:
     """Why the check cannot run here, or None."""
-    if not (DATA / "Calib.qca.txt").is_file() or not all((DATA / "videos" / f"{v}.mp4").is_file() for v in VIEWS):
-        return f"the data is absent ({DATA.relative_to(ROOT.parent) if DATA.is_relative_to(ROOT.parent) else DATA} " \
+    data = data or report_dataset()
+    if not data.calibration.is_file() or not all(data.video(v).is_file() for v in VIEWS):
+        folder = data.calibration.parent
+        return f"the data is absent ({folder.relative_to(ROOT.parent) if folder.is_relative_to(ROOT.parent) else folder} " \
                "with Calib.qca.txt and videos/cam01.mp4 ... cam04.mp4)"
     if importlib.util.find_spec("mediapipe") is None and importlib.util.find_spec("artraj.pipeline.detect") is None:
         return "no detector: neither MediaPipe nor the detect stage is installed"
@@ -148,13 +182,15 @@ def keypoints_from_mediapipe(raw: np.ndarray, image_size: tuple[int, int], fps: 
     return Keypoints2D(k[..., :2], k[..., 2], image_size, fps)
 
 
-def detect_with_stage(video: Path, person_px: tuple[int, int], work: Path) -> Keypoints2D:
-    """``artraj detect DIR --person X,Y`` on a folder holding the video; its keypoints2d.json."""
+def detect_with_stage(video: Path, person_px: tuple[int, int] | None, work: Path) -> Keypoints2D:
+    """``artraj detect DIR --person X,Y`` (``auto`` where ``person_px`` is None) on a folder holding the video;
+    its keypoints2d.json."""
     from artraj.pipeline.formats import read_keypoints2d
 
     work.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(video, work / f"video{video.suffix}")
-    cmd = [sys.executable, "-m", "artraj", "detect", str(work), "--person", f"{person_px[0]},{person_px[1]}"]
+    cmd = [sys.executable, "-m", "artraj", "detect", str(work), "--person",
+           "auto" if person_px is None else f"{person_px[0]},{person_px[1]}"]
     with open(work.parent / f"{work.name}.log", "w") as log:
         code = subprocess.run(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT).returncode
     if code != 0:
@@ -175,21 +211,27 @@ class ViewDetections:
         return int(np.isfinite(self.keypoints.points_px).all(-1).any(-1).sum())
 
 
-def detect_view(view: str, detector: str, work: Path, fps: float = 60.0) -> ViewDetections:
+def detect_view(view: str, detector: str, work: Path, fps: float = 60.0,
+                data: Dataset | None = None) -> ViewDetections:
     """The view's artraj15 keypoints: ``detector`` is auto (the detect stage if present, else
-    MediaPipe here), artraj or mediapipe."""
-    video = DATA / "videos" / f"{view}.mp4"
+    MediaPipe here), artraj or mediapipe (on the report clip's crops only)."""
+    data = data or report_dataset()
+    video = data.video(view)
     t0 = time.perf_counter()
     if detector in ("auto", "artraj") and importlib.util.find_spec("artraj.pipeline.detect") is not None:
         try:
-            kp = detect_with_stage(video, PERSON_PX[view], work / f"detect_{view}")
+            kp = detect_with_stage(video, None if data.person_px is None else data.person_px[view],
+                                   work / f"detect_{view}")
             return ViewDetections(view, kp, "artraj detect", time.perf_counter() - t0)
         except RuntimeError as e:
-            if detector == "artraj":
+            if detector == "artraj" or data.dev:
                 raise
             print(f"bench_real: {view}: {e}; using MediaPipe here instead", file=sys.stderr)
     elif detector == "artraj":
         raise RuntimeError("--detector artraj: the detect stage (artraj/pipeline/detect.py) is not installed")
+    if data.dev:
+        raise RuntimeError(f"{data.name}: only the detect stage is set up for it (MediaPipe's crops here are the "
+                           "report clip's)")
     raw, _ = detect_mediapipe(video, CROP_BOX[view], FIRST_FRAME_BOX[view])
     kp = keypoints_from_mediapipe(raw, (1088, 1920), fps)
     return ViewDetections(view, kp, "MediaPipe (crop)", time.perf_counter() - t0)
@@ -383,15 +425,23 @@ def root_figures(run_dir: Path, camera, ref: Reference) -> dict | None:
 # --- one view ----------------------------------------------------------------------------------
 
 
-def run_view(view: str, camera, detections: ViewDetections, ref: Reference, work: Path) -> dict:
+def run_view(view: str, camera, detections: ViewDetections, ref: Reference, work: Path,
+             data: Dataset | None = None) -> dict:
     """``artraj run`` on the view alone, scored against the reference and beside the constant pose."""
     from artraj.pipeline.formats import read_motion, write_keypoints2d
     from artraj.pipeline.pose2sim import write_intrinsics_json
     from artraj.pipeline.timings import read_timings
 
+    data = data or report_dataset()
     inp, out = work / f"input_{view}", work / f"run_{view}"
     inp.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(DATA / "videos" / f"{view}.mp4", inp / "video.mp4")
+    shutil.copyfile(data.video(view), inp / "video.mp4")
+    w, h = detections.keypoints.image_size
+    cw, ch = camera.intrinsics.width, camera.intrinsics.height
+    if (w, h) != (cw, ch) and 0 <= cw - w <= 16 and 0 <= ch - h <= 16:
+        # the single-person demo's cam01 and cam02 are calibrated at 1088 columns and encoded at 1080: the
+        # encoder's macroblock padding, cut off the far edge (the same K)
+        camera = replace(camera, intrinsics=replace(camera.intrinsics, width=w, height=h))
     write_intrinsics_json(inp / "intrinsics.json", camera)
     # both detectors here are MediaPipe's: recorded, so the root stage uses its keypoint definitions
     write_keypoints2d(inp / "keypoints2d.json", detections.keypoints, detector={"backend": "mediapipe"})
@@ -426,25 +476,28 @@ def run_view(view: str, camera, detections: ViewDetections, ref: Reference, work
 
 
 def measure(quick: bool = False, views: tuple[str, ...] | None = None, detector: str = "auto",
-            keep: Path | None = None) -> dict:
-    """Detect, triangulate, reconstruct and score; returns the records behind the table."""
+            keep: Path | None = None, data: Dataset | None = None) -> dict:
+    """Detect, triangulate, reconstruct and score; returns the records behind the table (``data``: the
+    report clip by default)."""
     from artraj.pipeline import pose2sim
 
-    reason = skip_reason()
+    data = data or report_dataset()
+
+    reason = skip_reason(data)
     if reason:
-        return {"skipped": reason, "quick": quick}
+        return {"skipped": reason, "quick": quick, "dev": data.dev}
     views = views or (QUICK_VIEWS if quick else VIEWS)
-    cameras = pose2sim.read_qca(DATA / "Calib.qca.txt")
+    cameras = pose2sim.read_qca(data.calibration)
     by_name = {c.name: c for c in cameras}
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="artraj-real-") as tmp:
         work = Path(keep) if keep else Path(tmp)
         work.mkdir(parents=True, exist_ok=True)
-        dets = [detect_view(v, detector, work) for v in VIEWS]
+        dets = [detect_view(v, detector, work, data=data) for v in VIEWS]
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN slices of joints nobody saw
             ref = build_reference([by_name[v] for v in VIEWS], [d.keypoints for d in dets])
-        results = [run_view(v, by_name[v], dets[VIEWS.index(v)], ref, work) for v in views]
+        results = [run_view(v, by_name[v], dets[VIEWS.index(v)], ref, work, data) for v in views]
         for r in results:
             r["limbs_alone"] = limbs_on_reference(by_name[r["view"]], dets[VIEWS.index(r["view"])].keypoints, ref)
     used = ref.used
@@ -459,7 +512,8 @@ def measure(quick: bool = False, views: tuple[str, ...] | None = None, detector:
                         "frames_found": dets[i].frames_found, "detector": dets[i].detector,
                         "detect_s": dets[i].seconds}
                     for i, v in enumerate(VIEWS)}
-    return {"quick": quick, "views": list(views), "detector": detector, "reference": {
+    return {"quick": quick, "dev": data.dev, "data": data.name, "frames": int(dets[0].keypoints.n_frames),
+            "views": list(views), "detector": detector, "reference": {
         "per_view": per_view, "joints_triangulated": float(np.isfinite(ref.points_world).all(-1).mean()),
         "views_per_joint": float(used.sum(0)[np.isfinite(ref.points_world).all(-1)].mean()),
         "bones_m": bone_lengths(ref.points_world)}, "results": results,
@@ -503,19 +557,25 @@ def compute(settings: Settings, out: Output) -> dict:
 
 def render(data: dict, command: str, out: Output | None = None) -> str:
     """The section's Markdown: the reference's quality, then the per-view table and a discussion."""
-    lines = [SECTION_TITLE, ""]
+    dev = data.get("dev", False)
+    lines = [DEV_TITLE if dev else SECTION_TITLE, ""]
     if "skipped" in data:
         lines += [f"Command: `{command}`. Skipped: {data['skipped']}.", "",
                   "**What it shows.** Nothing on this machine: the check needs Pose2Sim's demo videos "
-                  f"in `{DATA.name}` under `../shared/data/real/` (see `benchmarks/real.py`).", "",
+                  + ("in the folder given by `--data` (see `benchmarks/real_dev.py`)." if dev else
+                     f"in `{DATA.name}` under `../shared/data/real/` (see `benchmarks/real.py`)."), "",
                   "**Where it fails.** Not run.", ""]
         return "\n".join(lines)
     ref = data["reference"]
     quick_note = (f" `--quick` reconstructs {', '.join(QUICK_VIEWS)} alone (the reference still uses all four "
                   "views)." if data["quick"] else "")
     lines += [
-        f"Command: `{command}`.{quick_note} Data: Pose2Sim's multi-person demo (four synchronised calibrated "
-        "1088 x 1920 videos, 60 fps, 100 frames; the man on the treadmill). Detection per view: "
+        f"Command: `{command}`.{quick_note} Data: "
+        + (f"{data['data']}: four synchronised calibrated videos, {data.get('frames', '?')} frames, the man on "
+           "the treadmill alone in front; settings are chosen here, not a result. " if dev else
+           "Pose2Sim's multi-person demo (four synchronised calibrated 1088 x 1920 videos, 60 fps, 100 frames; "
+           "the man on the treadmill). ")
+        + "Detection per view: "
         + ", ".join(sorted({p['detector'] for p in ref['per_view'].values()}))
         + f". Reference: weighted DLT from the largest subset of views reprojecting within {MAX_ERROR_PX:.0f} px, "
         f"scores >= {SCORE_THRESHOLD}, at least 2 views, whole-body left/right mirrors of a view undone first "
@@ -610,11 +670,11 @@ def _discussion(data: dict) -> str:
     stage = any(p["detector"] == "artraj detect" for p in data["reference"]["per_view"].values())
     swaps = ("the detect stage undoes them, for the runs and the reference alike; the reference undoes what is "
              "left" if stage else "undone for the reference, not in the monocular runs' keypoints")
+    occluded = "" if data.get("dev") else "; the woman occludes him in cam03's last frames"
     parts.append("**Where it fails.** The man balances on a treadmill and swings his arms: "
                  "a still camera gives the limbs no parallax, so an elbow or knee mirrored towards or away from the "
                  "camera (a branch error) is not seen by the reprojection; MediaPipe mirrors whole bodies for "
-                 "stretches of frames (" + swaps + "); the woman occludes "
-                 "him in cam03's last frames. The reference itself reprojects within the few-pixel band of the "
+                 "stretches of frames (" + swaps + ")" + occluded + ". The reference itself reprojects within the few-pixel band of the "
                  "detector's noise only on the views it kept per joint: MediaPipe's keypoints disagree between "
                  "views by 10-30 px (hips and shoulders are surface points that move with the viewpoint).")
     return " ".join(parts)

@@ -50,6 +50,8 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "`artraj run` on the embedded samples: stage times, memory, W-/PA-MPJPE"),
     Benchmark("real", "benchmarks.real", True,
               "real video: each Pose2Sim view alone against a four-view reference"),
+    Benchmark("real-dev", "benchmarks.real_dev", False,
+              "real video, the development clip (Pose2Sim's single-person demo, --data): where settings are chosen"),
     Benchmark("prior", "benchmarks.prior", True,
               "the limb stage on CMU subjects held out, by activity family: paper, rules, learned prior, oracle"),
     Benchmark("e2e", "benchmarks.e2e", True,

@@ -226,3 +226,23 @@ def test_the_real_reference_reprojects_within_a_few_pixels(tmp_path):
     # z is up in Qualisys's world: the head above the pelvis above the ankles
     z = np.nanmedian(ref.points_world[..., 2], axis=0)
     assert z[JOINTS.index("head")] > z[JOINTS.index("pelvis")] + 0.4 > z[JOINTS.index("l_ankle")] + 0.4
+
+
+def test_the_development_clip_needs_its_folder(tmp_path, monkeypatch, capsys):
+    """real-dev reads a Pose2Sim Demo_SinglePerson folder (calibration/ and videos/); without one it says
+    which, and an incomplete one is skipped naming what is missing."""
+    from benchmarks import real_dev
+    from benchmarks.output import Output
+    from benchmarks.registry import Settings
+
+    monkeypatch.delenv("ARTRAJ_REAL_DEV", raising=False)
+    with pytest.raises(SystemExit, match="--data DIR or ARTRAJ_REAL_DEV"):
+        real_dev.compute(Settings(), Output(tmp_path))
+    (tmp_path / "calibration").mkdir()
+    (tmp_path / "calibration" / "Calib.qca.txt").write_text("x")
+    data = bench_real.dev_dataset(tmp_path)
+    assert data.dev and data.person_px is None and data.calibration == tmp_path / "calibration" / "Calib.qca.txt"
+    records = real_dev.compute(Settings(quick=True, options={"data": tmp_path}), Output(tmp_path))
+    assert "absent" in records["skipped"] and records["dev"]
+    md = real_dev.render(records, "python -m benchmarks real-dev --data D")
+    assert md.startswith(bench_real.DEV_TITLE) and "--data" in md
