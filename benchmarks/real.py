@@ -426,8 +426,10 @@ def root_figures(run_dir: Path, camera, ref: Reference) -> dict | None:
 
 
 def run_view(view: str, camera, detections: ViewDetections, ref: Reference, work: Path,
-             data: Dataset | None = None) -> dict:
-    """``artraj run`` on the view alone, scored against the reference and beside the constant pose."""
+             data: Dataset | None = None, run_set: tuple[str, ...] = ()) -> dict:
+    """``artraj run`` on the view alone, scored against the reference and beside the constant pose;
+    ``run_set``: ``STAGE.OPTION=VALUE`` overrides passed on as ``--set`` (settings compared on the
+    development clip)."""
     from artraj.pipeline.formats import read_motion, write_keypoints2d
     from artraj.pipeline.pose2sim import write_intrinsics_json
     from artraj.pipeline.timings import read_timings
@@ -446,6 +448,8 @@ def run_view(view: str, camera, detections: ViewDetections, ref: Reference, work
     # both detectors here are MediaPipe's: recorded, so the root stage uses its keypoint definitions
     write_keypoints2d(inp / "keypoints2d.json", detections.keypoints, detector={"backend": "mediapipe"})
     cmd = [sys.executable, "-m", "artraj", "run", str(inp), "--out", str(out)]
+    for item in run_set:
+        cmd += ["--set", item]
     t0 = time.perf_counter()
     log_path = work / f"run_{view}.log"
     with open(log_path, "w") as log:
@@ -476,9 +480,9 @@ def run_view(view: str, camera, detections: ViewDetections, ref: Reference, work
 
 
 def measure(quick: bool = False, views: tuple[str, ...] | None = None, detector: str = "auto",
-            keep: Path | None = None, data: Dataset | None = None) -> dict:
+            keep: Path | None = None, data: Dataset | None = None, run_set: tuple[str, ...] = ()) -> dict:
     """Detect, triangulate, reconstruct and score; returns the records behind the table (``data``: the
-    report clip by default)."""
+    report clip by default; ``run_set``: ``--set`` overrides of the runs)."""
     from artraj.pipeline import pose2sim
 
     data = data or report_dataset()
@@ -497,7 +501,7 @@ def measure(quick: bool = False, views: tuple[str, ...] | None = None, detector:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN slices of joints nobody saw
             ref = build_reference([by_name[v] for v in VIEWS], [d.keypoints for d in dets])
-        results = [run_view(v, by_name[v], dets[VIEWS.index(v)], ref, work, data) for v in views]
+        results = [run_view(v, by_name[v], dets[VIEWS.index(v)], ref, work, data, run_set) for v in views]
         for r in results:
             r["limbs_alone"] = limbs_on_reference(by_name[r["view"]], dets[VIEWS.index(r["view"])].keypoints, ref)
     used = ref.used
@@ -513,7 +517,7 @@ def measure(quick: bool = False, views: tuple[str, ...] | None = None, detector:
                         "detect_s": dets[i].seconds}
                     for i, v in enumerate(VIEWS)}
     return {"quick": quick, "dev": data.dev, "data": data.name, "frames": int(dets[0].keypoints.n_frames),
-            "views": list(views), "detector": detector, "reference": {
+            "views": list(views), "detector": detector, "run_set": list(run_set), "reference": {
         "per_view": per_view, "joints_triangulated": float(np.isfinite(ref.points_world).all(-1).mean()),
         "views_per_joint": float(used.sum(0)[np.isfinite(ref.points_world).all(-1)].mean()),
         "bones_m": bone_lengths(ref.points_world)}, "results": results,
@@ -526,6 +530,8 @@ def add_arguments(p) -> None:
     p.add_argument("--detector", choices=("auto", "artraj", "mediapipe"), default="auto",
                    help="auto: the detect stage if installed, else MediaPipe on a crop here")
     p.add_argument("--keep", type=Path, default=None, help="keep the input and run folders under this folder")
+    p.add_argument("--set", dest="run_set", action="append", default=[], metavar="STAGE.OPTION=VALUE",
+                   help="pass an override to every view's `artraj run` (repeatable)")
 
 
 def _views(settings: Settings) -> tuple[str, ...] | None:
@@ -546,13 +552,14 @@ def command_options(settings: Settings) -> list[str]:
         out.append(f"--views {','.join(views)}")
     if settings.options.get("detector", "auto") != "auto":
         out.append(f"--detector {settings.options['detector']}")
+    out += [f"--set {item}" for item in settings.options.get("run_set") or ()]
     return out
 
 
 def compute(settings: Settings, out: Output) -> dict:
     """Detect, triangulate, reconstruct and score (``settings.seed`` is unused: nothing here is random)."""
     return measure(settings.quick, _views(settings), settings.options.get("detector", "auto"),
-                   settings.options.get("keep"))
+                   settings.options.get("keep"), run_set=tuple(settings.options.get("run_set") or ()))
 
 
 def render(data: dict, command: str, out: Output | None = None) -> str:

@@ -11,7 +11,7 @@ intrinsics are cut to the video). The folder is ``Pose2Sim/Demo_SinglePerson`` o
 perfanalytics/pose2sim (BSD 3-Clause; commit f7b39c7 was used), given by
 ``--data`` or ``ARTRAJ_REAL_DEV``; it is not shipped.
 
-    python -m benchmarks real-dev --data DIR [--views cam01,cam02] [--keep DIR]
+    python -m benchmarks real-dev --data DIR [--views cam01,cam02] [--keep DIR] [--set STAGE.OPTION=VALUE]
 """
 
 from __future__ import annotations
@@ -36,8 +36,13 @@ def compute(settings: Settings, out: Output) -> dict:
         raise SystemExit("real-dev: give the development clip's folder, --data DIR or ARTRAJ_REAL_DEV "
                          "(Pose2Sim/Demo_SinglePerson of perfanalytics/pose2sim; benchmarks/real_dev.py)")
     return real.measure(settings.quick, real._views(settings), settings.options.get("detector", "auto"),
-                        settings.options.get("keep"), real.dev_dataset(Path(folder)))
+                        settings.options.get("keep"), real.dev_dataset(Path(folder)),
+                        tuple(settings.options.get("run_set") or ()))
 
 
 def render(data: dict, command: str, out: Output | None = None) -> str:
     return real.render(data, command, out)
+
+
+def command_options(settings: Settings) -> list[str]:
+    return real.command_options(settings)

@@ -303,7 +303,7 @@ class _ChildHinge:
     """
 
     def __init__(self, joint: str, cand: Candidates, child: tuple, body: np.ndarray, opts: LimbOptions,
-                 up_world: np.ndarray | None = None) -> None:
+                 up_world: np.ndarray | None = None, child_hint: tuple[CameraTrack, np.ndarray] | None = None) -> None:
         parent, centers, rays, r_child = child
         F = cand.n_frames
         self.parent, self.cand = parent, cand
@@ -312,6 +312,9 @@ class _ChildHinge:
                                  opts.prior_weight, **_model(opts, up_world))
         self.by_sign = {}
         for s, (costs, child_cand) in zip((1, -1), pair):
+            if child_hint is not None:  # the child's detected depth, as its own program weighs it
+                hp, hm = depth_hint_costs(child_cand, child_hint[0], parent + self.rel[s], child_hint[1], r_child, opts)
+                costs = costs + np.stack([hp, hm])
             costs = np.where(cand.observed, costs, 0.0)
             self.by_sign[s] = (costs, decisive_segments(child_cand, TAU_FRACTION * r_child), child_cand)
 
@@ -628,7 +631,12 @@ def reconstruct_limbs(
                 k, cv = _cv_basis_size(cand, cams, pos[parent], keypoints.joint(joint), radius, (pp, pm), options)
             hinge = None
             if options.program is Program.SEGMENTS and child is not None and body is not None:
-                hinge = _ChildHinge(joint, cand, child, body, options, cams.up_world)
+                child_hint = None
+                if options.depth_weight > 0 and keypoints.depth_px is not None and CHILD[joint] in DEPTH_HINT_JOINTS:
+                    depth = keypoints.depth_px
+                    child_hint = (cams, depth[:, keypoints.joints.index(CHILD[joint])]
+                                  - depth[:, keypoints.joints.index(joint)])
+                hinge = _ChildHinge(joint, cand, child, body, options, cams.up_world, child_hint)
             setups[joint] = (cand, radius, pp, pm, k, cv, hinge)
 
         sols: dict[str, BranchSolution] = {}

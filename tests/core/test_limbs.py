@@ -491,3 +491,40 @@ def test_depth_options_are_checked():
         LimbOptions(depth_weight=-1)
     with pytest.raises(ValueError, match="depth_scale"):
         LimbOptions(depth_scale=0)
+
+
+def test_the_knee_hinge_reads_the_ankles_depth_hint(walk_scene):
+    # the knee's segment program chooses an ankle with each knee candidate (the hinge below it) and
+    # passes it on to the ankle's program; with depth hints on, that choice weighs the ankle's
+    # detected depth as the ankle's own program does (measured on this scene, the true knee signs,
+    # ankles within 5 cm: left 0.80 / 0.80 / 0.16, right 0.66 / 0.72 / 0.38 without hints, with
+    # the true depths, with them reversed)
+    from artraj.core.candidates import ray_sphere_candidates
+    from artraj.core.limbs import _ChildHinge, default_options
+    from artraj.core.priors import body_frames
+    from artraj.core.skeleton import bone_lengths_from_positions
+    from artraj.pipeline.prior import load_prior
+
+    X = walk_scene.motion.positions_world
+    F, L = len(X), bone_lengths_from_positions(X)
+    J = {j: i for i, j in enumerate(JOINTS)}
+    centers, rays = walk_scene.cameras.rays_world(walk_scene.keypoints.points_px)
+    body = body_frames({j: X[:, J[j]] for j in TORSO})
+    opts = default_options(PriorKind.LEARNED, pose_prior=load_prior(), depth_weight=3.0)
+    depths = {s: _with_depths(walk_scene, s).depth_px for s in (1.0, -1.0)}
+    for side in ("l", "r"):
+        hip, knee, ankle = J[f"{side}_hip"], J[f"{side}_knee"], J[f"{side}_ankle"]
+        cand = ray_sphere_candidates(centers, rays[:, knee], X[:, hip], L[knee])
+        near_plus = (np.linalg.norm(cand.points(np.ones(F)) - (X[:, knee] - X[:, hip]), axis=1)
+                     <= np.linalg.norm(cand.points(-np.ones(F)) - (X[:, knee] - X[:, hip]), axis=1))
+        sign = np.where(near_plus, 1, -1)
+        bounds = np.concatenate([[0], np.flatnonzero(np.diff(sign)) + 1, [F]])
+        segments = list(zip(bounds[:-1].tolist(), bounds[1:].tolist()))
+        child = (X[:, hip], centers, rays[:, ankle], float(L[ankle]))
+        share = {}
+        for name, depth in (("plain", None), ("hinted", depths[1.0]), ("reversed", depths[-1.0])):
+            hint = None if depth is None else (walk_scene.cameras, depth[:, ankle] - depth[:, knee])
+            hinge = _ChildHinge(f"{side}_knee", cand, child, body, opts, walk_scene.cameras.up_world, hint)
+            err = np.linalg.norm(hinge.implied_child(segments, sign[bounds[:-1]]) - X[:, ankle], axis=1)
+            share[name] = np.mean(err[np.isfinite(err)] < 0.05)
+        assert share["hinted"] >= share["plain"] and share["reversed"] < share["plain"] - 0.2, (side, share)
