@@ -57,6 +57,7 @@ import numpy as np
 from artraj.core.metrics import pa_mpjpe, w_mpjpe
 from artraj.core.skeleton import JOINTS, PARENTS
 from artraj.core.tracks import Keypoints2D
+from artraj.pipeline.limbs import DEPTH_WEIGHT as LIMBS_DEPTH_WEIGHT
 
 from .output import Output
 from .registry import Settings
@@ -82,8 +83,8 @@ MAX_ERROR_PX = 15.0
 MAX_BONE_DEVIATION = 0.25
 #: frames whose per-frame alignment uses fewer joints than this are left out of PA-MPJPE
 MIN_JOINTS_PA = 6
-#: the limb stage's --depth-weight in the depth-hint rows (MediaPipe's z; chosen on another clip: docs/prior.md)
-DEPTH_WEIGHT = 3.0
+#: the limb stage's --depth-weight in the depth-hint column: its default where the keypoints carry depths
+DEPTH_WEIGHT = LIMBS_DEPTH_WEIGHT
 SECTION_TITLE = "## 5. Real video: Pose2Sim's four calibrated views"
 DEV_TITLE = "## Real video, the development clip (settings are chosen here)"
 
@@ -641,9 +642,10 @@ def render(data: dict, command: str, out: Output | None = None) -> str:
                   "the calibrated camera (world up known): what the branch choice does when the torso is right. "
                   "The torso joints are then the reference's own, so these figures flatter; compare the two priors. "
                   "The full runs above add the root stage's torso (its depth, tilt and up).", "",
-                  f"The depth-hint column adds MediaPipe's z (`--depth-weight {DEPTH_WEIGHT:g}`, legs and head; "
-                  "off by default).", "",
-                  "| view | learned prior PA / WA mm | learned + depth hints PA / WA mm | anatomical rules PA / WA mm "
+                  f"The depth-hint column adds MediaPipe's z (`--depth-weight {DEPTH_WEIGHT:g}`, legs and head), "
+                  "as the full runs above do by default; the learned prior's column is without it.", "",
+                  "| view | learned prior, no hints PA / WA mm | learned + depth hints PA / WA mm "
+                  "| anatomical rules PA / WA mm "
                   "| constant pose PA / WA mm |",
                   "|---|---|---|---|---|"]
 

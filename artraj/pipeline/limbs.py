@@ -28,6 +28,10 @@ from artraj.core.skeleton import DEFAULT_HEIGHT_M
 from .options import add_dataclass_arguments, config_from_args, config_to_dict, option
 
 HELP = "reconstruct the articulated joints (Park & Sheikh 2011)"
+#: the depth hints' weight where keypoints2d.json carries depths: chosen on the real development clip
+#: (Pose2Sim's single-person demo; a plateau from 3 to 10), then measured once on the report clip
+#: (docs/prior.md, "Depth hints")
+DEPTH_WEIGHT = 3.0
 log = logging.getLogger(__name__)
 
 
@@ -46,9 +50,10 @@ class Config:
                                                      "other arm's choice: solved again given it (two-pass, default), "
                                                      "the second arm given the first (sequential), or off "
                                                      "(docs/prior.md)")
-    depth_weight: float = option(0.0, "how much the detector's depths (MediaPipe's z, in keypoints2d.json's "
-                                      "frames[i].depth) count in the mirror choice, against the learned prior; "
-                                      "0 = not used (default; docs/prior.md)")
+    depth_weight: float | None = option(None, "how much the detector's depths (MediaPipe's z, in keypoints2d.json's "
+                                              "frames[i].depth) count in the legs' and head's mirror choice, against "
+                                              f"the learned prior; 0 = not used (default: {DEPTH_WEIGHT:g} where the "
+                                              "keypoints carry depths, else 0; docs/prior.md)")
     program: Program | None = option(None, "branch program: one sign per segment between grazes (default with the "
                                            "anatomical prior) or per frame, eq. 10-12 (the paper's; default with "
                                            "--prior none)")
@@ -131,12 +136,15 @@ def run_stage(config: Config, run_dir: Path) -> Path:
         extra["pair_prior"] = config.pair_prior
     if length_percentile is not None:
         extra["length_percentile"] = length_percentile
-    if not config.depth_weight >= 0:
-        raise InputError(f"--depth-weight {config.depth_weight:g}: expected >= 0 (0 = off)")
-    extra["depth_weight"] = config.depth_weight
-    if config.depth_weight > 0 and kp.depth_px is None:
+    depth_weight = config.depth_weight
+    if depth_weight is None:
+        depth_weight = DEPTH_WEIGHT if kp.depth_px is not None else 0.0
+    elif not depth_weight >= 0:
+        raise InputError(f"--depth-weight {depth_weight:g}: expected >= 0 (0 = off)")
+    elif depth_weight > 0 and kp.depth_px is None:
         log.warning("limbs: --depth-weight %g, but %s has no depths (frames[i].depth: `artraj detect` with "
-                    "MediaPipe writes them); the mirror choice uses none", config.depth_weight, run.keypoints2d)
+                    "MediaPipe writes them); the mirror choice uses none", depth_weight, run.keypoints2d)
+    extra["depth_weight"] = depth_weight
     try:
         opts = default_options(prior, k=basis_size, miss_policy=config.miss_policy, refine=not config.no_refine,
                                **extra)

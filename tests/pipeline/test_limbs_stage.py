@@ -142,6 +142,23 @@ def test_bench_command_points_at_the_benchmarks_package(capsys):
 
 
 
+def test_depth_hints_are_on_by_default_only_where_the_keypoints_carry_depths(run_dir, caplog):
+    shorten(run_dir, 30)
+    with caplog.at_level("WARNING"):
+        assert main(["limbs", str(run_dir), "--basis-size", "6"]) == 0
+    assert "has no depths" not in caplog.text
+    assert read_motion(RunFolder(run_dir).motion_limbs).diagnostics["options"]["depth_weight"] == 0.0
+    path = RunFolder(run_dir).keypoints2d
+    doc = json.loads(path.read_text())
+    for frame in doc["frames"]:
+        frame["depth"] = [0.0] * len(doc["joints"])
+    path.write_text(json.dumps(doc))
+    assert main(["limbs", str(run_dir), "--basis-size", "6"]) == 0
+    assert read_motion(RunFolder(run_dir).motion_limbs).diagnostics["options"]["depth_weight"] == 3.0
+    assert main(["limbs", str(run_dir), "--basis-size", "6", "--depth-weight", "0"]) == 0
+    assert read_motion(RunFolder(run_dir).motion_limbs).diagnostics["options"]["depth_weight"] == 0.0
+
+
 def test_depth_weight_is_checked_and_warns_without_depths(run_dir, capsys, caplog):
     shorten(run_dir, 30)
     assert main(["limbs", str(run_dir), "--depth-weight", "-1"]) == 2
