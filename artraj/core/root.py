@@ -156,6 +156,21 @@ class RootOptions:
             adjustment. Seen from the front, a torso leaning towards the camera
             and one leaning away project alike; people stand upright more often
             than they lean back. 0 turns it off.
+        depth_turn_sigma_m: where the keypoints carry the detector's depths
+            (``Keypoints2D.depth_px``, MediaPipe's ``z``) and PnP's start has
+            the camera in front of the torso within ``depth_turn_max_deg`` of
+            its facing (the turn about the spine), the template's left hip
+            (shoulder) less its right one, posed, is held to the detector's
+            depth difference over this many metres. Seen from the front a
+            turn of 12 degrees shortens the torso's widths by 2%, within a
+            detector's noise, while it puts the two sides' depths 7 cm apart.
+            The template's pair, not the fitted shape's: the rows turn the
+            torso and do not reshape it. Not read from the back (there it
+            turned one real view worse). inf turns it off.
+        depth_turn_scales: the detector's depth differences (pixels, at the
+            pelvis's distance) over the true ones, for the hips and the
+            shoulders (MediaPipe's ``z`` is about 5 and 3.5 times too deep
+            there: the least-squares slopes on the real development clip).
     """
 
     height_m: float = DEFAULT_HEIGHT_M
@@ -174,6 +189,9 @@ class RootOptions:
     fit_proportions: bool = True
     stationary_accel_sigma_m: float = 0.01
     lean_weight: float = 1.0
+    depth_turn_sigma_m: float = 0.025
+    depth_turn_max_deg: float = 15.0
+    depth_turn_scales: tuple[float, float] = (0.185, 0.29)
     tuning: RootTuning = field(default_factory=RootTuning)
 
 
@@ -516,7 +534,7 @@ def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0
                   options: RootOptions = RootOptions(), R_cam_world: np.ndarray | None = None, *,
                   head_body: np.ndarray | None = None, head_xn: np.ndarray | None = None,
                   up_world: np.ndarray | None = None, lean_nll=None, fix_shape: bool = False,
-                  max_nfev: int = 50) -> TorsoFit:
+                  max_nfev: int = 50, depth_hint_px: np.ndarray | None = None) -> TorsoFit:
     """Refine the torso shape and every pose together by minimising reprojection error.
 
     Residuals, all dimensionless or in pixels:
@@ -539,7 +557,12 @@ def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0
     - where the world's up is known (``up_world``) and ``lean_nll`` given (a
       smooth function of the up in the torso frame, (n, 3) -> (n,) negative
       log likelihood, 0 at its least), per posed frame
-      ``sqrt(2 lean_weight nll)``: the learned prior on the torso's tilt.
+      ``sqrt(2 lean_weight nll)``: the learned prior on the torso's tilt;
+    - where ``depth_hint_px`` (F, 2) gives the detector's depth of the left hip
+      (shoulder) less the right one's, in the frames whose start faces the
+      camera (``options.depth_turn_max_deg``), the posed template pair's depth
+      difference against it (in metres at the starting depth, times
+      ``options.depth_turn_scales``) over ``options.depth_turn_sigma_m``.
 
     ``fix_shape``: the shape stays ``template`` (only the poses move).
 
@@ -603,6 +626,19 @@ def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0
                                                                                     ("l_shoulder", "r_shoulder"))])
     n_twist = 0 if fix_shape else len(pairs)
 
+    # the detector's depth difference of each pair (hips, shoulders) where PnP's start sees the torso's front
+    if depth_hint_px is not None and np.isfinite(options.depth_turn_sigma_m):
+        hint = depth_hint_px[frames]  # (n, 2) px
+        los = np.einsum("fji,fj->fi", R0[frames], t0[frames])  # the line of sight in the torso frame
+        yaw = np.degrees(np.arctan2(np.abs(los[:, 0]), np.abs(los[:, 2])))
+        frontal = (yaw < options.depth_turn_max_deg) & (los[:, 2] < 0)  # the camera in front of the torso
+        dh_f, dh_p = np.nonzero(np.isfinite(hint) & frontal[:, None])
+        dh_target = hint[dh_f, dh_p] * z0[dh_f] / focal_px[frames][dh_f] * np.asarray(options.depth_turn_scales)[dh_p]
+    else:
+        dh_f, dh_p, dh_target = np.zeros(0, int), np.zeros(0, int), np.zeros(0)
+    dh_w = 1.0 / options.depth_turn_sigma_m
+    dh_ab = template[pairs[dh_p, 0]] - template[pairs[dh_p, 1]]
+
     def unpack(x):
         rv = x[: 3 * n].reshape(n, 3)
         tt = x[3 * n: 6 * n].reshape(n, 3)
@@ -633,9 +669,10 @@ def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0
                            + 1e-12)
         else:
             lean = np.zeros(0)
-        return np.concatenate([r.ravel(), prior, turn.ravel(), acc.ravel(), head.ravel(), lean])
+        dh = (np.einsum("fj,fj->f", R[dh_f, 2], dh_ab) - dh_target) * dh_w
+        return np.concatenate([r.ravel(), prior, turn.ravel(), acc.ravel(), head.ravel(), lean, dh])
 
-    n_rows = 2 * n_obs + n_shape + n_twist + 3 * len(pair) + 3 * len(trip) + len(head_f) + len(lean_f)
+    n_rows = 2 * n_obs + n_shape + n_twist + 3 * len(pair) + 3 * len(trip) + len(head_f) + len(lean_f) + len(dh_f)
     sparsity = lil_matrix((n_rows, n_par), dtype=np.int8)
     rows = np.arange(n_obs)
     for c in range(3):
@@ -662,6 +699,9 @@ def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0
         sparsity[base + i, 3 * n + 3 * f: 3 * n + 3 * f + 3] = 1
     base += len(head_f)
     for i, f in enumerate(lean_f):
+        sparsity[base + i, 3 * f: 3 * f + 3] = 1
+    base += len(lean_f)
+    for i, f in enumerate(dh_f):
         sparsity[base + i, 3 * f: 3 * f + 3] = 1
     # rotations as small turns from the start, R = R0 exp([w]x): a torso facing the camera is half a turn
     # from the camera's axes, where a rotation vector of the pose itself is singular and the solver stalls
@@ -876,6 +916,11 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
     xn, focal = normalized_keypoints(cams, kp)
     xn[~cams.valid] = np.nan
     head_xn = normalized_keypoints(cams, kp, ("head",))[0][:, 0] if "head" in kp.joints else None
+    depth_hint = None
+    if kp.depth_px is not None and all(j in kp.joints for j in ("l_hip", "r_hip", "l_shoulder", "r_shoulder")):
+        dpx = kp.depth_px
+        depth_hint = np.stack([dpx[:, kp.joints.index("l_hip")] - dpx[:, kp.joints.index("r_hip")],
+                               dpx[:, kp.joints.index("l_shoulder")] - dpx[:, kp.joints.index("r_shoulder")]], -1)
     Rc = np.where(cams.valid[:, None, None], cams.T_cam_world[:, :3, :3], np.eye(3))
     head_body = head_point(template, definition, options.height_m)
     legs_xn = None
@@ -908,7 +953,7 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
 
         def adjust(R0, t0):
             fit = bundle_adjust(template, xn, focal, R0, t0, ba_options, Rc, head_body=head_body, head_xn=head_xn,
-                                up_world=up if lean else None, fix_shape=fix_shape,
+                                up_world=up if lean else None, fix_shape=fix_shape, depth_hint_px=depth_hint,
                                 lean_nll=(lambda u: smooth(lean_part(u))) if lean else None)
             return fit, depth_outliers(np.where(fit.posed[:, None], fit.t, np.nan), tuning.depth_outlier_ratio)
 

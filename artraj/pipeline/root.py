@@ -92,6 +92,8 @@ class Config:
                                            "(default auto)")
     lean_weight: float = option(1.0, "weight of the learned prior on the torso's tilt from the world's up, used "
                                      "where the up is known (docs/root.md); 0 turns it off (default 1)")
+    no_depth_turn: bool = option(False, "do not read the detector's depths (MediaPipe's z, in keypoints2d.json) "
+                                        "for the torso's turn where it faces the camera (docs/root.md)")
     prior_file: Path | None = option(None, "the learned prior with the torso's tilt (default: the one shipped, "
                                            "artraj/core/data/pose_prior.npz)", metavar="FILE")
 
@@ -264,7 +266,8 @@ def run_stage(config: Config, run_dir: Path) -> Path:
         definition = keypoint_definition(run.keypoints2d, keypoints)
         options = RootOptions(height_m=height_m, definition=definition,
                               rigid_sigma_m=0.0 if definition == "joint-centres" else 0.03,
-                              fit_proportions=height_given, lean_weight=config.lean_weight)
+                              fit_proportions=height_given, lean_weight=config.lean_weight,
+                              **({"depth_turn_sigma_m": float("inf")} if config.no_depth_turn else {}))
         result = reconstruct_root(cams, kp, skeleton, options, scene_points=points, pose_prior=pose_prior)
     except ValueError as e:
         raise InputError(f"{run.keypoints2d}: {e}") from None

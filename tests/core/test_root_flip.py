@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -173,3 +175,47 @@ def test_shape_twist_prior_holds_the_hips_against_the_shoulders():
         twist[sigma] = _twist_deg(np.asarray(res.motion.diagnostics["shape_m"]))
     assert abs(twist[1.0]) > 8, twist
     assert abs(twist[0.0001]) < 1, twist
+
+
+def _with_torso_depths(kp, X, sign=1.0):
+    """``kp`` with MediaPipe-like depths of the hips and shoulders from the true points ``X`` (camera
+    frame): relative to the hips' midpoint, in pixels at its distance, as many times too deep as
+    ``RootOptions.depth_turn_scales`` says (``sign`` -1: backwards)."""
+    hips_z = 0.5 * (X[:, 1, 2] + X[:, 2, 2])
+    hips, shoulders = RootOptions().depth_turn_scales
+    scale = {"l_hip": hips, "r_hip": hips, "l_shoulder": shoulders, "r_shoulder": shoulders}
+    depth = np.full(kp.points_px.shape[:2], np.nan)
+    for j, name in enumerate(TORSO):
+        if name in scale:
+            depth[:, JOINTS.index(name)] = sign * (X[:, j, 2] - hips_z) * 1500.0 / hips_z / scale[name]
+    return Keypoints2D(kp.points_px, kp.scores, kp.image_size, kp.fps, kp.joints, depth)
+
+
+def _turn_error_deg(res, X):
+    """Median error of the torso's facing about the true spine, degrees."""
+    A, B = axes(res.motion.positions_world), axes(X)
+    up = B[:, :, 1]
+    f = A[:, :, 2] - np.sum(A[:, :, 2] * up, -1, keepdims=True) * up
+    f /= np.linalg.norm(f, axis=-1, keepdims=True)
+    return float(np.median(np.degrees(np.arccos(np.clip(np.sum(f * B[:, :, 2], -1), -1, 1)))))
+
+
+def test_the_detectors_depths_turn_a_torso_seen_from_the_front():
+    # nearly from the front the torso's widths hardly tell its turn, and 3 cm of non-rigidity (a
+    # detector's surface points) leave it loose; the detector's depths of the hips and shoulders hold
+    # it (measured: 13.0 degrees off without, 1.1 with the true depths, 5.6 with them reversed). Turned
+    # further (the gate reads PnP's start, within 15 degrees of facing the camera: at 55 degrees no frame
+    # starts there, at 40 a few do), or seen from the back, they are not read
+    cams, kp, X = facing_scene(8.0, rigid_m=0.03, noise_px=4.0)
+    opts = RootOptions(definition="mediapipe", rigid_sigma_m=0.03)
+    err = {name: _turn_error_deg(reconstruct_root(cams, k, None, opts), X)
+           for name, k in (("none", kp), ("true", _with_torso_depths(kp, X)),
+                           ("reversed", _with_torso_depths(kp, X, -1.0)))}
+    assert err["true"] < 3.0 and err["none"] > err["true"] + 5.0 and err["reversed"] > err["true"] + 2.0, err
+    off = reconstruct_root(cams, _with_torso_depths(kp, X), None, replace(opts, depth_turn_sigma_m=np.inf))
+    assert _turn_error_deg(off, X) == pytest.approx(err["none"])
+    for yaw in (55.0, 188.0):
+        cams, kp, X = facing_scene(yaw, rigid_m=0.03, noise_px=4.0)
+        a = reconstruct_root(cams, kp, None, opts).motion.positions_world
+        b = reconstruct_root(cams, _with_torso_depths(kp, X), None, opts).motion.positions_world
+        np.testing.assert_allclose(a, b, atol=1e-9, err_msg=f"yaw {yaw}")
