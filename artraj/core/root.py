@@ -165,8 +165,8 @@ class RootOptions:
             turn of 12 degrees shortens the torso's widths by 2%, within a
             detector's noise, while it puts the two sides' depths 7 cm apart.
             The template's pair, not the fitted shape's: the rows turn the
-            torso and do not reshape it. Not read from the back (there it
-            turned one real view worse). inf turns it off.
+            torso and do not reshape it. Not read from the back (there a first
+            version turned one real view worse). inf turns it off.
         depth_turn_scales: the detector's depth differences (pixels, at the
             pelvis's distance) over the true ones, for the hips and the
             shoulders (MediaPipe's ``z`` is about 5 and 3.5 times too deep
@@ -1093,6 +1093,7 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
         "torso_lengths_m": {k: r(v) for k, v in lengths.items()},
         "up_world": [r(v) for v in up],
         "lean_prior_up": lean_up_source,
+        "depth_turn": depth_hint is not None and bool(np.isfinite(options.depth_turn_sigma_m)),
         "frontal_or_back_frames": _frontal_or_back(fit, posed, tuning.facing_max_angle_deg),
         "shape_refused": shape_refused,
         "torso_proportions": None if proportions is None else {

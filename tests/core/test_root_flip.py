@@ -208,9 +208,11 @@ def test_the_detectors_depths_turn_a_torso_seen_from_the_front():
     # starts there, at 40 a few do), or seen from the back, they are not read
     cams, kp, X = facing_scene(8.0, rigid_m=0.03, noise_px=4.0)
     opts = RootOptions(definition="mediapipe", rigid_sigma_m=0.03)
-    err = {name: _turn_error_deg(reconstruct_root(cams, k, None, opts), X)
-           for name, k in (("none", kp), ("true", _with_torso_depths(kp, X)),
-                           ("reversed", _with_torso_depths(kp, X, -1.0)))}
+    runs = {name: reconstruct_root(cams, k, None, opts)
+            for name, k in (("none", kp), ("true", _with_torso_depths(kp, X)),
+                            ("reversed", _with_torso_depths(kp, X, -1.0)))}
+    err = {name: _turn_error_deg(res, X) for name, res in runs.items()}
+    assert not runs["none"].diagnostics["depth_turn"] and runs["true"].diagnostics["depth_turn"]
     assert err["true"] < 3.0 and err["none"] > err["true"] + 5.0 and err["reversed"] > err["true"] + 2.0, err
     off = reconstruct_root(cams, _with_torso_depths(kp, X), None, replace(opts, depth_turn_sigma_m=np.inf))
     assert _turn_error_deg(off, X) == pytest.approx(err["none"])
