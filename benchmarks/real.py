@@ -426,8 +426,8 @@ def root_figures(run_dir: Path, camera, ref: Reference) -> dict | None:
 # --- one view ----------------------------------------------------------------------------------
 
 
-def run_view(view: str, camera, detections: ViewDetections, ref: Reference, work: Path,
-             data: Dataset | None = None, run_set: tuple[str, ...] = ()) -> dict:
+def run_view(view: str, camera, detections: ViewDetections, ref: Reference, work: Path, data: Dataset,
+             run_set: tuple[str, ...] = ()) -> dict:
     """``artraj run`` on the view alone, scored against the reference and beside the constant pose;
     ``run_set``: ``STAGE.OPTION=VALUE`` overrides passed on as ``--set`` (settings compared on the
     development clip)."""
@@ -435,7 +435,6 @@ def run_view(view: str, camera, detections: ViewDetections, ref: Reference, work
     from artraj.pipeline.pose2sim import write_intrinsics_json
     from artraj.pipeline.timings import read_timings
 
-    data = data or report_dataset()
     inp, out = work / f"input_{view}", work / f"run_{view}"
     inp.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(data.video(view), inp / "video.mp4")
@@ -557,10 +556,11 @@ def command_options(settings: Settings) -> list[str]:
     return out
 
 
-def compute(settings: Settings, out: Output) -> dict:
-    """Detect, triangulate, reconstruct and score (``settings.seed`` is unused: nothing here is random)."""
+def compute(settings: Settings, out: Output, data: Dataset | None = None) -> dict:
+    """Detect, triangulate, reconstruct and score (``settings.seed`` is unused: nothing here is random;
+    ``data``: the report clip by default)."""
     return measure(settings.quick, _views(settings), settings.options.get("detector", "auto"),
-                   settings.options.get("keep"), run_set=tuple(settings.options.get("run_set") or ()))
+                   settings.options.get("keep"), data, tuple(settings.options.get("run_set") or ()))
 
 
 def render(data: dict, command: str, out: Output | None = None) -> str:

@@ -35,9 +35,7 @@ def compute(settings: Settings, out: Output) -> dict:
     if not folder:
         raise SystemExit("real-dev: give the development clip's folder, --data DIR or ARTRAJ_REAL_DEV "
                          "(Pose2Sim/Demo_SinglePerson of perfanalytics/pose2sim; benchmarks/real_dev.py)")
-    return real.measure(settings.quick, real._views(settings), settings.options.get("detector", "auto"),
-                        settings.options.get("keep"), real.dev_dataset(Path(folder)),
-                        tuple(settings.options.get("run_set") or ()))
+    return real.compute(settings, out, real.dev_dataset(Path(folder)))
 
 
 def render(data: dict, command: str, out: Output | None = None) -> str:

@@ -346,6 +346,15 @@ DEPTH_CAP_NATS = 4.0
 DEPTH_HINT_JOINTS = ("l_knee", "r_knee", "l_ankle", "r_ankle", "head")
 
 
+def _depth_hint_px(keypoints: Keypoints2D, joint: str, parent: str, opts: LimbOptions) -> np.ndarray | None:
+    """(F,) ``joint``'s detected depth less ``parent``'s (pixels), or None where the hints are off, the
+    keypoints carry no depths or the joint does not read them (:data:`DEPTH_HINT_JOINTS`)."""
+    if opts.depth_weight <= 0 or keypoints.depth_px is None or joint not in DEPTH_HINT_JOINTS:
+        return None
+    depth = keypoints.depth_px
+    return depth[:, keypoints.joints.index(joint)] - depth[:, keypoints.joints.index(parent)]
+
+
 def depth_hint_costs(cand: Candidates, cams: CameraTrack, parent_world: np.ndarray, hint_px: np.ndarray,
                      radius: float, opts: LimbOptions) -> tuple[np.ndarray, np.ndarray]:
     """(F,) costs of the + and - candidates from the detector's relative depth of the bone.
@@ -615,9 +624,8 @@ def reconstruct_limbs(
                 child = (pos[parent], centers, rays_of[CHILD[joint]], float(lengths.length(CHILD[joint])))
             pp, pm = _priors(joint, cand, body, grand_bone, radius, options, child, {j: pos[j] for j in TORSO},
                              pos[parent], cams.up_world)
-            if options.depth_weight > 0 and keypoints.depth_px is not None and joint in DEPTH_HINT_JOINTS:
-                depth = keypoints.depth_px
-                hint = depth[:, keypoints.joints.index(joint)] - depth[:, keypoints.joints.index(parent)]
+            hint = _depth_hint_px(keypoints, joint, parent, options)
+            if hint is not None:
                 hp, hm = depth_hint_costs(cand, cams, pos[parent], hint, radius, options)
                 pp, pm = (hp, hm) if pp is None else (pp + hp, pm + hm)
             if joint in implied and pp is not None and options.parent_choice_weight > 0:
@@ -631,12 +639,9 @@ def reconstruct_limbs(
                 k, cv = _cv_basis_size(cand, cams, pos[parent], keypoints.joint(joint), radius, (pp, pm), options)
             hinge = None
             if options.program is Program.SEGMENTS and child is not None and body is not None:
-                child_hint = None
-                if options.depth_weight > 0 and keypoints.depth_px is not None and CHILD[joint] in DEPTH_HINT_JOINTS:
-                    depth = keypoints.depth_px
-                    child_hint = (cams, depth[:, keypoints.joints.index(CHILD[joint])]
-                                  - depth[:, keypoints.joints.index(joint)])
-                hinge = _ChildHinge(joint, cand, child, body, options, cams.up_world, child_hint)
+                child_hint = _depth_hint_px(keypoints, CHILD[joint], joint, options)
+                hinge = _ChildHinge(joint, cand, child, body, options, cams.up_world,
+                                    None if child_hint is None else (cams, child_hint))
             setups[joint] = (cand, radius, pp, pm, k, cv, hinge)
 
         sols: dict[str, BranchSolution] = {}

@@ -534,7 +534,7 @@ def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0
                   options: RootOptions = RootOptions(), R_cam_world: np.ndarray | None = None, *,
                   head_body: np.ndarray | None = None, head_xn: np.ndarray | None = None,
                   up_world: np.ndarray | None = None, lean_nll=None, fix_shape: bool = False,
-                  max_nfev: int = 50, depth_hint_px: np.ndarray | None = None) -> TorsoFit:
+                  max_nfev: int = 50, depth_px: np.ndarray | None = None) -> TorsoFit:
     """Refine the torso shape and every pose together by minimising reprojection error.
 
     Residuals, all dimensionless or in pixels:
@@ -558,8 +558,8 @@ def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0
       smooth function of the up in the torso frame, (n, 3) -> (n,) negative
       log likelihood, 0 at its least), per posed frame
       ``sqrt(2 lean_weight nll)``: the learned prior on the torso's tilt;
-    - where ``depth_hint_px`` (F, 2) gives the detector's depth of the left hip
-      (shoulder) less the right one's, in the frames whose start faces the
+    - where ``depth_px`` (F, 6, the torso joints' detected depths in pixels)
+      gives the left hip's (shoulder's) less the right one's, in the frames whose start faces the
       camera (``options.depth_turn_max_deg``), the posed template pair's depth
       difference against it (in metres at the starting depth, times
       ``options.depth_turn_scales``) over ``options.depth_turn_sigma_m``.
@@ -627,8 +627,8 @@ def bundle_adjust(template: np.ndarray, xn: np.ndarray, focal_px: np.ndarray, R0
     n_twist = 0 if fix_shape else len(pairs)
 
     # the detector's depth difference of each pair (hips, shoulders) where PnP's start sees the torso's front
-    if depth_hint_px is not None and np.isfinite(options.depth_turn_sigma_m):
-        hint = depth_hint_px[frames]  # (n, 2) px
+    if depth_px is not None and np.isfinite(options.depth_turn_sigma_m):
+        hint = depth_px[frames][:, pairs[:, 0]] - depth_px[frames][:, pairs[:, 1]]  # (n, 2) px
         los = np.einsum("fji,fj->fi", R0[frames], t0[frames])  # the line of sight in the torso frame
         yaw = np.degrees(np.arctan2(np.abs(los[:, 0]), np.abs(los[:, 2])))
         frontal = (yaw < options.depth_turn_max_deg) & (los[:, 2] < 0)  # the camera in front of the torso
@@ -916,11 +916,7 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
     xn, focal = normalized_keypoints(cams, kp)
     xn[~cams.valid] = np.nan
     head_xn = normalized_keypoints(cams, kp, ("head",))[0][:, 0] if "head" in kp.joints else None
-    depth_hint = None
-    if kp.depth_px is not None and all(j in kp.joints for j in ("l_hip", "r_hip", "l_shoulder", "r_shoulder")):
-        dpx = kp.depth_px
-        depth_hint = np.stack([dpx[:, kp.joints.index("l_hip")] - dpx[:, kp.joints.index("r_hip")],
-                               dpx[:, kp.joints.index("l_shoulder")] - dpx[:, kp.joints.index("r_shoulder")]], -1)
+    torso_depth = None if kp.depth_px is None else kp.select(TORSO_JOINTS).depth_px  # (F, 6) px
     Rc = np.where(cams.valid[:, None, None], cams.T_cam_world[:, :3, :3], np.eye(3))
     head_body = head_point(template, definition, options.height_m)
     legs_xn = None
@@ -953,7 +949,7 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
 
         def adjust(R0, t0):
             fit = bundle_adjust(template, xn, focal, R0, t0, ba_options, Rc, head_body=head_body, head_xn=head_xn,
-                                up_world=up if lean else None, fix_shape=fix_shape, depth_hint_px=depth_hint,
+                                up_world=up if lean else None, fix_shape=fix_shape, depth_px=torso_depth,
                                 lean_nll=(lambda u: smooth(lean_part(u))) if lean else None)
             return fit, depth_outliers(np.where(fit.posed[:, None], fit.t, np.nan), tuning.depth_outlier_ratio)
 
@@ -1093,7 +1089,7 @@ def reconstruct_root(cams: CameraTrack, kp: Keypoints2D, skeleton: Skeleton | No
         "torso_lengths_m": {k: r(v) for k, v in lengths.items()},
         "up_world": [r(v) for v in up],
         "lean_prior_up": lean_up_source,
-        "depth_turn": depth_hint is not None and bool(np.isfinite(options.depth_turn_sigma_m)),
+        "depth_turn": torso_depth is not None and bool(np.isfinite(options.depth_turn_sigma_m)),
         "frontal_or_back_frames": _frontal_or_back(fit, posed, tuning.facing_max_angle_deg),
         "shape_refused": shape_refused,
         "torso_proportions": None if proportions is None else {
